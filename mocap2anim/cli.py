@@ -1,0 +1,192 @@
+"""The ``mocap2anim`` command line.
+
+One vocabulary across all subcommands (``docs`` and ``DESIGN.md``): options that several subcommands
+share keep one name and one meaning. Typed errors become one line on stderr and exit code 2;
+``--debug`` shows the traceback instead.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import traceback
+from fractions import Fraction
+
+from . import __version__
+from .atomic import check_output_path
+from .errors import InputError, Mocap2AnimError, NotAvailableError
+
+__all__ = ["main", "build_parser"]
+
+EXIT_OK, EXIT_INTERNAL, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+
+
+def _fps(text: str) -> Fraction:
+    from .take import parse_fps
+
+    try:
+        return parse_fps(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not value > 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a positive number")
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from .track import HEAD_METHODS, MARKER_MODES
+
+    parser = argparse.ArgumentParser(
+        prog="mocap2anim",
+        description="Turn one camera's footage of a face into animation on a shape-key rig or a UsdSkel character.",
+    )
+    parser.add_argument("--version", action="version", version=f"mocap2anim {__version__}")
+    parser.add_argument("--debug", action="store_true", help="show the traceback of an error")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                        help="show the traceback of an error")
+
+    t = sub.add_parser("track", parents=[common], help="track a video or images into a take (JSON)",
+                       description="Track every decoded frame of INPUT (a video, an image, a folder of "
+                                   "images or a glob) and write a take.")
+    t.add_argument("input", metavar="INPUT")
+    t.add_argument("-o", "--output", required=True, metavar="TAKE.json")
+    t.add_argument("--force", action="store_true", help="replace an existing output")
+    t.add_argument("--head", choices=HEAD_METHODS, default="none", help="head-pose tracker (default: none)")
+    t.add_argument("--camera", metavar="CAMERA.json", help="camera intrinsics file")
+    t.add_argument("--fiducial-dict", default="apriltag_36h11", help="fiducial dictionary (default: apriltag_36h11)")
+    t.add_argument("--marker-id", type=int, metavar="N", help="fiducial marker id to follow")
+    t.add_argument("--marker-size-m", type=_positive_float, metavar="M", help="fiducial side length, metres")
+    t.add_argument("--face-markers", metavar="LAYOUT.json", help="facial marker layout")
+    t.add_argument("--marker-mode", choices=MARKER_MODES, default="colour", help="marker segmentation mode")
+    t.add_argument("--pupils", action="store_true", help="track pupils, gaze and blinks")
+    t.add_argument("--overlay", metavar="OUT.mp4", help="write a tracking overlay video")
+    t.add_argument("--images-fps", type=_fps, default=Fraction(30), metavar="N",
+                   help="frame rate of image sequences (default 30; ratios such as 30000/1001 welcome)")
+    t.set_defaults(func=_cmd_track)
+
+    e = sub.add_parser("export", parents=[common], help="export a take as USD or .blend animation")
+    e.add_argument("take", metavar="TAKE.json")
+    e.add_argument("-o", "--output", required=True, metavar="OUT.usda|.usdc|.usdz|.blend")
+    e.add_argument("--fps", type=_fps, default=Fraction(24), help="animation frame rate (default 24)")
+    e.add_argument("--rig", metavar="RIG.blend|RIG.usda")
+    e.add_argument("--map", default="fap", metavar="fap|arkit|MAP.json")
+    e.add_argument("--smooth", metavar="SPEC")
+    e.add_argument("--force", action="store_true", help="replace an existing output")
+    e.set_defaults(func=_cmd_export)
+
+    c = sub.add_parser("calibrate", parents=[common], help="calibrate a camera from chessboard photos")
+    c.add_argument("images", nargs="+", metavar="IMAGES")
+    c.add_argument("--board", required=True, metavar="COLSxROWS")
+    c.add_argument("--square-m", required=True, type=_positive_float, metavar="S")
+    c.add_argument("-o", "--output", required=True, metavar="CAMERA.json")
+    c.add_argument("--force", action="store_true")
+    c.set_defaults(func=_cmd_not_yet("calibrate"))
+
+    i = sub.add_parser("info", parents=[common], help="print a readable summary of a take")
+    i.add_argument("take", metavar="TAKE.json")
+    i.set_defaults(func=_cmd_info)
+
+    p = sub.add_parser("plot", parents=[common], help="plot a take's curves to a PNG")
+    p.add_argument("take", metavar="TAKE.json")
+    p.add_argument("-o", "--output", required=True, metavar="CURVES.png")
+    p.add_argument("--force", action="store_true")
+    p.set_defaults(func=_cmd_not_yet("plot"))
+
+    d = sub.add_parser("demo", parents=[common], help="run the whole pipeline on the shipped example")
+    d.add_argument("-o", "--output", default="mocap2anim-demo", metavar="DIR")
+    d.set_defaults(func=_cmd_not_yet("demo"))
+
+    b = sub.add_parser("batch", parents=[common], help="run many takes from a batch file")
+    b.add_argument("batch", metavar="BATCH.toml")
+    b.set_defaults(func=_cmd_not_yet("batch"))
+    return parser
+
+
+def _cmd_not_yet(name: str):
+    def run(args) -> int:
+        raise NotAvailableError(f"'mocap2anim {name}' is not yet available in mocap2anim {__version__}")
+    return run
+
+
+def _cmd_track(args) -> int:
+    from .take import save_take
+    from .track import TrackOptions, track
+
+    options = TrackOptions(
+        head=args.head, camera=args.camera, fiducial_dict=args.fiducial_dict, marker_id=args.marker_id,
+        marker_size_m=args.marker_size_m, face_markers=args.face_markers, marker_mode=args.marker_mode,
+        pupils=args.pupils, images_fps=args.images_fps,
+    )
+    options.check()
+    if args.overlay:
+        raise NotAvailableError("--overlay is not yet available in this version of mocap2anim")
+    check_output_path(args.output, args.force)  # fail before decoding a long video
+    take = track(args.input, options)
+    save_take(take, args.output, force=args.force)
+    print(f"wrote {args.output}: {take.frame_count} frames, {take.duration_s:.3f} s; "
+          f"timing: {take.source.timing.summary()}")
+    return EXIT_OK
+
+
+EXPORT_SUFFIXES = (".usda", ".usdc", ".usdz", ".blend")
+
+
+def _cmd_export(args) -> int:
+    from pathlib import Path
+
+    from .take import load_take
+
+    suffix = Path(args.output).suffix.lower()
+    if suffix not in EXPORT_SUFFIXES:
+        raise InputError(f"output {args.output!r} ends in {suffix or 'nothing'!r}, expected one of "
+                         f"{', '.join(EXPORT_SUFFIXES)}")
+    load_take(args.take)  # check the input and the output before reporting what is missing
+    check_output_path(args.output, args.force)
+    raise NotAvailableError(f"'mocap2anim export' to {suffix} is not yet available in mocap2anim {__version__}")
+
+
+def _cmd_info(args) -> int:
+    from .take import describe_take, load_take
+
+    print(describe_take(load_take(args.take), name=args.take))
+    return EXIT_OK
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the command line; return the exit code."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    debug = getattr(args, "debug", False)
+    try:
+        return args.func(args)
+    except Mocap2AnimError as exc:
+        if debug:
+            traceback.print_exc()
+        print(f"mocap2anim: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("mocap2anim: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except BrokenPipeError:
+        return EXIT_OK
+    except Exception as exc:  # a bug: still one line unless --debug
+        if debug:
+            traceback.print_exc()
+        else:
+            print(f"mocap2anim: internal error: {type(exc).__name__}: {exc} (run with --debug for the traceback)",
+                  file=sys.stderr)
+        return EXIT_INTERNAL
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,649 @@
+"""The take: everything tracked from one source, on the source's own timestamps.
+
+A take is a set of frozen, slotted dataclasses whose array shapes are checked on construction, and a
+versioned JSON file (``docs/take-format.md``) that loads with numpy and the standard library only,
+so that Blender's bundled Python can read it.
+
+Conventions: time axis first, ``T`` frames, ``N`` markers. Image points are pixels, (x, y), x right,
+y down. A lost value is NaN (``null`` in JSON) with its validity flag false, never an exception.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from dataclasses import dataclass, field
+from fractions import Fraction
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from . import __version__
+from .atomic import atomic_output
+from .errors import InputError, TakeFormatError
+from .timestamps import Gap, TimingFindings
+
+__all__ = [
+    "FORMAT",
+    "VERSION",
+    "SourceInfo",
+    "HeadTrack",
+    "MarkerTracks",
+    "PupilTracks",
+    "Take",
+    "take_to_dict",
+    "take_from_dict",
+    "save_take",
+    "load_take",
+    "parse_fps",
+    "format_fps",
+    "describe_take",
+]
+
+FORMAT = "mocap2anim.take"
+VERSION = 1
+
+#: Largest deviation from unit norm accepted for a stored quaternion.
+UNIT_QUAT_TOL = 1e-6
+
+
+# --------------------------------------------------------------------------------------------------
+# Frame rates are rationals: 24000/1001 is not 23.976.
+
+def parse_fps(value: str | int | float | Fraction) -> Fraction:
+    """Parse a frame rate given as ``"24"``, ``"30000/1001"``, an int, a Fraction or a decimal.
+
+    A decimal within 0.002 of an NTSC rate (``23.976``, ``29.97``, ``59.94``) means that rate exactly
+    (``24000/1001``, ...), since that is what such a label stands for.
+
+    Raises
+    ------
+    ValueError
+        The value is not a positive, finite rate.
+    """
+    try:
+        if isinstance(value, Fraction):
+            rate = value
+        elif isinstance(value, float):
+            if not math.isfinite(value):
+                raise ValueError
+            rate = Fraction(value)
+        else:
+            rate = Fraction(str(value).strip())
+    except (ValueError, ZeroDivisionError):
+        raise ValueError(f"frame rate {value!r} is not a number or a ratio such as 30000/1001") from None
+    if rate <= 0:
+        raise ValueError(f"frame rate {value!r} is not positive")
+    if rate.denominator != 1 and not (isinstance(value, str) and "/" in value) and not isinstance(value, Fraction):
+        ntsc = Fraction(round(float(rate) * 1.001) * 1000, 1001)
+        if abs(float(rate - ntsc)) < 0.002:
+            return ntsc
+        rate = rate.limit_denominator(1001)
+    return rate
+
+
+def format_fps(rate: Fraction | None) -> str | None:
+    """``Fraction(30000, 1001)`` -> ``"30000/1001"``, ``Fraction(24)`` -> ``"24"``."""
+    if rate is None:
+        return None
+    return str(rate.numerator) if rate.denominator == 1 else f"{rate.numerator}/{rate.denominator}"
+
+
+# --------------------------------------------------------------------------------------------------
+# Array checks shared by the dataclasses.
+
+def _float_array(name: str, value: Any, shape: tuple[int | None, ...]) -> np.ndarray:
+    """A read-only float64 copy of ``value`` with the given shape (None: any length)."""
+    try:
+        a = np.array(value, dtype=np.float64)
+    except (ValueError, TypeError):
+        raise TakeFormatError(name, f"is not a regular numeric array (ragged rows or non-numbers), "
+                                    f"expected shape {_shape_text(shape)}") from None
+    _check_shape(name, a, shape)
+    if np.isinf(a).any():
+        raise TakeFormatError(name, f"holds an infinite value at {_first(np.isinf(a))}")
+    a.setflags(write=False)
+    return a
+
+
+def _bool_array(name: str, value: Any, shape: tuple[int | None, ...]) -> np.ndarray:
+    try:
+        a = np.array(value)
+    except (ValueError, TypeError):
+        raise TakeFormatError(name, f"is not a regular array, expected booleans of shape "
+                                    f"{_shape_text(shape)}") from None
+    if a.dtype != np.bool_:
+        if a.size == 0:
+            a = a.astype(np.bool_)
+        else:
+            raise TakeFormatError(name, f"holds {a.dtype} values, expected booleans (true/false)")
+    _check_shape(name, a, shape)
+    a = a.copy()
+    a.setflags(write=False)
+    return a
+
+
+def _check_shape(name: str, a: np.ndarray, shape: tuple[int | None, ...]) -> None:
+    ok = a.ndim == len(shape) and all(s is None or s == n for s, n in zip(shape, a.shape))
+    if not ok:
+        raise TakeFormatError(name, f"has shape {_shape_text(a.shape)}, expected {_shape_text(shape)}")
+
+
+def _shape_text(shape: tuple[int | None, ...]) -> str:
+    return "(" + ", ".join("any" if s is None else str(s) for s in shape) + ("," if len(shape) == 1 else "") + ")"
+
+
+def _first(mask: np.ndarray) -> str:
+    idx = np.argwhere(mask)[0]
+    return "[" + "][".join(str(int(i)) for i in idx) + "]"
+
+
+def _check_lost_rows(name: str, values: np.ndarray, valid: np.ndarray, valid_name: str) -> None:
+    """Rows flagged valid must be finite; rows flagged lost must be all NaN."""
+    row_nan = np.isnan(values).reshape(values.shape[: valid.ndim] + (-1,))
+    bad_valid = valid & row_nan.any(axis=-1)
+    if bad_valid.any():
+        raise TakeFormatError(name, f"is NaN/null at {_first(bad_valid)} where {valid_name} is true")
+    bad_lost = ~valid & ~row_nan.all(axis=-1)
+    if bad_lost.any():
+        raise TakeFormatError(name, f"has values at {_first(bad_lost)} where {valid_name} is false "
+                                    f"(lost values must be null)")
+
+
+# --------------------------------------------------------------------------------------------------
+# The data model.
+
+@dataclass(frozen=True, slots=True)
+class SourceInfo:
+    """Where a take came from and what its timestamps reveal.
+
+    Attributes
+    ----------
+    uri : str
+        The input as given (video file, image, folder or glob).
+    kind : {"video", "images"}
+    width_px, height_px : int
+        Decoded frame size.
+    frame_count : int
+        Number of decoded frames (``T``).
+    fps_nominal : Fraction or None
+        The container's nominal rate (videos) or the rate given for images.
+    timing : TimingFindings
+        Variable frame rate, gaps and duplicated timestamps.
+    codec : str or None
+        Video codec name, when a video.
+    """
+
+    uri: str
+    kind: str
+    width_px: int
+    height_px: int
+    frame_count: int
+    fps_nominal: Fraction | None
+    timing: TimingFindings = field(default_factory=TimingFindings)
+    codec: str | None = None
+
+    def __post_init__(self):
+        if self.kind not in ("video", "images"):
+            raise TakeFormatError("source.kind", f"is {self.kind!r}, expected 'video' or 'images'")
+        for name in ("width_px", "height_px", "frame_count"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v <= 0:
+                raise TakeFormatError(f"source.{name}", f"is {v!r}, expected a positive integer")
+        if self.fps_nominal is not None and (not isinstance(self.fps_nominal, Fraction) or self.fps_nominal <= 0):
+            raise TakeFormatError("source.fps_nominal", f"is {self.fps_nominal!r}, expected a positive Fraction")
+
+
+@dataclass(frozen=True, slots=True)
+class HeadTrack:
+    """Head rotation per frame, as measured in the OpenCV camera frame.
+
+    Attributes
+    ----------
+    method : str
+        Tracker that produced it (``"markers3"``, ``"markers3-approx"``, ``"fiducial"``).
+    quat_wxyz : (T, 4) float array
+        Unit quaternion (w, x, y, z): rotation of the head (or marker) frame in the camera frame.
+        NaN where lost.
+    euler_deg : (T, 3) float array
+        The seed's (alpha, beta, gamma) in degrees, with R = Rx(alpha) Rz(gamma) Ry(beta). NaN where lost.
+    valid : (T,) bool array
+    translation_m : (T, 3) float array or None
+        Head (marker) origin in the camera frame, metres; None when the method gives no translation.
+    error_px : (T,) float array or None
+        Reprojection error per frame, pixels, where the method has one.
+    """
+
+    method: str
+    quat_wxyz: np.ndarray
+    euler_deg: np.ndarray
+    valid: np.ndarray
+    translation_m: np.ndarray | None = None
+    error_px: np.ndarray | None = None
+
+    def __post_init__(self):
+        if not isinstance(self.method, str) or not self.method:
+            raise TakeFormatError("head.method", f"is {self.method!r}, expected a tracker name")
+        valid = _bool_array("head.valid", self.valid, (None,))
+        T = valid.shape[0]
+        quat = _float_array("head.quat_wxyz", self.quat_wxyz, (T, 4))
+        euler = _float_array("head.euler_deg", self.euler_deg, (T, 3))
+        _check_lost_rows("head.quat_wxyz", quat, valid, "head.valid")
+        _check_lost_rows("head.euler_deg", euler, valid, "head.valid")
+        norms = np.linalg.norm(quat[valid], axis=1)
+        if norms.size and np.abs(norms - 1).max() > UNIT_QUAT_TOL:
+            i = int(np.flatnonzero(valid)[np.argmax(np.abs(norms - 1))])
+            raise TakeFormatError("head.quat_wxyz", f"row {i} has norm {np.linalg.norm(quat[i]):.9g}, "
+                                                    f"expected a unit quaternion")
+        object.__setattr__(self, "valid", valid)
+        object.__setattr__(self, "quat_wxyz", quat)
+        object.__setattr__(self, "euler_deg", euler)
+        if self.translation_m is not None:
+            tr = _float_array("head.translation_m", self.translation_m, (T, 3))
+            _check_lost_rows("head.translation_m", tr, valid, "head.valid")
+            object.__setattr__(self, "translation_m", tr)
+        if self.error_px is not None:
+            err = _float_array("head.error_px", self.error_px, (T,))
+            _check_lost_rows("head.error_px", err, valid, "head.valid")
+            object.__setattr__(self, "error_px", err)
+
+    @property
+    def frame_count(self) -> int:
+        return int(self.valid.shape[0])
+
+
+@dataclass(frozen=True, slots=True)
+class MarkerTracks:
+    """Facial marker tracks, one per MPEG-4 feature point.
+
+    Attributes
+    ----------
+    names : tuple of str, length N
+        MPEG-4 FDP ids such as ``"8.4"``, unique.
+    xy_px : (T, N, 2) float array
+        Image position of each marker, NaN where not visible.
+    visible : (T, N) bool array
+    """
+
+    names: tuple[str, ...]
+    xy_px: np.ndarray
+    visible: np.ndarray
+
+    def __post_init__(self):
+        names = self.names
+        if isinstance(names, str) or not all(isinstance(n, str) and n for n in names):
+            raise TakeFormatError("markers.names", f"is {names!r}, expected a list of FDP ids such as '8.4'")
+        names = tuple(names)
+        if len(set(names)) != len(names):
+            dup = sorted({n for n in names if names.count(n) > 1})
+            raise TakeFormatError("markers.names", f"repeats {dup}, expected unique FDP ids")
+        N = len(names)
+        visible = _bool_array("markers.visible", self.visible, (None, N))
+        T = visible.shape[0]
+        xy = _float_array("markers.xy_px", self.xy_px, (T, N, 2))
+        _check_lost_rows("markers.xy_px", xy, visible, "markers.visible")
+        object.__setattr__(self, "names", names)
+        object.__setattr__(self, "visible", visible)
+        object.__setattr__(self, "xy_px", xy)
+
+    @property
+    def frame_count(self) -> int:
+        return int(self.visible.shape[0])
+
+
+@dataclass(frozen=True, slots=True)
+class PupilTracks:
+    """Pupil positions, gaze and blinks. Left and right are the subject's own.
+
+    Attributes
+    ----------
+    left_px, right_px : (T, 2) float array
+        Pupil centre in image pixels, NaN where lost or closed.
+    gaze_left_deg, gaze_right_deg : (T, 2) float array
+        (yaw, pitch) of each eye in degrees, NaN where lost or closed.
+    blink : (T,) bool array
+        Eyes closed.
+    """
+
+    left_px: np.ndarray
+    right_px: np.ndarray
+    gaze_left_deg: np.ndarray
+    gaze_right_deg: np.ndarray
+    blink: np.ndarray
+
+    def __post_init__(self):
+        blink = _bool_array("pupils.blink", self.blink, (None,))
+        T = blink.shape[0]
+        object.__setattr__(self, "blink", blink)
+        for attr, name in (("left_px", "pupils.left_px"), ("right_px", "pupils.right_px"),
+                           ("gaze_left_deg", "pupils.gaze_deg.left"),
+                           ("gaze_right_deg", "pupils.gaze_deg.right")):
+            object.__setattr__(self, attr, _float_array(name, getattr(self, attr), (T, 2)))
+
+    @property
+    def frame_count(self) -> int:
+        return int(self.blink.shape[0])
+
+
+@dataclass(frozen=True, slots=True)
+class Take:
+    """One take: source info, one timestamp per decoded frame, and the tracked channels.
+
+    Attributes
+    ----------
+    source : SourceInfo
+    time_s : (T,) float array
+        Presentation timestamp of every decoded frame, seconds, finite.
+    head, markers, pupils : optional tracks of length T
+    options : dict
+        The tracker options used (JSON-serialisable), for reproducibility.
+    created_by : str
+        The mocap2anim version that wrote the take.
+    """
+
+    source: SourceInfo
+    time_s: np.ndarray
+    head: HeadTrack | None = None
+    markers: MarkerTracks | None = None
+    pupils: PupilTracks | None = None
+    options: Mapping[str, Any] = field(default_factory=dict)
+    created_by: str = f"mocap2anim {__version__}"
+
+    def __post_init__(self):
+        t = _float_array("frames.time_s", self.time_s, (None,))
+        if t.shape[0] == 0:
+            raise TakeFormatError("frames.time_s", "is empty, expected at least one frame")
+        if np.isnan(t).any():
+            raise TakeFormatError("frames.time_s", f"is NaN/null at {_first(np.isnan(t))}; "
+                                                   f"every frame needs its timestamp")
+        object.__setattr__(self, "time_s", t)
+        T = t.shape[0]
+        if self.source.frame_count != T:
+            raise TakeFormatError("source.frame_count", f"is {self.source.frame_count}, "
+                                                        f"expected {T} (the length of frames.time_s)")
+        for name in ("head", "markers", "pupils"):
+            track = getattr(self, name)
+            if track is not None and track.frame_count != T:
+                raise TakeFormatError(name, f"has {track.frame_count} frames, expected {T} "
+                                            f"(the length of frames.time_s)")
+
+    @property
+    def frame_count(self) -> int:
+        return int(self.time_s.shape[0])
+
+    @property
+    def duration_s(self) -> float:
+        """Span from the first to the last timestamp."""
+        return float(self.time_s[-1] - self.time_s[0])
+
+
+# --------------------------------------------------------------------------------------------------
+# JSON encoding.
+
+def _encode(a: np.ndarray) -> list:
+    """Nested lists of Python floats (exact under JSON's repr) with NaN as None."""
+    if a.dtype == np.bool_:
+        return a.tolist()
+    nan = np.isnan(a)
+    if not nan.any():
+        return a.tolist()
+    obj = a.astype(object)
+    obj[nan] = None
+    return obj.tolist()
+
+
+def take_to_dict(take: Take) -> dict:
+    """The JSON document of ``take`` (plain Python types)."""
+    src = take.source
+    doc: dict[str, Any] = {
+        "format": FORMAT,
+        "version": VERSION,
+        "created_by": take.created_by,
+        "source": {
+            "uri": src.uri,
+            "kind": src.kind,
+            "width_px": int(src.width_px),
+            "height_px": int(src.height_px),
+            "frame_count": int(src.frame_count),
+            "fps_nominal": format_fps(src.fps_nominal),
+            "codec": src.codec,
+            "vfr": src.timing.vfr,
+            "gaps": [g.to_json() for g in src.timing.gaps],
+            "duplicates": list(src.timing.duplicates),
+            "backwards": list(src.timing.backwards),
+            "median_interval_s": None if math.isnan(src.timing.median_interval_s)
+            else src.timing.median_interval_s,
+        },
+        "options": dict(take.options),
+        "frames": {"time_s": _encode(take.time_s)},
+        "head": None,
+        "markers": None,
+        "pupils": None,
+    }
+    if take.head is not None:
+        h = take.head
+        doc["head"] = {
+            "method": h.method,
+            "quat_wxyz": _encode(h.quat_wxyz),
+            "euler_deg": _encode(h.euler_deg),
+            "translation_m": None if h.translation_m is None else _encode(h.translation_m),
+            "error_px": None if h.error_px is None else _encode(h.error_px),
+            "valid": _encode(h.valid),
+        }
+    if take.markers is not None:
+        m = take.markers
+        doc["markers"] = {"names": list(m.names), "xy_px": _encode(m.xy_px), "visible": _encode(m.visible)}
+    if take.pupils is not None:
+        p = take.pupils
+        doc["pupils"] = {
+            "left_px": _encode(p.left_px),
+            "right_px": _encode(p.right_px),
+            "gaze_deg": {"left": _encode(p.gaze_left_deg), "right": _encode(p.gaze_right_deg)},
+            "blink": _encode(p.blink),
+        }
+    return doc
+
+
+def _get(doc: Mapping, key: str, where: str, kind: type | tuple[type, ...] | None = None,
+         optional: bool = False) -> Any:
+    name = f"{where}.{key}" if where else key
+    if not isinstance(doc, Mapping):
+        raise TakeFormatError(where or "(top level)", f"is {type(doc).__name__}, expected an object")
+    if key not in doc:
+        if optional:
+            return None
+        raise TakeFormatError(name, "is missing")
+    value = doc[key]
+    if value is None and optional:
+        return None
+    if kind is not None and (not isinstance(value, kind) or (isinstance(value, bool) and bool not in _tuple(kind))):
+        expected = " or ".join(k.__name__ for k in _tuple(kind))
+        raise TakeFormatError(name, f"is {type(value).__name__} {value!r:.40}, expected {expected}")
+    return value
+
+
+def _tuple(kind) -> tuple:
+    return kind if isinstance(kind, tuple) else (kind,)
+
+
+def take_from_dict(doc: Any) -> Take:
+    """Build a :class:`Take` from its JSON document, checking every field.
+
+    Raises
+    ------
+    TakeFormatError
+        Naming the first offending field, with the actual and the expected value.
+    """
+    if not isinstance(doc, Mapping):
+        raise TakeFormatError("(top level)", f"is a JSON {type(doc).__name__}, expected an object")
+    fmt = doc.get("format")
+    if fmt != FORMAT:
+        raise TakeFormatError("format", f"is {fmt!r}, expected {FORMAT!r} (is this a mocap2anim take?)")
+    version = _get(doc, "version", "", int)
+    if version > VERSION:
+        raise TakeFormatError("version", f"is {version}, newer than this mocap2anim reads ({VERSION}); "
+                                         f"upgrade mocap2anim")
+    if version < 1:
+        raise TakeFormatError("version", f"is {version}, expected {VERSION}")
+
+    s = _get(doc, "source", "", dict)
+    fps_text = _get(s, "fps_nominal", "source", (str, int, float), optional=True)
+    try:
+        fps = None if fps_text is None else parse_fps(fps_text)
+    except ValueError as exc:
+        raise TakeFormatError("source.fps_nominal", str(exc)) from None
+    gaps = []
+    for i, g in enumerate(_get(s, "gaps", "source", list, optional=True) or []):
+        w = f"source.gaps[{i}]"
+        gaps.append(Gap(index=_get(g, "index", w, int), start_s=float(_get(g, "start_s", w, (int, float))),
+                        end_s=float(_get(g, "end_s", w, (int, float))),
+                        missing_frames=_get(g, "missing_frames", w, int)))
+    median = _get(s, "median_interval_s", "source", (int, float), optional=True)
+    timing = TimingFindings(
+        vfr=bool(_get(s, "vfr", "source", bool, optional=True)),
+        gaps=tuple(gaps),
+        duplicates=tuple(_int_list(s, "duplicates")),
+        backwards=tuple(_int_list(s, "backwards")),
+        median_interval_s=float("nan") if median is None else float(median),
+    )
+    source = SourceInfo(
+        uri=_get(s, "uri", "source", str),
+        kind=_get(s, "kind", "source", str),
+        width_px=_get(s, "width_px", "source", int),
+        height_px=_get(s, "height_px", "source", int),
+        frame_count=_get(s, "frame_count", "source", int),
+        fps_nominal=fps,
+        timing=timing,
+        codec=_get(s, "codec", "source", str, optional=True),
+    )
+    frames = _get(doc, "frames", "", dict)
+    time_s = _get(frames, "time_s", "frames", list)
+
+    head = None
+    h = _get(doc, "head", "", dict, optional=True)
+    if h is not None:
+        head = HeadTrack(
+            method=_get(h, "method", "head", str),
+            quat_wxyz=_get(h, "quat_wxyz", "head", list),
+            euler_deg=_get(h, "euler_deg", "head", list),
+            valid=_get(h, "valid", "head", list),
+            translation_m=_get(h, "translation_m", "head", list, optional=True),
+            error_px=_get(h, "error_px", "head", list, optional=True),
+        )
+    markers = None
+    m = _get(doc, "markers", "", dict, optional=True)
+    if m is not None:
+        markers = MarkerTracks(names=tuple(_get(m, "names", "markers", list)),
+                               xy_px=_get(m, "xy_px", "markers", list),
+                               visible=_get(m, "visible", "markers", list))
+    pupils = None
+    p = _get(doc, "pupils", "", dict, optional=True)
+    if p is not None:
+        gaze = _get(p, "gaze_deg", "pupils", dict)
+        pupils = PupilTracks(left_px=_get(p, "left_px", "pupils", list),
+                             right_px=_get(p, "right_px", "pupils", list),
+                             gaze_left_deg=_get(gaze, "left", "pupils.gaze_deg", list),
+                             gaze_right_deg=_get(gaze, "right", "pupils.gaze_deg", list),
+                             blink=_get(p, "blink", "pupils", list))
+    return Take(source=source, time_s=time_s, head=head, markers=markers, pupils=pupils,
+                options=_get(doc, "options", "", dict, optional=True) or {},
+                created_by=_get(doc, "created_by", "", str, optional=True) or "unknown")
+
+
+def _int_list(s: Mapping, key: str) -> list[int]:
+    values = _get(s, key, "source", list, optional=True) or []
+    for i, v in enumerate(values):
+        if isinstance(v, bool) or not isinstance(v, int):
+            raise TakeFormatError(f"source.{key}[{i}]", f"is {v!r}, expected a frame index")
+    return values
+
+
+def save_take(take: Take, path: str | os.PathLike, force: bool = False) -> Path:
+    """Write ``take`` as JSON, atomically (temporary file, then rename).
+
+    Raises
+    ------
+    OutputError
+        ``path`` exists and ``force`` is false, or its folder is missing or not writable.
+    """
+    text = json.dumps(take_to_dict(take), separators=(",", ":"), allow_nan=False)
+    with atomic_output(path, force) as tmp:
+        tmp.write_text(text + "\n", encoding="utf-8")
+    return Path(path)
+
+
+def load_take(path: str | os.PathLike) -> Take:
+    """Read and check a take file.
+
+    Raises
+    ------
+    InputError
+        The file is missing, unreadable or not JSON.
+    TakeFormatError
+        The JSON breaks the take format (wrong format or version, a missing field, ragged arrays,
+        NaN where not allowed, lengths that disagree); the message names the field.
+    """
+    p = Path(path)
+    if not p.exists():
+        raise InputError(f"take file {str(path)!r} does not exist")
+    if p.is_dir():
+        raise InputError(f"take file {str(path)!r} is a folder, expected a .json file")
+    try:
+        text = p.read_text(encoding="utf-8")
+    except UnicodeDecodeError:
+        raise InputError(f"take file {str(path)!r} is not a text (JSON) file") from None
+    except OSError as exc:
+        raise InputError(f"cannot read take file {str(path)!r}: {exc.strerror}") from None
+    if not text.strip():
+        raise InputError(f"take file {str(path)!r} is empty, expected a mocap2anim take (JSON)")
+    try:
+        doc = json.loads(text, parse_constant=_reject_constant)
+    except json.JSONDecodeError as exc:
+        raise InputError(f"take file {str(path)!r} is not valid JSON (truncated?): {exc.msg} at line "
+                         f"{exc.lineno}, column {exc.colno}") from None
+    return take_from_dict(doc)
+
+
+def _reject_constant(name: str):
+    raise json.JSONDecodeError(f"{name} is not allowed (use null for a lost value)", name, 0)
+
+
+def describe_take(take: Take, name: str = "take") -> str:
+    """A readable multi-line summary of ``take`` (what ``mocap2anim info`` prints)."""
+    src = take.source
+    T = take.frame_count
+    fps = format_fps(src.fps_nominal) or "unknown"
+    if src.fps_nominal is not None and src.fps_nominal.denominator > 1001:  # an average, not a label
+        fps = f"{float(src.fps_nominal):.3f} (average)"
+    codec = f"{src.codec}, " if src.codec else ""
+    lines = [
+        f"{name}: {FORMAT} version {VERSION} ({take.created_by})",
+        f"source   {src.uri} ({src.kind}, {codec}{src.width_px}x{src.height_px}, nominal {fps} fps)",
+        f"frames   {T} decoded, {take.time_s[0]:.3f} s to {take.time_s[-1]:.3f} s ({take.duration_s:.3f} s)",
+        f"timing   {src.timing.summary()}",
+    ]
+    for gap in src.timing.gaps[:5]:
+        lines.append(f"           gap before frame {gap.index}: {gap.start_s:.3f} s -> {gap.end_s:.3f} s, "
+                     f"about {gap.missing_frames} frame(s) missing")
+    if len(src.timing.gaps) > 5:
+        lines.append(f"           ... and {len(src.timing.gaps) - 5} more gap(s)")
+    if take.head is None:
+        lines.append("head     not tracked")
+    else:
+        n = int(take.head.valid.sum())
+        lines.append(f"head     {take.head.method}: {n}/{T} frames valid ({100 * n / T:.1f} %)")
+    if take.markers is None:
+        lines.append("markers  not tracked")
+    else:
+        m = take.markers
+        lines.append(f"markers  {len(m.names)} FDPs ({', '.join(m.names)}): "
+                     f"{100 * m.visible.mean():.1f} % of marker-frames visible")
+    if take.pupils is None:
+        lines.append("pupils   not tracked")
+    else:
+        p = take.pupils
+        both = int((np.isfinite(p.left_px[:, 0]) & np.isfinite(p.right_px[:, 0])).sum())
+        lines.append(f"pupils   both found in {both}/{T} frames, {int(p.blink.sum())} frame(s) with a blink")
+    return "\n".join(lines)

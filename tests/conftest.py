@@ -1,0 +1,31 @@
+"""Shared test material, generated in code with fixed seeds."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+
+def index_image(index: int, width: int = 64, height: int = 48) -> np.ndarray:
+    """A flat BGR frame whose grey level encodes ``index`` modulo 10 (steps of 20 survive lossy codecs)."""
+    level = index_level(index)
+    return np.full((height, width, 3), level, dtype=np.uint8)
+
+
+def index_level(index: int) -> int:
+    return 32 + (index % 10) * 20
+
+
+def decoded_index_level(image: np.ndarray) -> float:
+    return float(image.mean())
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(20061214)
+
+
+def irregular_times_ms(rng, n: int, start_ms: int = 0, low_ms: int = 20, high_ms: int = 60) -> np.ndarray:
+    """Variable-rate timestamps on a 1 ms grid (exactly representable in mp4, mov and mkv)."""
+    steps = rng.integers(low_ms, high_ms + 1, size=n - 1)
+    return (start_ms + np.concatenate([[0], np.cumsum(steps)])) / 1000.0

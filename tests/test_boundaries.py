@@ -1,0 +1,51 @@
+"""Import boundaries of DESIGN.md, checked by importing with the forbidden packages made unimportable."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+# Modules on the take-to-animation path: numpy and the standard library only (Blender's Python).
+NUMPY_ONLY = ["mocap2anim", "mocap2anim.take", "mocap2anim.timestamps", "mocap2anim.atomic",
+              "mocap2anim.errors", "mocap2anim.progress"]
+# Everything else may use cv2/scipy/av, but never bpy or pxr.
+NO_DCC = ["mocap2anim.frames", "mocap2anim.track", "mocap2anim.cli"]
+
+BLOCKER = """
+import sys, importlib.abc
+class Block(importlib.abc.MetaPathFinder):
+    def find_spec(self, name, path=None, target=None):
+        if name.split('.')[0] in BLOCKED:
+            raise ImportError(f'{name} is blocked by the boundary test')
+BLOCKED = set(sys.argv[1].split(','))
+sys.meta_path.insert(0, Block())
+import importlib
+for m in sys.argv[2].split(','):
+    importlib.import_module(m)
+loaded = sorted({n.split('.')[0] for n in sys.modules} & BLOCKED)
+assert not loaded, loaded
+"""
+
+
+def _run(blocked: list[str], modules: list[str]) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-c", BLOCKER, ",".join(blocked), ",".join(modules)],
+                          capture_output=True, text=True)
+
+
+@pytest.mark.parametrize("module", NUMPY_ONLY)
+def test_take_path_needs_numpy_only(module):
+    r = _run(["cv2", "scipy", "av", "pxr", "bpy", "matplotlib"], [module])
+    assert r.returncode == 0, r.stderr
+
+
+@pytest.mark.parametrize("module", NO_DCC)
+def test_no_bpy_or_pxr_outside_the_writers(module):
+    r = _run(["pxr", "bpy"], [module])
+    assert r.returncode == 0, r.stderr
+
+
+def test_the_blocker_blocks():
+    r = _run(["numpy"], ["mocap2anim.take"])
+    assert r.returncode != 0 and "blocked" in r.stderr
