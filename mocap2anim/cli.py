@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import sys
 import traceback
+import warnings
 from fractions import Fraction
 
 from . import __version__
@@ -86,11 +87,13 @@ def build_parser() -> argparse.ArgumentParser:
 
     c = sub.add_parser("calibrate", parents=[common], help="calibrate a camera from chessboard photos")
     c.add_argument("images", nargs="+", metavar="IMAGES")
-    c.add_argument("--board", required=True, metavar="COLSxROWS")
-    c.add_argument("--square-m", required=True, type=_positive_float, metavar="S")
+    c.add_argument("--board", required=True, type=_board, metavar="COLSxROWS",
+                   help="chessboard: inner corners, e.g. 9x6; ChArUco: squares, e.g. 7x5")
+    c.add_argument("--square-m", required=True, type=_positive_float, metavar="S", help="square side, metres")
+    c.add_argument("--charuco-dict", metavar="DICT", help="calibrate from a ChArUco board of this dictionary")
     c.add_argument("-o", "--output", required=True, metavar="CAMERA.json")
-    c.add_argument("--force", action="store_true")
-    c.set_defaults(func=_cmd_not_yet("calibrate"))
+    c.add_argument("--force", action="store_true", help="replace an existing output")
+    c.set_defaults(func=_cmd_calibrate)
 
     i = sub.add_parser("info", parents=[common], help="print a readable summary of a take")
     i.add_argument("take", metavar="TAKE.json")
@@ -155,6 +158,31 @@ def _cmd_export(args) -> int:
     raise NotAvailableError(f"'mocap2anim export' to {suffix} is not yet available in mocap2anim {__version__}")
 
 
+def _board(text: str) -> tuple[int, int]:
+    try:
+        cols, rows = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not COLSxROWS, e.g. 9x6") from None
+    if cols < 2 or rows < 2:
+        raise argparse.ArgumentTypeError(f"{text!r}: a board needs at least 2x2")
+    return cols, rows
+
+
+def _cmd_calibrate(args) -> int:
+    from .camera import calibrate_chessboard, save_camera
+
+    check_output_path(args.output, args.force)
+    result = calibrate_chessboard(args.images, args.board, args.square_m, args.charuco_dict)
+    save_camera(result.camera, args.output, force=args.force, rms_px=result.rms_px)
+    cam = result.camera
+    print(f"wrote {args.output}: fx {cam.fx:.1f} fy {cam.fy:.1f} cx {cam.cx:.1f} cy {cam.cy:.1f} px; "
+          f"RMS reprojection error {result.rms_px:.3f} px from {len(result.used)} of "
+          f"{len(result.used) + len(result.rejected)} images")
+    for path in result.rejected:
+        print(f"  board not found in {path}")
+    return EXIT_OK
+
+
 def _cmd_info(args) -> int:
     from .take import describe_take, load_take
 
@@ -162,11 +190,17 @@ def _cmd_info(args) -> int:
     return EXIT_OK
 
 
+def _show_warning(message, category, filename, lineno, file=None, line=None):
+    print(f"mocap2anim: warning: {message}", file=sys.stderr)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the command line; return the exit code."""
     parser = build_parser()
     args = parser.parse_args(argv)
     debug = getattr(args, "debug", False)
+    previous_showwarning = warnings.showwarning
+    warnings.showwarning = _show_warning
     try:
         return args.func(args)
     except Mocap2AnimError as exc:
@@ -186,6 +220,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"mocap2anim: internal error: {type(exc).__name__}: {exc} (run with --debug for the traceback)",
                   file=sys.stderr)
         return EXIT_INTERNAL
+    finally:
+        warnings.showwarning = previous_showwarning
 
 
 if __name__ == "__main__":

@@ -1,0 +1,61 @@
+"""Fiducial head tracking: frames per second at 640x480 and the ratio to decode-only.
+
+    python bench/fiducial.py [--frames 300]
+
+Renders a marker clip with known pose (tests/synth_fiducial.py), writes it as H.264, then times
+decode-only and decode + detection + pose on the same file, and prints the rotation error.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+
+from synth_fiducial import CAMERA, render_clip  # noqa: E402
+
+from mocap2anim.axes import quat_angle_between  # noqa: E402
+from mocap2anim.frames import open_frames, write_video  # noqa: E402
+from mocap2anim.head.fiducial import FiducialTracker  # noqa: E402
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--frames", type=int, default=300)
+    args = parser.parse_args()
+    clip = render_clip(args.frames)
+    with tempfile.TemporaryDirectory() as tmp:
+        video = write_video(Path(tmp) / "fiducial.mp4", clip.frames, fps=30, crf=16)
+        start = time.perf_counter()
+        with open_frames(video) as src:
+            n = sum(1 for _ in src)
+        decode = n / (time.perf_counter() - start)
+        tracker = FiducialTracker(CAMERA, clip.marker_size_m)
+        poses = []
+        track_only = 0.0
+        start = time.perf_counter()
+        with open_frames(video) as src:
+            for frame in src:
+                t0 = time.perf_counter()
+                poses.append(tracker(frame.image))
+                track_only += time.perf_counter() - t0
+        total = n / (time.perf_counter() - start)
+    found = np.array([p.found for p in poses])
+    err = np.rad2deg(quat_angle_between(np.array([p.quat_wxyz for p in poses])[found], clip.quat_wxyz[found]))
+    print(f"clip: {n} frames 640x480, marker {clip.marker_size_m * 1000:.0f} mm, "
+          f"{clip.width_px.min():.0f}-{clip.width_px.max():.0f} px wide")
+    print(f"decode-only:                 {decode:8.1f} fps")
+    print(f"decode + fiducial pose:      {total:8.1f} fps  (ratio to decode-only {total / decode:.2f})")
+    print(f"fiducial pose alone:         {n / track_only:8.1f} fps")
+    print(f"detected {found.mean():.1%}; rotation error median {np.median(err):.3f} deg, "
+          f"p95 {np.percentile(err, 95):.3f} deg, max {err.max():.3f} deg (seed's ARToolKit: up to 7.3 deg)")
+
+
+if __name__ == "__main__":
+    main()

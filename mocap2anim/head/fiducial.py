@@ -1,0 +1,220 @@
+"""Head pose from one square fiducial (ArUco / AprilTag), the seed's ARToolKit path rebuilt on ``cv2.aruco``.
+
+Per frame: detect the marker (``cv2.aruco.ArucoDetector``, sub-pixel corners), solve both poses of
+the flat square with ``cv2.solvePnPGeneric(..., SOLVEPNP_IPPE_SQUARE)``, and pick one. A flat square
+seen near frontally has two poses that reproject almost equally well (mirror images about the line
+of sight); picking the lower error alone makes near-frontal markers flip from frame to frame. So the
+lower-error pose is taken only when it is clearly better (error ratio above
+:data:`AMBIGUITY_RATIO` and difference above :data:`AMBIGUITY_MARGIN_PX`). Otherwise the tracker
+follows the branch continuous with the previous frame and switches to the other branch only when
+that one has reprojected clearly better over the last frames (:data:`SWITCH_EVIDENCE_PX`).
+
+The **head frame** is the marker frame turned so that a marker facing the camera gives the identity:
+x along the marker's x (image right when frontal), y down, z away from the camera, like the camera's
+own axes. OpenCV's marker frame has y up and z out of the marker, so
+``R_head = R_marker @ diag(1, -1, -1)``.
+
+Every frame is processed. A frame without the marker is a lost frame (NaN, ``valid`` false, with a
+reason), never a skipped one.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from ..axes import euler_seed_from_quat, quat_angle_between, quat_from_matrix
+from ..camera import Camera
+from ..errors import InputError
+
+__all__ = ["DICTIONARIES", "aruco_dictionary", "FiducialPose", "FiducialTracker", "AMBIGUITY_RATIO",
+           "MARKER_TO_HEAD"]
+
+DICTIONARIES = {
+    "apriltag_16h5": cv2.aruco.DICT_APRILTAG_16h5,
+    "apriltag_25h9": cv2.aruco.DICT_APRILTAG_25h9,
+    "apriltag_36h10": cv2.aruco.DICT_APRILTAG_36h10,
+    "apriltag_36h11": cv2.aruco.DICT_APRILTAG_36h11,
+    "aruco_original": cv2.aruco.DICT_ARUCO_ORIGINAL,
+    "aruco_mip_36h12": cv2.aruco.DICT_ARUCO_MIP_36h12,
+    **{f"{n}x{n}_{k}": getattr(cv2.aruco, f"DICT_{n}X{n}_{k}") for n in (4, 5, 6, 7) for k in (50, 100, 250, 1000)},
+}
+#: The lower-error IPPE pose wins outright only when the other's error is this many times larger
+#: and at least :data:`AMBIGUITY_MARGIN_PX` larger (corner noise alone can swap two close errors).
+AMBIGUITY_RATIO = 4.0
+AMBIGUITY_MARGIN_PX = 0.5
+#: Between two ambiguous branches: decay per frame of the accumulated error difference, and the
+#: accumulated difference (pixels) at which the tracker switches to the other branch.
+EVIDENCE_DECAY = 0.95
+SWITCH_EVIDENCE_PX = 1.0
+#: Two poses closer than this (degrees) are one pose plus noise: the lower error decides.
+MIN_SEPARATION_DEG = 16.0
+#: Marker frame (x right, y up, z out of the marker) -> head frame (x right, y down, z away).
+MARKER_TO_HEAD = np.diag([1.0, -1.0, -1.0])
+
+
+def aruco_dictionary(name: str) -> "cv2.aruco.Dictionary":
+    """The predefined dictionary called ``name`` (e.g. ``"apriltag_36h11"``, ``"4x4_50"``)."""
+    key = name.lower().replace("-", "_")
+    if key not in DICTIONARIES:
+        raise InputError(f"--fiducial-dict is {name!r}, expected one of {', '.join(sorted(DICTIONARIES))}")
+    return cv2.aruco.getPredefinedDictionary(DICTIONARIES[key])
+
+
+@dataclass(frozen=True, slots=True)
+class FiducialPose:
+    """The result for one frame.
+
+    Attributes
+    ----------
+    found : bool
+    quat_wxyz : (4,) float array
+        Rotation of the head frame in the camera frame; NaN when not found.
+    translation_m : (3,) float array
+        Marker centre in the camera frame, metres; NaN when not found.
+    error_px : float
+        RMS reprojection error of the chosen pose.
+    corners_px : (4, 2) float array
+        Detected corners (top-left, top-right, bottom-right, bottom-left of the marker image).
+    marker_id : int
+    ambiguous : bool
+        The two poses were close in error; continuity decided.
+    reason : str
+        Why the frame is lost ("" when found).
+    """
+
+    found: bool
+    quat_wxyz: np.ndarray
+    translation_m: np.ndarray
+    error_px: float = float("nan")
+    corners_px: np.ndarray = field(default_factory=lambda: np.full((4, 2), np.nan))
+    marker_id: int = -1
+    ambiguous: bool = False
+    reason: str = ""
+
+    @property
+    def euler_deg(self) -> np.ndarray:
+        """The seed's (alpha, beta, gamma), degrees."""
+        return euler_seed_from_quat(self.quat_wxyz)
+
+
+def _lost(reason: str) -> FiducialPose:
+    nan3 = np.full(3, np.nan)
+    return FiducialPose(False, np.full(4, np.nan), nan3, reason=reason)
+
+
+class FiducialTracker:
+    """Track one square marker through a sequence; holds the temporal state (previous pose, search box).
+
+    Parameters
+    ----------
+    camera : Camera
+    marker_size_m : float
+        Side of the black square, metres.
+    dictionary : str
+        See :data:`DICTIONARIES`.
+    marker_id : int, optional
+        The marker to follow; default: the first one seen, then that one.
+    """
+
+    def __init__(self, camera: Camera, marker_size_m: float, dictionary: str = "apriltag_36h11",
+                 marker_id: int | None = None):
+        if not marker_size_m > 0:
+            raise InputError(f"--marker-size-m is {marker_size_m!r}, expected a positive size in metres")
+        self.camera = camera
+        self.marker_size_m = float(marker_size_m)
+        self.marker_id = marker_id
+        params = cv2.aruco.DetectorParameters()
+        params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
+        params.cornerRefinementWinSize = 4
+        params.cornerRefinementMaxIterations = 50
+        params.cornerRefinementMinAccuracy = 0.01
+        self._detector = cv2.aruco.ArucoDetector(aruco_dictionary(dictionary), params)
+        h = self.marker_size_m / 2
+        self._object = np.array([[-h, h, 0], [h, h, 0], [h, -h, 0], [-h, -h, 0]], dtype=np.float64)
+        self._previous: np.ndarray | None = None   # head quaternion of the last found frame
+        self._box: tuple[int, int, int, int] | None = None   # search box (x0, y0, x1, y1)
+        self._evidence = 0.0      # accumulated error advantage of the other ambiguous branch, px
+        self._ambiguous = False
+
+    def reset(self) -> None:
+        self._previous = None
+        self._box = None
+        self._evidence = 0.0
+
+    def _detect(self, grey: np.ndarray):
+        """Corners and ids, searching near the last position first (the whole frame if not found)."""
+        if self._box is not None:
+            x0, y0, x1, y1 = self._box
+            corners, ids, _ = self._detector.detectMarkers(grey[y0:y1, x0:x1])
+            found = self._pick(corners, ids)
+            if found is not None:
+                return found[0] + np.array([x0, y0], np.float32), found[1]
+        corners, ids, _ = self._detector.detectMarkers(grey)
+        return self._pick(corners, ids) or (None, None)
+
+    def _pick(self, corners, ids):
+        if ids is None or len(ids) == 0:
+            return None
+        ids = ids.ravel()
+        if self.marker_id is None:
+            self.marker_id = int(ids[0])
+        hits = np.flatnonzero(ids == self.marker_id)
+        if hits.size == 0:
+            return None
+        return corners[hits[0]].reshape(4, 2).astype(np.float64), int(self.marker_id)
+
+    def __call__(self, image: np.ndarray) -> FiducialPose:
+        """Estimate the head pose in one BGR or grey image, (H, W[, 3]) uint8."""
+        grey = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+        corners, mid = self._detect(grey)
+        if corners is None:
+            self._box = None
+            what = "no marker" if self.marker_id is None else f"marker {self.marker_id} not found"
+            return _lost(what)
+        self._update_box(corners, grey.shape)
+        n, rvecs, tvecs, errors = cv2.solvePnPGeneric(self._object, corners, self.camera.matrix,
+                                                      self.camera.dist_coeffs, flags=cv2.SOLVEPNP_IPPE_SQUARE)
+        if n == 0:
+            return _lost("pose could not be solved")
+        errors = np.ravel(errors) if errors is not None else np.zeros(n)
+        quats = [quat_from_matrix(cv2.Rodrigues(r)[0] @ MARKER_TO_HEAD) for r in rvecs]
+        best = self._choose(quats, errors)
+        q = quats[best]
+        if self._previous is not None and np.dot(q, self._previous) < 0:
+            q = -q   # keep the sign continuous through the sequence
+        self._previous = q
+        return FiducialPose(True, q, np.ravel(tvecs[best]).astype(np.float64), float(errors[best]), corners, mid,
+                            self._ambiguous)
+
+    def _choose(self, quats: list[np.ndarray], errors: np.ndarray) -> int:
+        """Index of the pose to report (see the module docstring)."""
+        order = np.argsort(errors)
+        best = int(order[0])
+        self._ambiguous = len(quats) > 1 and (errors[order[1]] < AMBIGUITY_RATIO * errors[best]
+                                              or errors[order[1]] - errors[best] < AMBIGUITY_MARGIN_PX)
+        separated = len(quats) > 1 and np.rad2deg(quat_angle_between(quats[0], quats[1])) >= MIN_SEPARATION_DEG
+        if not (self._ambiguous and separated) or self._previous is None:
+            # Clear winner, or two poses closer together than the noise (near frontal): no flip is
+            # possible beyond the noise itself, and the error is the better judge.
+            self._evidence = 0.0
+            return best
+        # Two plausible, well separated poses (mirror images about the line of sight): follow the one
+        # continuous with the previous frame, keep a decaying sum of how much better the other one
+        # reprojects, and switch only when that is clear (recovers from a wrong first choice).
+        near = int(min(range(len(quats)), key=lambda k: quat_angle_between(quats[k], self._previous)))
+        other = 1 - near
+        self._evidence = EVIDENCE_DECAY * self._evidence + float(errors[near] - errors[other])
+        if self._evidence > SWITCH_EVIDENCE_PX:
+            self._evidence = 0.0
+            return other
+        return near
+
+    def _update_box(self, corners: np.ndarray, shape: tuple[int, ...]) -> None:
+        lo, hi = corners.min(axis=0), corners.max(axis=0)
+        pad = (hi - lo).max() * 0.75 + 8
+        h, w = shape[:2]
+        self._box = (int(max(0, lo[0] - pad)), int(max(0, lo[1] - pad)),
+                     int(min(w, hi[0] + pad + 1)), int(min(h, hi[1] + pad + 1)))
