@@ -67,6 +67,11 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--fiducial-dict", default="apriltag_36h11", help="fiducial dictionary (default: apriltag_36h11)")
     t.add_argument("--marker-id", type=int, metavar="N", help="fiducial marker id to follow")
     t.add_argument("--marker-size-m", type=_positive_float, metavar="M", help="fiducial side length, metres")
+    t.add_argument("--head-rig", type=_two_lengths, default=(0.6, 0.3), metavar="A,B",
+                   help="3-marker rig: left-right distance A and front marker offset B, metres (default 0.6,0.3)")
+    t.add_argument("--head-colour", default="orange", metavar="NAME",
+                   help="colour of the 3 rig markers, a hint for automatic ranges (default orange)")
+    t.add_argument("--head-ranges", metavar="RANGES.json", help="rig marker HSV ranges set by hand")
     t.add_argument("--face-markers", metavar="LAYOUT.json", help="facial marker layout")
     t.add_argument("--marker-mode", choices=MARKER_MODES, default="colour", help="marker segmentation mode")
     t.add_argument("--pupils", action="store_true", help="track pupils, gaze and blinks")
@@ -128,7 +133,8 @@ def _cmd_track(args) -> int:
     options = TrackOptions(
         head=args.head, camera=args.camera, fiducial_dict=args.fiducial_dict, marker_id=args.marker_id,
         marker_size_m=args.marker_size_m, face_markers=args.face_markers, marker_mode=args.marker_mode,
-        pupils=args.pupils, images_fps=args.images_fps,
+        pupils=args.pupils, images_fps=args.images_fps, head_rig_m=args.head_rig, head_colour=args.head_colour,
+        head_ranges=args.head_ranges,
     )
     options.check()
     if args.overlay:
@@ -156,6 +162,16 @@ def _cmd_export(args) -> int:
     load_take(args.take)  # check the input and the output before reporting what is missing
     check_output_path(args.output, args.force)
     raise NotAvailableError(f"'mocap2anim export' to {suffix} is not yet available in mocap2anim {__version__}")
+
+
+def _two_lengths(text: str) -> tuple[float, float]:
+    try:
+        a, b = (float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not A,B (two lengths in metres, e.g. 0.6,0.3)") from None
+    if not (a > 0 and b > 0):
+        raise argparse.ArgumentTypeError(f"{text!r}: both lengths must be positive")
+    return a, b
 
 
 def _board(text: str) -> tuple[int, int]:
@@ -191,7 +207,10 @@ def _cmd_info(args) -> int:
 
 
 def _show_warning(message, category, filename, lineno, file=None, line=None):
-    print(f"mocap2anim: warning: {message}", file=sys.stderr)
+    from .track import TrackerInfo
+
+    kind = "note" if issubclass(category, TrackerInfo) else "warning"
+    print(f"mocap2anim: {kind}: {message}", file=sys.stderr)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -199,8 +218,13 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     debug = getattr(args, "debug", False)
-    previous_showwarning = warnings.showwarning
-    warnings.showwarning = _show_warning
+    with warnings.catch_warnings():
+        warnings.simplefilter("always")          # every run says what it assumed
+        warnings.showwarning = _show_warning
+        return _run(args, debug)
+
+
+def _run(args, debug: bool) -> int:
     try:
         return args.func(args)
     except Mocap2AnimError as exc:
@@ -220,8 +244,6 @@ def main(argv: list[str] | None = None) -> int:
             print(f"mocap2anim: internal error: {type(exc).__name__}: {exc} (run with --debug for the traceback)",
                   file=sys.stderr)
         return EXIT_INTERNAL
-    finally:
-        warnings.showwarning = previous_showwarning
 
 
 if __name__ == "__main__":

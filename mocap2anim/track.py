@@ -6,6 +6,7 @@ which a tracker finds nothing is a lost row (NaN, not valid), never a missing on
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import asdict, dataclass
 from fractions import Fraction
 from typing import Callable
@@ -20,12 +21,16 @@ from .camera import Camera, load_camera
 from .take import HeadTrack, SourceInfo, Take, format_fps
 from .timestamps import analyse_timestamps
 
-__all__ = ["TrackOptions", "track", "HEAD_METHODS", "MARKER_MODES"]
+__all__ = ["TrackOptions", "track", "HEAD_METHODS", "MARKER_MODES", "TrackerInfo"]
+
+
+class TrackerInfo(UserWarning):
+    """Something a tracker chose that the user should see (e.g. automatic marker ranges)."""
 
 HEAD_METHODS = ("none", "markers3", "markers3-approx", "fiducial")
 MARKER_MODES = ("colour", "intensity", "uv")
 #: Trackers of the vocabulary that this version implements.
-_AVAILABLE_HEAD = ("none", "fiducial")
+_AVAILABLE_HEAD = ("none", "fiducial", "markers3", "markers3-approx")
 
 
 @dataclass(frozen=True, slots=True)
@@ -41,6 +46,9 @@ class TrackOptions:
     marker_mode: str = "colour"
     pupils: bool = False
     images_fps: Fraction = DEFAULT_IMAGES_FPS
+    head_rig_m: tuple[float, float] = (0.6, 0.3)
+    head_colour: str = "orange"
+    head_ranges: str | None = None
 
     def check(self) -> None:
         """Reject bad or not yet available options before any frame is decoded.
@@ -59,6 +67,8 @@ class TrackOptions:
             raise InputError(f"--images-fps is {self.images_fps}, expected a positive rate")
         if self.head == "fiducial" and self.marker_size_m is None:
             raise InputError("--head fiducial needs --marker-size-m (the side of the marker's black square, metres)")
+        if len(self.head_rig_m) != 2 or not all(v > 0 for v in self.head_rig_m):
+            raise InputError(f"--head-rig is {self.head_rig_m}, expected two positive lengths A,B in metres")
         if self.head not in _AVAILABLE_HEAD:
             raise NotAvailableError(f"--head {self.head} is not yet available in this version of mocap2anim")
         if self.face_markers is not None:
@@ -133,19 +143,40 @@ class _HeadRecorder:
         self.error: list[float] = []
         self.valid: list[bool] = []
 
+        # Trackers that calibrate from the first frames see them first; every frame is still tracked.
+        self._warmup: list[np.ndarray] | None = [] if getattr(tracker, "needs_warmup", False) else None
+
     def add(self, image: np.ndarray) -> None:
-        pose = self.tracker(image)
+        if self._warmup is not None:
+            self._warmup.append(image)
+            if len(self._warmup) >= self.tracker.warmup_frames:
+                self._flush_warmup()
+            return
+        self._record(self.tracker(image))
+
+    def _flush_warmup(self) -> None:
+        frames, self._warmup = self._warmup, None
+        chosen = self.tracker.warm_up(frames)
+        warnings.warn(f"head markers: {chosen.range.text()}, areas {chosen.min_area_px}..{chosen.max_area_px} px "
+                      f"(calibrated from the first {len(frames)} frames)", TrackerInfo, stacklevel=2)
+        for image in frames:
+            self._record(self.tracker(image))
+
+    def _record(self, pose) -> None:
         self.valid.append(bool(pose.found))
         self.quat.append(pose.quat_wxyz)
         self.translation.append(pose.translation_m)
         self.error.append(pose.error_px)
 
     def result(self) -> HeadTrack:
+        if self._warmup:
+            self._flush_warmup()
         quat = np.array(self.quat, dtype=np.float64).reshape(-1, 4)
         valid = np.array(self.valid, dtype=bool)
+        has_translation = any(t is not None for t in self.translation)
+        translation = (np.array(self.translation, dtype=np.float64).reshape(-1, 3) if has_translation else None)
         return HeadTrack(method=self.method, quat_wxyz=quat, euler_deg=euler_seed_from_quat(quat), valid=valid,
-                         translation_m=np.array(self.translation, dtype=np.float64).reshape(-1, 3),
-                         error_px=np.array(self.error, dtype=np.float64))
+                         translation_m=translation, error_px=np.array(self.error, dtype=np.float64))
 
 
 def _camera_for(options: TrackOptions, width_px: int, height_px: int) -> Camera:
@@ -163,4 +194,19 @@ def _head_recorder(options: TrackOptions, width_px: int, height_px: int) -> _Hea
         tracker = FiducialTracker(_camera_for(options, width_px, height_px), options.marker_size_m,
                                   options.fiducial_dict, options.marker_id)
         return _HeadRecorder("fiducial", tracker)
+    if options.head in ("markers3", "markers3-approx"):
+        from .head.three_point import HeadRig, ThreePointTracker
+        from .markers.segment import load_marker_classes
+
+        marker = None
+        if options.head_ranges is not None:
+            classes = load_marker_classes(options.head_ranges)
+            if len(classes) != 1 or classes[0].count != 3:
+                raise InputError(f"--head-ranges {options.head_ranges!r} must hold one class with count 3 "
+                                 f"(the head rig's markers), found {[(c.name, c.count) for c in classes]}")
+            marker = classes[0]
+        tracker = ThreePointTracker(_camera_for(options, width_px, height_px), HeadRig(*options.head_rig_m), marker,
+                                    options.marker_mode, approx=options.head == "markers3-approx",
+                                    colour=options.head_colour)
+        return _HeadRecorder(options.head, tracker)
     raise NotAvailableError(f"--head {options.head} is not yet available in this version of mocap2anim")

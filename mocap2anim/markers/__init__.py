@@ -1,0 +1,1 @@
+"""Marker segmentation (:mod:`.segment`), shared by the head-rig and the facial-marker trackers."""

@@ -1,0 +1,134 @@
+"""Marker segmentation and the 3-marker head tracker on rendered sequences with known ground truth."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from mocap2anim.axes import euler_seed_from_quat, matrix_from_quat, quat_from_axis_angle
+from mocap2anim.camera import save_camera
+from mocap2anim.cli import main
+from mocap2anim.frames import write_video
+from mocap2anim.head.three_point import (Correspondence, HeadRig, ThreePointTracker, order_seed_rule,
+                                         pose_approx, pose_perspective)
+from mocap2anim.markers.segment import MarkerClass, MarkerRange, segment
+from mocap2anim.take import load_take
+from synth_markers import CAMERA, RIG, render_markers
+
+HIT_PX = 2.5
+
+
+def angle_errors(est_deg, true_deg):
+    return np.abs((est_deg - true_deg + 180) % 360 - 180)
+
+
+def longest_run(mask: np.ndarray) -> int:
+    best = run = 0
+    for m in mask:
+        run = run + 1 if m else 0
+        best = max(best, run)
+    return best
+
+
+@pytest.fixture(scope="module", params=["colour", "intensity", "uv"])
+def clip(request):
+    return request.param, render_markers(1000, request.param)
+
+
+def test_hits_and_pose_accuracy_on_1000_rendered_frames(clip):
+    mode, c = clip
+    results = {}
+    for method in ("markers3", "markers3-approx"):
+        tracker = ThreePointTracker(CAMERA, RIG, None, mode, approx=method == "markers3-approx")
+        tracker.warm_up(c.frames[:10])
+        poses = [tracker(f) for f in c.frames]
+        found = np.array([p.found for p in poses])
+        pts = np.array([p.points_px for p in poses])
+        hit = found & (np.linalg.norm(pts - c.points_px, axis=2).max(axis=1) < HIT_PX)
+        err = angle_errors(np.array([p.euler_deg for p in poses]), c.euler_deg)
+        results[method] = (hit, err)
+    hit, err = results["markers3"]
+    _, err_seed = results["markers3-approx"]
+    print(f"\n{mode}: hits {hit.mean():.4f}, longest wrong run {longest_run(~hit)}; markers3 median "
+          f"{np.nanmedian(err, 0).round(3)} p95 {np.nanpercentile(err, 95, 0).round(3)} deg; seed approx median "
+          f"{np.nanmedian(err_seed, 0).round(2)} p95 {np.nanpercentile(err_seed, 95, 0).round(2)} deg (alpha, beta, gamma)")
+    assert hit.mean() >= 0.999
+    assert longest_run(~hit) <= 1
+    assert np.all(np.nanmedian(err, axis=0) <= 1.0)
+    assert np.all(np.nanpercentile(err, 95, axis=0) <= 3.0)
+    # The seed's approximation on the same frames: its y axis (beta) is its worst.
+    assert np.nanmedian(err_seed[:, 1]) > 2 * np.nanmedian(err_seed[:, 0])
+
+
+def _project(points_cam, orthographic_z=None):
+    z = points_cam[:, 2:] if orthographic_z is None else orthographic_z
+    return points_cam[:, :2] / z * CAMERA.fx + [CAMERA.cx, CAMERA.cy]
+
+
+@pytest.mark.parametrize("angle", [10.0, 20.0, 30.0])
+def test_the_seed_y_axis_error_is_the_foreshortened_baseline(angle):
+    """Orthographic camera, so perspective plays no part: pitch comes back exact, yaw as asin(tan(yaw))."""
+    t = np.array([0, 0, 2.0])
+    for axis, column, expected in (([1.0, 0, 0], 0, angle),
+                                   ([0, 1.0, 0], 1, np.rad2deg(np.arcsin(np.tan(np.deg2rad(angle)))))):
+        R = matrix_from_quat(quat_from_axis_angle(np.array(axis), np.deg2rad(angle)))
+        pts = _project(RIG.points_m @ R.T + t, orthographic_z=2.0)
+        approx = euler_seed_from_quat(pose_approx(pts, RIG))
+        assert approx[column] == pytest.approx(expected, abs=1e-6)
+        exact = pose_perspective(_project(RIG.points_m @ R.T + t), RIG, CAMERA)
+        assert euler_seed_from_quat(exact[0])[column] == pytest.approx(angle, abs=1e-3)
+        np.testing.assert_allclose(exact[1], t, atol=1e-5)
+
+
+def test_tracked_correspondence_relaxes_the_seed_assumption():
+    """Past 45 deg of yaw (a = 2b) the front marker leaves the L-R interval and the seed's rule mislabels."""
+    yaw = 60 * np.sin(np.linspace(0, 2 * np.pi, 400))
+    corr = Correspondence()
+    seed_wrong = tracked_wrong = 0
+    for y in yaw:
+        R = matrix_from_quat(quat_from_axis_angle(np.array([0, 1.0, 0]), np.deg2rad(y)))
+        truth = _project(RIG.points_m @ R.T + [0, 0, 2.0])
+        shuffled = truth[[2, 0, 1]]                      # detection order means nothing
+        seed_wrong += not np.allclose(shuffled[order_seed_rule(shuffled)], truth)
+        order, _ = corr(shuffled)
+        tracked_wrong += not np.allclose(shuffled[order], truth)
+    assert seed_wrong > 50 and tracked_wrong == 0
+
+
+def test_segment_basics():
+    img = np.zeros((120, 160, 3), np.uint8)
+    red = (0, 0, 230)
+    cv2.circle(img, (40, 60), 8, red, -1, cv2.LINE_AA)
+    cv2.circle(img, (120, 30), 5, red, -1, cv2.LINE_AA)
+    img[100:102, 10:12] = red                          # a 2x2 speck: removed by the opening
+    cv2.rectangle(img, (100, 80), (150, 115), red, -1)  # too big for the class
+    wrap = MarkerClass("red", 3, MarkerRange(h_min=170, h_max=8, s_min=120, v_min=100), max_area_px=600)
+    b = segment(img, wrap, "colour")
+    assert list(b.found) == [True, True, False]            # n < m: the rest missing
+    np.testing.assert_allclose(b.xy_px[0], [40, 60], atol=0.05)   # sub-pixel, largest first
+    np.testing.assert_allclose(b.xy_px[1], [120, 30], atol=0.05)
+    assert np.isnan(b.xy_px[2]).all() and b.area_px[2] == 0
+    assert b.confidence[0] > 0.8
+    no_wrap = MarkerClass("red", 3, MarkerRange(h_min=10, h_max=30, s_min=120, v_min=100), max_area_px=600)
+    assert not segment(img, no_wrap, "colour").found.any()
+    grey = MarkerClass("bright", 2, MarkerRange(v_min=50), max_area_px=600)
+    assert segment(cv2.cvtColor(img, cv2.COLOR_BGR2GRAY), grey, "intensity").found.all()
+
+
+def test_track_command_with_markers3(tmp_path, capsys):
+    c = render_markers(90, "colour", seed=3)
+    video = write_video(tmp_path / "rig.mp4", c.frames, fps=30, crf=14)
+    cam = save_camera(CAMERA, tmp_path / "cam.json")
+    for method in ("markers3", "markers3-approx"):
+        out = tmp_path / f"{method}.json"
+        assert main(["track", str(video), "--head", method, "--camera", str(cam), "-o", str(out)]) == 0
+        assert "head markers: H" in capsys.readouterr().err      # the automatic ranges are printed
+        head = load_take(out).head
+        assert head.method == method and head.valid.all()
+        err = angle_errors(head.euler_deg, c.euler_deg)
+        if method == "markers3":
+            assert np.all(np.median(err, axis=0) < 1.0)
+            assert np.median(np.linalg.norm(head.translation_m - c.translation_m, axis=1)) < 0.02
+        else:
+            assert head.translation_m is None
