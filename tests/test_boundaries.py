@@ -10,7 +10,7 @@ import pytest
 # Modules on the take-to-animation path: numpy and the standard library only (Blender's Python).
 NUMPY_ONLY = ["mocap2anim", "mocap2anim.take", "mocap2anim.timestamps", "mocap2anim.atomic",
               "mocap2anim.errors", "mocap2anim.progress", "mocap2anim.axes",
-              "mocap2anim.timeline"]
+              "mocap2anim.timeline", "mocap2anim.mpeg4", "mocap2anim.retarget", "mocap2anim.animation"]
 # Everything else may use cv2/scipy/av, but never bpy or pxr.
 NO_DCC = ["mocap2anim.frames", "mocap2anim.track", "mocap2anim.cli"]
 

@@ -1,0 +1,131 @@
+"""From a take to animation channels on the output grid: the layer every writer calls (numpy only).
+
+take -> :func:`mocap2anim.timeline.resample_take` -> neutral pose -> FAPs (:mod:`mocap2anim.mpeg4`)
+-> shape-key weights (:mod:`mocap2anim.retarget`), plus the head rotation relative to neutral and
+the eye rotations from gaze, in the head frame (camera axes at neutral; the writers convert them with
+:mod:`mocap2anim.axes`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from fractions import Fraction
+
+import numpy as np
+
+from .axes import quat_from_axis_angle, quat_multiply
+from .errors import InputError
+from .mpeg4 import (FapValues, fapus_from_neutral, faps_from_blink, faps_from_gaze, faps_from_head,
+                    faps_from_points, merge_faps, stabilise_points)
+from .retarget import ShapeKeyMapping, apply_mapping, resolve_mapping
+from .timeline import (GapReport, OutputGrid, ResampleOptions, neutral_points, neutral_quat, relative_rotation,
+                       resample_take)
+
+__all__ = ["Animation", "animation_from_take", "DEFAULT_NEUTRAL_WINDOW_S", "eye_rotations"]
+
+#: Without a chosen neutral frame, the neutral pose is the median of the take's first half second.
+DEFAULT_NEUTRAL_WINDOW_S = 0.5
+
+
+@dataclass(frozen=True, slots=True)
+class Animation:
+    """Everything a writer keys, on one grid of F output frames.
+
+    Attributes
+    ----------
+    grid : OutputGrid
+    shape_keys : tuple of str, length S
+    weights : (F, S) float array
+        NaN where there is no key.
+    head_quat_wxyz : (F, 4) float array or None
+        Head rotation relative to neutral, in the neutral head frame (camera axes).
+    eye_left_quat_wxyz, eye_right_quat_wxyz : (F, 4) float arrays or None
+        Eye rotations from gaze, same frame.
+    faps : FapValues
+    unmapped : tuple of str
+        Targets of the mapping that nothing tracked drives.
+    gaps : tuple of GapReport
+    source_uri : str
+    """
+
+    grid: OutputGrid
+    shape_keys: tuple[str, ...]
+    weights: np.ndarray
+    head_quat_wxyz: np.ndarray | None
+    eye_left_quat_wxyz: np.ndarray | None
+    eye_right_quat_wxyz: np.ndarray | None
+    faps: FapValues
+    unmapped: tuple[str, ...] = ()
+    gaps: tuple[GapReport, ...] = field(default_factory=tuple)
+    source_uri: str = ""
+
+    @property
+    def frame_count(self) -> int:
+        return self.grid.frame_count
+
+
+def eye_rotations(gaze_deg: np.ndarray) -> np.ndarray:
+    """(F, 2) (yaw positive to the face's left, pitch positive down) in degrees -> (F, 4) quaternions
+    in the head frame (x image-right, y down, z away from the camera): yaw about -y, then pitch about x."""
+    g = np.deg2rad(np.asarray(gaze_deg, dtype=np.float64))
+    qy = quat_from_axis_angle(np.array([0.0, -1.0, 0.0]), g[:, 0])
+    qx = quat_from_axis_angle(np.array([1.0, 0.0, 0.0]), g[:, 1])
+    return quat_multiply(qy, qx)
+
+
+def animation_from_take(take, fps: Fraction | int | str = 24, mapping: str | ShapeKeyMapping = "fap",
+                        start_s: float | None = None, options: ResampleOptions | None = None,
+                        neutral_frame: int | None = None,
+                        neutral_window_s: tuple[float, float] | None = None) -> Animation:
+    """Resample, neutralise, compute FAPs and map them to shape keys.
+
+    Parameters
+    ----------
+    take : mocap2anim.take.Take
+    fps : output frame rate (rational)
+    mapping : "fap", "arkit", a mapping file path, or a ShapeKeyMapping
+    start_s : float, optional
+    options : ResampleOptions, optional
+    neutral_frame : int, optional
+        Output frame whose pose is neutral; default the median of the first
+        :data:`DEFAULT_NEUTRAL_WINDOW_S` seconds (or ``neutral_window_s``, in source seconds).
+
+    Returns
+    -------
+    Animation
+    """
+    mapping = resolve_mapping(mapping) if isinstance(mapping, str) else mapping
+    r = resample_take(take, fps, start_s, options)
+    t = r.times_s
+    window = None
+    if neutral_frame is None:
+        window = neutral_window_s or (t[0], t[0] + DEFAULT_NEUTRAL_WINDOW_S)
+    parts: list[FapValues] = []
+    if r.blink is not None:
+        parts.append(faps_from_blink(r.blink))        # open eyes, unless eyelid markers say otherwise
+    head_rel = None
+    if r.head_quat_wxyz is not None:
+        valid = np.isfinite(r.head_quat_wxyz).all(axis=1)
+        if valid.any():
+            try:
+                n = neutral_quat(t, r.head_quat_wxyz, valid, neutral_frame, window)
+            except InputError:
+                n = r.head_quat_wxyz[np.flatnonzero(valid)[0]]
+            head_rel = relative_rotation(r.head_quat_wxyz, n)
+            parts.append(faps_from_head(head_rel))
+    if r.markers_xy_px is not None:
+        vis = np.isfinite(r.markers_xy_px).all(axis=2)
+        neutral = neutral_points(t, r.markers_xy_px, vis, neutral_frame, window)
+        names = r.marker_names
+        stable = stabilise_points(r.markers_xy_px, names, neutral)
+        fapus = fapus_from_neutral({n: neutral[i] for i, n in enumerate(names)})
+        parts.append(faps_from_points(stable, names, neutral, fapus))
+    eye_l = eye_r = None
+    if r.gaze_left_deg is not None:
+        parts.append(faps_from_gaze(r.gaze_left_deg, r.gaze_right_deg))
+        eye_l, eye_r = eye_rotations(r.gaze_left_deg), eye_rotations(r.gaze_right_deg)
+    if r.blink is not None:
+        parts.append(faps_from_blink(r.blink, open_value=np.nan))   # a blink closes the eye, always
+    faps = merge_faps(*parts) if parts else FapValues((), np.zeros((r.grid.frame_count, 0)))
+    keys, weights, unmapped = apply_mapping(faps, mapping)
+    return Animation(r.grid, keys, weights, head_rel, eye_l, eye_r, faps, tuple(unmapped), r.gaps, take.source.uri)

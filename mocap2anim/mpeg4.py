@@ -1,0 +1,381 @@
+"""MPEG-4 facial animation (ISO/IEC 14496-2, Annex C): FDP and FAP tables, FAPUs, FAP values (numpy only).
+
+Face coordinates of the standard: x towards the face's own left, y up, z out of the face (towards a
+viewer in front). In a frontal, non-mirrored image the face's left is the image's right, so
+``x_face = x_image`` and ``y_face = -y_image``; depth (z) is not seen by one camera, so FAPs whose
+axis is along z (thrusts, pushes) are not measured from markers.
+
+FAP values are displacements of a feature point from its neutral position along the FAP's axis,
+in the FAP's unit: a FAPU (a neutral-face distance / 1024) for translations, AU = 1e-5 rad for
+rotations. Unidirectional FAPs (e.g. open_jaw) take non-negative values only. A FAP that nothing
+tracked supports is absent from the result, not zero.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .axes import euler_seed_from_quat
+from .errors import InputError
+
+__all__ = [
+    "Fap", "FAPS", "FAP_BY_NAME", "FAP_BY_NUMBER", "FDP_IDS", "FDP_GROUPS", "AU_RAD", "FAPU_NAMES",
+    "Fapus", "fapus_from_neutral", "FapValues", "faps_from_points", "faps_from_head", "faps_from_gaze",
+    "faps_from_blink", "merge_faps", "stabilise_points", "RIGID_FDPS", "fap_name",
+]
+
+#: The angle unit: 1e-5 rad.
+AU_RAD = 1e-5
+FAPU_NAMES = ("IRISD", "ES", "ENS", "MNS", "MW", "AU")
+
+#: Feature point groups and their sizes (84 FDPs in all).
+FDP_GROUPS = {
+    2: ("chin, jaw, inner lips", 14), 3: ("eyes", 14), 4: ("eyebrows", 6), 5: ("cheeks", 4),
+    6: ("tongue", 4), 7: ("head rotation centre", 1), 8: ("outer lips", 10), 9: ("nose", 15),
+    10: ("ears", 10), 11: ("hairline", 6),
+}
+FDP_IDS = tuple(f"{g}.{i}" for g, (_, n) in FDP_GROUPS.items() for i in range(1, n + 1))
+
+_AXES = {"down": (0, -1, 0), "up": (0, 1, 0), "left": (1, 0, 0), "right": (-1, 0, 0),
+         "forward": (0, 0, 1), "growing": (0, 0, 0), "concave upward": (0, 0, 0), "na": (0, 0, 0)}
+
+
+@dataclass(frozen=True, slots=True)
+class Fap:
+    """One facial animation parameter.
+
+    Attributes
+    ----------
+    number : int
+        1..68.
+    name : str
+    unit : str
+        FAPU: "IRISD", "ES", "ENS", "MNS", "MW", "AU", or "NA" (FAPs 1, 2).
+    bidirectional : bool
+    direction : str
+        Direction of a positive value ("down", "up", "left", "right", "forward", ...); "left" is
+        the face's own left.
+    fdp : str or None
+        The feature point it moves (None for eyeball and head rotations, visemes, expressions).
+    """
+
+    number: int
+    name: str
+    unit: str
+    bidirectional: bool
+    direction: str
+    fdp: str | None
+
+    @property
+    def axis(self) -> np.ndarray:
+        """Unit direction of a positive value in face coordinates, (3,)."""
+        return np.array(_AXES[self.direction], dtype=np.float64)
+
+
+def _table() -> tuple[Fap, ...]:
+    B, U = True, False
+    rows = [
+        (1, "viseme", "NA", B, "na", None), (2, "expression", "NA", B, "na", None),
+        (3, "open_jaw", "MNS", U, "down", "2.1"), (4, "lower_t_midlip", "MNS", B, "down", "2.2"),
+        (5, "raise_b_midlip", "MNS", B, "up", "2.3"), (6, "stretch_l_cornerlip", "MW", B, "left", "2.4"),
+        (7, "stretch_r_cornerlip", "MW", B, "right", "2.5"), (8, "lower_t_lip_lm", "MNS", B, "down", "2.6"),
+        (9, "lower_t_lip_rm", "MNS", B, "down", "2.7"), (10, "raise_b_lip_lm", "MNS", B, "up", "2.8"),
+        (11, "raise_b_lip_rm", "MNS", B, "up", "2.9"), (12, "raise_l_cornerlip", "MNS", B, "up", "2.4"),
+        (13, "raise_r_cornerlip", "MNS", B, "up", "2.5"), (14, "thrust_jaw", "MNS", U, "forward", "2.1"),
+        (15, "shift_jaw", "MW", B, "right", "2.1"), (16, "push_b_lip", "MNS", B, "forward", "2.3"),
+        (17, "push_t_lip", "MNS", B, "forward", "2.2"), (18, "depress_chin", "MNS", B, "up", "2.10"),
+        (19, "close_t_l_eyelid", "IRISD", B, "down", "3.1"), (20, "close_t_r_eyelid", "IRISD", B, "down", "3.2"),
+        (21, "close_b_l_eyelid", "IRISD", B, "up", "3.3"), (22, "close_b_r_eyelid", "IRISD", B, "up", "3.4"),
+        (23, "yaw_l_eyeball", "AU", B, "left", None), (24, "yaw_r_eyeball", "AU", B, "left", None),
+        (25, "pitch_l_eyeball", "AU", B, "down", None), (26, "pitch_r_eyeball", "AU", B, "down", None),
+        (27, "thrust_l_eyeball", "ES", B, "forward", None), (28, "thrust_r_eyeball", "ES", B, "forward", None),
+        (29, "dilate_l_pupil", "IRISD", B, "growing", "3.5"), (30, "dilate_r_pupil", "IRISD", B, "growing", "3.6"),
+        (31, "raise_l_i_eyebrow", "ENS", B, "up", "4.1"), (32, "raise_r_i_eyebrow", "ENS", B, "up", "4.2"),
+        (33, "raise_l_m_eyebrow", "ENS", B, "up", "4.3"), (34, "raise_r_m_eyebrow", "ENS", B, "up", "4.4"),
+        (35, "raise_l_o_eyebrow", "ENS", B, "up", "4.5"), (36, "raise_r_o_eyebrow", "ENS", B, "up", "4.6"),
+        (37, "squeeze_l_eyebrow", "ES", B, "right", "4.1"), (38, "squeeze_r_eyebrow", "ES", B, "left", "4.2"),
+        (39, "puff_l_cheek", "ES", B, "left", "5.1"), (40, "puff_r_cheek", "ES", B, "right", "5.2"),
+        (41, "lift_l_cheek", "ENS", U, "up", "5.3"), (42, "lift_r_cheek", "ENS", U, "up", "5.4"),
+        (43, "shift_tongue_tip", "MW", B, "right", "6.1"), (44, "raise_tongue_tip", "MNS", B, "up", "6.1"),
+        (45, "thrust_tongue_tip", "MW", B, "forward", "6.1"), (46, "raise_tongue", "MNS", B, "up", "6.2"),
+        (47, "tongue_roll", "AU", U, "concave upward", "6.3"),
+        (48, "head_pitch", "AU", B, "down", None), (49, "head_yaw", "AU", B, "left", None),
+        (50, "head_roll", "AU", B, "right", None),
+        (51, "lower_t_midlip_o", "MNS", B, "down", "8.1"), (52, "raise_b_midlip_o", "MNS", B, "up", "8.2"),
+        (53, "stretch_l_cornerlip_o", "MW", B, "left", "8.3"), (54, "stretch_r_cornerlip_o", "MW", B, "right", "8.4"),
+        (55, "lower_t_lip_lm_o", "MNS", B, "down", "8.5"), (56, "lower_t_lip_rm_o", "MNS", B, "down", "8.6"),
+        (57, "raise_b_lip_lm_o", "MNS", B, "up", "8.7"), (58, "raise_b_lip_rm_o", "MNS", B, "up", "8.8"),
+        (59, "raise_l_cornerlip_o", "MNS", B, "up", "8.3"), (60, "raise_r_cornerlip_o", "MNS", B, "up", "8.4"),
+        (61, "stretch_l_nose", "ENS", B, "left", "9.1"), (62, "stretch_r_nose", "ENS", B, "right", "9.2"),
+        (63, "raise_nose", "ENS", B, "up", "9.3"), (64, "bend_nose", "ENS", B, "right", "9.3"),
+        (65, "raise_l_ear", "ENS", B, "up", "10.1"), (66, "raise_r_ear", "ENS", B, "up", "10.2"),
+        (67, "pull_l_ear", "ENS", B, "left", "10.3"), (68, "pull_r_ear", "ENS", B, "right", "10.4"),
+    ]
+    return tuple(Fap(*r) for r in rows)
+
+
+FAPS = _table()
+FAP_BY_NAME = {f.name: f for f in FAPS}
+FAP_BY_NUMBER = {f.number: f for f in FAPS}
+#: Feature points on rigid parts of the face (nose bridge and tip, ears, hairline): they move with the
+#: head, not with expressions, so they serve to remove head motion.
+RIGID_FDPS = ("9.1", "9.2", "9.3", "9.4", "9.5", "9.12", "9.15", "10.1", "10.2", "10.9", "10.10",
+              "11.1", "11.2", "11.3")
+
+
+def fap_name(key: str | int) -> str:
+    """Normalise a FAP given as a name, a number or ``"fapN"`` to its name.
+
+    Raises
+    ------
+    InputError
+    """
+    if isinstance(key, int) or (isinstance(key, str) and key.isdigit()):
+        number = int(key)
+    elif isinstance(key, str) and key.lower().startswith("fap") and key[3:].isdigit():
+        number = int(key[3:])
+    else:
+        if key in FAP_BY_NAME:
+            return key
+        raise InputError(f"{key!r} is not an MPEG-4 FAP name (e.g. 'open_jaw') or number")
+    if number not in FAP_BY_NUMBER:
+        raise InputError(f"FAP number {number} does not exist, expected 1..68")
+    return FAP_BY_NUMBER[number].name
+
+
+# --------------------------------------------------------------------------------------------------
+# FAPUs.
+
+@dataclass(frozen=True, slots=True)
+class Fapus:
+    """Facial animation parameter units of one face, in the units of the points (e.g. pixels).
+
+    Each is a neutral-face distance divided by 1024; ``AU`` is 1e-5 rad.
+
+    Attributes
+    ----------
+    IRISD, ES, ENS, MNS, MW : float
+    measured : tuple of str
+        Which units were measured from feature points (the others were estimated from them with
+        average face proportions).
+    """
+
+    IRISD: float
+    ES: float
+    ENS: float
+    MNS: float
+    MW: float
+    measured: tuple[str, ...] = field(default=())
+    AU: float = AU_RAD
+
+    def unit(self, name: str) -> float:
+        return getattr(self, name)
+
+
+#: Average proportions of the FAPU distances relative to the eye separation ES0 (adult faces),
+#: used only for a unit whose feature points were not tracked.
+_PROPORTION_OF_ES = {"IRISD": 0.17, "ES": 1.0, "ENS": 0.62, "MNS": 0.33, "MW": 0.80}
+_FAPU_POINTS = {
+    "IRISD": (("3.1", "3.3"), ("3.2", "3.4")),          # eyelid opening, mean of left and right
+    "ES": (("3.5", "3.6"),),                             # between the pupils
+    "ENS": (("eyes", "9.15"),),                          # eye line centre to nose tip
+    "MNS": (("9.15", "2.2"), ("9.15", "8.1")),           # nose tip to mouth
+    "MW": (("8.3", "8.4"), ("2.4", "2.5")),              # mouth corners
+}
+
+
+def fapus_from_neutral(points: dict[str, np.ndarray]) -> Fapus:
+    """FAPUs from neutral positions of feature points.
+
+    Parameters
+    ----------
+    points : {FDP id: (2,) or (3,) position}
+        Neutral positions (any unit: the FAPUs come out in it). ``"eyes"`` may be given for the
+        centre of the eye line; else it is the midpoint of 3.5 and 3.6 when both are known.
+
+    Returns
+    -------
+    Fapus
+
+    Raises
+    ------
+    InputError
+        No unit can be measured at all (no pair of the needed points is present).
+    """
+    pts = {k: np.asarray(v, dtype=np.float64) for k, v in points.items() if np.all(np.isfinite(v))}
+    if "eyes" not in pts and "3.5" in pts and "3.6" in pts:
+        pts["eyes"] = (pts["3.5"] + pts["3.6"]) / 2
+    measured: dict[str, float] = {}
+    for unit, pairs in _FAPU_POINTS.items():
+        dists = [np.linalg.norm(pts[a] - pts[b]) for a, b in pairs if a in pts and b in pts]
+        if unit == "ENS" and dists:   # vertical eye-nose distance
+            a, b = pts["eyes"], pts["9.15"]
+            dists = [abs(float(a[1] - b[1]))]
+        elif unit != "IRISD":         # the standard's pair first; the second only stands in for it
+            dists = dists[:1]
+        if dists:
+            measured[unit] = float(np.mean(dists)) / 1024
+    if not measured:
+        raise InputError("cannot measure any FAPU: the neutral frame needs at least one pair of "
+                         f"{sorted({p for pairs in _FAPU_POINTS.values() for pair in pairs for p in pair})}")
+    # Estimate the missing units from the measured ones through average proportions.
+    es = np.median([measured[u] / _PROPORTION_OF_ES[u] for u in measured])
+    values = {u: measured.get(u, es * _PROPORTION_OF_ES[u]) for u in _PROPORTION_OF_ES}
+    return Fapus(**values, measured=tuple(sorted(measured)))
+
+
+# --------------------------------------------------------------------------------------------------
+# FAP values.
+
+@dataclass(frozen=True, slots=True)
+class FapValues:
+    """FAP values over time.
+
+    Attributes
+    ----------
+    names : tuple of str, length K
+        FAP names, in FAP-number order.
+    values : (F, K) float array
+        In each FAP's unit; NaN where its feature point was not seen.
+    """
+
+    names: tuple[str, ...]
+    values: np.ndarray
+
+    def __post_init__(self):
+        v = np.asarray(self.values, dtype=np.float64)
+        if v.ndim != 2 or v.shape[1] != len(self.names):
+            raise InputError(f"FAP values have shape {v.shape}, expected (frames, {len(self.names)})")
+        object.__setattr__(self, "values", v)
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.values[:, self.names.index(fap_name(name))]
+
+    def __contains__(self, name: str) -> bool:
+        return fap_name(name) in self.names
+
+
+def stabilise_points(xy: np.ndarray, names: tuple[str, ...], neutral: np.ndarray,
+                     rigid: tuple[str, ...] = RIGID_FDPS) -> np.ndarray:
+    """Remove rigid head motion: per frame, the similarity that maps the visible rigid points onto
+    their neutral positions is applied to all points.
+
+    With fewer than two rigid points visible in a frame (or none tracked at all: a head-mounted
+    camera) the frame is returned unchanged.
+
+    Parameters
+    ----------
+    xy : (F, N, 2) float array, NaN where not visible
+    names : N FDP ids
+    neutral : (N, 2) float array
+    rigid : FDP ids on rigid parts of the face
+
+    Returns
+    -------
+    (F, N, 2) float array
+    """
+    xy = np.asarray(xy, dtype=np.float64)
+    idx = [i for i, n in enumerate(names) if n in rigid]
+    if len(idx) < 2:
+        return xy.copy()
+    out = xy.copy()
+    ref = neutral[idx]
+    for f in range(xy.shape[0]):
+        src = xy[f, idx]
+        ok = np.isfinite(src).all(axis=1) & np.isfinite(ref).all(axis=1)
+        if ok.sum() < 2:
+            continue
+        a, b = src[ok], ref[ok]
+        ca, cb = a.mean(axis=0), b.mean(axis=0)
+        za, zb = (a - ca) @ np.array([1, 1j]), (b - cb) @ np.array([1, 1j])
+        s = np.vdot(za, zb) / np.vdot(za, za)          # complex scale-rotation (least squares)
+        z = (xy[f] - ca) @ np.array([1, 1j]) * s
+        out[f] = np.column_stack([z.real, z.imag]) + cb
+    return out
+
+
+def faps_from_points(xy: np.ndarray, names: tuple[str, ...], neutral: np.ndarray, fapus: Fapus) -> FapValues:
+    """FAPs of every tracked feature point with an in-image axis.
+
+    Parameters
+    ----------
+    xy : (F, N, 2) float array
+        Stabilised image points (x right, y down), NaN where not seen.
+    names : N FDP ids
+    neutral : (N, 2) float array
+    fapus : Fapus, in the points' unit
+
+    Returns
+    -------
+    FapValues
+    """
+    xy = np.asarray(xy, dtype=np.float64)
+    disp = xy - neutral[None]
+    face = np.stack([disp[..., 0], -disp[..., 1]], axis=-1)      # image -> face coordinates (x, y)
+    chosen, columns = [], []
+    for fap in FAPS:
+        if fap.fdp is None or fap.fdp not in names or not np.any(fap.axis[:2]):
+            continue
+        k = names.index(fap.fdp)
+        value = face[:, k] @ fap.axis[:2] / fapus.unit(fap.unit)
+        if not fap.bidirectional:
+            value = np.maximum(value, 0.0)
+        chosen.append(fap.name)
+        columns.append(value)
+    values = np.column_stack(columns) if columns else np.zeros((xy.shape[0], 0))
+    return FapValues(tuple(chosen), values)
+
+
+def faps_from_head(relative_quat_wxyz: np.ndarray) -> FapValues:
+    """FAPs 48-50 from the head rotation relative to neutral, in the head frame (x image-right, y down,
+    z away from the camera at neutral; see :mod:`mocap2anim.axes`).
+
+    With the seed's angles R = Rx(alpha) Rz(gamma) Ry(beta): a positive alpha tips the face down
+    (head_pitch is positive down); a positive beta turns it to the face's right (head_yaw is positive
+    to the left, so it is -beta); a positive gamma tilts the top of the head to the face's left
+    (head_roll is positive to the right, so it is -gamma).
+
+    Parameters
+    ----------
+    relative_quat_wxyz : (F, 4) float array (NaN rows where lost)
+    """
+    e = np.deg2rad(euler_seed_from_quat(relative_quat_wxyz))
+    values = np.column_stack([e[:, 0], -e[:, 1], -e[:, 2]]) / AU_RAD
+    return FapValues(("head_pitch", "head_yaw", "head_roll"), values)
+
+
+def faps_from_gaze(left_deg: np.ndarray, right_deg: np.ndarray) -> FapValues:
+    """FAPs 23-26 from per-eye (yaw, pitch) in degrees: yaw positive to the face's left, pitch down.
+
+    Parameters
+    ----------
+    left_deg, right_deg : (F, 2) float arrays (the subject's own left and right eye)
+    """
+    l, r = np.deg2rad(np.asarray(left_deg, float)), np.deg2rad(np.asarray(right_deg, float))
+    values = np.column_stack([l[:, 0], r[:, 0], l[:, 1], r[:, 1]]) / AU_RAD
+    return FapValues(("yaw_l_eyeball", "yaw_r_eyeball", "pitch_l_eyeball", "pitch_r_eyeball"), values)
+
+
+def faps_from_blink(blink: np.ndarray, open_value: float = 0.0) -> FapValues:
+    """FAPs 19-20 from blinks: a closed eye has its top eyelid down by one eyelid opening (IRISD0),
+    that is 1024 IRISD units; an open eye gets ``open_value`` (NaN: leave it to other sources)."""
+    closed = np.where(np.asarray(blink, bool), 1024.0, open_value)
+    return FapValues(("close_t_l_eyelid", "close_t_r_eyelid"), np.column_stack([closed, closed]))
+
+
+def merge_faps(*parts: FapValues) -> FapValues:
+    """Combine FAP sets; a later set's finite values override an earlier one's for the same FAP.
+
+    Returns the FAPs in FAP-number order.
+    """
+    merged: dict[str, np.ndarray] = {}
+    for part in parts:
+        for k, name in enumerate(part.names):
+            v = part.values[:, k]
+            merged[name] = np.where(np.isfinite(v), v, merged[name]) if name in merged else v.copy()
+    names = tuple(sorted(merged, key=lambda n: FAP_BY_NAME[n].number))
+    if not names:
+        return FapValues((), np.zeros((parts[0].values.shape[0] if parts else 0, 0)))
+    return FapValues(names, np.column_stack([merged[n] for n in names]))
