@@ -56,6 +56,8 @@ __all__ = [
     "rotation_camera_to_usd",
     "points_camera_to_blender",
     "points_camera_to_usd",
+    "rotation_in_basis",
+    "fps_to_blender",
 ]
 
 
@@ -286,3 +288,19 @@ def points_camera_to_blender(p: np.ndarray) -> np.ndarray:
 def points_camera_to_usd(p: np.ndarray) -> np.ndarray:
     """(..., 3) points in camera axes -> USD axes."""
     return np.asarray(p, dtype=np.float64) @ CAMERA_TO_USD.T
+
+
+def rotation_in_basis(R: np.ndarray, basis: np.ndarray) -> np.ndarray:
+    """A rotation (..., 3, 3) written in world axes -> the same rotation in the frame whose axes are the
+    columns of ``basis`` (3, 3), e.g. a Blender bone's rest orientation: ``B^T R B``."""
+    B = np.asarray(basis, dtype=np.float64)
+    return B.T @ np.asarray(R, dtype=np.float64) @ B
+
+
+def fps_to_blender(fps) -> tuple[int, float]:
+    """A rational rate -> Blender's ``(render.fps, render.fps_base)``: 30000/1001 -> (30, 1.001)."""
+    from fractions import Fraction
+
+    rate = Fraction(fps)
+    whole = max(1, round(rate))
+    return int(whole), float(Fraction(whole) / rate)

@@ -85,8 +85,10 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("-o", "--output", required=True, metavar="OUT.usda|.usdc|.usdz|.blend")
     e.add_argument("--fps", type=_fps, default=Fraction(24), help="animation frame rate (default 24)")
     e.add_argument("--rig", metavar="RIG.blend|RIG.usda")
-    e.add_argument("--map", default="fap", metavar="fap|arkit|MAP.json")
-    e.add_argument("--smooth", metavar="SPEC")
+    e.add_argument("--map", default="fap", metavar="fap|arkit|MAP.json",
+                   help="shape-key mapping: FAP names (the sample rig), ARKit-52 names, or a JSON/TOML file")
+    e.add_argument("--smooth", metavar="HZ[,BETA]",
+                   help="zero-phase One-Euro smoothing: cut-off at rest in Hz (e.g. 1.5), optional speed coefficient")
     e.add_argument("--force", action="store_true", help="replace an existing output")
     e.set_defaults(func=_cmd_export)
 
@@ -150,18 +152,69 @@ def _cmd_track(args) -> int:
 EXPORT_SUFFIXES = (".usda", ".usdc", ".usdz", ".blend")
 
 
+def _smoothing(text: str | None):
+    """``--smooth MIN_CUTOFF_HZ[,BETA]``: a zero-phase One-Euro filter (offline export)."""
+    if text is None:
+        return None
+    from .timeline import Smoothing
+
+    try:
+        parts = [float(v) for v in text.split(",")]
+        if not 1 <= len(parts) <= 2:
+            raise ValueError
+    except ValueError:
+        raise InputError(f"--smooth is {text!r}, expected MIN_CUTOFF_HZ[,BETA], e.g. 1.5 or 1.5,0.01") from None
+    return Smoothing(min_cutoff_hz=parts[0], beta=parts[1] if len(parts) > 1 else 0.0, zero_phase=True)
+
+
 def _cmd_export(args) -> int:
     from pathlib import Path
 
-    from .take import load_take
+    from .animation import animation_from_take
+    from .retarget import resolve_mapping
+    from .take import format_fps, load_take
+    from .timeline import ResampleOptions
 
-    suffix = Path(args.output).suffix.lower()
+    out = Path(args.output)
+    suffix = out.suffix.lower()
     if suffix not in EXPORT_SUFFIXES:
         raise InputError(f"output {args.output!r} ends in {suffix or 'nothing'!r}, expected one of "
                          f"{', '.join(EXPORT_SUFFIXES)}")
-    load_take(args.take)  # check the input and the output before reporting what is missing
+    take = load_take(args.take)
     check_output_path(args.output, args.force)
-    raise NotAvailableError(f"'mocap2anim export' to {suffix} is not yet available in mocap2anim {__version__}")
+    mapping = resolve_mapping(args.map)
+    options = ResampleOptions(smoothing=_smoothing(args.smooth))
+    strict = args.map not in ("fap", "arkit")
+    if suffix == ".blend":
+        if args.rig is None:
+            raise InputError("a .blend output needs --rig RIG.blend (the sample rig is rigs/head_rig.blend)")
+        try:
+            from .blender.blend_writer import write_blend
+        except ImportError:
+            raise InputError("writing .blend needs the bpy module: pip install 'mocap2anim[blender]'") from None
+        anim = animation_from_take(take, args.fps, mapping, options=options)
+        report = write_blend(anim, out, args.rig, force=args.force, strict=strict)
+        print(f"wrote {args.output}: {report.summary()} at {format_fps(anim.grid.fps)} fps")
+        return EXIT_OK
+    from .export.usd import rig_blend_shapes, write_usd
+
+    if args.rig is not None:
+        shapes = rig_blend_shapes(args.rig)
+        if strict:
+            mapping.check_targets(shapes)
+    anim = animation_from_take(take, args.fps, mapping, options=options)
+    not_on_rig = []
+    if args.rig is not None and not strict:
+        not_on_rig = [k for k in anim.shape_keys if k not in shapes]
+    write_usd(anim, out, args.rig, force=args.force)
+    text = (f"wrote {args.output}: {anim.frame_count} frames at {format_fps(anim.grid.fps)} fps, "
+            f"{len(anim.shape_keys)} blend shapes, head and eye joints")
+    if not_on_rig:
+        text += f"; not on the rig: {', '.join(not_on_rig)}"
+    if anim.gaps:
+        text += f"; {len(anim.gaps)} long gap(s) held"
+    print(text)
+    return EXIT_OK
 
 
 def _two_lengths(text: str) -> tuple[float, float]:

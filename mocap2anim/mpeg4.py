@@ -280,20 +280,22 @@ def stabilise_points(xy: np.ndarray, names: tuple[str, ...], neutral: np.ndarray
     idx = [i for i, n in enumerate(names) if n in rigid]
     if len(idx) < 2:
         return xy.copy()
-    out = xy.copy()
     ref = neutral[idx]
-    for f in range(xy.shape[0]):
-        src = xy[f, idx]
-        ok = np.isfinite(src).all(axis=1) & np.isfinite(ref).all(axis=1)
-        if ok.sum() < 2:
-            continue
-        a, b = src[ok], ref[ok]
-        ca, cb = a.mean(axis=0), b.mean(axis=0)
-        za, zb = (a - ca) @ np.array([1, 1j]), (b - cb) @ np.array([1, 1j])
-        s = np.vdot(za, zb) / np.vdot(za, za)          # complex scale-rotation (least squares)
-        z = (xy[f] - ca) @ np.array([1, 1j]) * s
-        out[f] = np.column_stack([z.real, z.imag]) + cb
-    return out
+    zr = ref @ np.array([1, 1j])                                          # (R,) neutral, complex
+    za = xy[:, idx] @ np.array([1, 1j])                                   # (F, R) this frame
+    w = (np.isfinite(za) & np.isfinite(zr)[None]).astype(np.float64)
+    n = w.sum(axis=1)
+    za0, zr0 = np.where(w > 0, za, 0), np.where(w > 0, zr[None], 0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ca = (w * za0).sum(axis=1) / n                                    # centroids
+        cb = (w * zr0).sum(axis=1) / n
+        da, db = w * (za0 - ca[:, None]), w * (zr0 - cb[:, None])
+        scale_rot = (np.conj(da) * db).sum(axis=1) / (np.abs(da) ** 2).sum(axis=1)   # least-squares similarity
+    ok = (n >= 2) & np.isfinite(scale_rot)
+    z = xy @ np.array([1, 1j])                                            # (F, N)
+    moved = (z - ca[:, None]) * scale_rot[:, None] + cb[:, None]
+    z = np.where(ok[:, None], moved, z)
+    return np.stack([z.real, z.imag], axis=-1)
 
 
 def faps_from_points(xy: np.ndarray, names: tuple[str, ...], neutral: np.ndarray, fapus: Fapus) -> FapValues:

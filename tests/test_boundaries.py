@@ -12,7 +12,8 @@ NUMPY_ONLY = ["mocap2anim", "mocap2anim.take", "mocap2anim.timestamps", "mocap2a
               "mocap2anim.errors", "mocap2anim.progress", "mocap2anim.axes",
               "mocap2anim.timeline", "mocap2anim.mpeg4", "mocap2anim.retarget", "mocap2anim.animation"]
 # Everything else may use cv2/scipy/av, but never bpy or pxr.
-NO_DCC = ["mocap2anim.frames", "mocap2anim.track", "mocap2anim.cli"]
+NO_DCC = ["mocap2anim.frames", "mocap2anim.track", "mocap2anim.cli", "mocap2anim.camera", "mocap2anim.head.fiducial",
+          "mocap2anim.head.three_point", "mocap2anim.markers.segment"]
 
 BLOCKER = """
 import sys, importlib.abc
@@ -50,3 +51,12 @@ def test_no_bpy_or_pxr_outside_the_writers(module):
 def test_the_blocker_blocks():
     r = _run(["numpy"], ["mocap2anim.take"])
     assert r.returncode != 0 and "blocked" in r.stderr
+
+
+def test_pxr_only_in_the_usd_writer_and_bpy_only_in_the_blender_package():
+    r = _run(["bpy"], ["mocap2anim.export.usd"])
+    assert r.returncode == 0, r.stderr
+    r = _run(["pxr"], ["mocap2anim.blender.keying", "mocap2anim.blender.blend_writer"])
+    if "No module named 'bpy'" in r.stderr:
+        pytest.skip("bpy is not installed here")
+    assert r.returncode == 0, r.stderr

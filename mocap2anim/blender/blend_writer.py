@@ -1,0 +1,53 @@
+"""The ``.blend`` writer: open a rig, key the animation with :mod:`.keying` (the add-on's code path),
+save atomically."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import bpy
+
+from ..animation import Animation
+from ..atomic import atomic_output, check_output_path
+from ..errors import InputError
+from .keying import KeyReport, find_rig, key_animation
+
+__all__ = ["write_blend", "rig_shape_keys"]
+
+
+def _open(rig_path: str | os.PathLike) -> None:
+    p = Path(rig_path)
+    if not p.is_file():
+        raise InputError(f"rig {str(rig_path)!r} does not exist")
+    if p.suffix.lower() != ".blend":
+        raise InputError(f"rig {str(rig_path)!r} is not a .blend file (a .blend output needs a .blend rig)")
+    try:
+        bpy.ops.wm.open_mainfile(filepath=str(p.absolute()), load_ui=False)
+    except RuntimeError as exc:
+        raise InputError(f"rig {str(rig_path)!r} cannot be opened by Blender ({str(exc).strip().splitlines()[-1]})") from None
+
+
+def rig_shape_keys(rig_path: str | os.PathLike) -> tuple[str, ...]:
+    """Shape-key names of the mesh :func:`find_rig` picks in a .blend rig."""
+    _open(rig_path)
+    mesh, _ = find_rig()
+    return tuple(mesh.data.shape_keys.key_blocks.keys())
+
+
+def write_blend(anim: Animation, path: str | os.PathLike, rig_path: str | os.PathLike, force: bool = False,
+                start_frame: int = 1, strict: bool = False) -> KeyReport:
+    """Key ``anim`` onto the rig in ``rig_path`` and save the result as ``path``.
+
+    Raises
+    ------
+    InputError, OutputError
+    """
+    check_output_path(path, force)
+    _open(rig_path)
+    mesh, armature = find_rig()
+    report = key_animation(anim, mesh, armature, start_frame=start_frame, strict=strict)
+    with atomic_output(path, force) as tmp:
+        bpy.context.preferences.filepaths.save_version = 0
+        bpy.ops.wm.save_as_mainfile(filepath=str(tmp), compress=True, relative_remap=False, copy=True)
+    return report
