@@ -2,8 +2,15 @@
 
 from __future__ import annotations
 
-import numpy as np
-import pytest
+import os
+import tempfile
+
+# Blender tests install the extension: keep Blender's user folders out of the real home directory.
+# (Set before anything imports bpy.)
+os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="mocap2anim-blender-user-"))
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
 
 
 def index_image(index: int, width: int = 64, height: int = 48) -> np.ndarray:

@@ -1,0 +1,108 @@
+"""mocap2anim for Blender: File > Import > mocap2anim take (.json).
+
+A thin operator over the library: load the take, resample it, map it to the rig's shape keys and key
+it in bulk through the same code as ``mocap2anim export -o OUT.blend`` (``mocap2anim.blender.keying``).
+Only the numpy parts of mocap2anim are bundled (in ``./mocap2anim``): nothing to pip-install inside
+Blender. Typed errors become ``self.report({'ERROR'}, ...)``, never a traceback.
+"""
+
+from __future__ import annotations
+
+import bpy
+from bpy.props import EnumProperty, FloatProperty, IntProperty, StringProperty
+from bpy_extras.io_utils import ImportHelper
+
+RATE_POLICIES = [
+    ("TAKE", "Set scene rate to the take's", "Change the scene's frame rate to the take's nominal rate"),
+    ("SCENE", "Resample onto the scene's rate", "Keep the scene's frame rate and resample the take onto it"),
+]
+MAPPINGS = [
+    ("fap", "MPEG-4 FAP names", "Shape keys named by FAP (the sample rig)"),
+    ("arkit", "ARKit 52", "Shape keys named like Apple's ARKit blend shapes"),
+    ("FILE", "Mapping file", "A JSON or TOML mapping file"),
+]
+
+
+def _lib():
+    """The bundled library (imported lazily so that registering never fails on it)."""
+    from . import mocap2anim as lib  # noqa: F401
+    from .mocap2anim import animation, errors, take, timeline
+    from .mocap2anim.blender import keying
+    return animation, errors, take, timeline, keying
+
+
+def _scene_fps(scene):
+    from fractions import Fraction
+
+    return Fraction(scene.render.fps) / Fraction(scene.render.fps_base).limit_denominator(1001)
+
+
+def import_take(context, filepath: str, mesh_name: str = "", armature_name: str = "", mapping: str = "fap",
+                rate_policy: str = "TAKE", start_frame: int = 1, smoothing_hz: float = 0.0):
+    """The operator's work, callable from scripts: returns the keying report."""
+    animation, errors, take_mod, timeline, keying = _lib()
+    take = take_mod.load_take(filepath)
+    if rate_policy == "TAKE":
+        fps = take.source.fps_nominal or 30
+        if fps.denominator > 1001:       # an average rate of a variable-rate source: the nearest label
+            fps = take_mod.parse_fps(float(fps))
+    else:
+        fps = _scene_fps(context.scene)
+    options = timeline.ResampleOptions(
+        smoothing=timeline.Smoothing(min_cutoff_hz=smoothing_hz, zero_phase=True) if smoothing_hz > 0 else None)
+    anim = animation.animation_from_take(take, fps, mapping, options=options)
+    mesh, armature = keying.find_rig(mesh_name or None, armature_name or None)
+    return keying.key_animation(anim, mesh, armature, start_frame=start_frame,
+                                strict=mapping not in ("fap", "arkit"), scene=context.scene)
+
+
+class IMPORT_SCENE_OT_mocap2anim_take(bpy.types.Operator, ImportHelper):
+    """Import a mocap2anim take as shape-key, head and eye animation on a rig"""
+
+    bl_idname = "import_scene.mocap2anim_take"
+    bl_label = "Import mocap2anim take"
+    bl_options = {"REGISTER", "UNDO"}
+
+    filename_ext = ".json"
+    filter_glob: StringProperty(default="*.json", options={"HIDDEN"})
+    mesh: StringProperty(name="Mesh", description="Mesh with the shape keys (empty: the one with most shape keys)")
+    armature: StringProperty(name="Armature", description="Armature with head / eye bones (empty: the first)")
+    mapping: EnumProperty(name="Mapping", items=MAPPINGS, default="fap")
+    mapping_file: StringProperty(name="Mapping file", subtype="FILE_PATH")
+    rate_policy: EnumProperty(name="Frame rate", items=RATE_POLICIES, default="TAKE")
+    start_frame: IntProperty(name="Start frame", default=1)
+    smoothing_hz: FloatProperty(name="Smoothing (Hz)", default=0.0, min=0.0,
+                                description="Zero-phase One-Euro cut-off in hertz; 0 keeps the raw data")
+
+    def execute(self, context):
+        _, errors, _, _, _ = _lib()
+        mapping = self.mapping
+        if mapping == "FILE":
+            if not self.mapping_file:
+                self.report({"ERROR"}, "choose a mapping file, or the FAP or ARKit mapping")
+                return {"CANCELLED"}
+            mapping = bpy.path.abspath(self.mapping_file)
+        try:
+            report = import_take(context, self.filepath, self.mesh, self.armature, mapping, self.rate_policy,
+                                 self.start_frame, self.smoothing_hz)
+        except errors.Mocap2AnimError as exc:
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
+        self.report({"INFO"}, report.summary())
+        if report.not_on_rig:
+            self.report({"WARNING"}, f"not on the rig: {', '.join(report.not_on_rig)}")
+        return {"FINISHED"}
+
+
+def menu_import(self, context):
+    self.layout.operator(IMPORT_SCENE_OT_mocap2anim_take.bl_idname, text="mocap2anim take (.json)")
+
+
+def register():
+    bpy.utils.register_class(IMPORT_SCENE_OT_mocap2anim_take)
+    bpy.types.TOPBAR_MT_file_import.append(menu_import)
+
+
+def unregister():
+    bpy.types.TOPBAR_MT_file_import.remove(menu_import)
+    bpy.utils.unregister_class(IMPORT_SCENE_OT_mocap2anim_take)

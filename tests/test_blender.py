@@ -1,0 +1,194 @@
+"""The Blender add-on and the .blend writer, with the PyPI bpy module (Blender 5.0)."""
+
+from __future__ import annotations
+
+import json
+from fractions import Fraction
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+bpy = pytest.importorskip("bpy")
+
+from mocap2anim.animation import animation_from_take  # noqa: E402
+from mocap2anim.cli import main  # noqa: E402
+from mocap2anim.take import save_take  # noqa: E402
+from test_animation import performance_take  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+RIG = ROOT / "rigs" / "head_rig.blend"
+MODULE = "bl_ext.user_default.mocap2anim"
+
+
+@pytest.fixture(autouse=True)
+def fresh_scene():
+    """An empty scene per test (the preferences, and so the installed extension, stay)."""
+    bpy.ops.wm.read_homefile(use_empty=True)
+    yield
+
+
+@pytest.fixture(scope="module")
+def addon(tmp_path_factory):
+    import sys
+
+    sys.path.insert(0, str(ROOT / "blender_addon"))
+    from build_zip import build
+
+    z = build(tmp_path_factory.mktemp("addon") / "mocap2anim-blender.zip")
+    assert bpy.ops.extensions.package_install_files(filepath=str(z), repo="user_default",
+                                                    enable_on_install=True) == {"FINISHED"}
+    yield MODULE
+    import addon_utils
+
+    addon_utils.disable(MODULE)
+
+
+@pytest.fixture
+def take_file(tmp_path):
+    take, _ = performance_take()
+    return save_take(take, tmp_path / "take.json"), take
+
+
+def _fcurve_values(obj_key, data_path):
+    bag = obj_key.animation_data.action.layers[0].strips[0].channelbag(obj_key.animation_data.action_slot)
+    fc = bag.fcurves.find(data_path)
+    co = np.empty(len(fc.keyframe_points) * 2)
+    fc.keyframe_points.foreach_get("co", co)
+    return co.reshape(-1, 2)
+
+
+def test_extension_registers_and_unregister_leaves_nothing(addon):
+    import addon_utils
+
+    assert hasattr(bpy.types, "IMPORT_SCENE_OT_mocap2anim_take")
+    assert any(getattr(f, "__name__", "") == "menu_import" for f in bpy.types.TOPBAR_MT_file_import._dyn_ui_initialize())
+    addon_utils.disable(MODULE)
+    assert not hasattr(bpy.types, "IMPORT_SCENE_OT_mocap2anim_take")
+    assert not any(getattr(f, "__name__", "") == "menu_import"
+                   for f in bpy.types.TOPBAR_MT_file_import._dyn_ui_initialize())
+    addon_utils.enable(MODULE)
+    assert hasattr(bpy.types, "IMPORT_SCENE_OT_mocap2anim_take")
+
+
+def test_operator_keys_every_mapped_shape_key_once_per_frame(addon, take_file):
+    path, take = take_file
+    bpy.ops.wm.open_mainfile(filepath=str(RIG))
+    bpy.context.scene.render.fps = 24
+    assert bpy.ops.import_scene.mocap2anim_take(filepath=str(path), rate_policy="SCENE") == {"FINISHED"}
+    anim = animation_from_take(take, 24, "fap")
+    key = bpy.data.objects["Head"].data.shape_keys
+    for name in anim.shape_keys:
+        co = _fcurve_values(key, f'key_blocks["{name}"].value')
+        assert len(co) == anim.frame_count                       # one key per output frame
+        np.testing.assert_array_equal(co[:, 0], np.arange(1, anim.frame_count + 1))
+        lo, hi = key.key_blocks[name].slider_min, key.key_blocks[name].slider_max
+        np.testing.assert_allclose(co[:, 1], np.clip(anim.weights[:, anim.shape_keys.index(name)], lo, hi),
+                                   atol=1e-6)
+    scene = bpy.context.scene
+    assert (scene.render.fps, scene.frame_start, scene.frame_end) == (24, 1, anim.frame_count)
+    scene.frame_set(60)
+    assert key.key_blocks["open_jaw"].value == pytest.approx(anim.weights[59, anim.shape_keys.index("open_jaw")],
+                                                             abs=1e-6)
+
+
+def test_take_rate_policy_sets_the_scene_rate(addon, tmp_path):
+    take, _ = performance_take()
+    from mocap2anim.take import SourceInfo, Take
+
+    ntsc = Take(SourceInfo("x", "video", 640, 480, take.frame_count, Fraction(30000, 1001)),
+                take.time_s * 1001 / 1000, markers=take.markers)
+    path = save_take(ntsc, tmp_path / "ntsc.json")
+    bpy.ops.wm.open_mainfile(filepath=str(RIG))
+    assert bpy.ops.import_scene.mocap2anim_take(filepath=str(path), rate_policy="TAKE") == {"FINISHED"}
+    scene = bpy.context.scene
+    assert scene.render.fps == 30 and scene.render.fps_base == pytest.approx(1.001)
+
+
+def test_rig_missing_shape_keys_is_a_report_not_a_traceback(addon, take_file, tmp_path, capfd):
+    """An ERROR report: Blender shows it in the UI; called from Python, bpy.ops raises it as RuntimeError."""
+    path, _ = take_file
+    mapping = tmp_path / "map.json"
+    mapping.write_text(json.dumps({"map": [{"source": "open_jaw", "target": "JawDrop"}]}))
+    bpy.ops.wm.open_mainfile(filepath=str(RIG))
+    with pytest.raises(RuntimeError, match=r"^Error: the rig 'Head' has no shape keys JawDrop"):
+        bpy.ops.import_scene.mocap2anim_take(filepath=str(path), mapping="FILE", mapping_file=str(mapping))
+    bad = tmp_path / "bad.json"
+    bad.write_text("{not json")
+    with pytest.raises(RuntimeError, match=r"^Error: take file .* is not valid JSON"):
+        bpy.ops.import_scene.mocap2anim_take(filepath=str(bad))
+    out = capfd.readouterr()
+    assert "Traceback" not in out.out + out.err
+    assert bpy.data.objects["Head"].data.shape_keys.animation_data is None     # nothing half-keyed
+
+
+def test_operator_and_blend_writer_give_identical_keys(addon, take_file, tmp_path):
+    path, _ = take_file
+    out = tmp_path / "out.blend"
+    assert main(["export", str(path), "-o", str(out), "--rig", str(RIG), "--fps", "30"]) == 0
+    bpy.ops.wm.open_mainfile(filepath=str(out))
+    key = bpy.data.objects["Head"].data.shape_keys
+    names = [fc.data_path for fc in key.animation_data.action.layers[0].strips[0]
+             .channelbag(key.animation_data.action_slot).fcurves]
+    written = {n: _fcurve_values(key, n) for n in names}
+    arm = bpy.data.objects["FaceRig"]
+    head_written = _fcurve_values(arm, 'pose.bones["head"].rotation_quaternion')
+    bpy.ops.wm.open_mainfile(filepath=str(RIG))
+    bpy.context.scene.render.fps = 30
+    assert bpy.ops.import_scene.mocap2anim_take(filepath=str(path), rate_policy="SCENE") == {"FINISHED"}
+    key = bpy.data.objects["Head"].data.shape_keys
+    assert len(written) > 10
+    for n, co in written.items():
+        np.testing.assert_array_equal(_fcurve_values(key, n), co)
+    np.testing.assert_array_equal(_fcurve_values(bpy.data.objects["FaceRig"], 'pose.bones["head"].rotation_quaternion'),
+                                  head_written)
+
+
+def test_blend_writer_refuses_bad_rig_and_keeps_no_output(take_file, tmp_path, capsys):
+    path, _ = take_file
+    out = tmp_path / "x.blend"
+    fake = tmp_path / "fake.blend"
+    fake.write_bytes(b"not a blend file")
+    assert main(["export", str(path), "-o", str(out), "--rig", str(fake)]) == 2
+    assert "cannot be opened by Blender" in capsys.readouterr().err
+    assert main(["export", str(path), "-o", str(out)]) == 2
+    assert "needs --rig" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_rigs_rebuild_identically(tmp_path):
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, str(ROOT / "rigs" / "build_rigs.py"), "-o", str(tmp_path)],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    from pxr import Usd, UsdGeom
+
+    for name in ("head_rig.usda",):
+        a, b = Usd.Stage.Open(str(ROOT / "rigs" / name)), Usd.Stage.Open(str(tmp_path / name))
+        pa = [p.GetPath() for p in a.Traverse()]
+        assert pa == [p.GetPath() for p in b.Traverse()]
+        for path in pa:
+            for attr in a.GetPrimAtPath(path).GetAttributes():
+                va, vb = attr.Get(), b.GetPrimAtPath(path).GetAttribute(attr.GetName()).Get()
+                try:
+                    numeric = np.array(va, dtype=float)
+                except (TypeError, ValueError):
+                    assert list(va) == list(vb) if hasattr(va, "__len__") else va == vb, (path, attr.GetName())
+                else:
+                    np.testing.assert_allclose(numeric, np.array(vb, dtype=float), atol=1e-7)
+    for blend in (ROOT / "rigs" / "head_rig.blend", tmp_path / "head_rig.blend"):
+        bpy.ops.wm.open_mainfile(filepath=str(blend))
+        head = bpy.data.objects["Head"]
+        co = np.empty(len(head.data.vertices) * 3)
+        head.data.shape_keys.key_blocks["open_jaw"].data.foreach_get("co", co)
+        if blend.parent == tmp_path:
+            np.testing.assert_allclose(co, committed, atol=1e-7)
+        else:
+            committed = co.copy()
+            keys = set(head.data.shape_keys.key_blocks.keys())
+    stage = Usd.Stage.Open(str(ROOT / "rigs" / "head_rig.usda"))
+    from mocap2anim.export.usd import rig_blend_shapes
+    assert set(rig_blend_shapes(ROOT / "rigs" / "head_rig.usda")) == keys - {"Basis"}
+    assert UsdGeom.GetStageUpAxis(stage) == "Y"
