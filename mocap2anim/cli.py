@@ -72,8 +72,11 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--head-colour", default="orange", metavar="NAME",
                    help="colour of the 3 rig markers, a hint for automatic ranges (default orange)")
     t.add_argument("--head-ranges", metavar="RANGES.json", help="rig marker HSV ranges set by hand")
-    t.add_argument("--face-markers", metavar="LAYOUT.json", help="facial marker layout")
-    t.add_argument("--marker-mode", choices=MARKER_MODES, default="colour", help="marker segmentation mode")
+    t.add_argument("--face-markers", metavar="LAYOUT.json", help="facial marker layout (examples/layouts/)")
+    t.add_argument("--face-labels", metavar="LABELS.json",
+                   help="manual first-frame labels {FDP: [x, y]}, instead of fitting the layout")
+    t.add_argument("--marker-mode", choices=MARKER_MODES, default=None,
+                   help="marker segmentation mode (default: the layout's, else colour)")
     t.add_argument("--pupils", action="store_true", help="track pupils, gaze and blinks")
     t.add_argument("--overlay", metavar="OUT.mp4", help="write a tracking overlay video")
     t.add_argument("--images-fps", type=_fps, default=Fraction(30), metavar="N",
@@ -136,7 +139,7 @@ def _cmd_track(args) -> int:
         head=args.head, camera=args.camera, fiducial_dict=args.fiducial_dict, marker_id=args.marker_id,
         marker_size_m=args.marker_size_m, face_markers=args.face_markers, marker_mode=args.marker_mode,
         pupils=args.pupils, images_fps=args.images_fps, head_rig_m=args.head_rig, head_colour=args.head_colour,
-        head_ranges=args.head_ranges,
+        head_ranges=args.head_ranges, face_labels=args.face_labels,
     )
     options.check()
     if args.overlay:

@@ -262,8 +262,9 @@ def stabilise_points(xy: np.ndarray, names: tuple[str, ...], neutral: np.ndarray
     """Remove rigid head motion: per frame, the similarity that maps the visible rigid points onto
     their neutral positions is applied to all points.
 
-    With fewer than two rigid points visible in a frame (or none tracked at all: a head-mounted
-    camera) the frame is returned unchanged.
+    A frame with fewer than two rigid points visible keeps the previous frame's transform (frames
+    before the first such transform, and takes without two rigid points at all, as from a
+    head-mounted camera, are returned unchanged).
 
     Parameters
     ----------
@@ -292,6 +293,12 @@ def stabilise_points(xy: np.ndarray, names: tuple[str, ...], neutral: np.ndarray
         da, db = w * (za0 - ca[:, None]), w * (zr0 - cb[:, None])
         scale_rot = (np.conj(da) * db).sum(axis=1) / (np.abs(da) ** 2).sum(axis=1)   # least-squares similarity
     ok = (n >= 2) & np.isfinite(scale_rot)
+    # A frame with fewer than two rigid points seen keeps the last frame's head motion.
+    last = np.where(ok, np.arange(len(ok)), -1)
+    np.maximum.accumulate(last, out=last)
+    has = last >= 0
+    ca, cb, scale_rot = (np.where(has, v[np.maximum(last, 0)], 0) for v in (ca, cb, scale_rot))
+    ok = has
     z = xy @ np.array([1, 1j])                                            # (F, N)
     moved = (z - ca[:, None]) * scale_rot[:, None] + cb[:, None]
     z = np.where(ok[:, None], moved, z)

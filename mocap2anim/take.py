@@ -265,11 +265,15 @@ class MarkerTracks:
     xy_px : (T, N, 2) float array
         Image position of each marker, NaN where not visible.
     visible : (T, N) bool array
+    xy_face_px : (T, N, 2) float array or None
+        The same tracks with the rigid head motion removed (a face frame aligned with the neutral
+        pose, in pixels), NaN where not visible; None when not computed.
     """
 
     names: tuple[str, ...]
     xy_px: np.ndarray
     visible: np.ndarray
+    xy_face_px: np.ndarray | None = None
 
     def __post_init__(self):
         names = self.names
@@ -284,6 +288,10 @@ class MarkerTracks:
         T = visible.shape[0]
         xy = _float_array("markers.xy_px", self.xy_px, (T, N, 2))
         _check_lost_rows("markers.xy_px", xy, visible, "markers.visible")
+        if self.xy_face_px is not None:
+            face = _float_array("markers.xy_face_px", self.xy_face_px, (T, N, 2))
+            _check_lost_rows("markers.xy_face_px", face, visible, "markers.visible")
+            object.__setattr__(self, "xy_face_px", face)
         object.__setattr__(self, "names", names)
         object.__setattr__(self, "visible", visible)
         object.__setattr__(self, "xy_px", xy)
@@ -434,7 +442,8 @@ def take_to_dict(take: Take) -> dict:
         }
     if take.markers is not None:
         m = take.markers
-        doc["markers"] = {"names": list(m.names), "xy_px": _encode(m.xy_px), "visible": _encode(m.visible)}
+        doc["markers"] = {"names": list(m.names), "xy_px": _encode(m.xy_px), "visible": _encode(m.visible),
+                          "xy_face_px": None if m.xy_face_px is None else _encode(m.xy_face_px)}
     if take.pupils is not None:
         p = take.pupils
         doc["pupils"] = {
@@ -537,7 +546,8 @@ def take_from_dict(doc: Any) -> Take:
     if m is not None:
         markers = MarkerTracks(names=tuple(_get(m, "names", "markers", list)),
                                xy_px=_get(m, "xy_px", "markers", list),
-                               visible=_get(m, "visible", "markers", list))
+                               visible=_get(m, "visible", "markers", list),
+                               xy_face_px=_get(m, "xy_face_px", "markers", list, optional=True))
     pupils = None
     p = _get(doc, "pupils", "", dict, optional=True)
     if p is not None:

@@ -18,7 +18,7 @@ from .frames import DEFAULT_IMAGES_FPS, open_frames
 from .progress import Progress
 from .axes import euler_seed_from_quat
 from .camera import Camera, load_camera
-from .take import HeadTrack, SourceInfo, Take, format_fps
+from .take import HeadTrack, MarkerTracks, SourceInfo, Take, format_fps
 from .timestamps import analyse_timestamps
 
 __all__ = ["TrackOptions", "track", "HEAD_METHODS", "MARKER_MODES", "TrackerInfo"]
@@ -43,12 +43,13 @@ class TrackOptions:
     marker_id: int | None = None
     marker_size_m: float | None = None
     face_markers: str | None = None
-    marker_mode: str = "colour"
+    marker_mode: str | None = None      # None: the layout's mode for face markers, else colour
     pupils: bool = False
     images_fps: Fraction = DEFAULT_IMAGES_FPS
     head_rig_m: tuple[float, float] = (0.6, 0.3)
     head_colour: str = "orange"
     head_ranges: str | None = None
+    face_labels: str | None = None
 
     def check(self) -> None:
         """Reject bad or not yet available options before any frame is decoded.
@@ -59,7 +60,7 @@ class TrackOptions:
         """
         if self.head not in HEAD_METHODS:
             raise InputError(f"--head is {self.head!r}, expected one of {', '.join(HEAD_METHODS)}")
-        if self.marker_mode not in MARKER_MODES:
+        if self.marker_mode is not None and self.marker_mode not in MARKER_MODES:
             raise InputError(f"--marker-mode is {self.marker_mode!r}, expected one of {', '.join(MARKER_MODES)}")
         if self.marker_size_m is not None and not self.marker_size_m > 0:
             raise InputError(f"--marker-size-m is {self.marker_size_m}, expected a positive size in metres")
@@ -71,8 +72,6 @@ class TrackOptions:
             raise InputError(f"--head-rig is {self.head_rig_m}, expected two positive lengths A,B in metres")
         if self.head not in _AVAILABLE_HEAD:
             raise NotAvailableError(f"--head {self.head} is not yet available in this version of mocap2anim")
-        if self.face_markers is not None:
-            raise NotAvailableError("--face-markers is not yet available in this version of mocap2anim")
         if self.pupils:
             raise NotAvailableError("--pupils is not yet available in this version of mocap2anim")
 
@@ -110,11 +109,14 @@ def track(uri: str, options: TrackOptions | None = None, progress: bool | None =
     times: list[float] = []
     with open_frames(uri, options.images_fps) as source:
         head = _head_recorder(options, source.width_px, source.height_px)
+        face = _face_recorder(options)
         with Progress("track", source.frame_count_hint, enabled=progress) as bar:
             for frame in source:
                 times.append(frame.time_s)
                 if head is not None:
                     head.add(frame.image)
+                if face is not None:
+                    face.add(frame.image, frame.time_s)
                 if on_frame is not None:
                     on_frame(frame.index)
                 bar.update()
@@ -129,7 +131,67 @@ def track(uri: str, options: TrackOptions | None = None, progress: bool | None =
         )
         run = {"decode_errors": source.decode_errors, "pts_estimated": source.pts_estimated}
     return Take(source=info, time_s=time_s, head=None if head is None else head.result(),
-                options={"track": options.to_json(), "run": run})
+                markers=None if face is None else face.result(), options={"track": options.to_json(), "run": run})
+
+
+class _FaceRecorder:
+    """Runs the facial-marker tracker on every frame (after calibrating from the first ones)."""
+
+    def __init__(self, tracker, layout):
+        self.tracker, self.layout = tracker, layout
+        self.xy: list[np.ndarray] = []
+        self.visible: list[np.ndarray] = []
+        self._warmup: list | None = [] if tracker.needs_warmup else None
+
+    def add(self, image: np.ndarray, time_s: float) -> None:
+        if self._warmup is not None:
+            self._warmup.append((image, time_s))
+            if len(self._warmup) >= self.tracker.warmup_frames:
+                self._flush_warmup()
+            return
+        self._record(self.tracker(image, time_s))
+
+    def _flush_warmup(self) -> None:
+        frames, self._warmup = self._warmup, None
+        self.tracker.warm_up([f for f, _ in frames])
+        for name, cls in self.tracker.classes.items():
+            warnings.warn(f"face markers '{name}': {cls.range.text()}, areas {cls.min_area_px}..{cls.max_area_px} px "
+                          f"(calibrated from the first {len(frames)} frames)", TrackerInfo, stacklevel=2)
+        for image, t in frames:
+            self._record(self.tracker(image, t))
+
+    def _record(self, result) -> None:
+        self.xy.append(result.xy_px)
+        self.visible.append(result.visible)
+
+    def result(self) -> MarkerTracks:
+        from .mpeg4 import stabilise_points
+
+        if self._warmup:
+            self._flush_warmup()
+        xy = np.array(self.xy, dtype=np.float64)
+        visible = np.array(self.visible, dtype=bool)
+        face = None
+        if len(self.layout.rigid) >= 2:
+            first = min(len(xy), 10)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)
+                neutral = np.nanmedian(xy[:first], axis=0)
+            face = stabilise_points(xy, self.layout.names, neutral, rigid=self.layout.rigid)
+            face[~visible] = np.nan
+        return MarkerTracks(self.layout.names, xy, visible, face)
+
+
+def _face_recorder(options: TrackOptions) -> _FaceRecorder | None:
+    if options.face_markers is None:
+        return None
+    from .markers.face_tracker import FaceMarkerTracker
+    from .markers.layout import load_layout, load_override
+
+    layout = load_layout(options.face_markers)
+    override = load_override(options.face_labels, layout) if options.face_labels else None
+    mode = options.marker_mode or layout.mode or "colour"
+    return _FaceRecorder(FaceMarkerTracker(layout, mode, override=override), layout)
 
 
 class _HeadRecorder:
@@ -206,7 +268,7 @@ def _head_recorder(options: TrackOptions, width_px: int, height_px: int) -> _Hea
                                  f"(the head rig's markers), found {[(c.name, c.count) for c in classes]}")
             marker = classes[0]
         tracker = ThreePointTracker(_camera_for(options, width_px, height_px), HeadRig(*options.head_rig_m), marker,
-                                    options.marker_mode, approx=options.head == "markers3-approx",
+                                    options.marker_mode or "colour", approx=options.head == "markers3-approx",
                                     colour=options.head_colour)
         return _HeadRecorder(options.head, tracker)
     raise NotAvailableError(f"--head {options.head} is not yet available in this version of mocap2anim")

@@ -34,6 +34,7 @@ def tracked(clip, tmp_path_factory):
     return load_take(out)
 
 
+@pytest.mark.slow
 def test_rotation_accuracy_and_no_flips(clip, tracked):
     head = tracked.head
     assert head.method == "fiducial" and tracked.frame_count == len(clip.frames)
@@ -46,6 +47,7 @@ def test_rotation_accuracy_and_no_flips(clip, tracked):
     assert err.max() < FLIP_DEG
 
 
+@pytest.mark.slow
 def test_translation_and_euler_angles(clip, tracked):
     head = tracked.head
     v = head.valid
@@ -63,6 +65,7 @@ def test_lost_frames_are_rows_not_holes(clip):
     assert np.isnan(poses[1].quat_wxyz).all() and "not found" in poses[1].reason
 
 
+@pytest.mark.slow
 def test_small_markers_are_still_detected():
     small = render_clip(120, seed=9, marker_size_m=0.035)
     tracker = FiducialTracker(CAMERA, small.marker_size_m)

@@ -36,6 +36,7 @@ def clip(request):
     return request.param, render_markers(1000, request.param)
 
 
+@pytest.mark.slow
 def test_hits_and_pose_accuracy_on_1000_rendered_frames(clip):
     mode, c = clip
     results = {}

@@ -227,8 +227,8 @@ def calibrate_ranges(frames: Iterable[np.ndarray], counts: dict[str, int], mode:
     and shapes), and its range is those blobs' hue spread plus a margin, with S and V floors below
     their palest, darkest pixels. A class named after a colour (``"orange"``, see
     :data:`COLOUR_HUES`) is only searched near that hue, which keeps static clutter of another colour
-    from being taken for markers. ``intensity``: the grey threshold is placed in the
-    widest gap of the histogram above the background (Otsu on the frames' grey values).
+    from being taken for markers. ``intensity``: the grey threshold is the middle of the widest band
+    of grey levels at which the frames show the expected number of bright blobs.
 
     Parameters
     ----------
@@ -250,10 +250,34 @@ def calibrate_ranges(frames: Iterable[np.ndarray], counts: dict[str, int], mode:
         raise InputError("marker calibration needs at least one frame")
     names = list(counts)
     if mode == "intensity":
-        grey = np.concatenate([cv2.cvtColor(f, cv2.COLOR_BGR2GRAY).ravel() if f.ndim == 3 else f.ravel()
-                               for f in frames])
-        thresh, _ = cv2.threshold(grey.reshape(1, -1), 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
-        rng = MarkerRange(v_min=int(min(254, thresh + 1)))
+        # The threshold sits in the middle of the widest band of grey levels at which the frames show
+        # the expected number of round bright blobs: below it the skin joins in, above it the
+        # markers break up.
+        want = sum(counts.values())
+        greys = [cv2.cvtColor(f, cv2.COLOR_BGR2GRAY) if f.ndim == 3 else f for f in frames]
+        levels = np.arange(250, 10, -4)
+        good = []
+        for level in levels:
+            per_frame = []
+            for g in greys:
+                mask = cv2.morphologyEx(cv2.inRange(g, int(level), 255), cv2.MORPH_OPEN, KERNEL)
+                n, _, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+                area = stats[1:, cv2.CC_STAT_AREA]
+                per_frame.append(int(np.sum((area >= 4) & (area <= max_area_px))))
+            good.append(np.mean(np.array(per_frame) == want) >= 0.8)
+        good = np.array(good)
+        if not good.any():
+            raise InputError(f"marker calibration found no grey level with {want} bright blobs in most of the "
+                             f"first {len(frames)} frames; set the range by hand")
+        runs, start = [], None
+        for i, g in enumerate(list(good) + [False]):
+            if g and start is None:
+                start = i
+            if not g and start is not None:
+                runs.append((i - start, start, i - 1))
+                start = None
+        _, a, b = max(runs)
+        rng = MarkerRange(v_min=int(round((levels[a] + levels[b]) / 2)))
         return [MarkerClass(n, counts[n], rng, max_area_px=max_area_px) for n in names]
     # Markers are round, saturated blobs of one hue band that show, at least the class's number of
     # them, in (nearly) every frame. Bands are scanned one at a time so that a marker touching a

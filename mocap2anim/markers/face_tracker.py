@@ -1,0 +1,229 @@
+"""Facial marker tracking: every marker labelled with its MPEG-4 feature point for the whole take.
+
+1. Segment each colour class (:mod:`.segment`), keeping a few more candidates than markers.
+2. First frame (and after the face was lost): fit the layout to the detections, a similarity
+   transform plus an optimal assignment per colour class (``scipy.optimize.linear_sum_assignment``),
+   iterated like ICP; a manual override file can pin labels instead.
+3. Every frame: a constant-velocity Kalman filter per marker predicts it; predictions and detections
+   are matched by an optimal assignment with a Mahalanobis gate, so a marker never takes another's
+   detection (no identity swaps) and clutter outside the gate is ignored. A marker without a match is
+   occluded in that frame (NaN, not visible: the timeline bridges short occlusions); it is re-acquired
+   when a detection comes back inside its (growing) gate.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from ..errors import InputError
+from .layout import MarkerLayout
+from .segment import MarkerClass, calibrate_ranges, segment
+
+__all__ = ["FaceMarkerTracker", "FaceMarkers", "fit_similarity", "label_first_frame"]
+
+#: Chi-square gate for a 2D innovation (99.9 %).
+GATE_CHI2 = 13.8
+#: Process noise: the acceleration a marker may have, px/s^2; measurement noise, px.
+ACCEL_PX_S2 = 3000.0
+MEASURE_PX = 0.7
+#: After this many frames without a match a marker's velocity is dropped (it waits where it was).
+COAST_FRAMES = 3
+#: Extra candidates kept per class beyond the number of markers (clutter, glints).
+EXTRA_CANDIDATES = 4
+
+
+@dataclass(frozen=True, slots=True)
+class FaceMarkers:
+    """One frame's result: (N, 2) image positions (NaN where not visible) and (N,) visibility."""
+
+    xy_px: np.ndarray
+    visible: np.ndarray
+
+
+def fit_similarity(src: np.ndarray, dst: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+    """Least-squares similarity ``dst ~ s R src + t`` (Umeyama) for (K, 2) point pairs, K >= 2.
+
+    Returns
+    -------
+    scale, R (2, 2), t (2,)
+    """
+    mu_s, mu_d = src.mean(axis=0), dst.mean(axis=0)
+    a, b = src - mu_s, dst - mu_d
+    U, S, Vt = np.linalg.svd(b.T @ a / len(src))
+    D = np.diag([1.0, np.sign(np.linalg.det(U @ Vt))])
+    R = U @ D @ Vt
+    var = (a ** 2).sum() / len(src)
+    scale = float(np.trace(np.diag(S) @ D) / var) if var > 0 else 1.0
+    return scale, R, mu_d - scale * R @ mu_s
+
+
+def label_first_frame(layout_xy: np.ndarray, colours: list[str], detections: dict[str, np.ndarray],
+                      iterations: int = 20) -> np.ndarray:
+    """Label detections with layout markers: similarity fit + per-class optimal assignment, iterated.
+
+    Parameters
+    ----------
+    layout_xy : (N, 2) normalised neutral positions
+    colours : N colour classes
+    detections : {colour: (M, 2) candidate positions}
+
+    Returns
+    -------
+    (N, 2) image positions (NaN for a marker left without a detection)
+    """
+    all_det = np.concatenate([d for d in detections.values() if len(d)]) if detections else np.zeros((0, 2))
+    if len(all_det) < 2:
+        return np.full_like(layout_xy, np.nan)
+    # Start: centroids and spreads matched, face upright.
+    spread_l = np.sqrt(((layout_xy - layout_xy.mean(0)) ** 2).sum(1).mean())
+    spread_d = np.sqrt(((all_det - np.median(all_det, 0)) ** 2).sum(1).mean())
+    scale, R, t = spread_d / spread_l, np.eye(2), np.median(all_det, 0) - spread_d / spread_l * layout_xy.mean(0)
+    assigned = np.full_like(layout_xy, np.nan)
+    previous = None
+    for _ in range(iterations):
+        projected = layout_xy @ (scale * R).T + t
+        assigned = np.full_like(layout_xy, np.nan)
+        for colour, det in detections.items():
+            idx = [i for i, c in enumerate(colours) if c == colour]
+            if not idx or not len(det):
+                continue
+            cost = np.linalg.norm(projected[idx][:, None] - det[None], axis=2)
+            rows, cols = linear_sum_assignment(cost)
+            for r, c in zip(rows, cols):
+                assigned[idx[r]] = det[c]
+        ok = np.isfinite(assigned[:, 0])
+        if ok.sum() < 2:
+            break
+        key = assigned[ok].round(3).tobytes()
+        if key == previous:
+            break
+        previous = key
+        scale, R, t = fit_similarity(layout_xy[ok], assigned[ok])
+    return assigned
+
+
+class FaceMarkerTracker:
+    """Label and track the markers of a layout through a take (temporal state lives here).
+
+    Parameters
+    ----------
+    layout : MarkerLayout
+    mode : {"colour", "intensity", "uv"}
+    classes : {colour: MarkerClass}, optional
+        Default: the layout's hand-set ranges, else calibrated by :meth:`warm_up`.
+    override : {fdp: (2,) position}, optional
+        Manual first-frame labels.
+    """
+
+    warmup_frames = 10
+
+    def __init__(self, layout: MarkerLayout, mode: str = "colour", classes: dict[str, MarkerClass] | None = None,
+                 override: dict[str, np.ndarray] | None = None):
+        self.layout, self.mode = layout, mode
+        # Without colour (intensity mode) all markers are one class.
+        self.colours = ["bright"] * len(layout.markers) if mode == "intensity" else [m.colour for m in layout.markers]
+        self.classes = classes if classes is not None else (None if mode == "intensity" else layout.classes())
+        self.override = override
+        N = len(layout.markers)
+        self._x = np.zeros((N, 4))            # Kalman state: x, y, vx, vy
+        self._P = np.tile(np.eye(4), (N, 1, 1))
+        self._missed = np.full(N, 10 ** 6)    # frames since the last match (huge: never seen)
+        self._labelled = False
+        self._last_t: float | None = None
+
+    @property
+    def needs_warmup(self) -> bool:
+        return self.classes is None
+
+    def warm_up(self, frames: list[np.ndarray]) -> MarkerClass:
+        counts = {c: self.colours.count(c) for c in dict.fromkeys(self.colours)}
+        classes = calibrate_ranges(frames, counts, self.mode, max_area_px=self.layout.max_area_px)
+        self.classes = {c.name: c for c in classes}
+        return classes[0]
+
+    def _detect(self, image: np.ndarray) -> dict[str, np.ndarray]:
+        import cv2
+
+        if self.classes is None:
+            raise InputError("facial marker ranges are not set: give them in the layout or call warm_up() first")
+        hsv = None if self.mode == "intensity" else cv2.cvtColor(image, cv2.COLOR_BGR2HSV)
+        out = {}
+        for colour, cls in self.classes.items():
+            wide = MarkerClass(cls.name, cls.count + EXTRA_CANDIDATES, cls.range, cls.min_area_px, cls.max_area_px)
+            b = segment(image, wide, self.mode, hsv)
+            out[colour] = b.xy_px[b.found]
+        return out
+
+    def _initialise(self, detections: dict[str, np.ndarray]) -> None:
+        if self.override:
+            xy = np.full((len(self.layout.markers), 2), np.nan)
+            for i, fdp in enumerate(self.layout.names):
+                if fdp in self.override:
+                    det = detections.get(self.colours[i], np.zeros((0, 2)))
+                    if len(det):
+                        xy[i] = det[np.argmin(np.linalg.norm(det - self.override[fdp], axis=1))]
+            missing = ~np.isfinite(xy[:, 0])
+            if missing.any():
+                fitted = label_first_frame(self.layout.neutral, self.colours, detections)
+                xy[missing] = fitted[missing]
+        else:
+            xy = label_first_frame(self.layout.neutral, self.colours, detections)
+        found = np.isfinite(xy[:, 0])
+        if found.sum() < max(2, len(xy) // 2):
+            return
+        self._x[:] = 0
+        self._x[found, :2] = xy[found]
+        self._P[:] = np.diag([MEASURE_PX ** 2, MEASURE_PX ** 2, 100.0 ** 2, 100.0 ** 2])
+        self._missed[:] = np.where(found, 0, 10 ** 6)
+        self._labelled = True
+
+    def __call__(self, image: np.ndarray, time_s: float | None = None) -> FaceMarkers:
+        N = len(self.layout.markers)
+        detections = self._detect(image)
+        dt = 1 / 30 if (self._last_t is None or time_s is None) else max(time_s - self._last_t, 1e-4)
+        self._last_t = time_s
+        if not self._labelled:
+            self._initialise(detections)
+            if not self._labelled:
+                return FaceMarkers(np.full((N, 2), np.nan), np.zeros(N, bool))
+            xy = np.where(self._missed[:, None] == 0, self._x[:, :2], np.nan)
+            return FaceMarkers(xy, self._missed == 0)
+        # Predict (constant velocity; a marker unseen for a while stops coasting).
+        F = np.array([[1, 0, dt, 0], [0, 1, 0, dt], [0, 0, 1, 0], [0, 0, 0, 1]], dtype=np.float64)
+        q = ACCEL_PX_S2 ** 2
+        Q = q * np.array([[dt ** 4 / 4, 0, dt ** 3 / 2, 0], [0, dt ** 4 / 4, 0, dt ** 3 / 2],
+                          [dt ** 3 / 2, 0, dt ** 2, 0], [0, dt ** 3 / 2, 0, dt ** 2]])
+        coast = self._missed >= COAST_FRAMES
+        self._x[coast, 2:] = 0
+        self._x = self._x @ F.T
+        self._P = F @ self._P @ F.T + Q
+        S = self._P[:, :2, :2] + np.eye(2) * MEASURE_PX ** 2
+        S_inv = np.linalg.inv(S)
+        matched = np.zeros(N, bool)
+        for colour, det in detections.items():
+            idx = np.array([i for i, c in enumerate(self.colours) if c == colour and self._missed[i] < 10 ** 6])
+            if not len(idx) or not len(det):
+                continue
+            d = det[None] - self._x[idx, None, :2]                       # (n, m, 2) innovations
+            m2 = np.einsum("nmi,nij,nmj->nm", d, S_inv[idx], d)          # Mahalanobis^2
+            cost = np.where(m2 <= GATE_CHI2, m2, 1e9)
+            rows, cols = linear_sum_assignment(cost)
+            for r, c in zip(rows, cols):
+                if cost[r, c] >= 1e9:
+                    continue
+                i = idx[r]
+                K = self._P[i][:, :2] @ S_inv[i]
+                self._x[i] = self._x[i] + K @ (det[c] - self._x[i, :2])
+                self._P[i] = (np.eye(4) - K @ np.array([[1, 0, 0, 0], [0, 1, 0, 0]])) @ self._P[i]
+                matched[i] = True
+        self._missed = np.where(matched, 0, self._missed + 1)
+        if not matched.any() and all(len(d) == 0 for d in detections.values()):
+            # Nothing seen at all: the face is gone; label afresh when it comes back.
+            if (self._missed > 30).all():
+                self._labelled = False
+        xy = np.where(matched[:, None], self._x[:, :2], np.nan)
+        return FaceMarkers(xy, matched)

@@ -1,0 +1,122 @@
+"""Facial markers -> MPEG-4 FDP tracks on rendered sequences with known marker paths."""
+
+from __future__ import annotations
+
+import json
+from fractions import Fraction
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mocap2anim.cli import main
+from mocap2anim.errors import InputError
+from mocap2anim.frames import write_video
+from mocap2anim.markers.face_tracker import FaceMarkerTracker, label_first_frame
+from mocap2anim.markers.layout import load_layout
+from mocap2anim.take import load_take
+from mocap2anim.timeline import OutputGrid, ResampleOptions, resample_scalars
+from synth_face_markers import render_face_markers
+
+ROOT = Path(__file__).resolve().parents[1]
+LAYOUTS = ROOT / "examples" / "layouts"
+HIT_PX = 2.0
+
+CASES = [("seed_8_markers", "intensity", False), ("seed_11_markers", "uv", True), ("seed_11_markers", "colour", True),
+         ("seed_8_markers", "colour", False)]
+
+
+@pytest.fixture(scope="module", params=CASES, ids=[f"{c[0]}-{c[1]}-{'static' if c[2] else 'head-mounted'}" for c in CASES])
+def tracked(request):
+    name, mode, static = request.param
+    layout = load_layout(LAYOUTS / f"{name}.json")
+    clip = render_face_markers(layout, mode, 1000, static)
+    tracker = FaceMarkerTracker(layout, mode)
+    if tracker.needs_warmup:
+        tracker.warm_up(clip.frames[:10])
+    results = [tracker(f, t) for f, t in zip(clip.frames, clip.time_s)]
+    xy = np.array([r.xy_px for r in results])
+    vis = np.array([r.visible for r in results])
+    return layout, clip, xy, vis
+
+
+@pytest.mark.slow
+def test_hits_labels_and_no_identity_swaps(tracked):
+    layout, clip, xy, vis = tracked
+    d = np.linalg.norm(xy - clip.truth_px, axis=2)
+    shown = ~clip.hidden
+    correct = np.where(shown, vis & (d < HIT_PX), ~vis)
+    print(f"\n{layout.name}: correct {correct.mean():.4f}, visible error median {np.nanmedian(d[vis]):.3f} px")
+    assert correct.mean() >= 0.999
+    # Every FDP label right in the first frame, and no estimate ever sits on another marker.
+    assert np.all(d[0][vis[0]] < HIT_PX)
+    others = np.linalg.norm(xy[:, :, None] - clip.truth_px[:, None], axis=3)   # (T, N, N)
+    own = np.take_along_axis(others, np.arange(len(layout.names))[None, :, None], axis=2)[..., 0]
+    for k in range(len(xy)):
+        np.fill_diagonal(others[k], np.inf)
+    swaps = vis & (others.min(axis=2) < own)
+    assert swaps.sum() == 0
+
+
+@pytest.mark.slow
+def test_occlusions_are_bridged_within_2_px(tracked):
+    layout, clip, xy, vis = tracked
+    # The source rate (one output row per frame); bridging up to 0.35 s covers the 10-frame occlusions.
+    grid = OutputGrid(Fraction(30), 0.0, len(clip.time_s))
+    T, N = vis.shape
+    out, measured, _ = resample_scalars(clip.time_s, xy.reshape(T, 2 * N), grid, np.repeat(vis, 2, axis=1),
+                                        ResampleOptions(filter="none", method="cubic", max_gap_s=0.35))
+    out = out.reshape(T, N, 2)
+    err = np.linalg.norm(out - clip.truth_px, axis=2)[clip.hidden]
+    assert measured.reshape(T, N, 2)[..., 0][clip.hidden].all()
+    assert err.max() < 2.0, err.max()
+
+
+def test_first_frame_labelling_survives_clutter_and_rotation():
+    layout = load_layout(LAYOUTS / "seed_11_markers.json")
+    rng = np.random.default_rng(0)
+    L = layout.neutral
+    a = np.deg2rad(12)
+    R = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+    truth = L @ (110 * R).T + [330, 220]
+    colours = [m.colour for m in layout.markers]
+    detections = {}
+    for c in dict.fromkeys(colours):
+        own = truth[[i for i, k in enumerate(colours) if k == c]]
+        clutter = rng.uniform([100, 50], [560, 430], (2, 2))
+        detections[c] = rng.permutation(np.concatenate([own, clutter]))
+    labelled = label_first_frame(L, colours, detections)
+    np.testing.assert_allclose(labelled, truth, atol=1e-9)
+
+
+def test_layout_errors(tmp_path):
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"format": "mocap2anim.layout", "markers": [
+        {"fdp": "8.3", "colour": "blue", "neutral_xy": [0.2, 0.8]}, {"fdp": "12.1", "colour": "blue", "neutral_xy": [0, 0]}]}))
+    with pytest.raises(InputError, match=r"markers\[1\]\.fdp '12.1' is not an MPEG-4 feature point"):
+        load_layout(bad)
+    bad.write_text(json.dumps({"format": "mocap2anim.layout", "markers": [
+        {"fdp": "8.3", "colour": "blue", "neutral_xy": [0.2, 0.8]}, {"fdp": "8.3", "colour": "blue", "neutral_xy": [0, 0]}]}))
+    with pytest.raises(InputError, match="repeat"):
+        load_layout(bad)
+
+
+def test_track_command_fills_the_markers_block(tmp_path, capsys):
+    layout = load_layout(LAYOUTS / "seed_11_markers.json")
+    clip = render_face_markers(layout, "uv", 400, static=True, seed=5)
+    n = 90
+    clip.truth_px, clip.hidden = clip.truth_px[:n], clip.hidden[:n]
+    video = write_video(tmp_path / "uv.mp4", clip.frames[:n], fps=30, crf=12)
+    out = tmp_path / "take.json"
+    assert main(["track", str(video), "--face-markers", str(LAYOUTS / "seed_11_markers.json"), "-o", str(out)]) == 0
+    assert "face markers 'green'" in capsys.readouterr().err
+    m = load_take(out).markers
+    assert m.names == layout.names
+    shown = ~clip.hidden
+    d = np.linalg.norm(m.xy_px - clip.truth_px, axis=2)
+    assert (m.visible & (d < HIT_PX))[shown].mean() > 0.99
+    assert m.xy_face_px is not None        # a static camera: stabilised tracks on the nose markers
+    # Head motion removed: the stabilised nose markers stay put.
+    nose = [layout.names.index("9.1"), layout.names.index("9.2")]
+    assert np.nanmax(np.nanstd(m.xy_face_px[:, nose], axis=0)) < 0.5
+    assert np.nanmax(np.nanstd(m.xy_px[:, nose], axis=0)) > 5
