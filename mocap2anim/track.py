@@ -18,7 +18,7 @@ from .frames import DEFAULT_IMAGES_FPS, open_frames
 from .progress import Progress
 from .axes import euler_seed_from_quat
 from .camera import Camera, load_camera
-from .take import HeadTrack, MarkerTracks, SourceInfo, Take, format_fps
+from .take import HeadTrack, MarkerTracks, PupilTracks, SourceInfo, Take, format_fps
 from .timestamps import analyse_timestamps
 
 __all__ = ["TrackOptions", "track", "HEAD_METHODS", "MARKER_MODES", "TrackerInfo"]
@@ -72,8 +72,6 @@ class TrackOptions:
             raise InputError(f"--head-rig is {self.head_rig_m}, expected two positive lengths A,B in metres")
         if self.head not in _AVAILABLE_HEAD:
             raise NotAvailableError(f"--head {self.head} is not yet available in this version of mocap2anim")
-        if self.pupils:
-            raise NotAvailableError("--pupils is not yet available in this version of mocap2anim")
 
     def to_json(self) -> dict:
         d = asdict(self)
@@ -110,6 +108,7 @@ def track(uri: str, options: TrackOptions | None = None, progress: bool | None =
     with open_frames(uri, options.images_fps) as source:
         head = _head_recorder(options, source.width_px, source.height_px)
         face = _face_recorder(options)
+        pupils = _PupilRecorder() if options.pupils else None
         with Progress("track", source.frame_count_hint, enabled=progress) as bar:
             for frame in source:
                 times.append(frame.time_s)
@@ -117,6 +116,8 @@ def track(uri: str, options: TrackOptions | None = None, progress: bool | None =
                     head.add(frame.image)
                 if face is not None:
                     face.add(frame.image, frame.time_s)
+                if pupils is not None:
+                    pupils.add(frame.image)
                 if on_frame is not None:
                     on_frame(frame.index)
                 bar.update()
@@ -131,7 +132,28 @@ def track(uri: str, options: TrackOptions | None = None, progress: bool | None =
         )
         run = {"decode_errors": source.decode_errors, "pts_estimated": source.pts_estimated}
     return Take(source=info, time_s=time_s, head=None if head is None else head.result(),
-                markers=None if face is None else face.result(), options={"track": options.to_json(), "run": run})
+                markers=None if face is None else face.result(), pupils=None if pupils is None else pupils.result(),
+                options={"track": options.to_json(), "run": run})
+
+
+class _PupilRecorder:
+    """Runs the pupil tracker on every frame."""
+
+    def __init__(self):
+        from .eyes.pupils import PupilTracker
+
+        self.tracker = PupilTracker()
+        self.rows: list = []
+
+    def add(self, image: np.ndarray) -> None:
+        self.rows.append(self.tracker(image))
+
+    def result(self) -> PupilTracks:
+        r = self.rows
+        return PupilTracks(left_px=np.array([x.left_px for x in r]), right_px=np.array([x.right_px for x in r]),
+                           gaze_left_deg=np.array([x.gaze_left_deg for x in r]),
+                           gaze_right_deg=np.array([x.gaze_right_deg for x in r]),
+                           blink=np.array([x.blink for x in r], dtype=bool))
 
 
 class _FaceRecorder:

@@ -1,0 +1,1 @@
+"""Pupils, gaze and blinks (:mod:`.pupils`)."""

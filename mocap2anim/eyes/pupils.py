@@ -1,0 +1,369 @@
+"""The hybrid pupil tracker (Schoo 2006, section 3.3), step by step, then made faster and more accurate.
+
+The seed's hierarchy, each step a function of its own:
+
+1. :func:`detect_faces`: OpenCV's Haar cascade (``cv2.data.haarcascades``).
+2. :func:`eye_regions`: the eye band by anthropometric proportions, 1:8:1 across the face box and
+   3:2:5 down it, split into the image-left half (the subject's right eye) and the image-right half
+   (the subject's left eye).
+3. :func:`match_eye`: the eye within its half by minimum sum of absolute differences (eq. 3.15;
+   ours uses zero-mean normalised correlation instead) against a generic low-resolution grey eye pattern (``data/eye_pattern.png``, made by
+   ``scripts/make_eye_pattern.py``), which steers clear of the eyebrow.
+4. :func:`locate_pupil_seed`: threshold the eye so the pupil is "on", count "on" pixels per row and
+   per column, and take the row and the column with the most (the seed's P).
+
+Beyond the seed: :class:`PupilTracker` tracks the face box and runs Haar only near it (the full frame
+only to (re)acquire); :func:`locate_pupil` thresholds at a percentile of each eye's own intensities,
+takes sub-pixel peaks of the projections and gives a confidence; a closed eye (no dark, compact
+pupil blob) is a blink and reports no pupil; gaze (yaw, pitch) per eye comes from the pupil's offset
+with an eyeball model and a neutral (look-at-camera) calibration.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+__all__ = ["detect_faces", "eye_regions", "match_eye", "locate_pupil_seed", "locate_pupil", "PupilResult",
+           "PupilTracker", "EYE_PATTERN", "EYEBALL_RADIUS_OF_FACE"]
+
+_CASCADE = None
+EYE_PATTERN = cv2.imread(str(Path(__file__).with_name("data") / "eye_pattern.png"), cv2.IMREAD_GRAYSCALE)
+#: Eye width relative to the Haar face-box width, and the eyeball radius relative to it (adults).
+EYE_WIDTH_OF_FACE = 0.24
+EYEBALL_RADIUS_OF_FACE = 0.09
+#: Percentile of an eye's intensities below which a pixel is "on" (pupil and iris).
+DARK_PERCENTILE = 12.0
+#: Haar runs near the last face box every this many frames (the full frame only to (re)acquire).
+HAAR_EVERY = 1
+#: An eye is closed when its dark blob's contrast falls below this share of the performer's open eye.
+BLINK_OPENNESS = 0.6
+
+
+def _cascade():
+    global _CASCADE
+    if _CASCADE is None:
+        _CASCADE = cv2.CascadeClassifier(cv2.data.haarcascades + "haarcascade_frontalface_default.xml")
+    return _CASCADE
+
+
+def detect_faces(grey: np.ndarray, min_size: int = 40, max_size: int | None = None) -> np.ndarray:
+    """Step 1: face boxes (K, 4) as (x, y, w, h), largest first."""
+    kw = {"minSize": (min_size, min_size)}
+    if max_size:
+        kw["maxSize"] = (max_size, max_size)
+    faces = _cascade().detectMultiScale(grey, scaleFactor=1.1, minNeighbors=4, **kw)
+    if len(faces) == 0:
+        return np.zeros((0, 4), int)
+    return np.array(sorted(faces, key=lambda f: -f[2] * f[3]))
+
+
+def eye_regions(face: np.ndarray) -> tuple[tuple[int, int, int, int], tuple[int, int, int, int]]:
+    """Step 2: the eye band of a face box (x, y, w, h) by 1:8:1 across and 3:2:5 down (figure 3.9),
+    split in halves. Returns (image-left half, image-right half) as (x, y, w, h)."""
+    x, y, w, h = (float(v) for v in face)
+    band_x, band_w = x + w / 10, w * 8 / 10
+    band_y, band_h = y + h * 3 / 10 - h * 0.04, h * 2 / 10 + h * 0.08    # a little slack above and below
+    half = band_w / 2
+    left = (int(round(band_x)), int(round(band_y)), int(round(half)), int(round(band_h)))
+    right = (int(round(band_x + half)), int(round(band_y)), int(round(half)), int(round(band_h)))
+    return left, right
+
+
+def match_eye(grey: np.ndarray, region: tuple[int, int, int, int], eye_w: float,
+              measure: str = "ncc") -> tuple[int, int, int, int]:
+    """Step 3: the eye box in ``region`` by pattern matching against the eye pattern scaled to ``eye_w``
+    pixels wide. Returns (x, y, w, h) in image coordinates.
+
+    ``measure="sad"`` is the seed's eq. 3.15, the minimum sum of absolute differences of grey values;
+    ``"ncc"`` (default) is the maximum zero-mean normalised correlation, which does not care how bright
+    the face is lit (SAD picks whatever patch has the pattern's mean brightness).
+    """
+    x, y, w, h = region
+    x0, y0 = max(x, 0), max(y, 0)
+    roi = grey[y0:y + h, x0:x + w].astype(np.float32)
+    pw = max(8, int(round(eye_w)))
+    ph = max(4, int(round(eye_w / 2)))
+    if roi.shape[0] < ph or roi.shape[1] < pw:
+        return x0, y0, min(w, pw), min(h, ph)
+    pattern = cv2.resize(EYE_PATTERN, (pw, ph), interpolation=cv2.INTER_AREA).astype(np.float32)
+    if measure == "sad":
+        windows = np.lib.stride_tricks.sliding_window_view(roi, (ph, pw))
+        score = np.abs(windows - pattern).sum(axis=(2, 3))
+        my, mx = np.unravel_index(np.argmin(score), score.shape)
+    else:
+        score = cv2.matchTemplate(roi, pattern, cv2.TM_CCOEFF_NORMED)
+        _, _, _, (mx, my) = cv2.minMaxLoc(score)
+    return x0 + int(mx), y0 + int(my), pw, ph
+
+
+def locate_pupil_seed(eye: np.ndarray, threshold: float) -> tuple[float, float]:
+    """Step 4, the seed's P: the row and the column with the most pixels darker than ``threshold``
+    (coordinates within ``eye``)."""
+    on = eye <= threshold
+    return float(np.argmax(on.sum(axis=0))), float(np.argmax(on.sum(axis=1)))
+
+
+def _subpixel_peak(profile: np.ndarray) -> tuple[float, float]:
+    """Centroid of the profile around its maximum (the peak's mass above half its height)."""
+    k = int(np.argmax(profile))
+    peak = profile[k]
+    if peak <= 0:
+        return float(k), 0.0
+    lo = k
+    while lo > 0 and profile[lo - 1] >= peak / 2:
+        lo -= 1
+    hi = k
+    while hi < len(profile) - 1 and profile[hi + 1] >= peak / 2:
+        hi += 1
+    idx = np.arange(lo, hi + 1)
+    w = profile[lo:hi + 1]
+    return float((idx * w).sum() / w.sum()), float(peak)
+
+
+def locate_pupil(eye: np.ndarray) -> tuple[float, float, float, bool, float]:
+    """Our step 4: adaptive threshold, the pupil's own blob, sub-pixel projection peaks, confidence, blink.
+
+    The threshold is a percentile of this eye's intensities (so lighting and skin tone do not matter);
+    of the dark blobs, the one with the most darkness near the middle of the eye box is the pupil and
+    iris (eyebrows, lashes and glasses frames lie at the box's edges); its darkness-weighted row and
+    column projections give sub-pixel peaks.
+
+    Parameters
+    ----------
+    eye : (h, w) grey eye box
+
+    Returns
+    -------
+    x, y : float (within the box; the darkest blob's place even when the eye looks closed, NaN when
+    there is none), confidence in [0, 1], closed : bool, and the
+    pupil-and-iris blob's contrast against the eye box (high for an iris, low for a shadow or a lid)
+    """
+    e = cv2.GaussianBlur(eye.astype(np.float32), (3, 3), 0)
+    h, w = e.shape
+    # A grey closing removes dark structures thinner than the kernel: lashes, lid lines and glasses
+    # frames go, the iris and pupil (a dark disc a quarter of the eye wide) stay.
+    k = max(3, int(round(0.07 * w)) | 1)
+    e = cv2.morphologyEx(e, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)))
+    lo, median = np.percentile(e, DARK_PERCENTILE), np.median(e)
+    contrast = (median - lo) / (median + 1e-6)
+    on = (e <= lo).astype(np.uint8)
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(on, connectivity=8)
+    if n <= 1:
+        return float("nan"), float("nan"), 0.0, True, 0.0
+    darkness = np.maximum(lo - e + 1.0, 0) * on
+    yy, xx = np.mgrid[0:h, 0:w]
+    centre_weight = np.exp(-(((xx - w / 2) / (0.35 * w)) ** 2 + ((yy - h / 2) / (0.45 * h)) ** 2))
+    mass = np.bincount(labels.ravel(), weights=(darkness * centre_weight).ravel(), minlength=n)
+    mass[0] = 0
+    k = int(np.argmax(mass))
+    weight = darkness * (labels == k)
+    x, _ = _subpixel_peak(weight.sum(axis=0))
+    y, _ = _subpixel_peak(weight.sum(axis=1))
+    # Lashes and the lid's shadow touch the iris from above: re-centre on the darkness within an
+    # iris-sized disc (a few mean-shift steps).
+    radius = 0.2 * w
+    dark = np.maximum(np.percentile(e, 6) - e, 0)
+    for _ in range(4):
+        disc = ((xx - x) ** 2 + (yy - y) ** 2 <= radius ** 2) * dark
+        total = disc.sum()
+        if total <= 0:
+            break
+        x, y = float((disc * xx).sum() / total), float((disc * yy).sum() / total)
+    bw, bh = stats[k, cv2.CC_STAT_WIDTH], stats[k, cv2.CC_STAT_HEIGHT]
+    roundness = min(bw, bh) / max(bw, bh, 1)
+    # An open eye shows a dark, compact, roundish blob; a closed one a thin line of lashes, or nothing.
+    closed = contrast < 0.2 or roundness < 0.3 or bh < 0.2 * h
+    confidence = float(np.clip(contrast / 0.6, 0, 1) * np.clip(roundness / 0.7, 0, 1))
+    # How dark the blob is against the eye: high for an iris, low for a shadow or a closed lid.
+    openness = float((median - e[labels == k].mean()) / max(median, 1.0))
+    return x, y, confidence, bool(closed), openness
+
+
+@dataclass(frozen=True, slots=True)
+class PupilResult:
+    """One frame. Left and right are the subject's own (the left eye is on the image's right).
+
+    Attributes
+    ----------
+    left_px, right_px : (2,) float arrays, NaN when lost or closed
+    gaze_left_deg, gaze_right_deg : (2,) (yaw positive to the subject's left, pitch positive down)
+    blink : bool
+    confidence : (2,) left, right
+    face : (4,) face box or NaN
+    """
+
+    left_px: np.ndarray
+    right_px: np.ndarray
+    gaze_left_deg: np.ndarray
+    gaze_right_deg: np.ndarray
+    blink: bool
+    confidence: np.ndarray
+    face: np.ndarray
+
+
+class PupilTracker:
+    """Pupils, blinks and gaze through a sequence (temporal state: the face box and the neutral gaze).
+
+    Parameters
+    ----------
+    neutral_frames : int
+        Frames (with open eyes) at the start that define looking at the camera.
+    seed_method : bool
+        Use the seed's plain threshold and row/column maxima instead of our step 4.
+    """
+
+    def __init__(self, neutral_frames: int = 10, seed_method: bool = False):
+        self.neutral_frames = neutral_frames
+        self.seed_method = seed_method
+        self._box: np.ndarray | None = None            # smoothed face box (x, y, w, h)
+        self._neutral: list[np.ndarray] = []           # pupil offsets in face-box units
+        self._neutral_offset: np.ndarray | None = None
+        self._openness: list[list[float]] = []
+        self._open_ref: list[float] | None = None
+        self._eye_samples: list = []                    # eye boxes relative to the face, neutral frames
+        self._eye_rel: np.ndarray | None = None
+        self._widths: list[float] = []
+        self._neutral_width: float | None = None
+        self._patch: np.ndarray | None = None           # brows and nose bridge, from the first frame
+        self._patch_origin: np.ndarray | None = None
+        self._frame = -1
+        self.haar_full = 0
+        self.haar_local = 0
+
+    def _face(self, grey: np.ndarray) -> np.ndarray | None:
+        self._frame += 1
+        if self._box is not None and self._frame % HAAR_EVERY:
+            return self._box        # between checks the face box stays; gaze follows a face-fixed anchor
+        if self._box is not None:
+            x, y, w, h = self._box
+            pad = 0.35 * w
+            x0, y0 = int(max(0, x - pad)), int(max(0, y - pad))
+            x1, y1 = int(min(grey.shape[1], x + w + pad)), int(min(grey.shape[0], y + h + pad))
+            self.haar_local += 1
+            faces = detect_faces(grey[y0:y1, x0:x1], min_size=int(0.8 * w), max_size=int(1.25 * w) + 1)
+            if len(faces):
+                f = faces[0].astype(np.float64) + [x0, y0, 0, 0]
+                self._box = 0.6 * self._box + 0.4 * f           # the box jitters by a pixel or two
+                return self._box
+        self.haar_full += 1
+        faces = detect_faces(grey)
+        if not len(faces):
+            self._box = None
+            return None
+        self._box = faces[0].astype(np.float64)
+        return self._box
+
+    def _eye_boxes(self, grey: np.ndarray, face: np.ndarray, anchor: np.ndarray) -> list[tuple[int, int, int, int]]:
+        """The two eye boxes: found by pattern matching until the neutral pose is known, then held at
+        their neutral place relative to the face-fixed anchor (padded), so that neither gaze, a closed
+        lid nor the Haar box's jitter moves them."""
+        eye_w = EYE_WIDTH_OF_FACE * face[2]
+        if self._eye_rel is None:
+            boxes = [match_eye(grey, region, eye_w, "sad" if self.seed_method else "ncc")
+                     for region in eye_regions(face)]
+            self._eye_samples.append([(bx + bw / 2 - anchor[0], by + bh / 2 - anchor[1]) for bx, by, bw, bh in boxes])
+            return boxes
+        eye_w = EYE_WIDTH_OF_FACE * self._neutral_width
+        pw, ph = eye_w * 1.25, eye_w * 0.7
+        return [(int(round(anchor[0] + dx - pw / 2)), int(round(anchor[1] + dy - ph / 2)), int(round(pw)),
+                 int(round(ph))) for dx, dy in self._eye_rel]
+
+    def __call__(self, image: np.ndarray) -> PupilResult:
+        grey = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+        nan2 = np.full(2, np.nan)
+        face = self._face(grey)
+        if face is None:
+            return PupilResult(nan2, nan2, nan2, nan2, False, np.zeros(2), np.full(4, np.nan))
+        anchor = self._anchor(grey, face)
+        found, closed, conf, openness = [], [], [], []
+        for ex, ey, ew, eh in self._eye_boxes(grey, face, anchor):
+            ex, ey = max(ex, 0), max(ey, 0)
+            box = grey[ey:ey + eh, ex:ex + ew]
+            if box.size == 0:
+                found.append(nan2)
+                closed.append(False)
+                conf.append(0.0)
+                openness.append(0.0)
+                continue
+            if self.seed_method:
+                px, py = locate_pupil_seed(box, np.percentile(box, DARK_PERCENTILE))
+                c, shut, o = 1.0, False, 1.0
+            else:
+                px, py, c, shut, o = locate_pupil(box)
+            found.append(np.array([ex + px, ey + py]))
+            closed.append(shut)
+            conf.append(c)
+            openness.append(o)
+        if self._open_ref is not None and not self.seed_method:
+            # Relative to this performer's own open eyes: a lid down leaves little of the dark iris.
+            closed = [cl or o < BLINK_OPENNESS * ref for cl, o, ref in zip(closed, openness, self._open_ref)]
+        # A blink closes both eyes; one eye that looks closed alone is more likely a shadow or a squint,
+        # so its darkest blob still stands for the pupil.
+        blink = bool(closed[0] and closed[1])
+        image_left, image_right = found
+        right_px, left_px = image_left, image_right            # the subject's own left and right
+        if blink:
+            right_px = left_px = nan2
+        gaze_l, gaze_r = self._gaze(anchor, face, left_px, right_px, openness)
+        return PupilResult(left_px, right_px, gaze_l, gaze_r, blink, np.array([conf[1], conf[0]]), face.copy())
+
+    def _anchor(self, grey: np.ndarray, face: np.ndarray) -> np.ndarray:
+        """A point fixed on the face (not moved by the eyes): the centre of a patch of brows and nose
+        bridge between the eyes, found by template matching with a sub-pixel peak. The Haar box alone
+        jitters by a pixel or two, which is several degrees of gaze."""
+        x, y, w, h = face
+        pw, ph = int(0.34 * w), int(0.22 * w)
+        cx, cy = x + w / 2, y + 0.3 * h
+        if self._patch is None:
+            x0, y0 = int(round(cx - pw / 2)), int(round(cy - ph / 2))
+            self._patch = grey[y0:y0 + ph, x0:x0 + pw].astype(np.float32).copy()
+            self._patch_origin = np.array([x0 + pw / 2, y0 + ph / 2])
+            return self._patch_origin.copy()
+        m = int(0.12 * w) + 2
+        x0, y0 = int(round(cx - pw / 2)) - m, int(round(cy - ph / 2)) - m
+        win = grey[max(y0, 0):y0 + ph + 2 * m, max(x0, 0):x0 + pw + 2 * m].astype(np.float32)
+        if win.shape[0] <= ph or win.shape[1] <= pw:
+            return np.array([cx, cy])
+        score = cv2.matchTemplate(win, self._patch, cv2.TM_CCOEFF_NORMED)
+        _, _, _, (mx, my) = cv2.minMaxLoc(score)
+        dx = _parabola(score[my, max(mx - 1, 0):mx + 2]) if 0 < mx < score.shape[1] - 1 else 0.0
+        dy = _parabola(score[max(my - 1, 0):my + 2, mx]) if 0 < my < score.shape[0] - 1 else 0.0
+        return np.array([max(x0, 0) + mx + dx + pw / 2, max(y0, 0) + my + dy + ph / 2])
+
+    def _gaze(self, anchor: np.ndarray, face: np.ndarray, left_px: np.ndarray, right_px: np.ndarray,
+              openness: list[float]):
+        """Yaw and pitch per eye from the pupils' offsets from a face-fixed anchor, relative to neutral,
+        through an eyeball of radius :data:`EYEBALL_RADIUS_OF_FACE` face widths."""
+        radius = EYEBALL_RADIUS_OF_FACE * (self._neutral_width or face[2])
+        offsets = np.stack([left_px - anchor, right_px - anchor])        # (2, 2) pixels
+        if self._neutral_offset is None:
+            if np.isfinite(offsets).all():
+                self._neutral.append(offsets)
+                self._openness.append(openness)
+                self._widths.append(face[2])
+            if len(self._neutral) >= self.neutral_frames:
+                self._neutral_offset = np.median(np.array(self._neutral), axis=0)
+                self._open_ref = list(np.median(np.array(self._openness), axis=0))
+                self._neutral_width = float(np.median(self._widths))
+                if self._eye_samples:
+                    self._eye_rel = np.median(np.array(self._eye_samples), axis=0)
+            reference = np.median(np.array(self._neutral), axis=0) if self._neutral else offsets
+        else:
+            reference = self._neutral_offset
+        d = (offsets - reference) / radius
+        # Image x right is the subject's left: yaw (to the subject's left) follows +x; pitch down, +y.
+        angles = np.rad2deg(np.arcsin(np.clip(d, -1, 1)))
+        return angles[0], angles[1]
+
+
+def _parabola(v: np.ndarray) -> float:
+    """Sub-pixel offset of the peak of three samples."""
+    if len(v) != 3:
+        return 0.0
+    denom = v[0] - 2 * v[1] + v[2]
+    return float(0.5 * (v[0] - v[2]) / denom) if denom != 0 else 0.0

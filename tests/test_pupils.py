@@ -1,0 +1,103 @@
+"""The pupil tracker on real portraits (hand-marked pupils) and on rendered eyes with known gaze and blinks."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mocap2anim.cli import main
+from mocap2anim.eyes.pupils import PupilTracker, eye_regions, match_eye
+from mocap2anim.take import load_take
+from synth_eyes import real_faces, render_gaze_clip, warp_frames
+
+
+def normalised_error(result, left, right):
+    d = np.linalg.norm(left - right)
+    e = max(np.linalg.norm(result.left_px - left), np.linalg.norm(result.right_px - right)) / d
+    return np.inf if not np.isfinite(e) else e
+
+
+@pytest.fixture(scope="module")
+def faces():
+    found = real_faces()
+    if not found:
+        pytest.skip("no portrait package installed (scikit-image, matplotlib)")
+    return found
+
+
+def test_real_faces_normalised_error(faces):
+    rng = np.random.default_rng(0)
+    ours, seed = [], []
+    for image, left, right in faces:
+        ours.append(normalised_error(PupilTracker()(image), left, right))
+        for frame, l, r in warp_frames(image, left, right, 30, rng):
+            ours.append(normalised_error(PupilTracker()(frame), l, r))
+            seed.append(normalised_error(PupilTracker(seed_method=True)(frame), l, r))
+    ours, seed = np.array(ours), np.array(seed)
+    print(f"\nreal faces: e <= 0.05 on {np.mean(ours <= 0.05):.0%} of frames (median e {np.median(ours):.3f}); "
+          f"the seed's method {np.mean(seed <= 0.05):.0%} (median {np.median(seed):.3f})")
+    assert np.all(ours[[0, 31]][: len(faces)] <= 0.05)      # the photos themselves
+    assert np.mean(ours <= 0.05) >= 0.8
+    assert np.mean(ours <= 0.05) > 5 * np.mean(seed <= 0.05)
+
+
+@pytest.mark.slow
+def test_rendered_gaze_and_blinks():
+    frames, left, right, gaze, blink, _ = render_gaze_clip()
+    tracker = PupilTracker(neutral_frames=15)
+    res = [tracker(f) for f in frames]
+    found_blink = np.array([r.blink for r in res])
+    tp = np.sum(found_blink & blink)
+    recall, precision = tp / blink.sum(), tp / max(found_blink.sum(), 1)
+    open_ = ~blink
+    errs = []
+    for attr, truth_px in (("gaze_left_deg", left), ("gaze_right_deg", right)):
+        g = np.array([getattr(r, attr) for r in res])
+        errs.append(np.abs(g[open_] - gaze[open_]))
+    err = np.concatenate(errs)
+    measured = np.isfinite(err).all(axis=1).mean()
+    err = err[np.isfinite(err).all(axis=1)]
+    pl = np.array([r.left_px for r in res])
+    print(f"\nrendered: gaze error median {np.median(err, 0).round(2)} p95 {np.percentile(err, 95, 0).round(2)} deg "
+          f"(yaw, pitch); pupil error median {np.nanmedian(np.linalg.norm(pl[open_] - left[open_], axis=1)):.2f} px; "
+          f"gaze measured on {measured:.0%} of open-eye frames; blinks recall {recall:.2f} precision {precision:.2f}; Haar full frame {tracker.haar_full}, "
+          f"near the last face {tracker.haar_local}")
+    assert np.all(np.isnan(pl[found_blink]))                 # no pupil reported during a blink
+    assert recall >= 0.95 and precision >= 0.95
+    assert measured >= 0.95
+    assert np.all(np.median(err, axis=0) <= 3.0)
+    assert np.all(np.percentile(err, 95, axis=0) <= 4.0)
+    assert tracker.haar_full == 1                            # Haar on the whole frame only to acquire
+
+
+def test_eye_regions_follow_the_seed_proportions():
+    left, right = eye_regions(np.array([100, 50, 200, 200]))
+    assert left[0] == 120 and right[0] + right[2] == 280            # 1:8:1 across
+    assert left[1] < 50 + 60 < left[1] + left[3] and left[1] + left[3] > 50 + 100 - 10   # 3:2:5 down
+
+
+def test_pattern_match_finds_the_eye_not_the_brow(faces):
+    import cv2
+
+    image, left, right = faces[0]
+    grey = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+    from mocap2anim.eyes.pupils import EYE_WIDTH_OF_FACE, detect_faces
+
+    face = detect_faces(grey)[0]
+    for region, truth in zip(eye_regions(face), (right, left)):
+        for measure in ("ncc",):
+            x, y, w, h = match_eye(grey, region, EYE_WIDTH_OF_FACE * face[2], measure)
+            assert x <= truth[0] <= x + w and y <= truth[1] <= y + h
+
+
+def test_track_command_with_pupils_on_an_image(tmp_path, faces):
+    import cv2
+
+    image, left, right = faces[0]
+    path = tmp_path / "portrait.png"
+    cv2.imwrite(str(path), image)
+    out = tmp_path / "take.json"
+    assert main(["track", str(path), "--pupils", "-o", str(out)]) == 0
+    p = load_take(out).pupils
+    assert np.linalg.norm(p.left_px[0] - left) < 0.05 * np.linalg.norm(left - right)
+    assert not p.blink[0]
