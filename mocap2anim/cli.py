@@ -113,11 +113,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("take", metavar="TAKE.json")
     p.add_argument("-o", "--output", required=True, metavar="CURVES.png")
     p.add_argument("--force", action="store_true")
-    p.set_defaults(func=_cmd_not_yet("plot"))
+    p.set_defaults(func=_cmd_plot)
 
     d = sub.add_parser("demo", parents=[common], help="run the whole pipeline on the shipped example")
     d.add_argument("-o", "--output", default="mocap2anim-demo", metavar="DIR")
-    d.set_defaults(func=_cmd_not_yet("demo"))
+    d.add_argument("--force", action="store_true", help="replace existing outputs in DIR")
+    d.set_defaults(func=_cmd_demo)
 
     b = sub.add_parser("batch", parents=[common], help="run many takes from a batch file")
     b.add_argument("batch", metavar="BATCH.toml")
@@ -142,11 +143,18 @@ def _cmd_track(args) -> int:
         head_ranges=args.head_ranges, face_labels=args.face_labels,
     )
     options.check()
-    if args.overlay:
-        raise NotAvailableError("--overlay is not yet available in this version of mocap2anim")
     check_output_path(args.output, args.force)  # fail before decoding a long video
+    if args.overlay:
+        check_output_path(args.overlay, args.force)
     take = track(args.input, options)
     save_take(take, args.output, force=args.force)
+    if args.overlay:
+        from .camera import load_camera
+        from .overlay import write_overlay
+
+        write_overlay(take, args.input, args.overlay, load_camera(args.camera) if args.camera else None,
+                      force=args.force)
+        print(f"wrote {args.overlay}")
     print(f"wrote {args.output}: {take.frame_count} frames, {take.duration_s:.3f} s; "
           f"timing: {take.source.timing.summary()}")
     return EXIT_OK
@@ -252,6 +260,24 @@ def _cmd_calibrate(args) -> int:
           f"{len(result.used) + len(result.rejected)} images")
     for path in result.rejected:
         print(f"  board not found in {path}")
+    return EXIT_OK
+
+
+def _cmd_demo(args) -> int:
+    from .demo import run_demo
+
+    result = run_demo(args.output, force=args.force)
+    print((result.folder / "summary.txt").read_text().rstrip())
+    print("outputs: " + ", ".join(str(p) for p in result.written))
+    return EXIT_OK
+
+
+def _cmd_plot(args) -> int:
+    from .plot import plot_take
+    from .take import load_take
+
+    check_output_path(args.output, args.force)
+    print(f"wrote {plot_take(load_take(args.take), args.output, force=args.force)}")
     return EXIT_OK
 
 

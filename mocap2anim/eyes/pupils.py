@@ -40,6 +40,10 @@ EYEBALL_RADIUS_OF_FACE = 0.09
 DARK_PERCENTILE = 12.0
 #: Haar runs near the last face box every this many frames (the full frame only to (re)acquire).
 HAAR_EVERY = 1
+#: Below this normalised correlation the face-fixed anchor patch is not trusted (see _anchor).
+ANCHOR_MIN_SCORE = 0.6
+#: Frames a face box is kept without a detection before the whole frame is searched again.
+MAX_MISSES = 10
 #: An eye is closed when its dark blob's contrast falls below this share of the performer's open eye.
 BLINK_OPENNESS = 0.6
 
@@ -231,7 +235,10 @@ class PupilTracker:
         self._neutral_width: float | None = None
         self._patch: np.ndarray | None = None           # brows and nose bridge, from the first frame
         self._patch_origin: np.ndarray | None = None
+        self._anchor_rels: list[np.ndarray] = []           # the anchor in face-box units, neutral frames
+        self._anchor_rel: np.ndarray | None = None
         self._frame = -1
+        self._misses = 0
         self.haar_full = 0
         self.haar_local = 0
 
@@ -249,13 +256,23 @@ class PupilTracker:
             if len(faces):
                 f = faces[0].astype(np.float64) + [x0, y0, 0, 0]
                 self._box = 0.6 * self._box + 0.4 * f           # the box jitters by a pixel or two
+                self._misses = 0
+                return self._box
+            # A face is not gone because one detection failed (a hand, a marker, motion blur): keep
+            # the box a few frames before searching the whole frame again.
+            self._misses += 1
+            if self._misses <= MAX_MISSES:
                 return self._box
         self.haar_full += 1
         faces = detect_faces(grey)
         if not len(faces):
             self._box = None
             return None
+        if self._box is not None:       # of several candidates, the one nearest the last face
+            centre = self._box[:2] + self._box[2:] / 2
+            faces = sorted(faces, key=lambda f: np.linalg.norm(f[:2] + f[2:] / 2 - centre))
         self._box = faces[0].astype(np.float64)
+        self._misses = 0
         return self._box
 
     def _eye_boxes(self, grey: np.ndarray, face: np.ndarray, anchor: np.ndarray) -> list[tuple[int, int, int, int]]:
@@ -330,10 +347,19 @@ class PupilTracker:
         if win.shape[0] <= ph or win.shape[1] <= pw:
             return np.array([cx, cy])
         score = cv2.matchTemplate(win, self._patch, cv2.TM_CCOEFF_NORMED)
-        _, _, _, (mx, my) = cv2.minMaxLoc(score)
+        _, best, _, (mx, my) = cv2.minMaxLoc(score)
+        if best < ANCHOR_MIN_SCORE:
+            # The patch no longer looks like itself (a turn, a roll, a hand): place the anchor by the
+            # face box instead, where it sat relative to the box while the pose was neutral.
+            return face[:2] + self._anchor_rel * face[2] if self._anchor_rel is not None else np.array([cx, cy])
         dx = _parabola(score[my, max(mx - 1, 0):mx + 2]) if 0 < mx < score.shape[1] - 1 else 0.0
         dy = _parabola(score[max(my - 1, 0):my + 2, mx]) if 0 < my < score.shape[0] - 1 else 0.0
-        return np.array([max(x0, 0) + mx + dx + pw / 2, max(y0, 0) + my + dy + ph / 2])
+        anchor = np.array([max(x0, 0) + mx + dx + pw / 2, max(y0, 0) + my + dy + ph / 2])
+        if self._neutral_offset is None:
+            self._anchor_rels.append((anchor - face[:2]) / face[2])
+        elif self._anchor_rel is None and self._anchor_rels:
+            self._anchor_rel = np.median(np.array(self._anchor_rels), axis=0)
+        return anchor
 
     def _gaze(self, anchor: np.ndarray, face: np.ndarray, left_px: np.ndarray, right_px: np.ndarray,
               openness: list[float]):

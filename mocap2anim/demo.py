@@ -1,0 +1,149 @@
+"""``mocap2anim demo``: the whole pipeline on the shipped example, with pictures and an accuracy summary.
+
+track (head fiducial, 11 facial markers, pupils) -> take.json -> 24 fps -> demo.usda (on the sample
+rig) and demo.blend (when bpy is installed) -> overlay.mp4, curves.png, summary.txt (accuracy against
+the example's ground truth).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .atomic import check_output_path
+from .errors import InputError, OutputError
+
+__all__ = ["run_demo", "find_repo_dir", "DemoResult", "OUTPUTS"]
+
+OUTPUTS = ("take.json", "demo.usda", "demo.blend", "overlay.mp4", "curves.png", "summary.txt")
+
+
+def find_repo_dir(relative: str) -> Path:
+    """``examples/demo`` or ``rigs``: in the current folder, else beside the installed package's source."""
+    for base in (Path.cwd(), Path(__file__).resolve().parents[1]):
+        if (base / relative).is_dir():
+            return base / relative
+    raise InputError(f"cannot find {relative!r}: run 'mocap2anim demo' from the mocap2anim repository folder")
+
+
+@dataclass
+class DemoResult:
+    folder: Path
+    written: list[Path] = field(default_factory=list)
+    accuracy: dict = field(default_factory=dict)
+    seconds: dict = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+
+
+def _accuracy(take, truth: dict) -> dict:
+    from .axes import quat_angle_between
+
+    acc: dict = {}
+    h = take.head
+    if h is not None:
+        q = np.array(truth["head_quat_wxyz"])
+        e = np.rad2deg(quat_angle_between(h.quat_wxyz[h.valid], q[h.valid]))
+        acc["head_found"] = float(h.valid.mean())
+        acc["head_median_deg"], acc["head_p95_deg"] = float(np.median(e)), float(np.percentile(e, 95))
+    m = take.markers
+    if m is not None:
+        d = np.linalg.norm(m.xy_px - np.array(truth["markers_px"]), axis=2)
+        acc["markers_visible"] = float(m.visible.mean())
+        acc["markers_median_px"], acc["markers_max_px"] = float(np.nanmedian(d)), float(np.nanmax(d))
+    p = take.pupils
+    if p is not None:
+        blink = np.array(truth["blink"])
+        errs = [np.linalg.norm(getattr(p, f"{s}_px") - np.array(truth[f"pupils_{s}_px"]), axis=1)[~blink]
+                for s in ("left", "right")]
+        acc["pupils_median_px"] = float(np.nanmedian(np.concatenate(errs)))
+        tp = int(np.sum(p.blink & blink))
+        acc["blink_recall"] = tp / max(int(blink.sum()), 1)
+        acc["blink_precision"] = tp / max(int(p.blink.sum()), 1)
+        gaze = np.array(truth["gaze_deg"])[~blink]
+        err = np.abs(p.gaze_left_deg[~blink] - gaze)
+        acc["gaze_median_deg"] = float(np.nanmedian(err))
+    return acc
+
+
+def run_demo(out_dir: str | Path, force: bool = False, progress: bool | None = None) -> DemoResult:
+    """Run the demo into ``out_dir`` (created if missing).
+
+    Raises
+    ------
+    OutputError
+        An output exists and ``force`` is false (checked before any work).
+    """
+    from .animation import animation_from_take
+    from .camera import load_camera
+    from .export.usd import validate_stage, write_usd
+    from .overlay import write_overlay
+    from .plot import plot_take
+    from .take import save_take
+    from .track import TrackOptions, track
+
+    example = find_repo_dir("examples/demo")
+    rigs = find_repo_dir("rigs")
+    manifest = json.loads((example / "demo.json").read_text())
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise OutputError(f"demo output {str(out)!r} is a file, expected a folder")
+    out.mkdir(parents=True, exist_ok=True)
+    for name in OUTPUTS:
+        check_output_path(out / name, force)
+    result = DemoResult(out)
+    start = time.perf_counter()
+    options = TrackOptions(head=manifest["head"], camera=str(example / manifest["camera"]),
+                           fiducial_dict=manifest["fiducial_dict"], marker_size_m=manifest["marker_size_m"],
+                           face_markers=str(example / manifest["layout"]), pupils=manifest["pupils"])
+    video = example / manifest["video"]
+    take = track(str(video), options, progress=progress)
+    result.seconds["track"] = time.perf_counter() - start
+    result.written.append(save_take(take, out / "take.json", force=force))
+    t0 = time.perf_counter()
+    anim = animation_from_take(take, 24, "fap")
+    result.written.append(write_usd(anim, out / "demo.usda", rigs / "head_rig.usda", force=force))
+    problems = validate_stage(out / "demo.usda")
+    if problems:
+        result.notes.append(f"USD validation: {problems}")
+    result.seconds["usd"] = time.perf_counter() - t0
+    try:
+        from .blender.blend_writer import write_blend
+    except ImportError:
+        result.notes.append("demo.blend skipped: the bpy module is not installed (pip install 'mocap2anim[blender]')")
+    else:
+        t0 = time.perf_counter()
+        report = write_blend(anim, out / "demo.blend", rigs / "head_rig.blend", force=force)
+        result.written.append(out / "demo.blend")
+        result.notes.append(f"demo.blend: {report.summary()}")
+        result.seconds["blend"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    result.written.append(write_overlay(take, video, out / "overlay.mp4", load_camera(example / manifest["camera"]),
+                                        force=force))
+    result.written.append(plot_take(take, out / "curves.png", force=force))
+    result.seconds["pictures"] = time.perf_counter() - t0
+    result.accuracy = _accuracy(take, json.loads((example / manifest["truth"]).read_text()))
+    lines = [f"mocap2anim demo on {video.name}: {take.frame_count} frames ({take.duration_s:.2f} s)",
+             f"animation: {anim.frame_count} frames at 24 fps, {len(anim.shape_keys)} shape keys, head and eye joints",
+             "accuracy against the example's ground truth:"]
+    a = result.accuracy
+    if "head_median_deg" in a:
+        lines.append(f"  head rotation (fiducial): found in {a['head_found']:.0%} of frames, error median "
+                     f"{a['head_median_deg']:.2f} deg, 95th percentile {a['head_p95_deg']:.2f} deg")
+    if "markers_median_px" in a:
+        lines.append(f"  facial markers: visible {a['markers_visible']:.1%}, error median {a['markers_median_px']:.2f} px,"
+                     f" max {a['markers_max_px']:.2f} px")
+    if "pupils_median_px" in a:
+        lines.append(f"  pupils: error median {a['pupils_median_px']:.2f} px; blinks recall {a['blink_recall']:.0%}, "
+                     f"precision {a['blink_precision']:.0%}; gaze error median {a['gaze_median_deg']:.1f} deg "
+                     f"(the portrait's head motion is a 2D warp, which the gaze model reads as eye motion)")
+    lines += [f"time: {', '.join(f'{k} {v:.1f} s' for k, v in result.seconds.items())}"] + result.notes
+    from .atomic import atomic_output
+
+    with atomic_output(out / "summary.txt", force) as tmp:
+        tmp.write_text("\n".join(lines) + "\n")
+    result.written.append(out / "summary.txt")
+    return result

@@ -1,0 +1,78 @@
+"""The demo: the whole pipeline on the shipped example, every output checked for content."""
+
+from __future__ import annotations
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from mocap2anim.cli import main
+from mocap2anim.frames import open_frames
+from mocap2anim.take import load_take
+
+
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory):
+    out = tmp_path_factory.mktemp("demo")
+    assert main(["demo", "-o", str(out), "--force"]) == 0
+    return out
+
+
+def test_take_has_every_tracker_and_good_accuracy(demo):
+    take = load_take(demo / "take.json")
+    assert take.frame_count == 120 and take.head is not None and take.markers is not None and take.pupils is not None
+    assert take.head.valid.mean() > 0.95 and take.markers.visible.mean() > 0.99
+    text = (demo / "summary.txt").read_text()
+    numbers = {line.split(":")[0].strip(): line for line in text.splitlines()}
+    assert "head rotation (fiducial)" in numbers and "facial markers" in numbers and "pupils" in numbers
+    assert "blinks recall 100%" in text
+
+
+def test_usd_validates_and_carries_the_animation(demo):
+    from pxr import Usd, UsdSkel
+
+    from mocap2anim.export.usd import validate_stage
+
+    assert validate_stage(demo / "demo.usda") == []
+    stage = Usd.Stage.Open(str(demo / "demo.usda"))
+    anim = UsdSkel.Animation(stage.GetPrimAtPath("/Face/Anim"))
+    names = list(anim.GetBlendShapesAttr().Get())
+    assert "open_jaw" in names and stage.GetTimeCodesPerSecond() == 24
+    jaw = [anim.GetBlendShapeWeightsAttr().Get(t)[names.index("open_jaw")] for t in range(1, 97)]
+    assert max(jaw) > 0.3 and min(jaw) < 0.05                # the jaw opens and closes
+    assert stage.GetPrimAtPath("/Face/Head").IsValid()       # plays on its own: the rig is in it
+
+
+def test_blend_loads_with_keys(demo):
+    bpy = pytest.importorskip("bpy")
+    bpy.ops.wm.open_mainfile(filepath=str(demo / "demo.blend"))
+    key = bpy.data.objects["Head"].data.shape_keys
+    assert key.animation_data is not None and key.animation_data.action is not None
+    scene = bpy.context.scene
+    assert (scene.render.fps, scene.frame_start, scene.frame_end) == (24, 1, 96)
+
+
+def test_overlay_video_and_curves(demo):
+    with open_frames(demo / "overlay.mp4") as src:
+        frames = [f for f in src]
+    assert len(frames) == 120
+    take = load_take(demo / "take.json")
+    np.testing.assert_allclose([f.time_s for f in frames], take.time_s, atol=1e-4)
+    # The overlay differs from the source where it draws (labels, axes, pupils).
+    with open_frames(take.source.uri) as src:
+        source = next(iter(src)).image
+    assert np.abs(frames[0].image.astype(int) - source.astype(int)).mean() > 0.5
+    png = cv2.imread(str(demo / "curves.png"))
+    assert png is not None and png.shape[0] > 500 and png.std() > 10
+
+
+def test_demo_refuses_to_overwrite(demo, capsys):
+    assert main(["demo", "-o", str(demo)]) == 2
+    assert "already exists" in capsys.readouterr().err
+
+
+def test_plot_and_overlay_commands(demo, tmp_path, capsys):
+    assert main(["plot", str(demo / "take.json"), "-o", str(tmp_path / "c.png")]) == 0
+    assert cv2.imread(str(tmp_path / "c.png")) is not None
