@@ -6,8 +6,6 @@ Only the numpy parts of mocap2anim are bundled (in ``./mocap2anim``): nothing to
 Blender. Typed errors become ``self.report({'ERROR'}, ...)``, never a traceback.
 """
 
-from __future__ import annotations
-
 import bpy
 from bpy.props import EnumProperty, FloatProperty, IntProperty, StringProperty
 from bpy_extras.io_utils import ImportHelper
@@ -25,7 +23,6 @@ MAPPINGS = [
 
 def _lib():
     """The bundled library (imported lazily so that registering never fails on it)."""
-    from . import mocap2anim as lib  # noqa: F401
     from .mocap2anim import animation, errors, take, timeline
     from .mocap2anim.blender import keying
     return animation, errors, take, timeline, keying

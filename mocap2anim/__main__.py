@@ -2,4 +2,5 @@
 
 from .cli import main
 
-raise SystemExit(main())
+if __name__ == "__main__":      # not when a spawned batch worker imports this module
+    raise SystemExit(main())

@@ -15,7 +15,7 @@ from fractions import Fraction
 
 from . import __version__
 from .atomic import check_output_path
-from .errors import InputError, Mocap2AnimError, NotAvailableError
+from .errors import InputError, Mocap2AnimError
 
 __all__ = ["main", "build_parser"]
 
@@ -122,14 +122,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     b = sub.add_parser("batch", parents=[common], help="run many takes from a batch file")
     b.add_argument("batch", metavar="BATCH.toml")
-    b.set_defaults(func=_cmd_not_yet("batch"))
+    b.add_argument("--jobs", type=int, metavar="N", help="local worker processes (default: the machine's cores)")
+    b.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run on an existing Dask distributed cluster")
+    b.add_argument("--force", action="store_true", help="re-run takes that are up to date")
+    b.set_defaults(func=_cmd_batch)
     return parser
-
-
-def _cmd_not_yet(name: str):
-    def run(args) -> int:
-        raise NotAvailableError(f"'mocap2anim {name}' is not yet available in mocap2anim {__version__}")
-    return run
 
 
 def _cmd_track(args) -> int:
@@ -261,6 +258,15 @@ def _cmd_calibrate(args) -> int:
     for path in result.rejected:
         print(f"  board not found in {path}")
     return EXIT_OK
+
+
+def _cmd_batch(args) -> int:
+    from .batch import load_batch, run_batch, summary_table
+
+    jobs = load_batch(args.batch, force=args.force)
+    results = run_batch(jobs, workers=args.jobs, scheduler=args.scheduler)
+    print(summary_table(results))
+    return EXIT_INTERNAL if any(r["error"] for r in results) else EXIT_OK
 
 
 def _cmd_demo(args) -> int:

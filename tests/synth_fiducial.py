@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from mocap2anim.axes import matrix_from_quat, quat_from_matrix, quat_multiply, quat_from_axis_angle
+from mocap2anim.axes import matrix_from_quat, quat_multiply, quat_from_axis_angle
 from mocap2anim.camera import Camera
 from mocap2anim.head.fiducial import MARKER_TO_HEAD, aruco_dictionary
 

@@ -155,8 +155,3 @@ def test_console_script_and_module_run_without_traceback(tmp_path):
     r = subprocess.run([sys.executable, "-m", "mocap2anim", "--debug", "track", str(missing), "-o",
                         str(tmp_path / "t.json")], capture_output=True, text=True)
     assert r.returncode == 2 and "Traceback" in r.stderr
-
-
-def test_not_yet_available_is_said_clearly(capsys):
-    assert main(["demo"]) == 2
-    assert "not yet available" in capsys.readouterr().err

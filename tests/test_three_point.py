@@ -10,7 +10,7 @@ from mocap2anim.axes import euler_seed_from_quat, matrix_from_quat, quat_from_ax
 from mocap2anim.camera import save_camera
 from mocap2anim.cli import main
 from mocap2anim.frames import write_video
-from mocap2anim.head.three_point import (Correspondence, HeadRig, ThreePointTracker, order_seed_rule,
+from mocap2anim.head.three_point import (Correspondence, ThreePointTracker, order_seed_rule,
                                          pose_approx, pose_perspective)
 from mocap2anim.markers.segment import MarkerClass, MarkerRange, segment
 from mocap2anim.take import load_take

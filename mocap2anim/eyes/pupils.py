@@ -21,7 +21,6 @@ with an eyeball model and a neutral (look-at-camera) calibration.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from pathlib import Path
 

@@ -1,0 +1,264 @@
+"""``mocap2anim batch``: many takes from one TOML file, on a local process pool or a Dask cluster.
+
+A batch file (``examples/batch.toml`` is documented line by line)::
+
+    [defaults]                 # shared by every take; a take's own keys win
+    output_dir = "out"
+    head = "fiducial"
+    marker_size_m = 0.035
+    export = [{output = "{name}.usda", fps = "24", map = "fap", rig = "../rigs/head_rig.usda"}]
+
+    [[take]]
+    input = "demo/demo.mp4"    # a video, an image, a folder, or a glob (one take per match)
+
+Relative paths resolve against the batch file's folder. Each take writes ``{output_dir}/{name}.json``
+and its exports; ``{name}`` is the input's stem. A take whose take file records the same input and
+options hash, and whose outputs exist, is skipped. One failing take never stops the others; the exit
+code is non-zero when any failed.
+"""
+
+from __future__ import annotations
+
+import glob
+import hashlib
+import json
+import os
+import sys
+import time
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+from .errors import InputError, Mocap2AnimError
+
+__all__ = ["Job", "load_batch", "run_job", "run_batch", "summary_table", "TRACK_KEYS", "EXPORT_KEYS"]
+
+TRACK_KEYS = ("head", "camera", "fiducial_dict", "marker_id", "marker_size_m", "face_markers", "marker_mode",
+              "pupils", "images_fps", "head_rig_m", "head_colour", "head_ranges", "face_labels")
+PATH_KEYS = ("camera", "face_markers", "head_ranges", "face_labels")
+EXPORT_KEYS = ("output", "fps", "map", "rig", "smooth")
+
+
+@dataclass(frozen=True)
+class Job:
+    """One take of a batch: everything a worker needs (plain data, so it pickles to any process)."""
+
+    name: str
+    input: str
+    take_path: str
+    track: dict
+    exports: tuple[dict, ...] = ()
+    force: bool = False
+
+
+def _resolve(base: Path, value: str | None) -> str | None:
+    if value in (None, ""):
+        return None
+    p = Path(value).expanduser()
+    return str(p if p.is_absolute() else (base / p))
+
+
+def load_batch(path: str | os.PathLike, force: bool = False) -> list[Job]:
+    """Read a batch file into jobs.
+
+    Raises
+    ------
+    InputError
+        Naming the take entry and the key that is wrong.
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise InputError(f"batch file {str(path)!r} does not exist")
+    try:
+        doc = tomllib.loads(p.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"batch file {str(path)!r} is not valid TOML ({exc})") from None
+    base = p.parent.absolute()
+    defaults = doc.get("defaults", {})
+    takes = doc.get("take")
+    if not isinstance(takes, list) or not takes:
+        raise InputError(f"batch file {str(path)!r} lists no [[take]] entries")
+    jobs: list[Job] = []
+    for i, entry in enumerate(takes):
+        where = f"take[{i}]"
+        if not isinstance(entry, dict) or "input" not in entry:
+            raise InputError(f"batch file {str(path)!r}: {where} needs an input")
+        merged = {**defaults, **entry}
+        unknown = set(merged) - set(TRACK_KEYS) - {"input", "name", "export", "output_dir"}
+        if unknown:
+            raise InputError(f"batch file {str(path)!r}: {where} has unknown key(s) {sorted(unknown)}")
+        out_dir = Path(_resolve(base, merged.get("output_dir", ".")))
+        pattern = _resolve(base, merged["input"])
+        inputs = sorted(glob.glob(pattern)) if glob.has_magic(pattern) else [pattern]
+        if not inputs:
+            raise InputError(f"batch file {str(path)!r}: {where}.input {merged['input']!r} matches nothing")
+        for inp in inputs:
+            name = merged.get("name") if len(inputs) == 1 and "name" in merged else Path(inp).stem
+            track = {k: merged[k] for k in TRACK_KEYS if k in merged and merged[k] != ""}
+            for k in PATH_KEYS:
+                if k in track:
+                    track[k] = _resolve(base, track[k])
+            if "head_rig_m" in track:
+                track["head_rig_m"] = tuple(track["head_rig_m"])
+            exports = []
+            for j, ex in enumerate(merged.get("export", [])):
+                bad = set(ex) - set(EXPORT_KEYS)
+                if bad or "output" not in ex:
+                    raise InputError(f"batch file {str(path)!r}: {where}.export[{j}] needs 'output' and takes only "
+                                     f"{', '.join(EXPORT_KEYS)} (found {sorted(ex)})")
+                exports.append({**ex, "output": str(out_dir / ex["output"].format(name=name)),
+                                "rig": _resolve(base, ex.get("rig"))})
+            jobs.append(Job(name, inp, str(out_dir / f"{name}.json"), track, tuple(exports), force))
+    names = [j.take_path for j in jobs]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise InputError(f"batch file {str(path)!r}: two takes would write {dup[0]!r}; give them names")
+    return jobs
+
+
+def job_hash(job: Job) -> str:
+    """A hash of the input file (size, and its first and last megabyte) and the options."""
+    h = hashlib.sha256()
+    h.update(json.dumps({"track": job.track, "exports": job.exports}, sort_keys=True, default=str).encode())
+    p = Path(job.input)
+    if p.is_file():
+        size = p.stat().st_size
+        h.update(str(size).encode())
+        with open(p, "rb") as f:
+            h.update(f.read(1 << 20))
+            if size > 2 << 20:
+                f.seek(-(1 << 20), os.SEEK_END)
+                h.update(f.read())
+    return h.hexdigest()
+
+
+def _up_to_date(job: Job, digest: str) -> bool:
+    take = Path(job.take_path)
+    if job.force or not take.is_file():
+        return False
+    try:
+        recorded = json.loads(take.read_text()).get("options", {}).get("batch", {}).get("hash")
+    except (OSError, json.JSONDecodeError):
+        return False
+    return recorded == digest and all(Path(e["output"]).is_file() for e in job.exports)
+
+
+def run_job(job: Job) -> dict:
+    """Track one take and write its exports. Never raises: the result says what happened."""
+    from fractions import Fraction
+
+    from .take import Take, save_take
+    from .track import TrackOptions, track
+
+    start = time.perf_counter()
+    result = {"name": job.name, "frames": 0, "fps": 0.0, "outputs": [], "error": "", "skipped": False}
+    try:
+        digest = job_hash(job)
+        if _up_to_date(job, digest):
+            result.update(skipped=True, outputs=[job.take_path] + [e["output"] for e in job.exports])
+            return result
+        Path(job.take_path).parent.mkdir(parents=True, exist_ok=True)
+        kw = dict(job.track)
+        if "images_fps" in kw:
+            kw["images_fps"] = Fraction(str(kw["images_fps"]))
+        take = track(job.input, TrackOptions(**kw), progress=False)
+        options = {**take.options, "batch": {"hash": digest, "name": job.name}}
+        take = Take(take.source, take.time_s, take.head, take.markers, take.pupils, options, take.created_by)
+        save_take(take, job.take_path, force=True)
+        result["frames"] = take.frame_count
+        result["outputs"].append(job.take_path)
+        for ex in job.exports:
+            _export(take, ex)
+            result["outputs"].append(ex["output"])
+    except Mocap2AnimError as exc:
+        result["error"] = str(exc)
+    except Exception as exc:  # a bug in one take must not stop the batch
+        result["error"] = f"internal error: {type(exc).__name__}: {exc}"
+    elapsed = time.perf_counter() - start
+    result["fps"] = result["frames"] / elapsed if elapsed > 0 else 0.0
+    return result
+
+
+def _export(take, ex: dict) -> None:
+    from .animation import animation_from_take
+    from .cli import _smoothing
+    from .timeline import ResampleOptions
+
+    out = Path(ex["output"])
+    anim = animation_from_take(take, ex.get("fps", "24"), ex.get("map", "fap"),
+                               options=ResampleOptions(smoothing=_smoothing(ex.get("smooth"))))
+    if out.suffix.lower() == ".blend":
+        if not ex.get("rig"):
+            raise InputError(f"export {str(out)!r}: a .blend output needs a rig")
+        from .blender.blend_writer import write_blend
+
+        write_blend(anim, out, ex["rig"], force=True)
+    else:
+        from .export.usd import write_usd
+
+        write_usd(anim, out, ex.get("rig"), force=True)
+
+
+def run_batch(jobs: list[Job], workers: int | None = None, scheduler: str | None = None,
+              stream=None) -> list[dict]:
+    """Run every job; print a line per finished take and the overall count; return results in job order.
+
+    Parameters
+    ----------
+    workers : int, optional
+        Local processes (default: the machine's cores).
+    scheduler : str, optional
+        ``tcp://HOST:PORT`` of a running Dask distributed scheduler; the same work goes to its workers,
+        and Dask re-runs the takes of a worker that is lost.
+    """
+    stream = stream or sys.stderr
+    results: list[dict | None] = [None] * len(jobs)
+
+    def report(i: int, r: dict) -> None:
+        results[i] = r
+        done = sum(x is not None for x in results)
+        state = "skipped (up to date)" if r["skipped"] else ("FAILED: " + r["error"] if r["error"] else
+                                                              f"{r['frames']} frames, {r['fps']:.1f} fps")
+        print(f"[{done}/{len(jobs)}] {r['name']}: {state}", file=stream, flush=True)
+
+    if scheduler:
+        try:
+            from dask.distributed import Client, as_completed
+        except ImportError:
+            raise InputError("--scheduler needs dask.distributed: pip install 'dask[distributed]'") from None
+        try:
+            client = Client(scheduler, timeout="10s")
+        except OSError as exc:
+            raise InputError(f"cannot reach the Dask scheduler at {scheduler!r} ({exc})") from None
+        try:
+            futures = {client.submit(run_job, job, key=f"mocap2anim-{i}-{job.name}", retries=3, pure=False): i
+                       for i, job in enumerate(jobs)}
+            for fut in as_completed(futures):
+                report(futures[fut], fut.result())
+        finally:
+            client.close()
+    else:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+
+        n = max(1, min(workers or os.cpu_count() or 1, len(jobs)))
+        # "spawn", not fork: a forked child of a process with threads (bpy, OpenCV, Dask) can deadlock.
+        with ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn")) as pool:
+            futures = {pool.submit(run_job, job): i for i, job in enumerate(jobs)}
+            for fut in as_completed(futures):
+                report(futures[fut], fut.result())
+    return [r for r in results if r is not None]
+
+
+def summary_table(results: list[dict]) -> str:
+    """The end-of-batch table: take, frames, fps, outputs, error."""
+    rows = [("take", "frames", "fps", "outputs", "error")]
+    for r in results:
+        rows.append((r["name"], str(r["frames"]) if not r["skipped"] else "-",
+                     f"{r['fps']:.1f}" if r["frames"] else "-", str(len(r["outputs"])),
+                     "up to date, skipped" if r["skipped"] else (r["error"] or "")))
+    widths = [max(len(row[c]) for row in rows) for c in range(4)]
+    lines = ["  ".join(row[c].ljust(widths[c]) for c in range(4)) + "  " + row[4] for row in rows]
+    failed = sum(bool(r["error"]) for r in results)
+    lines.append(f"{len(results)} take(s): {len(results) - failed} ok, {failed} failed")
+    return "\n".join(lines)

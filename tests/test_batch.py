@@ -1,0 +1,127 @@
+"""Batch runs: several generated takes, one broken, re-runs that skip up-to-date takes."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from conftest import index_image
+from mocap2anim.batch import load_batch, run_batch
+from mocap2anim.cli import main
+from mocap2anim.frames import write_video
+from mocap2anim.take import load_take
+
+
+def _batch(tmp_path):
+    shots = tmp_path / "shots"
+    shots.mkdir()
+    for k, n in enumerate((20, 35, 50)):
+        write_video(shots / f"take{k}.mp4", (index_image(i) for i in range(n)), np.arange(n) / 30.0)
+    (shots / "take9.mp4").write_text("not a video")          # one broken take
+    toml = tmp_path / "batch.toml"
+    toml.write_text('[defaults]\noutput_dir = "out"\n\n[[take]]\ninput = "shots/*.mp4"\n')
+    return toml
+
+
+def test_local_batch_runs_every_take_and_reports_the_broken_one(tmp_path, capsys):
+    toml = _batch(tmp_path)
+    assert main(["batch", str(toml), "--jobs", "2"]) == 1               # one failed: non-zero exit
+    out = capsys.readouterr()
+    assert "take9" in out.out and "is not a video" in out.out and "3 ok, 1 failed" in out.out
+    assert "[4/4]" in out.err
+    for k, n in enumerate((20, 35, 50)):
+        take = load_take(tmp_path / "out" / f"take{k}.json")
+        assert take.frame_count == n and take.options["batch"]["name"] == f"take{k}"
+    assert not (tmp_path / "out" / "take9.json").exists()
+
+
+def test_rerun_skips_up_to_date_takes_and_redoes_changed_ones(tmp_path, capsys):
+    toml = _batch(tmp_path)
+    (tmp_path / "shots" / "take9.mp4").unlink()
+    assert main(["batch", str(toml)]) == 0
+    capsys.readouterr()
+    write_video(tmp_path / "shots" / "take1.mp4", (index_image(i) for i in range(12)), np.arange(12) / 30.0,
+                force=True)
+    results = run_batch(load_batch(toml))
+    by_name = {r["name"]: r for r in results}
+    assert by_name["take0"]["skipped"] and by_name["take2"]["skipped"]
+    assert not by_name["take1"]["skipped"] and by_name["take1"]["frames"] == 12
+
+
+def test_batch_file_errors_name_the_entry(tmp_path, capsys):
+    bad = tmp_path / "b.toml"
+    bad.write_text('[[take]]\ninput = "x.mp4"\nhaed = "fiducial"\n')
+    assert main(["batch", str(bad)]) == 2
+    assert "take[0] has unknown key(s) ['haed']" in capsys.readouterr().err
+
+
+def test_dask_cluster_gives_the_local_results_and_survives_a_lost_worker(tmp_path):
+    import json
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    import pytest
+
+    pytest.importorskip("dask.distributed")
+    shots = tmp_path / "shots"
+    shots.mkdir()
+    for k in range(6):
+        n = 1500 + 100 * k
+        write_video(shots / f"long{k}.mp4", (index_image(i) for i in range(n)), np.arange(n) / 30.0)
+    toml = tmp_path / "batch.toml"
+    toml.write_text('[defaults]\noutput_dir = "local"\n\n[[take]]\ninput = "shots/*.mp4"\n')
+    local = {r["name"]: r for r in run_batch(load_batch(toml), workers=2)}
+    toml.write_text('[defaults]\noutput_dir = "cluster"\n\n[[take]]\ninput = "shots/*.mp4"\n')
+
+    dask = [os.path.join(os.path.dirname(sys.executable), "dask")]
+    if not os.path.exists(dask[0]):
+        pytest.skip("the dask command is not installed beside this Python")
+    sched_file = tmp_path / "scheduler.json"
+    procs = []
+    try:
+        procs.append(subprocess.Popen(dask + ["scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
+                                              "--scheduler-file", str(sched_file)],
+                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        deadline = time.time() + 60
+        while not sched_file.exists() and time.time() < deadline:
+            time.sleep(0.2)
+        address = json.loads(sched_file.read_text())["address"]
+        for _ in range(2):
+            procs.append(subprocess.Popen(dask + ["worker", address, "--nthreads", "1", "--no-nanny",
+                                                  "--no-dashboard", "--host", "127.0.0.1"],
+                                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        from dask.distributed import Client
+
+        with Client(address, timeout="30s") as client:
+            client.wait_for_workers(2, timeout=60)
+        victim = procs[1]
+
+        class KillOnFirstReport:
+            """The progress stream: when the first take reports, one worker dies mid-batch."""
+
+            def write(self, text):
+                if victim.poll() is None:
+                    victim.send_signal(signal.SIGKILL)
+
+            def flush(self):
+                pass
+
+        cluster = {r["name"]: r for r in run_batch(load_batch(toml), scheduler=address, stream=KillOnFirstReport())}
+        assert victim.poll() is not None                      # a worker really was lost
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.terminate()
+        for p in procs:
+            try:
+                p.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+    assert sorted(cluster) == sorted(local) and all(not r["error"] for r in cluster.values())
+    for name in local:
+        a = load_take(tmp_path / "local" / f"{name}.json")
+        b = load_take(tmp_path / "cluster" / f"{name}.json")
+        np.testing.assert_array_equal(a.time_s, b.time_s)
+        assert a.source == b.source
