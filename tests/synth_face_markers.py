@@ -17,7 +17,8 @@ from mocap2anim.markers.layout import MarkerLayout
 from synth_face import express, neutral_face, true_fapus
 
 WIDTH, HEIGHT = 640, 480
-MARKER_BGR = {"colour": {"green": (60, 200, 40), "blue": (230, 90, 20), "yellow": (20, 220, 230)},
+MARKER_BGR = {"colour": {"green": (60, 200, 40), "blue": (230, 90, 20), "yellow": (20, 220, 230),
+                         "magenta": (200, 40, 210)},
               "uv": {"green": (70, 255, 90), "blue": (255, 140, 40), "yellow": (40, 240, 255)}}
 
 

@@ -120,3 +120,37 @@ def test_track_command_fills_the_markers_block(tmp_path, capsys):
     nose = [layout.names.index("9.1"), layout.names.index("9.2")]
     assert np.nanmax(np.nanstd(m.xy_face_px[:, nose], axis=0)) < 0.5
     assert np.nanmax(np.nanstd(m.xy_px[:, nose], axis=0)) > 5
+
+
+def test_rendered_face_gives_the_known_fap_values(tmp_path):
+    """Rendered markers on a face performing known FAP values -> tracked -> FAPs (mpeg4) back."""
+    from mocap2anim.animation import animation_from_take
+    from mocap2anim.markers.layout import MarkerLayout, LayoutMarker
+    from mocap2anim.take import MarkerTracks, SourceInfo, Take
+    from synth_face import neutral_face
+    from synth_face_markers import expression_at
+
+    faces = neutral_face()
+    mid, es = (faces["3.5"] + faces["3.6"]) / 2, 120.0
+    colours = {"3.5": "green", "3.6": "green", "9.15": "magenta", "4.1": "green", "4.2": "green", "8.3": "blue",
+               "8.4": "blue", "8.1": "blue", "8.2": "blue", "2.1": "blue"}
+    layout = MarkerLayout("fap test", tuple(LayoutMarker(f, c, tuple((faces[f] - mid) / es)) for f, c in colours.items()),
+                          camera="head-mounted")
+    n = 200
+    clip = render_face_markers(layout, "colour", n, static=False, seed=8)
+    tracker = FaceMarkerTracker(layout, "colour")
+    tracker.warm_up(clip.frames[:10])
+    res = [tracker(f, t) for f, t in zip(clip.frames, clip.time_s)]
+    xy = np.array([r.xy_px for r in res])
+    vis = np.array([r.visible for r in res])
+    take = Take(SourceInfo("r", "video", 640, 480, n, Fraction(30)), clip.time_s,
+                markers=MarkerTracks(layout.names, xy, vis))
+    anim = animation_from_take(take, 30, "fap", neutral_window_s=(0.0, 0.05))
+    u = np.linspace(0, 1, n)
+    for name in ("open_jaw", "raise_l_cornerlip_o", "stretch_l_cornerlip_o", "raise_l_i_eyebrow"):
+        truth = np.array([expression_at(x)[name] for x in u])
+        got = anim.faps[name][: n]
+        err = np.abs(got - truth)[~clip.hidden.any(axis=1)]
+        print(f"{name}: peak {truth.max():.0f}, median error {np.nanmedian(err):.1f}, p95 {np.nanpercentile(err, 95):.1f} FAP units")
+        assert np.nanmedian(err) < 0.05 * truth.max() + 5, (name, np.nanmedian(err), truth.max())
+        assert np.nanpercentile(err, 95) < 0.2 * truth.max() + 5, (name, np.nanpercentile(err, 95))
