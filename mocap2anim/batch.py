@@ -11,6 +11,10 @@ A batch file (``examples/batch.toml`` is documented line by line)::
     [[take]]
     input = "demo/demo.mp4"    # a video, an image, a folder, or a glob (one take per match)
 
+A take with ``chunk_frames = N`` (and ``chunk_overlap``, default 30 frames) is split into chunks of N
+frames tracked in parallel, each starting ``chunk_overlap`` frames early so that the trackers have
+re-acquired, and stitched so that every source frame appears exactly once.
+
 Relative paths resolve against the batch file's folder. Each take writes ``{output_dir}/{name}.json``
 and its exports; ``{name}`` is the input's stem. A take whose take file records the same input and
 options hash, and whose outputs exist, is skipped. One failing take never stops the others; the exit
@@ -49,6 +53,10 @@ class Job:
     track: dict
     exports: tuple[dict, ...] = ()
     force: bool = False
+    frames: tuple[int, int] | None = None          # a chunk: track frames track_from..own_stop
+    part_of: str | None = None                     # the whole take's name, for a chunk
+    chunks: tuple[tuple[int, int, int], ...] = ()  # all (track_from, start, stop) of the whole take
+    final: "Job | None" = None                     # the whole take (its take path and exports)
 
 
 def _resolve(base: Path, value: str | None) -> str | None:
@@ -84,7 +92,8 @@ def load_batch(path: str | os.PathLike, force: bool = False) -> list[Job]:
         if not isinstance(entry, dict) or "input" not in entry:
             raise InputError(f"batch file {str(path)!r}: {where} needs an input")
         merged = {**defaults, **entry}
-        unknown = set(merged) - set(TRACK_KEYS) - {"input", "name", "export", "output_dir"}
+        unknown = set(merged) - set(TRACK_KEYS) - {"input", "name", "export", "output_dir", "chunk_frames",
+                                                   "chunk_overlap"}
         if unknown:
             raise InputError(f"batch file {str(path)!r}: {where} has unknown key(s) {sorted(unknown)}")
         out_dir = Path(_resolve(base, merged.get("output_dir", ".")))
@@ -108,12 +117,70 @@ def load_batch(path: str | os.PathLike, force: bool = False) -> list[Job]:
                                      f"{', '.join(EXPORT_KEYS)} (found {sorted(ex)})")
                 exports.append({**ex, "output": str(out_dir / ex["output"].format(name=name)),
                                 "rig": _resolve(base, ex.get("rig"))})
-            jobs.append(Job(name, inp, str(out_dir / f"{name}.json"), track, tuple(exports), force))
+            whole = Job(name, inp, str(out_dir / f"{name}.json"), track, tuple(exports), force)
+            chunk = merged.get("chunk_frames")
+            if chunk:
+                jobs += _chunk_jobs(whole, int(chunk), int(merged.get("chunk_overlap", 30)), where, path)
+            else:
+                jobs.append(whole)
     names = [j.take_path for j in jobs]
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:
         raise InputError(f"batch file {str(path)!r}: two takes would write {dup[0]!r}; give them names")
     return jobs
+
+
+def _chunk_jobs(whole: Job, chunk: int, overlap: int, where: str, path) -> list[Job]:
+    """One long take as chunk jobs (a single job when it is short or not a video)."""
+    from .chunks import chunk_ranges
+    from .frames import open_frames
+
+    try:
+        with open_frames(whole.input) as src:
+            count = sum(1 for _ in src) if src.kind == "video" else 0
+    except Mocap2AnimError:
+        return [whole]            # the worker reports the bad input
+    if count <= chunk:
+        return [whole]
+    ranges = tuple(chunk_ranges(count, chunk, overlap))
+    out = Path(whole.take_path)
+    track = dict(whole.track)
+    if track.get("face_markers"):
+        track["face_markers"] = _calibrated_layout(whole, out.with_name(f".{out.stem}.layout.json"))
+    return [Job(f"{whole.name}[{start}:{stop}]", whole.input, str(out.with_name(f".{out.stem}.part{k}.json")),
+                track, (), whole.force, (track_from, stop), whole.name, ranges, whole)
+            for k, (track_from, start, stop) in enumerate(ranges)]
+
+
+def _calibrated_layout(whole: Job, path: Path) -> str:
+    """Calibrate the facial-marker ranges once, on the take's first frames, for all its chunks (a chunk
+    may start where a marker is hidden)."""
+    from dataclasses import asdict
+
+    from .frames import open_frames
+    from .markers.face_tracker import FaceMarkerTracker
+    from .markers.layout import load_layout
+
+    layout = load_layout(whole.track["face_markers"])
+    mode = whole.track.get("marker_mode") or layout.mode or "colour"
+    tracker = FaceMarkerTracker(layout, mode)
+    if not tracker.needs_warmup:
+        return whole.track["face_markers"]
+    frames = []
+    with open_frames(whole.input) as src:
+        for f in src:
+            frames.append(f.image)
+            if len(frames) >= tracker.warmup_frames:
+                break
+    tracker.warm_up(frames)
+    doc = json.loads(Path(whole.track["face_markers"]).read_text())
+    doc["ranges"] = {name: asdict(cls.range) for name, cls in tracker.classes.items()}
+    doc["mode"] = mode
+    cls = next(iter(tracker.classes.values()))
+    doc["min_area_px"], doc["max_area_px"] = cls.min_area_px, cls.max_area_px
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(doc))
+    return str(path)
 
 
 def job_hash(job: Job) -> str:
@@ -161,7 +228,7 @@ def run_job(job: Job) -> dict:
         kw = dict(job.track)
         if "images_fps" in kw:
             kw["images_fps"] = Fraction(str(kw["images_fps"]))
-        take = track(job.input, TrackOptions(**kw), progress=False)
+        take = track(job.input, TrackOptions(**kw), progress=False, frames=job.frames)
         options = {**take.options, "batch": {"hash": digest, "name": job.name}}
         take = Take(take.source, take.time_s, take.head, take.markers, take.pupils, options, take.created_by)
         save_take(take, job.take_path, force=True)
@@ -201,7 +268,10 @@ def _export(take, ex: dict) -> None:
 
 def run_batch(jobs: list[Job], workers: int | None = None, scheduler: str | None = None,
               stream=None) -> list[dict]:
-    """Run every job; print a line per finished take and the overall count; return results in job order.
+    """Run every job; print a line per finished take and the overall count; return one result per take.
+
+    Chunks of one long take run like any job, anywhere; once all of a take's chunks are in, they are
+    stitched (every source frame once) and the take's exports are written here.
 
     Parameters
     ----------
@@ -212,14 +282,27 @@ def run_batch(jobs: list[Job], workers: int | None = None, scheduler: str | None
         and Dask re-runs the takes of a worker that is lost.
     """
     stream = stream or sys.stderr
-    results: list[dict | None] = [None] * len(jobs)
+    groups: dict[str, list[int]] = {}
+    for i, job in enumerate(jobs):
+        if job.part_of:
+            groups.setdefault(job.part_of, []).append(i)
+    todo = list(range(len(jobs)))
+    finished: dict[int, dict] = {}
+    for name, members in groups.items():          # a whole take that is up to date skips its chunks
+        whole = jobs[members[0]].final
+        if _up_to_date(whole, job_hash(whole)):
+            for i in members:
+                todo.remove(i)
+            finished[members[0]] = {"name": name, "frames": 0, "fps": 0.0, "skipped": True, "error": "",
+                                    "outputs": [whole.take_path] + [e["output"] for e in whole.exports]}
+    results: dict[int, dict] = {}
+    total = len(todo)
 
     def report(i: int, r: dict) -> None:
         results[i] = r
-        done = sum(x is not None for x in results)
         state = "skipped (up to date)" if r["skipped"] else ("FAILED: " + r["error"] if r["error"] else
                                                               f"{r['frames']} frames, {r['fps']:.1f} fps")
-        print(f"[{done}/{len(jobs)}] {r['name']}: {state}", file=stream, flush=True)
+        print(f"[{len(results)}/{total}] {r['name']}: {state}", file=stream, flush=True)
 
     if scheduler:
         try:
@@ -231,23 +314,63 @@ def run_batch(jobs: list[Job], workers: int | None = None, scheduler: str | None
         except OSError as exc:
             raise InputError(f"cannot reach the Dask scheduler at {scheduler!r} ({exc})") from None
         try:
-            futures = {client.submit(run_job, job, key=f"mocap2anim-{i}-{job.name}", retries=3, pure=False): i
-                       for i, job in enumerate(jobs)}
+            futures = {client.submit(run_job, jobs[i], key=f"mocap2anim-{i}-{jobs[i].name}", retries=3, pure=False): i
+                       for i in todo}
             for fut in as_completed(futures):
                 report(futures[fut], fut.result())
         finally:
             client.close()
-    else:
+    elif todo:
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor, as_completed
 
-        n = max(1, min(workers or os.cpu_count() or 1, len(jobs)))
+        n = max(1, min(workers or os.cpu_count() or 1, len(todo)))
         # "spawn", not fork: a forked child of a process with threads (bpy, OpenCV, Dask) can deadlock.
         with ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn")) as pool:
-            futures = {pool.submit(run_job, job): i for i, job in enumerate(jobs)}
+            futures = {pool.submit(run_job, jobs[i]): i for i in todo}
             for fut in as_completed(futures):
                 report(futures[fut], fut.result())
-    return [r for r in results if r is not None]
+    for name, members in groups.items():
+        if members[0] in finished:
+            continue
+        finished[members[0]] = _stitch(jobs, members, results)
+        for i in members:
+            results.pop(i, None)
+    finished.update(results)
+    return [finished[i] for i in sorted(finished)]
+
+
+def _stitch(jobs: list[Job], members: list[int], results: dict[int, dict]) -> dict:
+    from .chunks import stitch_takes
+    from .take import Take, load_take, save_take
+
+    whole = jobs[members[0]].final
+    out = {"name": whole.name, "frames": 0, "fps": 0.0, "outputs": [], "error": "", "skipped": False}
+    errors = [results[i]["error"] for i in members if results.get(i, {}).get("error")]
+    if errors:
+        out["error"] = errors[0]
+        return out
+    try:
+        parts = [load_take(jobs[i].take_path) for i in members]
+        take = stitch_takes(parts, list(jobs[members[0]].chunks))
+        options = {**take.options, "batch": {"hash": job_hash(whole), "name": whole.name}}
+        take = Take(take.source, take.time_s, take.head, take.markers, take.pupils, options, take.created_by)
+        save_take(take, whole.take_path, force=True)
+        for i in members:
+            Path(jobs[i].take_path).unlink(missing_ok=True)
+        layout = jobs[members[0]].track.get("face_markers")
+        if layout and Path(layout).name.startswith("."):
+            Path(layout).unlink(missing_ok=True)
+        out["outputs"].append(whole.take_path)
+        for ex in whole.exports:
+            _export(take, ex)
+            out["outputs"].append(ex["output"])
+        out["frames"] = take.frame_count
+        seconds = sum(results[i]["frames"] / results[i]["fps"] for i in members if results[i]["fps"])
+        out["fps"] = take.frame_count / seconds if seconds else 0.0
+    except Mocap2AnimError as exc:
+        out["error"] = str(exc)
+    return out
 
 
 def summary_table(results: list[dict]) -> str:

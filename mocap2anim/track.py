@@ -80,7 +80,7 @@ class TrackOptions:
 
 
 def track(uri: str, options: TrackOptions | None = None, progress: bool | None = None,
-          on_frame: Callable[[int], None] | None = None) -> Take:
+          on_frame: Callable[[int], None] | None = None, frames: tuple[int, int] | None = None) -> Take:
     """Track every frame of ``uri`` and return the take.
 
     Parameters
@@ -92,6 +92,9 @@ def track(uri: str, options: TrackOptions | None = None, progress: bool | None =
         Show a progress bar (default: only on a terminal).
     on_frame : callable, optional
         Called with each frame's index after it is processed.
+    frames : (start, stop), optional
+        Track only the decoded frames with ``start <= index < stop`` (a chunk of a long take; the
+        frames before are decoded and dropped, so indices and timestamps stay the real ones).
 
     Returns
     -------
@@ -111,6 +114,11 @@ def track(uri: str, options: TrackOptions | None = None, progress: bool | None =
         pupils = _PupilRecorder() if options.pupils else None
         with Progress("track", source.frame_count_hint, enabled=progress) as bar:
             for frame in source:
+                if frames is not None:
+                    if frame.index < frames[0]:
+                        continue
+                    if frame.index >= frames[1]:
+                        break
                 times.append(frame.time_s)
                 if head is not None:
                     head.add(frame.image)

@@ -125,3 +125,31 @@ def test_dask_cluster_gives_the_local_results_and_survives_a_lost_worker(tmp_pat
         b = load_take(tmp_path / "cluster" / f"{name}.json")
         np.testing.assert_array_equal(a.time_s, b.time_s)
         assert a.source == b.source
+
+
+def test_one_long_take_split_across_workers_matches_a_single_run(tmp_path):
+    from pathlib import Path
+
+    from synth_face_markers import render_face_markers
+    from mocap2anim.markers.layout import load_layout
+
+    root = Path(__file__).resolve().parents[1]
+    layout_path = root / "examples" / "layouts" / "seed_11_markers.json"
+    clip = render_face_markers(load_layout(layout_path), "uv", 400, static=True, seed=4)
+    write_video(tmp_path / "long.mp4", clip.frames, fps=30, crf=12)
+    base = f'input = "long.mp4"\nface_markers = "{layout_path}"\n'
+    (tmp_path / "single.toml").write_text(f'[defaults]\noutput_dir = "single"\n\n[[take]]\n{base}')
+    (tmp_path / "chunked.toml").write_text(f'[defaults]\noutput_dir = "chunked"\n\n[[take]]\n{base}'
+                                           'chunk_frames = 100\nchunk_overlap = 20\n')
+    jobs = load_batch(tmp_path / "chunked.toml")
+    assert len(jobs) == 4 and jobs[1].frames == (80, 200)
+    single = run_batch(load_batch(tmp_path / "single.toml"), workers=1)
+    chunked = run_batch(jobs, workers=2)
+    assert [r["name"] for r in chunked] == ["long"] and not chunked[0]["error"]
+    a, b = load_take(tmp_path / "single" / "long.json"), load_take(tmp_path / "chunked" / "long.json")
+    np.testing.assert_array_equal(a.time_s, b.time_s)                  # every source frame exactly once
+    assert b.frame_count == 400 and b.source.frame_count == 400
+    assert (a.markers.visible == b.markers.visible).mean() > 0.99      # the same frames seen (occlusions aside)
+    both = a.markers.visible & b.markers.visible
+    assert np.abs(a.markers.xy_px[both] - b.markers.xy_px[both]).max() < 0.5   # the trackers' tolerance
+    assert not list((tmp_path / "chunked").glob(".*part*"))             # chunk takes cleaned up

@@ -61,7 +61,7 @@ def fit_similarity(src: np.ndarray, dst: np.ndarray) -> tuple[float, np.ndarray,
 
 
 def label_first_frame(layout_xy: np.ndarray, colours: list[str], detections: dict[str, np.ndarray],
-                      iterations: int = 20) -> np.ndarray:
+                      iterations: int = 20, return_projection: bool = False):
     """Label detections with layout markers: similarity fit + per-class optimal assignment, iterated.
 
     Parameters
@@ -72,11 +72,13 @@ def label_first_frame(layout_xy: np.ndarray, colours: list[str], detections: dic
 
     Returns
     -------
-    (N, 2) image positions (NaN for a marker left without a detection)
+    (N, 2) image positions (NaN for a marker left without a detection); with ``return_projection``
+    also the (N, 2) positions the fitted layout predicts for every marker.
     """
     all_det = np.concatenate([d for d in detections.values() if len(d)]) if detections else np.zeros((0, 2))
     if len(all_det) < 2:
-        return np.full_like(layout_xy, np.nan)
+        nan = np.full_like(layout_xy, np.nan)
+        return (nan, nan) if return_projection else nan
     # Start: centroids and spreads matched, face upright.
     spread_l = np.sqrt(((layout_xy - layout_xy.mean(0)) ** 2).sum(1).mean())
     spread_d = np.sqrt(((all_det - np.median(all_det, 0)) ** 2).sum(1).mean())
@@ -102,6 +104,8 @@ def label_first_frame(layout_xy: np.ndarray, colours: list[str], detections: dic
             break
         previous = key
         scale, R, t = fit_similarity(layout_xy[ok], assigned[ok])
+    if return_projection:
+        return assigned, layout_xy @ (scale * R).T + t
     return assigned
 
 
@@ -125,6 +129,10 @@ class FaceMarkerTracker:
         self.layout, self.mode = layout, mode
         # Without colour (intensity mode) all markers are one class.
         self.colours = ["bright"] * len(layout.markers) if mode == "intensity" else [m.colour for m in layout.markers]
+        if classes is None and mode == "intensity" and "bright" in layout.ranges:
+            n = len(layout.markers)
+            classes = {"bright": MarkerClass("bright", n, layout.ranges["bright"], layout.min_area_px,
+                                             layout.max_area_px)}
         self.classes = classes if classes is not None else (None if mode == "intensity" else layout.classes())
         self.override = override
         N = len(layout.markers)
@@ -158,6 +166,7 @@ class FaceMarkerTracker:
         return out
 
     def _initialise(self, detections: dict[str, np.ndarray]) -> None:
+        fitted, projected = label_first_frame(self.layout.neutral, self.colours, detections, return_projection=True)
         if self.override:
             xy = np.full((len(self.layout.markers), 2), np.nan)
             for i, fdp in enumerate(self.layout.names):
@@ -166,18 +175,21 @@ class FaceMarkerTracker:
                     if len(det):
                         xy[i] = det[np.argmin(np.linalg.norm(det - self.override[fdp], axis=1))]
             missing = ~np.isfinite(xy[:, 0])
-            if missing.any():
-                fitted = label_first_frame(self.layout.neutral, self.colours, detections)
-                xy[missing] = fitted[missing]
+            xy[missing] = fitted[missing]
         else:
-            xy = label_first_frame(self.layout.neutral, self.colours, detections)
+            xy = fitted
         found = np.isfinite(xy[:, 0])
         if found.sum() < max(2, len(xy) // 2):
             return
         self._x[:] = 0
         self._x[found, :2] = xy[found]
         self._P[:] = np.diag([MEASURE_PX ** 2, MEASURE_PX ** 2, 100.0 ** 2, 100.0 ** 2])
-        self._missed[:] = np.where(found, 0, 10 ** 6)
+        # A marker hidden in the labelling frame waits where the fitted layout puts it, with a wide
+        # gate, and is acquired when it shows.
+        unseen = ~found & np.isfinite(projected[:, 0])
+        self._x[unseen, :2] = projected[unseen]
+        self._P[unseen] = np.diag([15.0 ** 2, 15.0 ** 2, 1.0, 1.0])
+        self._missed[:] = np.where(found, 0, np.where(unseen, COAST_FRAMES, 10 ** 6))
         self._labelled = True
 
     def __call__(self, image: np.ndarray, time_s: float | None = None) -> FaceMarkers:

@@ -1,0 +1,76 @@
+"""Long takes in chunks: frame ranges with an overlap, and stitching the chunk takes back (numpy only).
+
+Each chunk is tracked from ``overlap`` frames before its own start, so that every tracker has
+re-acquired (face box, marker labels, Kalman state, calibration) by then; stitching keeps each chunk's
+own frames only, so every source frame appears exactly once.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .errors import InputError
+from .take import HeadTrack, MarkerTracks, PupilTracks, SourceInfo, Take
+from .timestamps import analyse_timestamps
+
+__all__ = ["chunk_ranges", "stitch_takes"]
+
+
+def chunk_ranges(frame_count: int, chunk_frames: int, overlap: int) -> list[tuple[int, int, int]]:
+    """[(track_from, own_start, own_stop)] covering 0..frame_count: each chunk tracks from
+    ``own_start - overlap`` (0 for the first) and owns ``own_start..own_stop``."""
+    if chunk_frames < 1 or overlap < 0:
+        raise InputError(f"chunk of {chunk_frames} frames with {overlap} overlap: expected >= 1 and >= 0")
+    out = []
+    for start in range(0, frame_count, chunk_frames):
+        out.append((max(0, start - overlap), start, min(frame_count, start + chunk_frames)))
+    return out
+
+
+def _rows(a, keep):
+    return None if a is None else a[keep]
+
+
+def stitch_takes(parts: list[Take], ranges: list[tuple[int, int, int]]) -> Take:
+    """Stitch chunk takes (tracked over ``track_from..own_stop``) into one take of all own frames."""
+    if not parts or len(parts) != len(ranges):
+        raise InputError("stitching needs one take per chunk range")
+    pieces = []
+    for take, (track_from, start, stop) in zip(parts, ranges):
+        keep = slice(start - track_from, stop - track_from)
+        if take.frame_count != stop - track_from:
+            raise InputError(f"chunk {start}..{stop} has {take.frame_count} frames, expected {stop - track_from}")
+        pieces.append((take, keep))
+    first = parts[0]
+    time_s = np.concatenate([t.time_s[k] for t, k in pieces])
+    head = markers = pupils = None
+    if first.head is not None:
+        cat = lambda attr: (None if getattr(first.head, attr) is None else
+                            np.concatenate([getattr(t.head, attr)[k] for t, k in pieces]))
+        head = HeadTrack(first.head.method, cat("quat_wxyz"), cat("euler_deg"), cat("valid"), cat("translation_m"),
+                         cat("error_px"))
+    if first.markers is not None:
+        xy = np.concatenate([t.markers.xy_px[k] for t, k in pieces])
+        vis = np.concatenate([t.markers.visible[k] for t, k in pieces])
+        face = None
+        if first.markers.xy_face_px is not None:
+            # Each chunk stabilised against its own first frames: do it once for the whole take.
+            import warnings
+
+            from .mpeg4 import RIGID_FDPS, stabilise_points
+
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)
+                neutral = np.nanmedian(xy[:10], axis=0)
+            rigid = tuple(n for n in first.markers.names if n in RIGID_FDPS)
+            face = stabilise_points(xy, first.markers.names, neutral, rigid=rigid)
+            face[~vis] = np.nan
+        markers = MarkerTracks(first.markers.names, xy, vis, face)
+    if first.pupils is not None:
+        cat = lambda attr: np.concatenate([getattr(t.pupils, attr)[k] for t, k in pieces])
+        pupils = PupilTracks(cat("left_px"), cat("right_px"), cat("gaze_left_deg"), cat("gaze_right_deg"), cat("blink"))
+    s = first.source
+    source = SourceInfo(s.uri, s.kind, s.width_px, s.height_px, len(time_s), s.fps_nominal,
+                        analyse_timestamps(time_s, s.fps_nominal), s.codec)
+    options = {**first.options, "chunks": [list(r) for r in ranges]}
+    return Take(source, time_s, head, markers, pupils, options, first.created_by)
