@@ -37,7 +37,7 @@ def test_real_faces_normalised_error(faces):
     print(f"\nreal faces: e <= 0.05 on {np.mean(ours <= 0.05):.0%} of frames (median e {np.median(ours):.3f}); "
           f"the seed's method {np.mean(seed <= 0.05):.0%} (median {np.median(seed):.3f})")
     assert np.all(ours[[0, 31]][: len(faces)] <= 0.05)      # the photos themselves
-    assert np.mean(ours <= 0.05) >= 0.8
+    assert np.mean(ours <= 0.05) >= 0.9
     assert np.mean(ours <= 0.05) > 5 * np.mean(seed <= 0.05)
 
 

@@ -270,6 +270,8 @@ class PupilTracker:
         if self._box is not None:       # of several candidates, the one nearest the last face
             centre = self._box[:2] + self._box[2:] / 2
             faces = sorted(faces, key=lambda f: np.linalg.norm(f[:2] + f[2:] / 2 - centre))
+        elif len(faces) > 1:            # else the one whose eye band looks most like two eyes
+            faces = sorted(faces, key=lambda f: -_eyes_score(grey, f))
         self._box = faces[0].astype(np.float64)
         self._misses = 0
         return self._box
@@ -384,6 +386,21 @@ class PupilTracker:
         # Image x right is the subject's left: yaw (to the subject's left) follows +x; pitch down, +y.
         angles = np.rad2deg(np.arcsin(np.clip(d, -1, 1)))
         return angles[0], angles[1]
+
+
+def _eyes_score(grey: np.ndarray, face: np.ndarray) -> float:
+    """How much the two eye regions of a face box look like eyes (sum of the best pattern correlations):
+    Haar's false positives (a collar, a helmet ring) rarely have two eyes where eyes belong."""
+    eye_w = EYE_WIDTH_OF_FACE * face[2]
+    pw, ph = max(8, int(round(eye_w))), max(4, int(round(eye_w / 2)))
+    pattern = cv2.resize(EYE_PATTERN, (pw, ph), interpolation=cv2.INTER_AREA).astype(np.float32)
+    total = 0.0
+    for x, y, w, h in eye_regions(face):
+        roi = grey[max(y, 0):y + h, max(x, 0):x + w].astype(np.float32)
+        if roi.shape[0] < ph or roi.shape[1] < pw:
+            return -1.0
+        total += float(cv2.matchTemplate(roi, pattern, cv2.TM_CCOEFF_NORMED).max())
+    return total
 
 
 def _parabola(v: np.ndarray) -> float:
