@@ -248,12 +248,11 @@ def run_job(job: Job) -> dict:
 
 def _export(take, ex: dict) -> None:
     from .animation import animation_from_take
-    from .cli import _smoothing
-    from .timeline import ResampleOptions
+    from .timeline import ResampleOptions, parse_smoothing
 
     out = Path(ex["output"])
     anim = animation_from_take(take, ex.get("fps", "24"), ex.get("map", "fap"),
-                               options=ResampleOptions(smoothing=_smoothing(ex.get("smooth"))))
+                               options=ResampleOptions(smoothing=parse_smoothing(ex.get("smooth"))))
     if out.suffix.lower() == ".blend":
         if not ex.get("rig"):
             raise InputError(f"export {str(out)!r}: a .blend output needs a rig")

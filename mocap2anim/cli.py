@@ -160,28 +160,13 @@ def _cmd_track(args) -> int:
 EXPORT_SUFFIXES = (".usda", ".usdc", ".usdz", ".blend")
 
 
-def _smoothing(text: str | None):
-    """``--smooth MIN_CUTOFF_HZ[,BETA]``: a zero-phase One-Euro filter (offline export)."""
-    if text is None:
-        return None
-    from .timeline import Smoothing
-
-    try:
-        parts = [float(v) for v in text.split(",")]
-        if not 1 <= len(parts) <= 2:
-            raise ValueError
-    except ValueError:
-        raise InputError(f"--smooth is {text!r}, expected MIN_CUTOFF_HZ[,BETA], e.g. 1.5 or 1.5,0.01") from None
-    return Smoothing(min_cutoff_hz=parts[0], beta=parts[1] if len(parts) > 1 else 0.0, zero_phase=True)
-
-
 def _cmd_export(args) -> int:
     from pathlib import Path
 
     from .animation import animation_from_take
     from .retarget import resolve_mapping
     from .take import format_fps, load_take
-    from .timeline import ResampleOptions
+    from .timeline import ResampleOptions, parse_smoothing
 
     out = Path(args.output)
     suffix = out.suffix.lower()
@@ -191,7 +176,7 @@ def _cmd_export(args) -> int:
     take = load_take(args.take)
     check_output_path(args.output, args.force)
     mapping = resolve_mapping(args.map)
-    options = ResampleOptions(smoothing=_smoothing(args.smooth))
+    options = ResampleOptions(smoothing=parse_smoothing(args.smooth))
     strict = args.map not in ("fap", "arkit")
     if suffix == ".blend":
         if args.rig is None:

@@ -40,6 +40,7 @@ __all__ = [
     "DEFAULT_MAX_GAP_S",
     "OutputGrid",
     "Smoothing",
+    "parse_smoothing",
     "ResampleOptions",
     "GapReport",
     "ResampledTake",
@@ -134,6 +135,25 @@ class Smoothing:
                 raise InputError(f"smoothing {name} is {getattr(self, name)!r}, expected a positive frequency")
         if not self.beta >= 0:
             raise InputError(f"smoothing beta is {self.beta!r}, expected >= 0")
+
+
+def parse_smoothing(text: str | None) -> Smoothing | None:
+    """``"MIN_CUTOFF_HZ[,BETA]"`` (``--smooth``, a batch file's ``smooth``) -> a zero-phase One-Euro
+    filter for offline export; None stays None.
+
+    Raises
+    ------
+    InputError
+    """
+    if text is None:
+        return None
+    try:
+        parts = [float(v) for v in str(text).split(",")]
+        if not 1 <= len(parts) <= 2:
+            raise ValueError
+    except ValueError:
+        raise InputError(f"--smooth is {text!r}, expected MIN_CUTOFF_HZ[,BETA], e.g. 1.5 or 1.5,0.01") from None
+    return Smoothing(min_cutoff_hz=parts[0], beta=parts[1] if len(parts) > 1 else 0.0, zero_phase=True)
 
 
 @dataclass(frozen=True, slots=True)
