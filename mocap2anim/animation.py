@@ -8,6 +8,7 @@ the eye rotations from gaze, in the head frame (camera axes at neutral; the writ
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
 from fractions import Fraction
 
@@ -18,10 +19,11 @@ from .errors import InputError
 from .mpeg4 import (FapValues, fapus_from_neutral, faps_from_blink, faps_from_gaze, faps_from_head,
                     faps_from_points, merge_faps, stabilise_points)
 from .retarget import ShapeKeyMapping, apply_mapping, resolve_mapping
+from .timestamps import TimingWarning, analyse_timestamps
 from .timeline import (GapReport, OutputGrid, ResampleOptions, neutral_points, neutral_quat, relative_rotation,
                        resample_take)
 
-__all__ = ["Animation", "animation_from_take", "DEFAULT_NEUTRAL_WINDOW_S", "eye_rotations"]
+__all__ = ["Animation", "animation_from_take", "warn_out_of_order", "DEFAULT_NEUTRAL_WINDOW_S", "eye_rotations"]
 
 #: Without a chosen neutral frame, the neutral pose is the median of the take's first half second.
 DEFAULT_NEUTRAL_WINDOW_S = 0.5
@@ -73,6 +75,22 @@ def eye_rotations(gaze_deg: np.ndarray) -> np.ndarray:
     return quat_multiply(qy, qx)
 
 
+def warn_out_of_order(take) -> bool:
+    """Warn (one :class:`TimingWarning` line) when the take's timestamps go backwards or repeat.
+
+    The timeline then orders the samples by time and averages repeated ones, which changes what the
+    source recorded in that order; the user must know. Returns True when it warned.
+    """
+    from .take import order_summary
+
+    findings = analyse_timestamps(take.time_s, take.source.fps_nominal)
+    text = order_summary(findings)
+    if text:
+        warnings.warn(f"take of {take.source.uri}: {text}; exported in time order, repeated times averaged",
+                      TimingWarning, stacklevel=3)
+    return bool(text)
+
+
 def animation_from_take(take, fps: Fraction | int | str = 24, mapping: str | ShapeKeyMapping = "fap",
                         start_s: float | None = None, options: ResampleOptions | None = None,
                         neutral_frame: int | None = None,
@@ -95,6 +113,7 @@ def animation_from_take(take, fps: Fraction | int | str = 24, mapping: str | Sha
     Animation
     """
     mapping = resolve_mapping(mapping) if isinstance(mapping, str) else mapping
+    warn_out_of_order(take)
     r = resample_take(take, fps, start_s, options)
     t = r.times_s
     window = None

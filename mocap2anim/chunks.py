@@ -7,6 +7,8 @@ own frames only, so every source frame appears exactly once.
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from .errors import InputError
@@ -70,7 +72,9 @@ def stitch_takes(parts: list[Take], ranges: list[tuple[int, int, int]]) -> Take:
         cat = lambda attr: np.concatenate([getattr(t.pupils, attr)[k] for t, k in pieces])
         pupils = PupilTracks(cat("left_px"), cat("right_px"), cat("gaze_left_deg"), cat("gaze_right_deg"), cat("blink"))
     s = first.source
-    source = SourceInfo(s.uri, s.kind, s.width_px, s.height_px, len(time_s), s.fps_nominal,
-                        analyse_timestamps(time_s, s.fps_nominal), s.codec)
+    damaged = tuple(track_from + i for t, (track_from, start, stop) in zip(parts, ranges)
+                    for i in t.source.damaged if start <= track_from + i < stop)
+    source = replace(s, frame_count=len(time_s), timing=analyse_timestamps(time_s, s.fps_nominal),
+                     decode_errors=sum(t.source.decode_errors for t in parts), damaged=damaged)
     options = {**first.options, "chunks": [list(r) for r in ranges]}
     return Take(source, time_s, head, markers, pupils, options, first.created_by)

@@ -42,6 +42,7 @@ def _positive_float(text: str) -> float:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from .frames import DEINTERLACE_MODES
     from .track import HEAD_METHODS, MARKER_MODES
 
     parser = argparse.ArgumentParser(
@@ -81,6 +82,12 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--overlay", metavar="OUT.mp4", help="write a tracking overlay video")
     t.add_argument("--images-fps", type=_fps, default=Fraction(30), metavar="N",
                    help="frame rate of image sequences (default 30; ratios such as 30000/1001 welcome)")
+    t.add_argument("--no-autorotate", dest="autorotate", action="store_false",
+                   help="keep the stored pixels; do not turn frames to the file's display rotation")
+    t.add_argument("--deinterlace", choices=DEINTERLACE_MODES, default="auto",
+                   help="deinterlace: auto (when the stream says it is interlaced), off, bwdif or yadif")
+    t.add_argument("--field-rate", action="store_true",
+                   help="with deinterlacing, one frame per field with its own timestamp (50i -> 50 fps)")
     t.set_defaults(func=_cmd_track)
 
     e = sub.add_parser("export", parents=[common], help="export a take as USD or .blend animation")
@@ -137,7 +144,8 @@ def _cmd_track(args) -> int:
         head=args.head, camera=args.camera, fiducial_dict=args.fiducial_dict, marker_id=args.marker_id,
         marker_size_m=args.marker_size_m, face_markers=args.face_markers, marker_mode=args.marker_mode,
         pupils=args.pupils, images_fps=args.images_fps, head_rig_m=args.head_rig, head_colour=args.head_colour,
-        head_ranges=args.head_ranges, face_labels=args.face_labels,
+        head_ranges=args.head_ranges, face_labels=args.face_labels, autorotate=args.autorotate,
+        deinterlace=args.deinterlace, field_rate=args.field_rate,
     )
     options.check()
     check_output_path(args.output, args.force)  # fail before decoding a long video
@@ -283,6 +291,7 @@ def _show_warning(message, category, filename, lineno, file=None, line=None):
     from .track import TrackerInfo
 
     kind = "note" if issubclass(category, TrackerInfo) else "warning"
+    message = str(message).splitlines()[0] if str(message) else message
     print(f"mocap2anim: {kind}: {message}", file=sys.stderr)
 
 

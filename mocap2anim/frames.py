@@ -10,11 +10,24 @@ at 0 and no longer lines up with its audio or timecode. So OpenCV is used here o
 Reading is a stream: one frame is decoded, handed over, and dropped when the caller is done with
 it, so memory stays flat however long the video is, and no frame is ever skipped or dropped, whatever
 the processing speed. A packet the decoder cannot decode is counted and reported, never hidden.
+
+What a player shows is what the trackers see:
+
+- Timestamps are presentation times in display order. Containers that store decode times only
+  (AVI: one time per chunk, whatever the B-frames) get them reordered: the k-th picture out of the
+  decoder takes the k-th smallest packet timestamp, so pictures are never reordered and none is lost.
+- A display rotation (the display matrix of a phone's MP4/MOV) is applied, as ``ffmpeg`` does.
+- Interlaced streams are deinterlaced (bwdif or yadif through FFmpeg's filter graph), optionally at
+  field rate: each field its own frame and timestamp.
+- Frames the decoder flags as corrupt, and frames that follow a packet it could not decode until the
+  next key frame, are marked: their pictures are concealed guesses.
 """
 
 from __future__ import annotations
 
+import errno
 import glob as globlib
+import heapq
 import os
 import re
 from dataclasses import dataclass
@@ -37,12 +50,17 @@ __all__ = [
     "IMAGE_SUFFIXES",
     "VIDEO_SUFFIXES",
     "DEFAULT_IMAGES_FPS",
+    "DEINTERLACE_MODES",
 ]
 
 IMAGE_SUFFIXES = frozenset({".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp", ".ppm", ".pgm"})
 VIDEO_SUFFIXES = frozenset({".mp4", ".m4v", ".mov", ".avi", ".mkv", ".webm", ".mpg", ".mpeg", ".mts", ".ts"})
 #: Timestamps of image sequences are ``index / fps`` with this rate unless told otherwise.
 DEFAULT_IMAGES_FPS = Fraction(30)
+#: ``--deinterlace`` choices: "auto" deinterlaces (bwdif) the streams that say they are interlaced.
+DEINTERLACE_MODES = ("auto", "off", "bwdif", "yadif")
+#: Container formats that store one decode timestamp per frame and no presentation times.
+_DECODE_TIME_FORMATS = frozenset({"avi"})
 
 
 @dataclass(frozen=True, slots=True)
@@ -56,12 +74,15 @@ class Frame:
     time_s : float
         Presentation timestamp in seconds.
     image : (H, W, 3) uint8 array
-        BGR pixels (OpenCV's order).
+        BGR pixels (OpenCV's order), in display orientation.
+    corrupt : bool
+        The decoder concealed damage in this picture (see :attr:`VideoSource.damaged`).
     """
 
     index: int
     time_s: float
     image: np.ndarray
+    corrupt: bool = False
 
 
 class FrameSource:
@@ -82,6 +103,14 @@ class FrameSource:
     pts_estimated : int
         Frames that carried no timestamp, so that one was estimated from the previous one and the
         nominal rate.
+    timestamps : str
+        How timestamps were derived (``"pts"``, ``"dts-reordered"``, ``"index/fps"`` for images).
+    rotation_deg, display_rotation_deg : int
+        Counter-clockwise rotation applied to the stored pixels, and the one the file asks for.
+    interlaced : bool
+    deinterlace_filter : str or None
+    damaged : list of int
+        Indices of frames with concealed decode damage.
     """
 
     uri: str
@@ -93,6 +122,12 @@ class FrameSource:
     codec: str | None = None
     decode_errors: int = 0
     pts_estimated: int = 0
+    timestamps: str = "pts"
+    rotation_deg: int = 0
+    display_rotation_deg: int = 0
+    interlaced: bool = False
+    deinterlace_filter: str | None = None
+    damaged: list[int]
 
     def __iter__(self) -> Iterator[Frame]:
         raise NotImplementedError
@@ -109,32 +144,60 @@ class FrameSource:
 
 
 class VideoSource(FrameSource):
-    """Every frame of a video file, in presentation order, with its exact PTS (through PyAV)."""
+    """Every frame of a video file, in display order and orientation, with its presentation time.
+
+    Parameters
+    ----------
+    path : path-like
+    autorotate : bool
+        Turn frames to the orientation the container's display matrix asks for (a phone's portrait
+        take), as players and ``ffmpeg`` do. False keeps the stored pixels.
+    deinterlace : {"auto", "off", "bwdif", "yadif"}
+        "auto" deinterlaces (with bwdif) when the stream says it is interlaced.
+    field_rate : bool
+        With deinterlacing on, give each field its own frame and timestamp (50i becomes 50 frames a
+        second) instead of one frame per interlaced frame.
+
+    Attributes
+    ----------
+    rotation_deg : int
+        Counter-clockwise rotation applied to the stored pixels (0, 90, 180, 270), from the display
+        matrix; 0 with ``autorotate=False``.
+    display_rotation_deg : int
+        What the display matrix asks for, applied or not.
+    timestamps : str
+        How the timestamps were derived: ``"pts"`` (the container's presentation times) or
+        ``"dts-reordered"`` (containers that store decode times only, such as AVI: the decode
+        timestamps of the packets, given to the pictures in display order).
+    interlaced : bool
+        The stream says its frames are interlaced.
+    deinterlace_filter : str or None
+        The filter applied ("bwdif", "yadif"; with "-fields" in field-rate mode), or None.
+    damaged : list of int
+        Indices of frames the decoder flagged as corrupt, or that follow a packet it could not decode
+        until the next key frame (the decoder conceals such damage; the picture is not the recorded one).
+    """
 
     kind = "video"
 
-    def __init__(self, path: str | os.PathLike):
+    def __init__(self, path: str | os.PathLike, autorotate: bool = True, deinterlace: str = "auto",
+                 field_rate: bool = False):
         import av  # imported here: the take-to-animation path must not need it
 
+        if deinterlace not in DEINTERLACE_MODES:
+            raise InputError(f"deinterlace is {deinterlace!r}, expected one of {', '.join(DEINTERLACE_MODES)}")
         self.uri = str(path)
         p = Path(path)
         _check_file(p)
-        try:
-            self._container = av.open(str(p), mode="r")
-        except (av.error.FFmpegError, UnicodeDecodeError) as exc:
-            raise InputError(f"{self.uri!r} is not a video that can be decoded ({_av_reason(exc)})") from None
-        if not self._container.streams.video:
-            self._container.close()
-            raise InputError(f"{self.uri!r} has no video stream (streams: "
-                             f"{[s.type for s in self._container.streams] or 'none'})")
+        self._container = self._open(p)
         self._stream = stream = self._container.streams.video[0]
         # Frame threading speeds decoding up; frames still come out in presentation order.
         stream.thread_type = "AUTO"
         ctx = stream.codec_context
-        self.width_px, self.height_px = int(ctx.width), int(ctx.height)
-        if self.width_px <= 0 or self.height_px <= 0:
+        stored_w, stored_h = int(ctx.width), int(ctx.height)
+        if stored_w <= 0 or stored_h <= 0:
             self._container.close()
-            raise InputError(f"{self.uri!r} has a video stream of size {self.width_px}x{self.height_px}, "
+            raise InputError(f"{self.uri!r} has a video stream of size {stored_w}x{stored_h}, "
                              f"expected a positive size")
         rate = stream.average_rate or stream.guessed_rate or stream.base_rate
         self.fps_nominal = Fraction(rate) if rate else None
@@ -144,30 +207,131 @@ class VideoSource(FrameSource):
         self.codec = ctx.name
         self.decode_errors = 0
         self.pts_estimated = 0
+        self.damaged: list[int] = []
+        # AVI (and other containers without presentation times) store one decode time per chunk; with
+        # B-frames the decoder's pts are then in decode order or one frame late.
+        fmt = self._container.format.name or ""
+        self.timestamps = "dts-reordered" if _stores_decode_times_only(fmt) else "pts"
+
+        first = _probe_first_frame(p)
+        self.display_rotation_deg = _quarter_turns(first.rotation if first is not None else 0) * 90
+        self.rotation_deg = self.display_rotation_deg if autorotate else 0
+        self.interlaced = bool((first is not None and first.interlaced_frame)
+                               or _interlaced_field_order(getattr(ctx, "field_order", None)))
+        method = {"auto": "bwdif" if self.interlaced else None, "off": None}.get(deinterlace, deinterlace)
+        self.deinterlace_filter = None if method is None else method + ("-fields" if field_rate else "")
+        if field_rate and self.fps_nominal and method is not None:
+            self.fps_nominal = self.fps_nominal * 2
+            if self.frame_count_hint:
+                self.frame_count_hint *= 2
+        quarter = self.rotation_deg // 90
+        self.width_px, self.height_px = (stored_h, stored_w) if quarter % 2 else (stored_w, stored_h)
+        self._method = method
+        self._field_rate = field_rate
+
+    def _open(self, p: Path):
+        import av
+
+        try:
+            container = av.open(str(p), mode="r")
+        except (av.error.FFmpegError, UnicodeDecodeError) as exc:
+            raise InputError(f"{self.uri!r} is not a video that can be decoded ({_av_reason(exc)})") from None
+        if not container.streams.video:
+            kinds = [s.type for s in container.streams] or "none"
+            container.close()
+            raise InputError(f"{self.uri!r} has no video stream (streams: {kinds})")
+        return container
 
     def __iter__(self) -> Iterator[Frame]:
         import av
 
         stream = self._stream
-        index = 0
-        previous: float | None = None
-        step = 1.0 / float(self.fps_nominal) if self.fps_nominal else 1.0 / 30.0
+        tb = stream.time_base
+        pending: list[int] = []          # packet timestamps not yet given to a picture (a min-heap)
+        reorder = self.timestamps == "dts-reordered"
+        step = 1 / self.fps_nominal if self.fps_nominal else Fraction(1, 30)
+        state = {"index": 0, "previous": None, "damage": False}
+        graph = None
+        flags: list[bool] = []            # corrupt flags of the frames inside the deinterlacer
+        self._pulled = 0
+        quarter = self.rotation_deg // 90
+
+        def emit(frame, time_s: float, corrupt: bool) -> Frame:
+            image = frame.to_ndarray(format="bgr24")
+            if quarter:
+                image = np.ascontiguousarray(np.rot90(image, quarter))
+            index = state["index"]
+            state["index"] += 1
+            if corrupt:
+                self.damaged.append(index)
+            return Frame(index=index, time_s=time_s, image=image, corrupt=corrupt)
+
         for packet in self._container.demux(stream):
+            flushing = packet.size == 0 and packet.dts is None and packet.pts is None
+            if packet.size == 0 and not flushing:
+                continue                  # an AVI drop-frame chunk: no picture, a gap in time
+            stamp = packet.dts if packet.dts is not None else packet.pts
+            if reorder and stamp is not None and not flushing:
+                heapq.heappush(pending, stamp)
             try:
                 decoded = packet.decode()
             except av.error.InvalidDataError:
                 self.decode_errors += 1
+                state["damage"] = True
+                if reorder and stamp is not None and stamp in pending:
+                    pending.remove(stamp)       # it gave no picture: its slot is a gap
+                    heapq.heapify(pending)
                 continue
             for frame in decoded:
-                pts = frame.pts if frame.pts is not None else frame.best_effort_timestamp
-                if pts is None or frame.time_base is None:
-                    self.pts_estimated += 1
-                    time_s = 0.0 if previous is None else previous + step
+                if frame.key_frame and not frame.is_corrupt:
+                    state["damage"] = False
+                corrupt = bool(frame.is_corrupt) or state["damage"]
+                if reorder and pending:
+                    ticks = heapq.heappop(pending)
+                elif frame.pts is not None and not reorder:
+                    ticks = frame.pts
+                elif frame.best_effort_timestamp is not None and not reorder:
+                    ticks = frame.best_effort_timestamp
                 else:
-                    time_s = float(pts * frame.time_base)
-                previous = time_s
-                yield Frame(index=index, time_s=time_s, image=frame.to_ndarray(format="bgr24"))
-                index += 1
+                    ticks = None
+                if ticks is None:
+                    self.pts_estimated += 1
+                    previous = state["previous"]
+                    t = Fraction(0) if previous is None else previous + step
+                    ticks = int(round(t / tb))
+                state["previous"] = ticks * tb
+                if self._method is None:
+                    yield emit(frame, float(ticks * tb), corrupt)
+                    continue
+                if graph is None:
+                    graph = _deinterlace_graph(frame, tb, self._method, self._field_rate)
+                frame.pts = ticks
+                frame.time_base = tb
+                flags.append(corrupt)
+                graph.push(frame)
+                yield from self._pull(graph, emit, flags)
+        if graph is not None:
+            graph.push(None)
+            yield from self._pull(graph, emit, flags)
+
+    def _pull(self, graph, emit, flags: list[bool]) -> Iterator[Frame]:
+        import av
+
+        per_input = 2 if self._field_rate else 1
+        while True:
+            try:
+                out = graph.pull()
+            except (BlockingIOError, av.error.EOFError):
+                return
+            except av.error.FFmpegError as exc:
+                if getattr(exc, "errno", None) in (errno.EAGAIN, errno.EWOULDBLOCK):
+                    return
+                raise
+            self._pulled += 1
+            corrupt = flags[0] if flags else False
+            if flags and self._pulled % per_input == 0:
+                flags.pop(0)
+            yield emit(out, float(out.pts * out.time_base), corrupt)
 
     def close(self) -> None:
         self._container.close()
@@ -177,9 +341,11 @@ class ImageSequenceSource(FrameSource):
     """Still images (one file, a folder or a glob) with timestamps ``index / fps``."""
 
     kind = "images"
+    timestamps = "index/fps"
 
     def __init__(self, uri: str, paths: Sequence[Path], fps: Fraction):
         self.uri = uri
+        self.damaged = []
         self._paths = list(paths)
         self.fps_nominal = fps
         self.frame_count_hint = len(self._paths)
@@ -197,7 +363,8 @@ class ImageSequenceSource(FrameSource):
         self._first = None
 
 
-def open_frames(uri: str | os.PathLike, images_fps: Fraction | int | None = None) -> FrameSource:
+def open_frames(uri: str | os.PathLike, images_fps: Fraction | int | None = None, autorotate: bool = True,
+                deinterlace: str = "auto", field_rate: bool = False) -> FrameSource:
     """Open a video, an image, a folder of images or a glob of images.
 
     Parameters
@@ -207,6 +374,8 @@ def open_frames(uri: str | os.PathLike, images_fps: Fraction | int | None = None
         pattern such as ``"shots/take3_*.png"``.
     images_fps : Fraction or int, optional
         Rate of image sequences (default :data:`DEFAULT_IMAGES_FPS`); ignored for videos.
+    autorotate, deinterlace, field_rate
+        Videos only: see :class:`VideoSource`.
 
     Returns
     -------
@@ -239,7 +408,7 @@ def open_frames(uri: str | os.PathLike, images_fps: Fraction | int | None = None
     if p.suffix.lower() in IMAGE_SUFFIXES:
         _check_file(p)
         return ImageSequenceSource(text, [p], fps)
-    return VideoSource(p)
+    return VideoSource(p, autorotate=autorotate, deinterlace=deinterlace, field_rate=field_rate)
 
 
 def write_video(path: str | os.PathLike, images: Iterable[np.ndarray], time_s: Sequence[float] | None = None,
@@ -303,6 +472,55 @@ def write_video(path: str | os.PathLike, images: Iterable[np.ndarray], time_s: S
         finally:
             container.close()
     return Path(path)
+
+
+def _stores_decode_times_only(format_name: str) -> bool:
+    return any(name in _DECODE_TIME_FORMATS for name in format_name.split(","))
+
+
+def _probe_first_frame(p: Path):
+    """The first decoded frame's display rotation (degrees, counter-clockwise) and interlace flag."""
+    import av
+
+    try:
+        with av.open(str(p), mode="r") as container:
+            for frame in container.decode(video=0):
+                return _Probe(rotation=int(frame.rotation or 0), interlaced_frame=bool(frame.interlaced_frame))
+    except av.error.FFmpegError:
+        return None               # the main pass counts the damage
+    return None
+
+
+@dataclass(frozen=True, slots=True)
+class _Probe:
+    rotation: int
+    interlaced_frame: bool
+
+
+def _interlaced_field_order(order) -> bool:
+    """FFmpeg's field order (an AVFieldOrder number or its name) says top/bottom fields."""
+    if isinstance(order, (int, np.integer)):
+        return int(order) in (2, 3, 4, 5)      # AV_FIELD_TT, BB, TB, BT
+    return str(order or "").lower() in ("tt", "bb", "tb", "bt")
+
+
+def _quarter_turns(angle_deg: float) -> int:
+    """A display rotation as a number of counter-clockwise quarter turns, 0..3."""
+    return int(round(float(angle_deg) / 90.0)) % 4
+
+
+def _deinterlace_graph(frame, time_base, method: str, field_rate: bool):
+    import av.filter
+
+    graph = av.filter.Graph()
+    src = graph.add_buffer(width=frame.width, height=frame.height, format=frame.format.name, time_base=time_base)
+    mode = "send_field" if field_rate else "send_frame"
+    deint = graph.add(method, f"mode={mode}:parity=auto:deint=all")
+    sink = graph.add("buffersink")
+    src.link_to(deint)
+    deint.link_to(sink)
+    graph.configure()
+    return graph
 
 
 def _container_format(suffix: str) -> str | None:

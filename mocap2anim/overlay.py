@@ -60,7 +60,13 @@ def draw_frame(image: np.ndarray, take: Take, k: int, camera: Camera | None = No
 
 def write_overlay(take: Take, video: str | os.PathLike, out: str | os.PathLike, camera: Camera | None = None,
                   force: bool = False) -> Path:
-    """Decode ``video`` again and write every frame with the take's row drawn on it (same timestamps)."""
-    with open_frames(video) as src:
+    """Decode ``video`` again and write every frame with the take's row drawn on it (same timestamps).
+
+    The video is decoded as it was for tracking (rotation, deinterlacing: the take's track options).
+    """
+    opts = dict(take.options.get("track", {})) if isinstance(take.options, dict) else {}
+    with open_frames(video, autorotate=bool(opts.get("autorotate", True)),
+                     deinterlace=str(opts.get("deinterlace", "auto")),
+                     field_rate=bool(opts.get("field_rate", False))) as src:
         frames = (draw_frame(f.image, take, f.index, camera) for f in src)
         return write_video(out, frames, take.time_s, fps=src.fps_nominal or 30, force=force)

@@ -40,6 +40,8 @@ __all__ = [
     "parse_fps",
     "format_fps",
     "describe_take",
+    "damage_summary",
+    "order_summary",
 ]
 
 FORMAT = "mocap2anim.take"
@@ -174,6 +176,23 @@ class SourceInfo:
         Variable frame rate, gaps and duplicated timestamps.
     codec : str or None
         Video codec name, when a video.
+    timestamps : str
+        How the timestamps were derived: ``"pts"`` (the container's presentation times),
+        ``"dts-reordered"`` (decode times of a container without presentation times, such as AVI,
+        given to the pictures in display order), ``"index/fps"`` (image sequences).
+    rotation_deg : int
+        Counter-clockwise rotation applied to the stored pixels (the display matrix), 0..270.
+        ``width_px`` and ``height_px`` are the displayed size.
+    display_rotation_deg : int
+        The rotation the file asks for (differs from ``rotation_deg`` with ``--no-autorotate``).
+    interlaced : bool
+        The stream says it is interlaced.
+    deinterlace : str or None
+        The deinterlacer applied (``"bwdif"``, ``"yadif"``; ``"-fields"`` at field rate), or None.
+    decode_errors : int
+        Packets the decoder could not decode (each is a picture missing from the take).
+    damaged : tuple of int
+        Indices of frames whose picture the decoder concealed (damaged data).
     """
 
     uri: str
@@ -184,6 +203,13 @@ class SourceInfo:
     fps_nominal: Fraction | None
     timing: TimingFindings = field(default_factory=TimingFindings)
     codec: str | None = None
+    timestamps: str = "pts"
+    rotation_deg: int = 0
+    display_rotation_deg: int = 0
+    interlaced: bool = False
+    deinterlace: str | None = None
+    decode_errors: int = 0
+    damaged: tuple[int, ...] = ()
 
     def __post_init__(self):
         if self.kind not in ("video", "images"):
@@ -194,6 +220,14 @@ class SourceInfo:
                 raise TakeFormatError(f"source.{name}", f"is {v!r}, expected a positive integer")
         if self.fps_nominal is not None and (not isinstance(self.fps_nominal, Fraction) or self.fps_nominal <= 0):
             raise TakeFormatError("source.fps_nominal", f"is {self.fps_nominal!r}, expected a positive Fraction")
+        for name in ("rotation_deg", "display_rotation_deg"):
+            if getattr(self, name) not in (0, 90, 180, 270):
+                raise TakeFormatError(f"source.{name}", f"is {getattr(self, name)!r}, expected 0, 90, 180 or 270")
+        if isinstance(self.decode_errors, bool) or not isinstance(self.decode_errors, int) or self.decode_errors < 0:
+            raise TakeFormatError("source.decode_errors", f"is {self.decode_errors!r}, expected a count >= 0")
+        bad = [i for i in self.damaged if not 0 <= i < self.frame_count]
+        if bad:
+            raise TakeFormatError("source.damaged", f"holds frame index {bad[0]}, expected 0..{self.frame_count - 1}")
 
 
 @dataclass(frozen=True, slots=True)
@@ -423,6 +457,13 @@ def take_to_dict(take: Take) -> dict:
             "backwards": list(src.timing.backwards),
             "median_interval_s": None if math.isnan(src.timing.median_interval_s)
             else src.timing.median_interval_s,
+            "timestamps": src.timestamps,
+            "rotation_deg": src.rotation_deg,
+            "display_rotation_deg": src.display_rotation_deg,
+            "interlaced": src.interlaced,
+            "deinterlace": src.deinterlace,
+            "decode_errors": src.decode_errors,
+            "damaged": [int(i) for i in src.damaged],
         },
         "options": dict(take.options),
         "frames": {"time_s": _encode(take.time_s)},
@@ -526,6 +567,13 @@ def take_from_dict(doc: Any) -> Take:
         fps_nominal=fps,
         timing=timing,
         codec=_get(s, "codec", "source", str, optional=True),
+        timestamps=_get(s, "timestamps", "source", str, optional=True) or "pts",
+        rotation_deg=_get(s, "rotation_deg", "source", int, optional=True) or 0,
+        display_rotation_deg=_get(s, "display_rotation_deg", "source", int, optional=True) or 0,
+        interlaced=bool(_get(s, "interlaced", "source", bool, optional=True)),
+        deinterlace=_get(s, "deinterlace", "source", str, optional=True),
+        decode_errors=_get(s, "decode_errors", "source", int, optional=True) or 0,
+        damaged=tuple(_int_list(s, "damaged")),
     )
     frames = _get(doc, "frames", "", dict)
     time_s = _get(frames, "time_s", "frames", list)
@@ -620,6 +668,43 @@ def _reject_constant(name: str):
     raise json.JSONDecodeError(f"{name} is not allowed (use null for a lost value)", name, 0)
 
 
+_TIMESTAMP_WORDS = {"dts-reordered": "the container stores decode times only; given to the pictures in display order"}
+
+
+def damage_summary(src: SourceInfo) -> str:
+    """One line on decode damage, or "" when the decoder found none."""
+    if not (src.decode_errors or src.damaged):
+        return ""
+    parts = []
+    if src.damaged:
+        parts.append(f"{len(src.damaged)} frame(s) with concealed decode damage ({_ranges(src.damaged)})")
+    if src.decode_errors:
+        parts.append(f"{src.decode_errors} packet(s) could not be decoded (pictures missing)")
+    return "; ".join(parts)
+
+
+def order_summary(timing: TimingFindings) -> str:
+    """One line naming how many timestamps go backwards or repeat, and where ("" when none)."""
+    parts = []
+    if timing.backwards:
+        parts.append(f"{len(timing.backwards)} timestamp(s) go backwards (frames {_ranges(timing.backwards)})")
+    if timing.duplicates:
+        parts.append(f"{len(timing.duplicates)} duplicated timestamp(s) (frames {_ranges(timing.duplicates)})")
+    return "; ".join(parts)
+
+
+def _ranges(indices, limit: int = 6) -> str:
+    """Frame indices as compact ranges: "3-7, 12, 40-41, ..."."""
+    runs: list[list[int]] = []
+    for i in sorted(int(v) for v in indices):
+        if runs and i == runs[-1][1] + 1:
+            runs[-1][1] = i
+        else:
+            runs.append([i, i])
+    text = [f"{a}" if a == b else f"{a}-{b}" for a, b in runs[:limit]]
+    return ", ".join(text) + (f", ... ({len(runs) - limit} more)" if len(runs) > limit else "")
+
+
 def describe_take(take: Take, name: str = "take") -> str:
     """A readable multi-line summary of ``take`` (what ``mocap2anim info`` prints)."""
     src = take.source
@@ -632,13 +717,29 @@ def describe_take(take: Take, name: str = "take") -> str:
         f"{name}: {FORMAT} version {VERSION} ({take.created_by})",
         f"source   {src.uri} ({src.kind}, {codec}{src.width_px}x{src.height_px}, nominal {fps} fps)",
         f"frames   {T} decoded, {take.time_s[0]:.3f} s to {take.time_s[-1]:.3f} s ({take.duration_s:.3f} s)",
-        f"timing   {src.timing.summary()}",
+        f"timing   {src.timing.summary()}" + ("" if src.timestamps in ("pts", "index/fps") else
+                                                 f" (timestamps: {_TIMESTAMP_WORDS.get(src.timestamps, src.timestamps)})"),
     ]
     for gap in src.timing.gaps[:5]:
         lines.append(f"           gap before frame {gap.index}: {gap.start_s:.3f} s -> {gap.end_s:.3f} s, "
                      f"about {gap.missing_frames} frame(s) missing")
     if len(src.timing.gaps) > 5:
         lines.append(f"           ... and {len(src.timing.gaps) - 5} more gap(s)")
+    picture = []
+    if src.rotation_deg:
+        picture.append(f"rotated {src.rotation_deg} deg counter-clockwise to its display orientation")
+    elif src.display_rotation_deg:
+        picture.append(f"display rotation of {src.display_rotation_deg} deg NOT applied (--no-autorotate)")
+    if src.interlaced or src.deinterlace:
+        picture.append(f"interlaced, deinterlaced with {src.deinterlace}" if src.deinterlace
+                       else "interlaced, not deinterlaced")
+    if picture:
+        lines.append(f"picture  {'; '.join(picture)}")
+    damage = damage_summary(src)
+    if damage:
+        lines.append(f"damage   {damage}")
+    if src.timing.backwards or src.timing.duplicates:
+        lines.append(f"order    {order_summary(src.timing)}")
     if take.head is None:
         lines.append("head     not tracked")
     else:

@@ -12,13 +12,17 @@ from fractions import Fraction
 
 import numpy as np
 
-__all__ = ["Gap", "TimingFindings", "analyse_timestamps", "GAP_FACTOR", "VFR_SPREAD"]
+__all__ = ["Gap", "TimingFindings", "TimingWarning", "analyse_timestamps", "GAP_FACTOR", "VFR_SPREAD"]
 
 #: An interval longer than this many nominal intervals is a gap (at least one frame missing).
 GAP_FACTOR = 1.5
 #: Relative spread (5th to 95th percentile over the median) of the regular intervals above which a
 #: source is variable-frame-rate. Time-base rounding (33/34 ms at 30 fps in a 1 ms time base) is 3 %.
 VFR_SPREAD = 0.10
+
+
+class TimingWarning(UserWarning):
+    """Timestamps a user must know about: out of order, duplicated, or pictures damaged in decoding."""
 
 
 @dataclass(frozen=True, slots=True)

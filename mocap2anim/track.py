@@ -14,12 +14,12 @@ from typing import Callable
 import numpy as np
 
 from .errors import InputError, NotAvailableError
-from .frames import DEFAULT_IMAGES_FPS, open_frames
+from .frames import DEFAULT_IMAGES_FPS, DEINTERLACE_MODES, open_frames
 from .progress import Progress
 from .axes import euler_seed_from_quat
 from .camera import Camera, load_camera
-from .take import HeadTrack, MarkerTracks, PupilTracks, SourceInfo, Take, format_fps
-from .timestamps import analyse_timestamps
+from .take import HeadTrack, MarkerTracks, PupilTracks, SourceInfo, Take, damage_summary, format_fps
+from .timestamps import TimingWarning, analyse_timestamps
 
 __all__ = ["TrackOptions", "track", "HEAD_METHODS", "MARKER_MODES", "TrackerInfo"]
 
@@ -50,6 +50,9 @@ class TrackOptions:
     head_colour: str = "orange"
     head_ranges: str | None = None
     face_labels: str | None = None
+    autorotate: bool = True
+    deinterlace: str = "auto"
+    field_rate: bool = False
 
     def check(self) -> None:
         """Reject bad or not yet available options before any frame is decoded.
@@ -64,6 +67,10 @@ class TrackOptions:
             raise InputError(f"--marker-mode is {self.marker_mode!r}, expected one of {', '.join(MARKER_MODES)}")
         if self.marker_size_m is not None and not self.marker_size_m > 0:
             raise InputError(f"--marker-size-m is {self.marker_size_m}, expected a positive size in metres")
+        if self.deinterlace not in DEINTERLACE_MODES:
+            raise InputError(f"--deinterlace is {self.deinterlace!r}, expected one of {', '.join(DEINTERLACE_MODES)}")
+        if self.field_rate and self.deinterlace == "off":
+            raise InputError("--field-rate needs a deinterlacer: drop --deinterlace off")
         if self.images_fps <= 0:
             raise InputError(f"--images-fps is {self.images_fps}, expected a positive rate")
         if self.head == "fiducial" and self.marker_size_m is None:
@@ -108,7 +115,8 @@ def track(uri: str, options: TrackOptions | None = None, progress: bool | None =
     options = options or TrackOptions()
     options.check()
     times: list[float] = []
-    with open_frames(uri, options.images_fps) as source:
+    with open_frames(uri, options.images_fps, autorotate=options.autorotate, deinterlace=options.deinterlace,
+                     field_rate=options.field_rate) as source:
         head = _head_recorder(options, source.width_px, source.height_px)
         face = _face_recorder(options)
         pupils = _PupilRecorder() if options.pupils else None
@@ -133,12 +141,20 @@ def track(uri: str, options: TrackOptions | None = None, progress: bool | None =
             raise InputError(f"{uri!r} holds no decodable frame"
                              + (f" ({source.decode_errors} packet(s) failed to decode)" if source.decode_errors else ""))
         time_s = np.asarray(times, dtype=np.float64)
+        first = frames[0] if frames is not None else 0
+        damaged = tuple(i - first for i in source.damaged if first <= i < first + len(times))
         info = SourceInfo(
             uri=str(uri), kind=source.kind, width_px=source.width_px, height_px=source.height_px,
             frame_count=len(times), fps_nominal=source.fps_nominal,
             timing=analyse_timestamps(time_s, source.fps_nominal), codec=source.codec,
+            timestamps=source.timestamps, rotation_deg=source.rotation_deg,
+            display_rotation_deg=source.display_rotation_deg, interlaced=source.interlaced,
+            deinterlace=source.deinterlace_filter, decode_errors=source.decode_errors, damaged=damaged,
         )
         run = {"decode_errors": source.decode_errors, "pts_estimated": source.pts_estimated}
+    damage = damage_summary(info)
+    if damage:
+        warnings.warn(f"{uri}: {damage}; tracking on those frames may be wrong", TimingWarning, stacklevel=2)
     return Take(source=info, time_s=time_s, head=None if head is None else head.result(),
                 markers=None if face is None else face.result(), pupils=None if pupils is None else pupils.result(),
                 options={"track": options.to_json(), "run": run})

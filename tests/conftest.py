@@ -36,3 +36,24 @@ def irregular_times_ms(rng, n: int, start_ms: int = 0, low_ms: int = 20, high_ms
     """Variable-rate timestamps on a 1 ms grid (exactly representable in mp4, mov and mkv)."""
     steps = rng.integers(low_ms, high_ms + 1, size=n - 1)
     return (start_ms + np.concatenate([[0], np.cumsum(steps)])) / 1000.0
+
+
+#: Bars of :func:`code_image`: a frame number up to 2**CODE_BITS - 1, robust to any lossy codec.
+CODE_BITS = 10
+
+
+def code_image(number: int, width: int = 160, height: int = 120) -> np.ndarray:
+    """A BGR frame showing ``number`` in binary as black and white vertical bars (bit 0 on the left)."""
+    image = np.zeros((height, width, 3), dtype=np.uint8)
+    bar = width // CODE_BITS
+    for bit in range(CODE_BITS):
+        if (number >> bit) & 1:
+            image[:, bit * bar:(bit + 1) * bar] = 255
+    return image
+
+
+def read_code(image: np.ndarray) -> int:
+    """The number :func:`code_image` drew (the centre of each bar decides its bit)."""
+    bar = image.shape[1] // CODE_BITS
+    return sum(1 << bit for bit in range(CODE_BITS)
+               if image[:, bit * bar + bar // 4:(bit + 1) * bar - bar // 4].mean() > 128)
