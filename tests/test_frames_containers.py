@@ -325,3 +325,35 @@ def test_source_info_round_trips(tmp_path):
     assert (take.source.width_px, take.source.height_px) == (96, 64)
     again = take_from_dict(take_to_dict(take))
     assert again.source == take.source
+
+
+def test_portrait_phone_take_tracks_pupils_upright(tmp_path):
+    """A real portrait filmed by a phone held upright: stored sideways with a display matrix, the
+    pupils come out at the upright picture's hand-marked coordinates."""
+    from synth_eyes import real_faces
+
+    faces = real_faces()
+    if not faces:
+        pytest.skip("no portrait package installed (scikit-image, matplotlib)")
+    image, left, right = faces[0]
+    h, w = image.shape[:2]
+    crop = image[:, (w - 3 * h // 4) // 2:(w + 3 * h // 4) // 2]                    # portrait 3:4
+    x0 = (w - 3 * h // 4) // 2
+    upright = cv2.resize(crop, (240, 320), interpolation=cv2.INTER_AREA)
+    scale = np.array([240 / crop.shape[1], 320 / crop.shape[0]])
+    left_px, right_px = (left - [x0, 0]) * scale, (right - [x0, 0]) * scale
+    stored = cv2.rotate(upright, _STORE[270])                                      # the phone's landscape sensor
+    path = _encode(tmp_path / "portrait.mp4", [stored] * 8, 30, options={"crf": "14"}, rotation=270)
+    take_path = tmp_path / "take.json"
+    assert main(["track", str(path), "--pupils", "-o", str(take_path)]) == 0
+    take = load_take(take_path)
+    assert (take.source.width_px, take.source.height_px) == (240, 320)
+    d = np.linalg.norm(left_px - right_px)
+    e = np.maximum(np.linalg.norm(take.pupils.left_px - left_px, axis=1),
+                   np.linalg.norm(take.pupils.right_px - right_px, axis=1)) / d
+    assert np.all(e <= 0.05), e
+    # Without the rotation the face lies on its side: the tracker finds no upright pupils.
+    assert main(["track", str(path), "--pupils", "--no-autorotate", "-o", str(tmp_path / "side.json")]) == 0
+    side = load_take(tmp_path / "side.json")
+    assert not np.isfinite(side.pupils.left_px).all(axis=1).any() or not (
+        np.linalg.norm(side.pupils.left_px - left_px, axis=1) < 0.05 * d).any()
