@@ -220,6 +220,7 @@ def write_blend_rig(path: Path) -> Path:
         kb = head.shape_key_add(name=name, from_mix=False)
         kb.data.foreach_set("co", (basis + usd_to_blender(off)).ravel())
         kb.slider_min = -1.0 if g["bidirectional"][name] else 0.0
+        kb.value = 0.0            # new keys come at 1.0: the rig must open at rest, every shape off
     for side, sign in (("eye_L", 1), ("eye_R", -1)):
         eye = make_mesh(side.replace("eye", "Eye"), g["eye_points"] + HEAD_CENTRE + EYE_OFFSET * [sign, 1, 1],
                         g["eye_counts"], g["eye_indices"])

@@ -192,3 +192,58 @@ def test_rigs_rebuild_identically(tmp_path):
     from mocap2anim.export.usd import rig_blend_shapes
     assert set(rig_blend_shapes(ROOT / "rigs" / "head_rig.usda")) == keys - {"Basis"}
     assert UsdGeom.GetStageUpAxis(stage) == "Y"
+
+
+def _evaluated_points(obj) -> np.ndarray:
+    dg = bpy.context.evaluated_depsgraph_get()
+    mesh = obj.evaluated_get(dg).to_mesh()
+    co = np.empty(len(mesh.vertices) * 3)
+    mesh.vertices.foreach_get("co", co)
+    obj.evaluated_get(dg).to_mesh_clear()
+    return co.reshape(-1, 3)
+
+
+def test_sample_rig_opens_at_rest_and_each_shape_moves_only_its_region():
+    """What an animator sees on opening the rig: the basis face, every slider at 0; each shape at 1
+    moves the vertices around its feature point, and nothing else."""
+    import sys
+
+    sys.path.insert(0, str(ROOT / "rigs"))
+    from build_rigs import FALLOFF_M, FDP_XY, HEAD_CENTRE, usd_to_blender
+    from mocap2anim.mpeg4 import FAP_BY_NAME
+
+    bpy.ops.wm.open_mainfile(filepath=str(RIG))
+    head = bpy.data.objects["Head"]
+    blocks = head.data.shape_keys.key_blocks
+    on = {kb.name: kb.value for kb in blocks if kb.name != "Basis" and kb.value != 0.0}
+    assert not on, f"shape keys saved switched on: {sorted(on)[:5]}"
+    basis = np.empty(len(head.data.vertices) * 3)
+    blocks["Basis"].data.foreach_get("co", basis)
+    basis = basis.reshape(-1, 3)
+    np.testing.assert_allclose(_evaluated_points(head), basis, atol=1e-7)      # the rest face is the basis
+    centre = usd_to_blender(HEAD_CENTRE)
+    for name in ("open_jaw", "stretch_l_cornerlip", "raise_r_i_eyebrow", "close_t_l_eyelid"):
+        blocks[name].value = 1.0
+        moved = np.linalg.norm(_evaluated_points(head) - basis, axis=1) > 1e-6
+        blocks[name].value = 0.0
+        fx, fy = FDP_XY[FAP_BY_NAME[name].fdp]
+        # Blender axes: x the same, z up (USD y), -y forward (USD z).
+        local = basis - centre
+        d = np.hypot(local[:, 0] - fx, local[:, 2] - fy)
+        assert moved.any(), name
+        assert d[moved].max() < 4 * FALLOFF_M, (name, d[moved].max())          # only its region
+
+
+def test_blend_writer_output_keeps_undriven_shape_keys_at_rest(take_file, tmp_path):
+    path, take = take_file
+    out = tmp_path / "anim.blend"
+    assert main(["export", str(path), "-o", str(out), "--rig", str(RIG)]) == 0
+    bpy.ops.wm.open_mainfile(filepath=str(out))
+    head = bpy.data.objects["Head"]
+    action = head.data.shape_keys.animation_data.action
+    bag = action.layers[0].strips[0].channelbag(head.data.shape_keys.animation_data.action_slot)
+    driven = {fc.data_path.split('"')[1] for fc in bag.fcurves}
+    assert driven
+    undriven = {kb.name: kb.value for kb in head.data.shape_keys.key_blocks
+                if kb.name != "Basis" and kb.name not in driven and kb.value != 0.0}
+    assert not undriven, sorted(undriven)[:5]
