@@ -309,10 +309,17 @@ class _Samples:
         return g, cum_m[i] + ch * s
 
     def box(self, tq: np.ndarray, width: float, method: str) -> tuple[np.ndarray, np.ndarray]:
-        """Average of the interpolant over ``[tq - width/2, tq + width/2)``: (F, C), measured (F,)."""
+        """Average of the interpolant over a window of ``width`` centred on each ``tq``: (F, C), measured (F,).
+
+        A window must stand for its key's own time: where it would reach past the end of the bridged
+        run of samples that holds ``tq`` (the first and last keys of a take, the edges of a long gap),
+        it is shrunk symmetrically to fit, down to the interpolant at ``tq`` itself. Averaging only
+        the half of the window that holds samples would stand for a time a quarter window away.
+        """
         if self.n == 1:
             inside = np.abs(tq - self.t[0]) <= width / 2
             return np.repeat(self.x, tq.size, axis=0), inside
+        half = self._symmetric_half_width(tq, width / 2)
         bridged_h = np.where(self.covered, self.h, 0.0)
         # Cumulative integral at the samples, built in place: this runs over every source sample.
         seg = self.x[:-1] + self.x[1:]
@@ -327,23 +334,49 @@ class _Samples:
         np.cumsum(seg, axis=0, out=cum_g[1:])
         del seg
         cum_m = np.concatenate([[0.0], np.cumsum(bridged_h)])
-        ga, ma = self._integral(tq - width / 2, ms, me, cum_g, cum_m)
-        gb, mb = self._integral(tq + width / 2, ms, me, cum_g, cum_m)
+        ga, ma = self._integral(tq - half, ms, me, cum_g, cum_m)
+        gb, mb = self._integral(tq + half, ms, me, cum_g, cum_m)
         measure = mb - ma
         measured = measure > 1e-9 * width
         gb -= ga
         with np.errstate(divide="ignore", invalid="ignore"):
             gb /= measure[:, None]
         values = gb
+        # A window shrunk to nothing (a key on the first or last sample of a run): the interpolant there.
+        at_edge = (half <= 1e-9 * width) & self._in_run(tq)
+        if at_edge.any():
+            values[at_edge], _ = self.point(tq[at_edge], method)
+            measured = measured | at_edge
         # A window that holds a sample but no bridged measure (an isolated sample): that sample.
-        hit, j = self._exact_hits_in(tq, width)
+        hit, j = self._exact_hits_in(tq, half)
         use = hit & ~measured
         values[use] = self.x[j[use]]
         return values, measured | hit
 
-    def _exact_hits_in(self, tq: np.ndarray, width: float) -> tuple[np.ndarray, np.ndarray]:
-        a = np.searchsorted(self.t, tq - width / 2, side="left")
-        b = np.searchsorted(self.t, tq + width / 2, side="left")
+    def _runs(self) -> tuple[np.ndarray, np.ndarray]:
+        """First and last time of the bridged run each sample belongs to, (n,) each."""
+        run = np.concatenate([[0], np.cumsum(~self.covered)])
+        first = np.searchsorted(run, run, side="left")
+        last = np.searchsorted(run, run, side="right") - 1
+        return self.t[first], self.t[last]
+
+    def _in_run(self, tq: np.ndarray) -> np.ndarray:
+        """``tq`` lies on a sample or inside a bridged segment."""
+        k = np.clip(np.searchsorted(self.t, tq, side="right") - 1, 0, self.n - 1)
+        on_sample = np.abs(self.t[k] - tq) <= _EPS
+        inside = (tq >= self.t[0]) & (k < self.n - 1) & self.covered[np.minimum(k, self.n - 2)]
+        return on_sample | inside
+
+    def _symmetric_half_width(self, tq: np.ndarray, half: float) -> np.ndarray:
+        """Half-width per key: ``half``, or less so that the window stays inside the key's run."""
+        start, end = self._runs()
+        k = np.clip(np.searchsorted(self.t, tq, side="right") - 1, 0, self.n - 1)
+        room = np.minimum(tq - start[k], end[k] - tq)
+        return np.where(self._in_run(tq), np.clip(room, 0.0, half), half)
+
+    def _exact_hits_in(self, tq: np.ndarray, half: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
+        a = np.searchsorted(self.t, tq - half, side="left")
+        b = np.searchsorted(self.t, tq + half, side="left")
         return b > a, np.clip(a, 0, self.n - 1)
 
     def hold(self, tq: np.ndarray) -> np.ndarray:

@@ -262,3 +262,28 @@ def test_constant_input_gives_constant_output(t, fps, c):
     q = np.tile(axes.quat_from_euler_seed(np.array([c * 10, c, -c])), (t.size, 1))
     qo, _, _ = resample_quats(t, q, grid, options=ResampleOptions(max_gap_s=1.0))
     assert np.rad2deg(axes.quat_angle_between(qo, q[0])).max() < 1e-6
+
+
+@pytest.mark.parametrize("method", ["linear", "cubic"])
+def test_edge_keys_stand_for_their_own_time(method):
+    """Downsampling averages over each output frame; at the ends of a take and beside a long gap the
+    window must stay centred on the key (a half window would stand for a time a quarter frame away)."""
+    t = np.arange(90) / 30.0
+    t = np.delete(t, np.arange(40, 52))              # a 0.43 s hole: longer than the bridged maximum
+    grid = OutputGrid.covering(t, Fraction(24))
+    options = ResampleOptions(method=method, max_gap_s=0.25, long_gaps="none")
+    ramp, measured, _ = resample_scalars(t, 3.0 * t + 1.0, grid, options=options)
+    keys = grid.times_s[measured]
+    assert measured[0] and measured[-1]
+    np.testing.assert_allclose(ramp[measured], 3.0 * keys + 1.0, atol=1e-9)   # x(t) = 3t + 1, exactly
+
+
+def test_edge_rotation_keys_stand_for_their_own_time():
+    t = np.arange(60) / 30.0 + 0.37                  # a take that does not start at 0
+    rate = np.deg2rad(40.0)                          # 40 deg/s about y
+    q = axes.quat_from_axis_angle(np.array([0.0, 1.0, 0.0]), rate * t)
+    grid = OutputGrid.covering(t, Fraction(24))
+    out, measured, _ = resample_quats(t, q, grid)
+    assert measured.all()
+    angle = 2 * np.arctan2(out[:, 2], out[:, 0])
+    np.testing.assert_allclose(np.rad2deg(angle), np.rad2deg(rate * grid.times_s), atol=1e-3)

@@ -35,10 +35,11 @@ import numpy as np
 from ..axes import euler_seed_from_quat, quat_angle_between, quat_from_euler_seed, quat_from_matrix
 from ..camera import Camera
 from ..errors import InputError
-from ..markers.segment import Blobs, MarkerClass, calibrate_ranges, segment
+from ..markers.candidates import Candidates, find_candidates
+from ..markers.segment import COLOUR_HUES, MarkerClass, MarkerRange
 
 __all__ = ["HeadRig", "ThreePointPose", "order_seed_rule", "Correspondence", "pose_approx", "pose_perspective",
-           "ThreePointTracker", "LABELS"]
+           "RigHypothesis", "rig_hypotheses", "calibrate_rig", "ThreePointTracker", "LABELS"]
 
 LABELS = ("left", "right", "front")
 
@@ -49,10 +50,15 @@ class HeadRig:
 
     a_m: float = 0.6
     b_m: float = 0.3
+    #: Marker diameter (the seed's 38 mm spheres): the apparent size gives each marker's depth.
+    marker_diameter_m: float = 0.038
 
     def __post_init__(self):
         if not (self.a_m > 0 and self.b_m > 0):
             raise InputError(f"head rig a = {self.a_m} m, b = {self.b_m} m: both must be positive")
+        if not 0 < self.marker_diameter_m < min(self.a_m, self.b_m):
+            raise InputError(f"head rig marker diameter {self.marker_diameter_m} m: expected a positive size "
+                             f"below the rig's lengths")
 
     @property
     def points_m(self) -> np.ndarray:
@@ -175,7 +181,7 @@ def pose_perspective(points_px: np.ndarray, rig: HeadRig, camera: Camera,
     """The exact perspective pose of the rig from its three labelled image points (P3P).
 
     P3P has up to four solutions; those with every marker in front of the camera and the front marker
-    nearer the camera than the other two are kept, and the one closest to the previous rotation (or,
+    nearer the camera than the midpoint of the other two are kept, and the one closest to the previous rotation (or,
     without one, to facing the camera) wins.
 
     Returns
@@ -189,7 +195,7 @@ def pose_perspective(points_px: np.ndarray, rig: HeadRig, camera: Camera,
     for rvec, tvec in zip(rvecs[:n], tvecs[:n]):
         R = cv2.Rodrigues(rvec)[0]
         cam = rig.points_m @ R.T + tvec.ravel()
-        if np.any(cam[:, 2] <= 0) or cam[2, 2] >= min(cam[0, 2], cam[1, 2]):
+        if np.any(cam[:, 2] <= 0) or cam[2, 2] >= 0.5 * (cam[0, 2] + cam[1, 2]):
             continue
         q = quat_from_matrix(R)
         angle = float(quat_angle_between(q, reference))
@@ -198,26 +204,355 @@ def pose_perspective(points_px: np.ndarray, rig: HeadRig, camera: Camera,
     return best
 
 
+
+# --------------------------------------------------------------------------------------------------
+# The triple that is a rig: candidates are judged by the rig's own geometry.
+
+#: A solved pose is plausible for a rig worn on a head: at most this far from facing the camera...
+MAX_TURN_DEG = 100.0
+#: ...and the head's "down" axis at most this far from the camera's (no upside-down heads).
+MAX_TILT_DEG = 75.0
+#: Each marker's apparent radius against the one its solved depth predicts (blur grows, shading and
+#: the opening shrink a blob): log-ratio bounds.
+SIZE_RATIO = (0.55, 1.9)
+#: The three markers' radius x depth products agree to within this fraction of their mean, max - min
+#: (they are equal spheres; a partly hidden or merged marker is smaller or larger).
+SIZE_SPREAD = 0.5
+#: Largest rotation between consecutive frames a head makes (a fast turn is ~500 deg/s at 30 fps).
+MAX_STEP_DEG = 25.0
+#: After a loss this many frames long the last pose no longer constrains the next (a new acquisition).
+REACQUIRE_FRAMES = 15
+#: Up to this many frames after the last sighting the markers are looked for near their predictions only.
+TRACK_FRAMES = 3
+
+
+@dataclass(frozen=True, slots=True)
+class RigHypothesis:
+    """One labelled triple of candidates and its pose.
+
+    Attributes
+    ----------
+    index : (3,) int array
+        Candidate indices of the left, right and front marker.
+    points_px : (3, 2) float array
+    quat_wxyz : (4,) float array
+    translation_m : (3,) float array
+    size_cost : float
+        Sum of squared log ratios of observed to predicted marker radii.
+    cost : float
+        What the chooser minimises (size, candidate quality, continuity).
+    """
+
+    index: np.ndarray
+    points_px: np.ndarray
+    quat_wxyz: np.ndarray
+    translation_m: np.ndarray
+    size_cost: float
+    cost: float
+
+
+def rig_hypotheses(cands: Candidates, rig: HeadRig, camera: Camera, previous: np.ndarray | None = None,
+                   predicted_px: np.ndarray | None = None, gate_px: float | None = None,
+                   max_candidates: int = 10, position_weight: float = 1.0,
+                   max_step_deg: float = MAX_STEP_DEG) -> list[RigHypothesis]:
+    """Every labelled triple of candidates that is a plausible pose of the rig, best first.
+
+    A triple must have markers of similar size, a front marker no farther from the left-right
+    midpoint than the rig allows at the depth the sizes give, and a P3P pose with every marker in
+    front of the camera, the front one nearer than the other two's midpoint, a head-like orientation (:data:`MAX_TURN_DEG`,
+    :data:`MAX_TILT_DEG`), and marker sizes that agree with the solved depths
+    (:data:`SIZE_RATIO`, :data:`SIZE_SPREAD`). With a ``previous`` rotation, a pose more than
+    ``max_step_deg`` away is not a hypothesis; with ``predicted_px`` (3, 2) the distance of each
+    label's candidate from its prediction adds to the cost (times ``position_weight``), and with
+    ``gate_px`` it must lie within that distance.
+
+    Parameters
+    ----------
+    cands : Candidates
+    rig : HeadRig
+    camera : Camera
+    previous : (4,) quaternion, optional
+    predicted_px : (3, 2) float array, optional
+    gate_px : float, optional
+    max_candidates : int
+        Only the best-scored this many candidates are combined.
+
+    Returns
+    -------
+    list of RigHypothesis, lowest cost first (empty when no triple is a rig).
+    """
+    k = min(len(cands), max_candidates)
+    if k < 3:
+        return []
+    xy, radius, score = cands.xy_px[:k], cands.radius_px[:k], cands.score[:k]
+    f = 0.5 * (camera.fx + camera.fy)
+    R_m = rig.marker_diameter_m / 2
+    allowed = None
+    if predicted_px is not None and gate_px is not None:
+        d = np.linalg.norm(xy[None, :, :] - predicted_px[:, None, :], axis=2)     # (3 labels, k)
+        allowed = d <= gate_px
+        if not allowed.any(axis=1).all():
+            return []
+    out: list[RigHypothesis] = []
+    for trio in itertools.combinations(range(k), 3):
+        r = radius[list(trio)]
+        if r.max() > 2.2 * r.min():
+            continue
+        z_est = f * R_m / r.mean()
+        for front in trio:
+            left_right = [i for i in trio if i != front]
+            mid = 0.5 * (xy[left_right[0]] + xy[left_right[1]])
+            if np.linalg.norm(xy[front] - mid) > 1.6 * f * rig.b_m / z_est + 3 * r.max():
+                continue
+            if np.linalg.norm(xy[left_right[0]] - xy[left_right[1]]) > 1.6 * f * rig.a_m / z_est:
+                continue
+            for left, right in (left_right, left_right[::-1]):
+                index = np.array([left, right, front])
+                if allowed is not None and not allowed[[0, 1, 2], index].all():
+                    continue
+                out.extend(_solve_triple(index, xy, radius, score, rig, camera, f, R_m, previous, predicted_px,
+                                         position_weight, max_step_deg))
+    out.sort(key=lambda h: h.cost)
+    return out
+
+
+def _solve_triple(index, xy, radius, score, rig, camera, f, R_m, previous, predicted_px,
+                  position_weight, max_step_deg) -> list[RigHypothesis]:
+    pts = np.ascontiguousarray(xy[index], dtype=np.float64)
+    n, rvecs, tvecs = cv2.solveP3P(rig.points_m, pts, camera.matrix, camera.dist_coeffs, flags=cv2.SOLVEPNP_P3P)
+    found = []
+    for rvec, tvec in zip(rvecs[:n], tvecs[:n]):
+        R = cv2.Rodrigues(rvec)[0]
+        cam = rig.points_m @ R.T + tvec.ravel()
+        z = cam[:, 2]
+        # The rig faces the camera: the front marker is nearer than the left-right midpoint (not
+        # necessarily than both: beyond 45 deg of yaw one side marker comes nearer).
+        if np.any(z <= 0) or z[2] >= 0.5 * (z[0] + z[1]):
+            continue
+        # Head-like: turned at most MAX_TURN_DEG from facing the camera, "down" within MAX_TILT_DEG.
+        turn = math.degrees(math.acos(np.clip((np.trace(R) - 1) / 2, -1, 1)))
+        if turn > MAX_TURN_DEG or R[1, 1] < math.cos(math.radians(MAX_TILT_DEG)):
+            continue
+        ratio = radius[index] * np.linalg.norm(cam, axis=1) / (f * R_m)
+        if np.any(ratio < SIZE_RATIO[0]) or np.any(ratio > SIZE_RATIO[1]):
+            continue
+        if np.ptp(ratio) > SIZE_SPREAD * float(np.mean(ratio)):
+            continue
+        q = quat_from_matrix(R)
+        size_cost = float(np.sum(np.log(ratio / np.mean(ratio)) ** 2))
+        cost = 10.0 * size_cost - float(np.sum(score[index]))
+        if previous is not None:
+            step = math.degrees(float(quat_angle_between(q, previous)))
+            if step > max_step_deg:
+                continue
+            cost += step / 10.0
+        else:
+            cost += turn / 90.0                 # acquisition: of mirror poses, the one nearer frontal
+        if predicted_px is not None:
+            cost += position_weight * float(np.mean(np.sum((pts - predicted_px) ** 2, axis=1))) / 100.0
+        found.append(RigHypothesis(index, pts, q, tvec.ravel().astype(np.float64), size_cost, cost))
+    return found
+
+
+def calibrate_rig(frames: list[np.ndarray], rig: HeadRig, camera: Camera, mode: str = "colour",
+                  colour: str = "orange") -> tuple[MarkerClass, float]:
+    """Find the rig markers' range from the first frames: the range whose candidates form a rig.
+
+    The band with the most orange pixels is often the background's (brick, skin, a cup); the band
+    that matters is the one in which three candidates are the rig, in as many frames as possible
+    and among as little clutter as possible. Hue bands (colour, uv) around the histogram peaks of
+    vivid pixels near the named ``colour``, or grey levels (intensity), are tried; the winner's range
+    is then set from the chosen markers' own pixels, with saturation and value floors well below
+    their palest and darkest (so that light can dip by half).
+
+    Parameters
+    ----------
+    frames : list of (H, W, 3) uint8 BGR
+    rig : HeadRig
+    camera : Camera
+    mode : {"colour", "intensity", "uv"}
+    colour : str
+        A name of :data:`~mocap2anim.markers.segment.COLOUR_HUES`, the markers' colour.
+
+    Returns
+    -------
+    MarkerClass
+        Count 3.
+    contrast : float
+        The chosen markers' median contrast against their surround (see
+        :class:`~mocap2anim.markers.candidates.Candidates`).
+
+    Raises
+    ------
+    InputError
+        No range shows a rig in most of the frames.
+    """
+    if not frames:
+        raise InputError("head-rig calibration needs at least one frame")
+    hsvs = None if mode == "intensity" else [cv2.cvtColor(f, cv2.COLOR_BGR2HSV) for f in frames]
+    ranges = _trial_ranges(frames, hsvs, mode, colour)
+    prior = COLOUR_HUES.get(colour.lower()) if mode != "intensity" else None
+    best = None
+    for rng in ranges:
+        chosen, points = [], []
+        for k, frame in enumerate(frames):
+            cands = find_candidates(frame, rng, mode, hsv=None if hsvs is None else hsvs[k])
+            hyps = _unambiguous(rig_hypotheses(cands, rig, camera), cands, DEFAULT_ACQUIRE_CONTRAST)
+            if hyps:
+                chosen.append((k, cands.take(hyps[0].index)))
+                points.append((k, hyps[0].points_px))
+        # A rig is the same three markers from frame to frame; clutter that happens to fit in one
+        # frame does not stay put. Then: the markers that stand out most from their surround.
+        steady = sum(1 for (k0, p0), (k1, p1) in zip(points, points[1:])
+                     if np.max(np.linalg.norm(p1 - p0, axis=1)) <= 30.0 * (k1 - k0))
+        contrast = float(np.mean([np.mean(c.contrast) for _, c in chosen])) if chosen else 0.0
+        # Frames count most; then how the markers stand out, and how near the band is to the named
+        # colour (static clutter of a neighbouring hue also "stays put").
+        off = abs((_band_centre(rng) - prior + 90) % 180 - 90) if prior is not None else 0.0
+        key = steady + len(chosen) + 4.0 * contrast - off / 5.0
+        if chosen and (best is None or key > best[0]):
+            best = (key, rng, chosen, len(chosen))
+    if best is None or best[3] < max(1, (len(frames) + 1) // 2):
+        raise InputError(f"head-rig calibration found no {colour if mode != 'intensity' else 'bright'} range in "
+                         f"which three markers form the rig in most of the first {len(frames)} frames; "
+                         f"set it by hand (--head-ranges)")
+    _, rng, chosen, _ = best
+    cls = _refine_range(frames, hsvs, mode, rng, chosen)
+    contrast = float(np.median(np.concatenate([c.contrast for _, c in chosen])))
+    return cls, contrast
+
+
+def _band_centre(rng: MarkerRange) -> float:
+    half = ((rng.h_max - rng.h_min) % 180) / 2
+    return (rng.h_min + half) % 180
+
+
+def _trial_ranges(frames, hsvs, mode: str, colour: str) -> list[MarkerRange]:
+    if mode == "intensity":
+        return [MarkerRange(v_min=int(v)) for v in range(240, 30, -15)]
+    hist = np.zeros(180)
+    for hsv in hsvs:
+        sub = hsv[::2, ::2].reshape(-1, 3)
+        vivid = sub[(sub[:, 1] >= 90) & (sub[:, 2] >= 50)]
+        hist += np.bincount(vivid[:, 0], weights=vivid[:, 1].astype(float) * vivid[:, 2], minlength=180)[:180]
+    smooth = np.convolve(np.concatenate([hist[-3:], hist, hist[:3]]), np.ones(7) / 7, mode="same")[3:-3]
+    prior = COLOUR_HUES.get(colour.lower()) if mode == "colour" else None
+    hues = np.arange(180)
+    if prior is not None:
+        near = np.abs((hues - prior + 90) % 180 - 90) <= 15
+        smooth = np.where(near, smooth, 0.0)
+    peaks = [h for h in hues if smooth[h] > 0 and smooth[h] >= smooth[(h - 1) % 180] and smooth[h] >= smooth[(h + 1) % 180]]
+    peaks = sorted(peaks, key=lambda h: -smooth[h])[:4]
+    if prior is not None and all(abs((p - prior + 90) % 180 - 90) > 3 for p in peaks):
+        peaks.append(prior)
+    out = []
+    for p in peaks:
+        for half in (4, 7, 11):
+            for s_min in (80, 140):
+                out.append(MarkerRange(h_min=int((p - half) % 180), h_max=int((p + half) % 180), s_min=s_min,
+                                       v_min=40 if mode == "uv" else 50))
+    return out
+
+
+def _refine_range(frames, hsvs, mode: str, rng: MarkerRange, chosen) -> MarkerClass:
+    """The range from the chosen markers' own pixels (inside 0.8 of their radius)."""
+    px, areas = [], []
+    for k, c in chosen:
+        img = frames[k] if hsvs is None else hsvs[k]
+        H, W = img.shape[:2]
+        for (x, y), r, a in zip(c.xy_px, c.radius_px, c.area_px):
+            x0, y0, x1, y1 = (max(int(x - r), 0), max(int(y - r), 0), min(int(x + r) + 1, W), min(int(y + r) + 1, H))
+            gy, gx = np.mgrid[y0:y1, x0:x1]
+            inside = (gx - x) ** 2 + (gy - y) ** 2 <= (0.8 * r) ** 2
+            patch = img[y0:y1, x0:x1][inside]
+            px.append(patch if patch.ndim == 2 else cv2.cvtColor(patch.reshape(-1, 1, 3), cv2.COLOR_BGR2GRAY).ravel())
+            areas.append(a)
+    areas = np.array(areas)
+    min_area, max_area = int(max(4, 0.2 * areas.min())), int(max(16, 5 * areas.max()))
+    if mode == "intensity":
+        v = np.concatenate(px)
+        level = int(max(rng.v_min * 0.6, 0.5 * np.percentile(v, 5), 20))
+        return MarkerClass("head", 3, MarkerRange(v_min=min(level, rng.v_min)), min_area, max_area)
+    px = np.concatenate(px)
+    in_band = range_contains(rng, px)
+    px = px[in_band] if in_band.sum() > 10 else px
+    hue = px[:, 0].astype(float)
+    centre = float(np.angle(np.mean(np.exp(1j * hue * np.pi / 90))) * 90 / np.pi) % 180
+    spread = float(np.percentile(np.abs((hue - centre + 90) % 180 - 90), 98)) + 4
+    half = int(np.clip(np.ceil(spread), 4, 15))
+    s_min = int(np.clip(0.7 * np.percentile(px[:, 1], 2), 50, rng.s_min))
+    v_min = int(np.clip(0.45 * np.percentile(px[:, 2], 2), 25, rng.v_min))
+    out = MarkerRange(h_min=int(round(centre - half)) % 180, h_max=int(round(centre + half)) % 180,
+                      s_min=s_min, v_min=v_min)
+    return MarkerClass("head", 3, out, min_area, max_area)
+
+
+def range_contains(rng: MarkerRange, hsv_px: np.ndarray) -> np.ndarray:
+    """(N,) bool: HSV pixels (N, 3) inside the range (hue bands may wrap)."""
+    h, s_, v = hsv_px[:, 0].astype(int), hsv_px[:, 1], hsv_px[:, 2]
+    if rng.h_min <= rng.h_max:
+        hue_ok = (h >= rng.h_min) & (h <= rng.h_max)
+    else:
+        hue_ok = (h >= rng.h_min) | (h <= rng.h_max)
+    return hue_ok & (s_ >= rng.s_min) & (s_ <= rng.s_max) & (v >= rng.v_min) & (v <= rng.v_max)
+
+
+#: A new acquisition (nothing recent to follow) takes only round markers...
+ACQUIRE_ROUNDNESS = 0.6
+#: ...and only a triple that beats every triple of other candidates by this much cost.
+ACQUIRE_MARGIN = 0.5
+#: ...whose markers stand out from their surround by at least this fraction of the calibrated
+#: markers' contrast (vividness against a ring around them)...
+ACQUIRE_CONTRAST = 0.4
+#: ...or, with a range set by hand, by this much.
+DEFAULT_ACQUIRE_CONTRAST = 0.08
+
+
+def _unambiguous(hyps: list[RigHypothesis], cands: Candidates, min_contrast: float,
+                 unique: bool = True) -> list[RigHypothesis]:
+    """The best hypothesis of a search over the whole frame, if it is clearly the rig (else none):
+    round markers that stand out from their surround (fluorescent paint, retro-reflectors) and, for a
+    new acquisition (``unique``), no rival triple of other candidates nearly as good."""
+    hyps = [h for h in hyps if np.all(cands.roundness[h.index] >= ACQUIRE_ROUNDNESS)
+            and np.all(cands.contrast[h.index] >= min_contrast)]
+    if not hyps or not unique:
+        return hyps[:1]
+    best = hyps[0]
+    for other in hyps[1:]:
+        # A rival: another triple, or the same markers labelled otherwise (a front marker taken for
+        # a side one gives a plausible pose too), with a different pose.
+        if math.degrees(float(quat_angle_between(other.quat_wxyz, best.quat_wxyz))) > 5.0:
+            return [best] if other.cost - best.cost >= ACQUIRE_MARGIN else []
+    return [best]
+
+
 def _lost(reason: str, approx: bool) -> ThreePointPose:
     return ThreePointPose(False, np.full(4, np.nan), None if approx else np.full(3, np.nan), float("nan"),
                           np.full((3, 2), np.nan), reason=reason)
 
 
 class ThreePointTracker:
-    """Segment the three rig markers, label them and solve the head pose, frame by frame.
+    """Find the three rig markers among the candidates, label them and solve the head pose, per frame.
+
+    Each frame: candidates in the markers' range (near the predicted positions when tracking, else
+    in the whole frame), the labelled triple that is a plausible rig pose (:func:`rig_hypotheses`),
+    continuity with the last poses (a search window around each marker's constant-velocity
+    prediction, a bounded rotation per frame). When no triple is a rig, the frame is lost: a lost
+    frame is data, a wrong pose is a defect. The markers' own brightness sets the value floor as the
+    light changes (anchored to the calibrated floor, so it cannot drift into the background).
 
     Parameters
     ----------
     camera : Camera
     rig : HeadRig
     marker : MarkerClass or None
-        The rig markers' class (count 3). None: calibrated automatically from the first frames
-        (:meth:`warm_up`).
+        The rig markers' range. None: calibrated from the first frames (:meth:`warm_up`).
     mode : {"colour", "intensity", "uv"}
     approx : bool
-        Use the seed's approximation (``markers3-approx``) instead of the perspective pose.
+        Report the seed's approximation (``markers3-approx``, eq. 3.4-3.6) from the chosen triple
+        instead of the perspective pose; the choice of the triple is the same.
     colour : str
-        The markers' colour name, a hint for the automatic calibration (the seed used orange).
+        The markers' colour name, a hint for the calibration.
     """
 
     warmup_frames = 10
@@ -228,8 +563,14 @@ class ThreePointTracker:
             raise InputError(f"the head rig has 3 markers, the marker class says {marker.count}")
         self.camera, self.rig, self.marker, self.mode, self.approx = camera, rig, marker, mode, approx
         self.colour = colour
-        self.correspondence = Correspondence()
-        self._previous: np.ndarray | None = None
+        self._previous: np.ndarray | None = None       # last rotation (perspective), for continuity
+        self._points: np.ndarray | None = None          # last labelled points (3, 2)
+        self._velocity = np.zeros((3, 2))
+        self._radius = 0.0
+        self._since_seen = 10 ** 6
+        self._marker_v: list[float] = []
+        self.acquire_contrast = DEFAULT_ACQUIRE_CONTRAST
+        self.rejected = 0                               # candidates seen but not chosen, last frame
 
     @property
     def needs_warmup(self) -> bool:
@@ -237,28 +578,91 @@ class ThreePointTracker:
 
     def warm_up(self, frames: list[np.ndarray]) -> MarkerClass:
         """Calibrate the marker range from the first frames; returns the class chosen."""
-        self.marker = calibrate_ranges(frames, {self.colour: 3}, self.mode)[0]
+        self.marker, contrast = calibrate_rig(list(frames), self.rig, self.camera, self.mode, self.colour)
+        self.acquire_contrast = max(DEFAULT_ACQUIRE_CONTRAST, ACQUIRE_CONTRAST * contrast)
         return self.marker
+
+    def _range(self) -> MarkerRange:
+        rng = self.marker.range
+        if len(self._marker_v) >= 3:
+            # Follow the light: the floor sits well below the markers' recent brightness, never above
+            # the calibrated floor.
+            floor = int(np.clip(0.5 * np.median(self._marker_v[-10:]), 20, rng.v_min))
+            if floor != rng.v_min:
+                rng = MarkerRange(rng.h_min, rng.h_max, rng.s_min, rng.s_max, floor, rng.v_max)
+        return rng
 
     def __call__(self, image: np.ndarray) -> ThreePointPose:
         if self.marker is None:
             raise InputError("the head-rig marker range is not set: give it or call warm_up() first")
-        hsv = None if self.mode == "intensity" else cv2.cvtColor(image, cv2.COLOR_BGR2HSV)
-        blobs: Blobs = segment(image, self.marker, self.mode, hsv)
-        if not blobs.found.all():
-            self.correspondence.reset()
-            return _lost(f"{int(blobs.found.sum())} of 3 head markers found", self.approx)
-        order, residual = self.correspondence(blobs.xy_px)
-        points = blobs.xy_px[order]
-        violated = not np.array_equal(order, order_seed_rule(blobs.xy_px))
-        if self.approx:
-            q, t = pose_approx(points, self.rig), None
+        hyps, cands, how = self._search(image)
+        self.rejected = max(len(cands) - 3, 0)
+        if not hyps:
+            self._since_seen += 1
+            return _lost(f"no triple of the {len(cands)} candidate(s) is a plausible rig pose", self.approx)
+        best = hyps[0]
+        points = best.points_px
+        residual = 0.0
+        if self._points is not None and self._since_seen <= TRACK_FRAMES:
+            predicted = self._points + self._velocity * self._since_seen
+            residual = float(np.sqrt(np.mean(np.sum((points - predicted) ** 2, axis=1))))
+            self._velocity = (points - self._points) / self._since_seen
         else:
-            solved = pose_perspective(points, self.rig, self.camera, self._previous)
-            if solved is None:
-                return _lost("no plausible pose for the three markers", self.approx)
-            q, t = solved
+            self._velocity = np.zeros((3, 2))
+        self._points, self._since_seen = points, 1
+        self._radius = float(np.mean(cands.radius_px[best.index]))
+        self._remember_brightness(image, points)
+        violated = not np.array_equal(np.arange(3), order_seed_rule(points))
+        q, t = best.quat_wxyz, best.translation_m
         if self._previous is not None and np.dot(q, self._previous) < 0:
             q = -q
         self._previous = q
-        return ThreePointPose(True, q, t, residual, points, violated)
+        if self.approx:
+            qa = pose_approx(points, self.rig)
+            return ThreePointPose(True, qa, None, residual, points, violated)
+        return ThreePointPose(True, q, t, residual, points, violated, reason=how)
+
+    def _search(self, image: np.ndarray) -> tuple[list[RigHypothesis], Candidates, str]:
+        """The hypotheses for this frame, the candidates they came from, and how they were found.
+
+        - Just seen (up to :data:`TRACK_FRAMES` frames ago): only near each marker's prediction, with
+          a bounded rotation. Nothing there is a lost frame (merged or hidden markers), not a search
+          of the whole frame, where clutter could stand in for a hidden marker.
+        - Lost for a while (up to :data:`REACQUIRE_FRAMES`): the whole frame, round, vivid markers
+          near where they were heading, or else a clear new acquisition.
+        - Otherwise: a new acquisition, only when one triple is clearly the rig.
+        """
+        cls, rng = self.marker, self._range()
+        since = self._since_seen
+        if self._points is not None and since <= TRACK_FRAMES:
+            predicted = self._points + self._velocity * since
+            gate = max(4.0 * self._radius, 20.0) + float(np.abs(self._velocity).max()) * since
+            lo, hi = predicted.min(axis=0) - 2 * gate, predicted.max(axis=0) + 2 * gate
+            cands = find_candidates(image, rng, self.mode, cls.min_area_px, cls.max_area_px,
+                                    roi=(lo[0], lo[1], hi[0], hi[1]))
+            hyps = rig_hypotheses(cands, self.rig, self.camera, self._previous, predicted, gate,
+                                  max_step_deg=MAX_STEP_DEG * since)
+            return hyps, cands, "tracked"
+        cands = find_candidates(image, rng, self.mode, cls.min_area_px, cls.max_area_px)
+        if self._points is not None and since <= REACQUIRE_FRAMES:
+            predicted = self._points + self._velocity * since
+            gate = (max(4.0 * self._radius, 20.0) + float(np.abs(self._velocity).max())) * (1 + since)
+            hyps = rig_hypotheses(cands, self.rig, self.camera, self._previous, predicted, gate,
+                                  position_weight=1.0 / since, max_step_deg=MAX_STEP_DEG * since)
+            hyps = _unambiguous(hyps, cands, self.acquire_contrast, unique=False)
+            if hyps:
+                return hyps, cands, "reacquired"
+        # A new acquisition; after a loss it may also correct a last pose that was wrong.
+        hyps = _unambiguous(rig_hypotheses(cands, self.rig, self.camera), cands, self.acquire_contrast)
+        return hyps, cands, "acquired"
+
+    def _remember_brightness(self, image: np.ndarray, points: np.ndarray) -> None:
+        H, W = image.shape[:2]
+        vals = []
+        for x, y in points:
+            xi, yi = int(round(x)), int(round(y))
+            if 0 <= xi < W and 0 <= yi < H:
+                vals.append(float(image[max(yi - 1, 0):yi + 2, max(xi - 1, 0):xi + 2].max(axis=2).mean()))
+        if vals:
+            self._marker_v.append(float(np.median(vals)))
+            del self._marker_v[:-30]
