@@ -39,7 +39,7 @@ from ..markers.candidates import Candidates, find_candidates
 from ..markers.segment import COLOUR_HUES, MarkerClass, MarkerRange
 
 __all__ = ["HeadRig", "ThreePointPose", "order_seed_rule", "Correspondence", "pose_approx", "pose_perspective",
-           "RigHypothesis", "rig_hypotheses", "calibrate_rig", "ThreePointTracker", "LABELS"]
+           "RigHypothesis", "rig_hypotheses", "RigCalibration", "calibrate_rig", "ThreePointTracker", "LABELS"]
 
 LABELS = ("left", "right", "front")
 
@@ -354,8 +354,29 @@ def _solve_triple(index, xy, radius, score, rig, camera, f, R_m, previous, predi
     return found
 
 
+@dataclass(frozen=True, slots=True)
+class RigCalibration:
+    """What :func:`calibrate_rig` found.
+
+    Attributes
+    ----------
+    marker : MarkerClass
+        The rig markers' range (count 3).
+    contrast : float
+        The chosen markers' median contrast against their surround (see
+        :class:`~mocap2anim.markers.candidates.Candidates`).
+    strict : bool
+        All three markers stood out from their surround; False when one had to be taken against a
+        neighbour as vivid as itself (then acquisitions allow that too).
+    """
+
+    marker: MarkerClass
+    contrast: float
+    strict: bool
+
+
 def calibrate_rig(frames: list[np.ndarray], rig: HeadRig, camera: Camera, mode: str = "colour",
-                  colour: str = "orange") -> tuple[MarkerClass, float]:
+                  colour: str = "orange") -> RigCalibration:
     """Find the rig markers' range from the first frames: the range whose candidates form a rig.
 
     The band with the most orange pixels is often the background's (brick, skin, a cup); the band
@@ -376,11 +397,7 @@ def calibrate_rig(frames: list[np.ndarray], rig: HeadRig, camera: Camera, mode: 
 
     Returns
     -------
-    MarkerClass
-        Count 3.
-    contrast : float
-        The chosen markers' median contrast against their surround (see
-        :class:`~mocap2anim.markers.candidates.Candidates`).
+    RigCalibration
 
     Raises
     ------
@@ -392,34 +409,54 @@ def calibrate_rig(frames: list[np.ndarray], rig: HeadRig, camera: Camera, mode: 
     hsvs = None if mode == "intensity" else [cv2.cvtColor(f, cv2.COLOR_BGR2HSV) for f in frames]
     ranges = _trial_ranges(frames, hsvs, mode, colour)
     prior = COLOUR_HUES.get(colour.lower()) if mode != "intensity" else None
-    best = None
-    for rng in ranges:
-        chosen, points = [], []
-        for k, frame in enumerate(frames):
-            cands = find_candidates(frame, rng, mode, hsv=None if hsvs is None else hsvs[k])
-            hyps = _unambiguous(rig_hypotheses(cands, rig, camera), cands, DEFAULT_ACQUIRE_CONTRAST)
-            if hyps:
-                chosen.append((k, cands.take(hyps[0].index)))
-                points.append((k, hyps[0].points_px))
-        # A rig is the same three markers from frame to frame; clutter that happens to fit in one
-        # frame does not stay put. Then: the markers that stand out most from their surround.
-        steady = sum(1 for (k0, p0), (k1, p1) in zip(points, points[1:])
-                     if np.max(np.linalg.norm(p1 - p0, axis=1)) <= 30.0 * (k1 - k0))
-        contrast = float(np.mean([np.mean(c.contrast) for _, c in chosen])) if chosen else 0.0
-        # Frames count most; then how the markers stand out, and how near the band is to the named
-        # colour (static clutter of a neighbouring hue also "stays put").
-        off = abs((_band_centre(rng) - prior + 90) % 180 - 90) if prior is not None else 0.0
-        key = steady + len(chosen) + 4.0 * contrast - off / 5.0
-        if chosen and (best is None or key > best[0]):
-            best = (key, rng, chosen, len(chosen))
-    if best is None or best[3] < max(1, (len(frames) + 1) // 2):
+    # First with every marker standing out from its surround; if no range shows a rig so, allow one
+    # marker against a vivid neighbour (steadiness over the frames still guards the choice).
+    # Bands near the named colour are tried first: static clutter of a neighbouring hue (a red
+    # disc beside orange markers) can form a "rig" that stays put just as well.
+    near = [r for r in ranges if prior is None or abs((_band_centre(r) - prior + 90) % 180 - 90) <= NEAR_HUE]
+    far = [r for r in ranges if r not in near]
+    enough = max(1, (len(frames) + 1) // 2)
+    best, strict = None, True
+    for group, all_three in ((near, True), (near, False), (far, True), (far, False)):
+        if group and (best is None or best[3] < enough):
+            best, strict = _best_range(frames, hsvs, mode, group, rig, camera, prior, all_three=all_three), all_three
+    if best is None or best[3] < enough:
         raise InputError(f"head-rig calibration found no {colour if mode != 'intensity' else 'bright'} range in "
                          f"which three markers form the rig in most of the first {len(frames)} frames; "
                          f"set it by hand (--head-ranges)")
     _, rng, chosen, _ = best
     cls = _refine_range(frames, hsvs, mode, rng, chosen)
     contrast = float(np.median(np.concatenate([c.contrast for _, c in chosen])))
-    return cls, contrast
+    return RigCalibration(cls, contrast, strict)
+
+
+#: Hue bands centred within this of the named colour are tried before the others (OpenCV hue units).
+NEAR_HUE = 8
+
+
+def _best_range(frames, hsvs, mode, ranges, rig, camera, prior, all_three: bool):
+    """(score, range, chosen [(frame index, Candidates of the triple)], frames with a rig) or None."""
+    best = None
+    for rng in ranges:
+        chosen, points = [], []
+        for k, frame in enumerate(frames):
+            cands = find_candidates(frame, rng, mode, hsv=None if hsvs is None else hsvs[k])
+            hyps = _unambiguous(rig_hypotheses(cands, rig, camera), cands, DEFAULT_ACQUIRE_CONTRAST,
+                                all_three=all_three)
+            if hyps:
+                chosen.append((k, cands.take(hyps[0].index)))
+                points.append((k, hyps[0].points_px))
+        # A rig is the same three markers from frame to frame; clutter that happens to fit in one
+        # frame does not stay put. Then: the markers that stand out most from their surround, and a
+        # band near the named colour (static clutter of a neighbouring hue also "stays put").
+        steady = sum(1 for (k0, p0), (k1, p1) in zip(points, points[1:])
+                     if np.max(np.linalg.norm(p1 - p0, axis=1)) <= 30.0 * (k1 - k0))
+        contrast = float(np.mean([np.mean(c.contrast) for _, c in chosen])) if chosen else 0.0
+        off = abs((_band_centre(rng) - prior + 90) % 180 - 90) if prior is not None else 0.0
+        key = steady + len(chosen) + 4.0 * contrast - off / 5.0
+        if chosen and (best is None or key > best[0]):
+            best = (key, rng, chosen, len(chosen))
+    return best
 
 
 def _band_centre(rng: MarkerRange) -> float:
@@ -509,12 +546,18 @@ DEFAULT_ACQUIRE_CONTRAST = 0.08
 
 
 def _unambiguous(hyps: list[RigHypothesis], cands: Candidates, min_contrast: float,
-                 unique: bool = True) -> list[RigHypothesis]:
+                 unique: bool = True, all_three: bool = True) -> list[RigHypothesis]:
     """The best hypothesis of a search over the whole frame, if it is clearly the rig (else none):
     round markers that stand out from their surround (fluorescent paint, retro-reflectors) and, for a
     new acquisition (``unique``), no rival triple of other candidates nearly as good."""
+    def stands_out(c: np.ndarray) -> bool:
+        if all_three:
+            return bool(c.min() >= min_contrast)
+        # Two of the three clearly; the third may sit against something as vivid as itself.
+        return bool(np.sort(c)[1] >= min_contrast and c.min() >= -0.1)
+
     hyps = [h for h in hyps if np.all(cands.roundness[h.index] >= ACQUIRE_ROUNDNESS)
-            and np.all(cands.contrast[h.index] >= min_contrast)]
+            and stands_out(cands.contrast[h.index])]
     if not hyps or not unique:
         return hyps[:1]
     best = hyps[0]
@@ -570,6 +613,7 @@ class ThreePointTracker:
         self._since_seen = 10 ** 6
         self._marker_v: list[float] = []
         self.acquire_contrast = DEFAULT_ACQUIRE_CONTRAST
+        self.acquire_all_three = True
         self.rejected = 0                               # candidates seen but not chosen, last frame
 
     @property
@@ -578,8 +622,10 @@ class ThreePointTracker:
 
     def warm_up(self, frames: list[np.ndarray]) -> MarkerClass:
         """Calibrate the marker range from the first frames; returns the class chosen."""
-        self.marker, contrast = calibrate_rig(list(frames), self.rig, self.camera, self.mode, self.colour)
-        self.acquire_contrast = max(DEFAULT_ACQUIRE_CONTRAST, ACQUIRE_CONTRAST * contrast)
+        found = calibrate_rig(list(frames), self.rig, self.camera, self.mode, self.colour)
+        self.marker = found.marker
+        self.acquire_contrast = max(DEFAULT_ACQUIRE_CONTRAST, ACQUIRE_CONTRAST * found.contrast)
+        self.acquire_all_three = found.strict
         return self.marker
 
     def _range(self) -> MarkerRange:
@@ -644,16 +690,19 @@ class ThreePointTracker:
                                   max_step_deg=MAX_STEP_DEG * since)
             return hyps, cands, "tracked"
         cands = find_candidates(image, rng, self.mode, cls.min_area_px, cls.max_area_px)
+        # Only candidates that could pass an acquisition are combined (it keeps the search small).
+        cands = cands.take(np.flatnonzero((cands.roundness >= ACQUIRE_ROUNDNESS) & (cands.contrast >= -0.1)))
         if self._points is not None and since <= REACQUIRE_FRAMES:
             predicted = self._points + self._velocity * since
             gate = (max(4.0 * self._radius, 20.0) + float(np.abs(self._velocity).max())) * (1 + since)
             hyps = rig_hypotheses(cands, self.rig, self.camera, self._previous, predicted, gate,
                                   position_weight=1.0 / since, max_step_deg=MAX_STEP_DEG * since)
-            hyps = _unambiguous(hyps, cands, self.acquire_contrast, unique=False)
+            hyps = _unambiguous(hyps, cands, self.acquire_contrast, unique=False, all_three=self.acquire_all_three)
             if hyps:
                 return hyps, cands, "reacquired"
         # A new acquisition; after a loss it may also correct a last pose that was wrong.
-        hyps = _unambiguous(rig_hypotheses(cands, self.rig, self.camera), cands, self.acquire_contrast)
+        hyps = _unambiguous(rig_hypotheses(cands, self.rig, self.camera), cands, self.acquire_contrast,
+                            all_three=self.acquire_all_three)
         return hyps, cands, "acquired"
 
     def _remember_brightness(self, image: np.ndarray, points: np.ndarray) -> None:

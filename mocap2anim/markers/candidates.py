@@ -39,7 +39,7 @@ class Candidates:
     vividness : (K,) float array in [0, 1]
         Mean saturation x value inside (colour, uv) or mean value (intensity), over 255**2 or 255.
     contrast : (K,) float array
-        Vividness inside minus the vividness of a ring around the blob, in the same unit.
+        Vividness inside minus the median vividness of a ring around the blob, in the same unit.
     score : (K,) float array
         ``roundness * (vividness + contrast) / 2``.
     """
@@ -63,21 +63,6 @@ class Candidates:
     def empty(cls) -> "Candidates":
         z = np.zeros(0)
         return cls(np.zeros((0, 2)), np.zeros(0, np.int64), z, z, z, z, z)
-
-
-def _stats(labels: np.ndarray, n: int) -> np.ndarray:
-    """connectedComponentsWithStats-style (n, 5) stats of a label image (left, top, width, height, area)."""
-    stats = np.zeros((n, 5), np.int64)
-    ys, xs = np.nonzero(labels)
-    lab = labels[ys, xs]
-    stats[:, cv2.CC_STAT_AREA] = np.bincount(lab, minlength=n)[:n]
-    big = np.iinfo(np.int64).max
-    x0 = np.full(n, big); y0 = np.full(n, big); x1 = np.full(n, -1); y1 = np.full(n, -1)
-    np.minimum.at(x0, lab, xs); np.minimum.at(y0, lab, ys); np.maximum.at(x1, lab, xs); np.maximum.at(y1, lab, ys)
-    ok = stats[:, cv2.CC_STAT_AREA] > 0
-    stats[ok, cv2.CC_STAT_LEFT], stats[ok, cv2.CC_STAT_TOP] = x0[ok], y0[ok]
-    stats[ok, cv2.CC_STAT_WIDTH], stats[ok, cv2.CC_STAT_HEIGHT] = x1[ok] - x0[ok] + 1, y1[ok] - y0[ok] + 1
-    return stats
 
 
 def find_candidates(image: np.ndarray, rng: MarkerRange, mode: str, min_area_px: int = 4,
@@ -133,76 +118,80 @@ def find_candidates(image: np.ndarray, rng: MarkerRange, mode: str, min_area_px:
     if n <= 1:
         return Candidates.empty()
     if relative > 0:
-        # Cores: the locally most vivid part of each component. A disc-like component is an isolated
-        # marker (its shaded side belongs to it: keep it whole); the cores of a large or ragged one
-        # are markers on a same-hue surface (a red cup, skin) and are cut out of it.
-        vivid_in = np.where(plain > 0, vivid_map, 0).astype(np.float32)
-        size = int(2 * np.ceil(np.sqrt(max_area_px / np.pi)) + 1) | 1
-        local_max = cv2.dilate(vivid_in, cv2.getStructuringElement(cv2.MORPH_RECT, (size, size)))
-        core = cv2.morphologyEx(np.where(vivid_in >= relative * local_max, plain, 0).astype(np.uint8),
-                                cv2.MORPH_OPEN, KERNEL)
-        nc, core_labels, core_stats, _ = cv2.connectedComponentsWithStats(core, connectivity=8)
-        owner = np.zeros(nc, np.int64)
-        for c in range(1, nc):
-            x, y = core_stats[c, cv2.CC_STAT_LEFT], core_stats[c, cv2.CC_STAT_TOP]
-            ys_, xs_ = np.nonzero(core_labels[y:y + core_stats[c, cv2.CC_STAT_HEIGHT],
-                                              x:x + core_stats[c, cv2.CC_STAT_WIDTH]] == c)
-            owner[c] = labels[y + ys_[0], x + xs_[0]]
-        w_, h_, a_ = (stats[:, k].astype(np.float64) for k in (cv2.CC_STAT_WIDTH, cv2.CC_STAT_HEIGHT,
-                                                               cv2.CC_STAT_AREA))
-        fill = a_ / np.maximum(np.pi / 4 * w_ * h_, 1.0)
-        aspect = np.maximum(w_, 1.0) / np.maximum(h_, 1.0)
-        # Disc-like and not too large: an isolated marker, shaded side and all.
-        whole = (a_ <= max_area_px) & (fill > 0.7) & (fill < 1.3) & (aspect > 0.6) & (aspect < 1.67)
-        whole[0] = False
-        split = np.flatnonzero(~whole[owner[1:]]) + 1          # cores of large components
-        if split.size:
-            merged = labels.copy()
-            merged[np.isin(labels, np.flatnonzero(~whole))] = 0
-            offset = n
-            for c in split:
-                merged[core_labels == c] = offset
-                offset += 1
-            labels = merged
-            n = offset
-            stats = _stats(labels, n)
-    mask = labels > 0
-    areas = stats[1:, cv2.CC_STAT_AREA]
-    keep = np.flatnonzero((areas >= min_area_px) & (areas <= max_area_px)) + 1
+        labels, n = _cut_cores(labels, n, stats, plain, vivid_map, relative, max_area_px)
+    # Per-component sums in one pass over the labelled pixels (no Python loop over components).
+    ys, xs = np.nonzero(labels)
+    lab = labels[ys, xs]
+    xs_f, ys_f = xs.astype(np.float64), ys.astype(np.float64)
+    count = np.bincount(lab, minlength=n).astype(np.float64)
+
+    def total(values):
+        return np.bincount(lab, weights=values, minlength=n)
+
+    keep = np.flatnonzero((count >= min_area_px) & (count <= max_area_px))
+    keep = keep[keep > 0]
     if keep.size == 0:
         return Candidates.empty()
-    if keep.size > 4 * max_count:       # a flood of clutter: judge the most vivid ones
-        keep = keep[np.argsort(-areas[keep - 1])[:4 * max_count]]
-    rows = []
+    sx, sy = total(xs_f), total(ys_f)
+    mx, my = sx / np.maximum(count, 1), sy / np.maximum(count, 1)
+    cxx = total(xs_f * xs_f) / np.maximum(count, 1) - mx ** 2 + 1 / 12.0      # +1/12: a pixel's own spread
+    cyy = total(ys_f * ys_f) / np.maximum(count, 1) - my ** 2 + 1 / 12.0
+    cxy = total(xs_f * ys_f) / np.maximum(count, 1) - mx * my
+    tr, det = cxx + cyy, np.maximum(cxx * cyy - cxy ** 2, 1e-12)
+    disc = np.sqrt(np.maximum(tr * tr / 4 - det, 0.0))
+    lo, hi = np.maximum(tr / 2 - disc, 1e-9), np.maximum(tr / 2 + disc, 1e-9)
+    fill = count / (4.0 * np.pi * np.sqrt(det))
+    roundness = np.sqrt(lo / hi) * np.minimum(fill, 1.0 / np.maximum(fill, 1e-9))
+    vivid = total(vivid_map[ys, xs].astype(np.float64)) / np.maximum(count, 1)
+    w = weight[ys, xs].astype(np.float64)
+    sw = total(w)
+    wx, wy = total(w * xs_f), total(w * ys_f)
+    cx = np.where(sw > 0, wx / np.maximum(sw, 1e-12), mx)
+    cy = np.where(sw > 0, wy / np.maximum(sw, 1e-12), my)
+    # The surround only for the likeliest candidates (it costs a patch each).
+    first = keep[np.argsort(-(roundness[keep] * vivid[keep]), kind="stable")[:2 * max_count]]
     h_img, w_img = labels.shape
-    for label in keep:
-        bx, by, bw, bh, area = (int(v) for v in stats[label])
-        r = int(np.ceil(np.sqrt(area / np.pi))) + 2
-        ax0, ay0 = max(bx - r, 0), max(by - r, 0)
-        ax1, ay1 = min(bx + bw + r, w_img), min(by + bh + r, h_img)
-        lab = labels[ay0:ay1, ax0:ax1] == label
-        ys, xs = np.nonzero(lab)
-        cx, cy = xs.mean(), ys.mean()
-        cov = np.cov(np.stack([xs, ys]).astype(np.float64)) if area > 2 else np.eye(2) * 0.25
-        ev = np.clip(np.linalg.eigvalsh(cov + np.eye(2) / 12.0), 1e-9, None)   # +1/12: a pixel's own spread
-        fill = area / (4.0 * np.pi * np.sqrt(ev[0] * ev[1]))
-        roundness = float(np.sqrt(ev[0] / ev[1]) * min(fill, 1.0 / fill))
-        rim = cv2.dilate(lab.astype(np.uint8), KERNEL).astype(bool)
-        ring = cv2.dilate(rim.astype(np.uint8), KERNEL, iterations=max(2, r // 2)).astype(bool) & ~rim
-        vivid_patch = vivid_map[ay0:ay1, ax0:ax1]
-        inside = float(vivid_patch[lab].mean())
-        around = float(vivid_patch[ring].mean()) if ring.any() else 0.0
-        w = weight[ay0:ay1, ax0:ax1] * rim
-        total = float(w.sum())
-        if total > 0:
-            gy, gx = np.mgrid[ay0:ay1, ax0:ax1]
-            cx, cy = float((w * gx).sum() / total), float((w * gy).sum() / total)
-        else:
-            cx, cy = cx + ax0, cy + ay0
-        rows.append((cx + x0, cy + y0, area, np.sqrt(area / np.pi), roundness, inside, inside - around))
-    a = np.array(rows, dtype=np.float64)
-    score = a[:, 4] * (a[:, 5] + np.clip(a[:, 6], 0.0, None)) / 2.0
-    order = np.argsort(-score, kind="stable")[:max_count]
-    a, score = a[order], score[order]
-    return Candidates(a[:, :2].copy(), a[:, 2].astype(np.int64), a[:, 3].copy(), a[:, 4].copy(), a[:, 5].copy(),
-                      a[:, 6].copy(), score)
+    contrast = np.zeros(n)
+    for label in first:
+        r = int(np.ceil(np.sqrt(count[label] / np.pi)))
+        ring_r = r + max(2, r // 2) + 1
+        ax0, ay0 = max(int(mx[label]) - ring_r - r, 0), max(int(my[label]) - ring_r - r, 0)
+        ax1, ay1 = min(int(mx[label]) + ring_r + r + 1, w_img), min(int(my[label]) + ring_r + r + 1, h_img)
+        own = labels[ay0:ay1, ax0:ax1] == label
+        rim = cv2.dilate(own.astype(np.uint8), KERNEL)
+        ring = cv2.dilate(rim, KERNEL, iterations=max(2, r // 2)).astype(bool) & ~rim.astype(bool)
+        # The surround's median: a vivid neighbour on one side (a red disc, a lamp) does not hide
+        # a marker; a vivid surface all around (a cup it sits on, or clutter within one) does.
+        contrast[label] = vivid[label] - (float(np.median(vivid_map[ay0:ay1, ax0:ax1][ring])) if ring.any() else 0.0)
+    score = roundness * (vivid + np.clip(contrast, 0.0, None)) / 2.0
+    order = first[np.argsort(-score[first], kind="stable")[:max_count]]
+    return Candidates(np.stack([cx[order] + x0, cy[order] + y0], axis=1), count[order].astype(np.int64),
+                      np.sqrt(count[order] / np.pi), roundness[order], vivid[order], contrast[order], score[order])
+
+
+def _cut_cores(labels: np.ndarray, n: int, stats: np.ndarray, plain: np.ndarray, vivid_map: np.ndarray,
+               relative: float, max_area_px: int) -> tuple[np.ndarray, int]:
+    """Replace each large or ragged component by its cores (its locally most vivid parts).
+
+    A disc-like component is an isolated marker (its shaded side belongs to it: it stays whole); the
+    cores of a large or ragged one are markers on a same-hue surface (a red cup, skin), cut out of it.
+    """
+    w_, h_, a_ = (stats[:, k].astype(np.float64) for k in (cv2.CC_STAT_WIDTH, cv2.CC_STAT_HEIGHT, cv2.CC_STAT_AREA))
+    fill = a_ / np.maximum(np.pi / 4 * w_ * h_, 1.0)
+    aspect = np.maximum(w_, 1.0) / np.maximum(h_, 1.0)
+    whole = (a_ <= max_area_px) & (fill > 0.7) & (fill < 1.3) & (aspect > 0.6) & (aspect < 1.67)
+    whole[0] = True
+    if whole.all():
+        return labels, n
+    vivid_in = np.where(plain > 0, vivid_map, 0).astype(np.float32)
+    size = int(2 * np.ceil(np.sqrt(max_area_px / np.pi)) + 1) | 1
+    local_max = cv2.dilate(vivid_in, cv2.getStructuringElement(cv2.MORPH_RECT, (size, size)))
+    broken = ~whole[labels]
+    core = np.where(broken & (vivid_in >= relative * local_max), 255, 0).astype(np.uint8)
+    core = cv2.morphologyEx(core, cv2.MORPH_OPEN, KERNEL)
+    nc, core_labels = cv2.connectedComponents(core, connectivity=8)
+    lut = np.where(whole, np.arange(n), 0)
+    out = lut[labels]
+    on = core_labels > 0
+    out[on] = n + core_labels[on] - 1
+    return out, n + nc - 1
