@@ -224,6 +224,8 @@ MAX_STEP_DEG = 25.0
 REACQUIRE_FRAMES = 15
 #: Up to this many frames after the last sighting the markers are looked for near their predictions only.
 TRACK_FRAMES = 3
+#: While tracking, a marker's radius changes by less than this log-ratio from one sighting to the next.
+TRACK_SIZE_LOG = 0.4
 
 
 @dataclass(frozen=True, slots=True)
@@ -610,6 +612,7 @@ class ThreePointTracker:
         self._points: np.ndarray | None = None          # last labelled points (3, 2)
         self._velocity = np.zeros((3, 2))
         self._radius = 0.0
+        self._radii = np.ones(3)
         self._since_seen = 10 ** 6
         self._marker_v: list[float] = []
         self.acquire_contrast = DEFAULT_ACQUIRE_CONTRAST
@@ -657,6 +660,7 @@ class ThreePointTracker:
             self._velocity = np.zeros((3, 2))
         self._points, self._since_seen = points, 1
         self._radius = float(np.mean(cands.radius_px[best.index]))
+        self._radii = cands.radius_px[best.index].astype(np.float64)
         self._remember_brightness(image, points)
         violated = not np.array_equal(np.arange(3), order_seed_rule(points))
         q, t = best.quat_wxyz, best.translation_m
@@ -682,12 +686,15 @@ class ThreePointTracker:
         since = self._since_seen
         if self._points is not None and since <= TRACK_FRAMES:
             predicted = self._points + self._velocity * since
-            gate = max(4.0 * self._radius, 20.0) + float(np.abs(self._velocity).max()) * since
+            gate = max(2.5 * self._radius, 12.0) + 1.5 * float(np.abs(self._velocity).max()) * since
             lo, hi = predicted.min(axis=0) - 2 * gate, predicted.max(axis=0) + 2 * gate
             cands = find_candidates(image, rng, self.mode, cls.min_area_px, cls.max_area_px,
                                     roi=(lo[0], lo[1], hi[0], hi[1]))
             hyps = rig_hypotheses(cands, self.rig, self.camera, self._previous, predicted, gate,
                                   max_step_deg=MAX_STEP_DEG * since)
+            # Each marker keeps its size from frame to frame: an orange ball or a sliver of a
+            # half-hidden marker near the prediction is not it.
+            hyps = [h for h in hyps if np.all(np.abs(np.log(cands.radius_px[h.index] / self._radii)) < TRACK_SIZE_LOG)]
             return hyps, cands, "tracked"
         cands = find_candidates(image, rng, self.mode, cls.min_area_px, cls.max_area_px)
         # Only candidates that could pass an acquisition are combined (it keeps the search small).
@@ -697,7 +704,7 @@ class ThreePointTracker:
             gate = (max(4.0 * self._radius, 20.0) + float(np.abs(self._velocity).max())) * (1 + since)
             hyps = rig_hypotheses(cands, self.rig, self.camera, self._previous, predicted, gate,
                                   position_weight=1.0 / since, max_step_deg=MAX_STEP_DEG * since)
-            hyps = _unambiguous(hyps, cands, self.acquire_contrast, unique=False, all_three=self.acquire_all_three)
+            hyps = _unambiguous(hyps, cands, self.acquire_contrast, all_three=self.acquire_all_three)
             if hyps:
                 return hyps, cands, "reacquired"
         # A new acquisition; after a loss it may also correct a last pose that was wrong.

@@ -1,0 +1,86 @@
+"""The three-marker head rig in real places: 3D renders on real photographs (``synth_rig_scenes``).
+
+The scenes use a head path (seed 11) that the tracker was not tuned on (``bench/markers.py`` and
+development used seed 7). Per condition: how many frames with all three markers visible and apart
+are posed, how many frames are posed wrong (more than 5 deg off: a defect, where a lost frame is
+data), and the per-axis accuracy. ``python bench/markers.py --scenes`` prints the same table.
+"""
+
+from __future__ import annotations
+
+import pickle
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from rig_eval import score_rig
+from synth_rig_scenes import CONDITIONS, render_rig_clip
+
+FRAMES = 72
+SEED = 11
+#: Posed share of the eligible frames, per condition (measured on this material, with a margin).
+MIN_POSED = {"easy": 0.99, "clutter": 0.55, "skin": 0.8, "orange_ball": 0.85, "dip": 0.99, "blur": 0.4,
+             "hand": 0.8, "merge": 0.95, "distortion": 0.99}
+#: The README's figures for markers3 over the posed frames of every condition.
+MEDIAN_DEG, P95_DEG = 0.5, 1.5
+
+
+@pytest.fixture(scope="module")
+def scores(request, tmp_path_factory):
+    """Render each condition (cached across runs in pytest's cache), compress it, track it."""
+    cache = (Path(str(request.config.cache.mkdir("rig_scenes"))) if getattr(request.config, "cache", None)
+             else tmp_path_factory.mktemp("rig_scenes"))
+    out = {}
+    for condition in CONDITIONS:
+        path = cache / f"{condition}_{SEED}_{FRAMES}.pkl"
+        if path.exists():
+            clip = pickle.loads(path.read_bytes())
+        else:
+            clip = render_rig_clip(condition, n=FRAMES, seed=SEED)
+            path.write_bytes(pickle.dumps(clip))
+        # Compression artefacts, deterministically: JPEG per frame (x264's output differs from run to
+        # run by a few levels, and the tracker's margins must not depend on that luck).
+        frames = [cv2.imdecode(cv2.imencode(".jpg", f, [cv2.IMWRITE_JPEG_QUALITY, 80])[1], cv2.IMREAD_COLOR)
+                  for f in clip.frames]
+        out[condition] = {m: score_rig(clip, frames, m) for m in ("markers3", "markers3-approx")}
+    print()
+    for condition in CONDITIONS:
+        for s in out[condition].values():
+            print(s.line())
+    return out
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("condition", [c for c in CONDITIONS if c != "blur"])
+def test_no_frame_is_posed_wrong(scores, condition):
+    for method in ("markers3", "markers3-approx"):
+        assert scores[condition][method].wrong == 0, scores[condition][method].line()
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="heavy motion blur over a same-hue background (espresso crema): a "
+                                       "front marker re-acquired as a side one; see README, where it breaks")
+def test_no_frame_is_posed_wrong_under_heavy_blur(scores):
+    assert scores["blur"]["markers3"].wrong == 0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("condition", CONDITIONS)
+def test_markers_are_posed_where_visible(scores, condition):
+    s = scores[condition]["markers3"]
+    assert s.posed_rate >= MIN_POSED[condition], s.line()
+
+
+@pytest.mark.slow
+def test_accuracy_against_3d_truth(scores):
+    for condition in CONDITIONS:
+        if condition == "blur":
+            continue
+        s = scores[condition]["markers3"]
+        assert np.all(s.median_deg <= MEDIAN_DEG), s.line()
+        assert np.all(s.p95_deg <= P95_DEG), s.line()
+    # The seed's approximation picks the same triples; its error is its own model's (yaw worst).
+    approx = scores["easy"]["markers3-approx"]
+    assert approx.median_deg[1] > 5 * scores["easy"]["markers3"].median_deg[1]
