@@ -1,9 +1,15 @@
 """Three-marker head tracking: frames per second of segmentation + pose at 640x480, and the ratio to decode-only.
 
     python bench/markers.py [--frames 300] [--mode colour|intensity|uv]
+    python bench/markers.py --scenes [--frames 120] [--seed 7]
 
 Renders a head-rig clip with known pose (tests/synth_markers.py), writes it as H.264, and times
 decode-only, tracking alone (on decoded frames) and decode + tracking on the same file.
+
+``--scenes``: the rig in real places (tests/synth_rig_scenes.py: 3D renders at 720x576 on real
+photographs with skin, an orange ball, a hand, a light dip, blur, extreme yaw, lens distortion),
+through H.264; per condition the share of eligible frames posed, the frames posed wrong (> 5 deg),
+the per-axis error against 3D truth and segmentation + pose frames per second, easy scene first.
 """
 
 from __future__ import annotations
@@ -24,11 +30,39 @@ from mocap2anim.frames import open_frames, write_video  # noqa: E402
 from mocap2anim.head.three_point import ThreePointTracker  # noqa: E402
 
 
+def scenes(frames: int, seed: int) -> None:
+    from rig_eval import score_rig
+    from synth_rig_scenes import CONDITIONS, render_rig_clip
+
+    from mocap2anim.head.three_point import ThreePointTracker as Tracker
+
+    print(f"rig in real places: {frames} frames per condition, 720x576, H.264 (crf 20), head path seed {seed}")
+    with tempfile.TemporaryDirectory() as tmp:
+        for condition in CONDITIONS:
+            clip = render_rig_clip(condition, n=frames, seed=seed)
+            video = write_video(Path(tmp) / f"{condition}.mp4", clip.frames, fps=30, crf=20)
+            with open_frames(video) as src:
+                decoded = [f.image for f in src]
+            for method in ("markers3", "markers3-approx"):
+                tracker = Tracker(clip.camera, approx=method == "markers3-approx")
+                tracker.warm_up(decoded[:10])
+                start = time.perf_counter()
+                s = score_rig(clip, decoded, method, tracker)
+                fps = len(decoded) / (time.perf_counter() - start)
+                print(f"{s.line()}  {fps:6.0f} fps")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--frames", type=int, default=300)
+    parser.add_argument("--frames", type=int, default=None)
     parser.add_argument("--mode", default="colour", choices=("colour", "intensity", "uv"))
+    parser.add_argument("--scenes", action="store_true", help="the rig in real places, per condition")
+    parser.add_argument("--seed", type=int, default=7)
     args = parser.parse_args()
+    if args.scenes:
+        scenes(args.frames or 120, args.seed)
+        return
+    args.frames = args.frames or 300
     clip = render_markers(args.frames, args.mode)
     with tempfile.TemporaryDirectory() as tmp:
         video = write_video(Path(tmp) / "rig.mp4", clip.frames, fps=30, crf=16)

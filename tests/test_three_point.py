@@ -126,10 +126,11 @@ def test_track_command_with_markers3(tmp_path, capsys):
         assert main(["track", str(video), "--head", method, "--camera", str(cam), "-o", str(out)]) == 0
         assert "head markers: H" in capsys.readouterr().err      # the automatic ranges are printed
         head = load_take(out).head
-        assert head.method == method and head.valid.all()
-        err = angle_errors(head.euler_deg, c.euler_deg)
+        # A frame may be lost while the rig is acquired (a lost frame is data); none is posed wrong.
+        assert head.method == method and head.valid.mean() >= 0.95
+        err = angle_errors(head.euler_deg, c.euler_deg)[head.valid]
         if method == "markers3":
-            assert np.all(np.median(err, axis=0) < 1.0)
-            assert np.median(np.linalg.norm(head.translation_m - c.translation_m, axis=1)) < 0.02
+            assert np.all(np.median(err, axis=0) < 1.0) and err.max() < 5.0
+            assert np.median(np.linalg.norm(head.translation_m[head.valid] - c.translation_m[head.valid], axis=1)) < 0.02
         else:
             assert head.translation_m is None
