@@ -1,9 +1,11 @@
 """Fiducial head tracking: frames per second at 640x480 and the ratio to decode-only.
 
-    python bench/fiducial.py [--frames 300]
+    python bench/fiducial.py [--frames 300] [--small]
 
 Renders a marker clip with known pose (tests/synth_fiducial.py), writes it as H.264, then times
-decode-only and decode + detection + pose on the same file, and prints the rotation error.
+decode-only and decode + detection + pose on the same file, and prints the rotation error, per band
+of tilt from frontal, beside plain ``cv2.aruco`` (sub-pixel corner refinement + IPPE) on the same
+frames. ``--small``: the hard case, a 3.5 cm tag 39-60 px a side.
 """
 
 from __future__ import annotations
@@ -14,13 +16,14 @@ import tempfile
 import time
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 from synth_fiducial import CAMERA, render_clip  # noqa: E402
 
-from mocap2anim.axes import quat_angle_between  # noqa: E402
+from mocap2anim.axes import matrix_from_quat, quat_angle_between  # noqa: E402
 from mocap2anim.frames import open_frames, write_video  # noqa: E402
 from mocap2anim.head.fiducial import FiducialTracker  # noqa: E402
 
@@ -28,8 +31,9 @@ from mocap2anim.head.fiducial import FiducialTracker  # noqa: E402
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=300)
+    parser.add_argument("--small", action="store_true", help="a 3.5 cm tag, 39-60 px a side")
     args = parser.parse_args()
-    clip = render_clip(args.frames)
+    clip = render_clip(args.frames, seed=9, marker_size_m=0.035) if args.small else render_clip(args.frames)
     with tempfile.TemporaryDirectory() as tmp:
         video = write_video(Path(tmp) / "fiducial.mp4", clip.frames, fps=30, crf=16)
         start = time.perf_counter()
@@ -46,6 +50,13 @@ def main() -> None:
                 poses.append(tracker(frame.image))
                 track_only += time.perf_counter() - t0
         total = n / (time.perf_counter() - start)
+        with open_frames(video) as src:
+            decoded = [f.image for f in src]
+    plain = FiducialTracker(CAMERA, clip.marker_size_m)
+    params = plain._detector.getDetectorParameters()
+    params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
+    plain._detector.setDetectorParameters(params)
+    plain_poses = [plain(f) for f in decoded]
     found = np.array([p.found for p in poses])
     err = np.rad2deg(quat_angle_between(np.array([p.quat_wxyz for p in poses])[found], clip.quat_wxyz[found]))
     print(f"clip: {n} frames 640x480, marker {clip.marker_size_m * 1000:.0f} mm, "
@@ -55,6 +66,16 @@ def main() -> None:
     print(f"fiducial pose alone:         {n / track_only:8.1f} fps")
     print(f"detected {found.mean():.1%}; rotation error median {np.median(err):.3f} deg, "
           f"p95 {np.percentile(err, 95):.3f} deg, max {err.max():.3f} deg (seed's ARToolKit: up to 7.3 deg)")
+    tilt = np.degrees(np.arccos(np.abs([matrix_from_quat(q)[2, 2] for q in clip.quat_wxyz])))
+    print(f"{'tilt from frontal':20s} {'frames':>6s}   {'mocap2anim median / p95':>24s}   {'plain cv2 median / p95':>24s}")
+    for lo, hi in ((0, 10), (10, 30), (30, 90), (0, 90)):
+        band = (tilt >= lo) & (tilt < hi)
+        row = []
+        for ps in (poses, plain_poses):
+            ok = band & np.array([p.found for p in ps])
+            e = np.rad2deg(quat_angle_between(np.array([p.quat_wxyz for p in ps])[ok], clip.quat_wxyz[ok]))
+            row.append(f"{np.median(e):8.3f} / {np.percentile(e, 95):6.3f} deg" if e.size else " " * 24)
+        print(f"{lo:3d}-{hi:2d} deg{'':11s} {int(band.sum()):6d}   {row[0]:>24s}   {row[1]:>24s}")
 
 
 if __name__ == "__main__":

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 
@@ -9,7 +10,7 @@ from mocap2anim.axes import euler_seed_from_quat, quat_angle_between
 from mocap2anim.camera import save_camera
 from mocap2anim.cli import main
 from mocap2anim.errors import InputError
-from mocap2anim.frames import write_video
+from mocap2anim.frames import open_frames, write_video
 from mocap2anim.head.fiducial import FiducialTracker
 from mocap2anim.take import load_take
 from synth_fiducial import CAMERA, render_clip
@@ -132,3 +133,39 @@ def test_without_camera_file_a_warning_is_one_line(clip, tmp_path, capsys):
     head = load_take(tmp_path / "t.json").head
     e = np.rad2deg(quat_angle_between(head.quat_wxyz, clip.quat_wxyz[:10]))
     assert np.median(e) < 3.0    # rotation barely depends on the focal length
+
+
+@pytest.fixture(scope="module")
+def small_clip(tmp_path_factory):
+    """The hard case: a 3.5 cm tag, 39-60 px a side, sweeping through frontal, blur, noise, H.264."""
+    clip = render_clip(240, seed=9, marker_size_m=0.035)
+    video = write_video(tmp_path_factory.mktemp("small") / "small.mp4", clip.frames, fps=30, crf=20)
+    with open_frames(video) as src:
+        clip.frames = [f.image for f in src]
+    assert 38 <= clip.width_px.min() and clip.width_px.max() <= 62
+    return clip
+
+
+def _rotation_errors(clip, tracker) -> np.ndarray:
+    poses = [tracker(f) for f in clip.frames]
+    found = np.array([p.found for p in poses])
+    q = np.array([p.quat_wxyz for p in poses])
+    err = np.full(len(poses), np.inf)
+    err[found] = np.rad2deg(quat_angle_between(q[found], clip.quat_wxyz[found]))
+    return err
+
+
+@pytest.mark.slow
+def test_small_tags_edge_refined_corners_beat_plain_subpixel_corners(small_clip):
+    clip = small_clip
+    ours = _rotation_errors(clip, FiducialTracker(CAMERA, clip.marker_size_m))
+    plain = FiducialTracker(CAMERA, clip.marker_size_m)
+    params = plain._detector.getDetectorParameters()
+    params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX      # plain cv2.aruco
+    plain._detector.setDetectorParameters(params)
+    theirs = _rotation_errors(clip, plain)
+    print(f"\nsmall tags: ours median {np.median(ours):.3f} p95 {np.percentile(ours, 95):.3f} deg; "
+          f"sub-pixel corners median {np.median(theirs):.3f} p95 {np.percentile(theirs, 95):.3f} deg")
+    assert np.isfinite(ours).mean() >= 0.99
+    assert np.median(ours) <= 0.3 and np.percentile(ours, 95) <= 2.0
+    assert np.median(ours) < 0.5 * np.median(theirs)

@@ -55,6 +55,10 @@ MIN_SEPARATION_DEG = 16.0
 MARKER_TO_HEAD = np.diag([1.0, -1.0, -1.0])
 
 
+#: The corner refinement of the detector (see :class:`FiducialTracker`).
+CORNER_REFINEMENT = cv2.aruco.CORNER_REFINE_APRILTAG
+
+
 def aruco_dictionary(name: str) -> "cv2.aruco.Dictionary":
     """The predefined dictionary called ``name`` (e.g. ``"apriltag_36h11"``, ``"4x4_50"``)."""
     key = name.lower().replace("-", "_")
@@ -127,7 +131,10 @@ class FiducialTracker:
         self.marker_size_m = float(marker_size_m)
         self.marker_id = marker_id
         params = cv2.aruco.DetectorParameters()
-        params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
+        # Corners from edges: AprilTag 3's quad refinement (lines fitted to the gradient along each
+        # side, intersected), which OpenCV carries for every dictionary. On 40-60 px tags it is about
+        # three times less noisy than the sub-pixel corner search (bench/fiducial.py --small).
+        params.cornerRefinementMethod = CORNER_REFINEMENT
         params.cornerRefinementWinSize = 4
         params.cornerRefinementMaxIterations = 50
         params.cornerRefinementMinAccuracy = 0.01
