@@ -36,7 +36,7 @@ from ..axes import euler_seed_from_quat, quat_angle_between, quat_from_euler_see
 from ..camera import Camera
 from ..errors import InputError
 from ..markers.candidates import Candidates, find_candidates
-from ..markers.segment import COLOUR_HUES, MarkerClass, MarkerRange
+from ..markers.segment import COLOUR_HUES, MarkerClass, MarkerRange, range_mask
 
 __all__ = ["HeadRig", "ThreePointPose", "order_seed_rule", "Correspondence", "pose_approx", "pose_perspective",
            "RigHypothesis", "rig_hypotheses", "RigCalibration", "calibrate_rig", "ThreePointTracker", "LABELS"]
@@ -176,6 +176,13 @@ def pose_approx(points_px: np.ndarray, rig: HeadRig) -> np.ndarray:
     return quat_from_euler_seed(np.degrees([alpha, beta, gamma]))
 
 
+def _faces_camera(cam: np.ndarray) -> bool:
+    """The rig's (3, 3) camera-frame points are in front of the camera, the front marker nearer than
+    the left-right midpoint (not necessarily than both: beyond 45 deg of yaw a side marker is nearer)."""
+    z = cam[:, 2]
+    return bool(np.all(z > 0) and z[2] < 0.5 * (z[0] + z[1]))
+
+
 def pose_perspective(points_px: np.ndarray, rig: HeadRig, camera: Camera,
                      previous_wxyz: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray] | None:
     """The exact perspective pose of the rig from its three labelled image points (P3P).
@@ -195,7 +202,7 @@ def pose_perspective(points_px: np.ndarray, rig: HeadRig, camera: Camera,
     for rvec, tvec in zip(rvecs[:n], tvecs[:n]):
         R = cv2.Rodrigues(rvec)[0]
         cam = rig.points_m @ R.T + tvec.ravel()
-        if np.any(cam[:, 2] <= 0) or cam[2, 2] >= 0.5 * (cam[0, 2] + cam[1, 2]):
+        if not _faces_camera(cam):
             continue
         q = quat_from_matrix(R)
         angle = float(quat_angle_between(q, reference))
@@ -326,10 +333,7 @@ def _solve_triple(index, xy, radius, score, rig, camera, f, R_m, previous, predi
     for rvec, tvec in zip(rvecs[:n], tvecs[:n]):
         R = cv2.Rodrigues(rvec)[0]
         cam = rig.points_m @ R.T + tvec.ravel()
-        z = cam[:, 2]
-        # The rig faces the camera: the front marker is nearer than the left-right midpoint (not
-        # necessarily than both: beyond 45 deg of yaw one side marker comes nearer).
-        if np.any(z <= 0) or z[2] >= 0.5 * (z[0] + z[1]):
+        if not _faces_camera(cam):
             continue
         # Head-like: turned at most MAX_TURN_DEG from facing the camera, "down" within MAX_TILT_DEG.
         turn = math.degrees(math.acos(np.clip((np.trace(R) - 1) / 2, -1, 1)))
@@ -513,7 +517,7 @@ def _refine_range(frames, hsvs, mode: str, rng: MarkerRange, chosen) -> MarkerCl
         level = int(max(rng.v_min * 0.6, 0.5 * np.percentile(v, 5), 20))
         return MarkerClass("head", 3, MarkerRange(v_min=min(level, rng.v_min)), min_area, max_area)
     px = np.concatenate(px)
-    in_band = range_contains(rng, px)
+    in_band = range_mask(None, rng, mode, hsv=np.ascontiguousarray(px.reshape(-1, 1, 3))).ravel() > 0
     px = px[in_band] if in_band.sum() > 10 else px
     hue = px[:, 0].astype(float)
     centre = float(np.angle(np.mean(np.exp(1j * hue * np.pi / 90))) * 90 / np.pi) % 180
@@ -524,16 +528,6 @@ def _refine_range(frames, hsvs, mode: str, rng: MarkerRange, chosen) -> MarkerCl
     out = MarkerRange(h_min=int(round(centre - half)) % 180, h_max=int(round(centre + half)) % 180,
                       s_min=s_min, v_min=v_min)
     return MarkerClass("head", 3, out, min_area, max_area)
-
-
-def range_contains(rng: MarkerRange, hsv_px: np.ndarray) -> np.ndarray:
-    """(N,) bool: HSV pixels (N, 3) inside the range (hue bands may wrap)."""
-    h, s_, v = hsv_px[:, 0].astype(int), hsv_px[:, 1], hsv_px[:, 2]
-    if rng.h_min <= rng.h_max:
-        hue_ok = (h >= rng.h_min) & (h <= rng.h_max)
-    else:
-        hue_ok = (h >= rng.h_min) | (h <= rng.h_max)
-    return hue_ok & (s_ >= rng.s_min) & (s_ <= rng.s_max) & (v >= rng.v_min) & (v <= rng.v_max)
 
 
 #: A new acquisition (nothing recent to follow) takes only round markers...
@@ -611,8 +605,7 @@ class ThreePointTracker:
         self._previous: np.ndarray | None = None       # last rotation (perspective), for continuity
         self._points: np.ndarray | None = None          # last labelled points (3, 2)
         self._velocity = np.zeros((3, 2))
-        self._radius = 0.0
-        self._radii = np.ones(3)
+        self._radii = np.ones(3)                        # last radii of the labelled markers, px
         self._since_seen = 10 ** 6
         self._marker_v: list[float] = []
         self.acquire_contrast = DEFAULT_ACQUIRE_CONTRAST
@@ -659,7 +652,6 @@ class ThreePointTracker:
         else:
             self._velocity = np.zeros((3, 2))
         self._points, self._since_seen = points, 1
-        self._radius = float(np.mean(cands.radius_px[best.index]))
         self._radii = cands.radius_px[best.index].astype(np.float64)
         self._remember_brightness(image, points)
         violated = not np.array_equal(np.arange(3), order_seed_rule(points))
@@ -686,7 +678,7 @@ class ThreePointTracker:
         since = self._since_seen
         if self._points is not None and since <= TRACK_FRAMES:
             predicted = self._points + self._velocity * since
-            gate = max(2.5 * self._radius, 12.0) + 1.5 * float(np.abs(self._velocity).max()) * since
+            gate = max(2.5 * float(self._radii.mean()), 12.0) + 1.5 * float(np.abs(self._velocity).max()) * since
             lo, hi = predicted.min(axis=0) - 2 * gate, predicted.max(axis=0) + 2 * gate
             cands = find_candidates(image, rng, self.mode, cls.min_area_px, cls.max_area_px,
                                     roi=(lo[0], lo[1], hi[0], hi[1]))
@@ -701,7 +693,7 @@ class ThreePointTracker:
         cands = cands.take(np.flatnonzero((cands.roundness >= ACQUIRE_ROUNDNESS) & (cands.contrast >= -0.1)))
         if self._points is not None and since <= REACQUIRE_FRAMES:
             predicted = self._points + self._velocity * since
-            gate = (max(4.0 * self._radius, 20.0) + float(np.abs(self._velocity).max())) * (1 + since)
+            gate = (max(4.0 * float(self._radii.mean()), 20.0) + float(np.abs(self._velocity).max())) * (1 + since)
             hyps = rig_hypotheses(cands, self.rig, self.camera, self._previous, predicted, gate,
                                   position_weight=1.0 / since, max_step_deg=MAX_STEP_DEG * since)
             hyps = _unambiguous(hyps, cands, self.acquire_contrast, all_three=self.acquire_all_three)
