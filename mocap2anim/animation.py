@@ -14,10 +14,10 @@ from fractions import Fraction
 
 import numpy as np
 
-from .axes import quat_from_axis_angle, quat_multiply
+from .axes import matrix_from_quat, quat_from_axis_angle, quat_multiply
 from .errors import InputError
 from .mpeg4 import (FapValues, fapus_from_neutral, faps_from_blink, faps_from_gaze, faps_from_head,
-                    faps_from_points, merge_faps, stabilise_points)
+                    faps_from_points, merge_faps, stabilise_points, stabilise_points_with_rotation)
 from .retarget import ShapeKeyMapping, apply_mapping, resolve_mapping
 from .timestamps import TimingWarning, analyse_timestamps
 from .timeline import (GapReport, OutputGrid, ResampleOptions, neutral_points, neutral_quat, relative_rotation,
@@ -94,7 +94,8 @@ def warn_out_of_order(take) -> bool:
 def animation_from_take(take, fps: Fraction | int | str = 24, mapping: str | ShapeKeyMapping = "fap",
                         start_s: float | None = None, options: ResampleOptions | None = None,
                         neutral_frame: int | None = None,
-                        neutral_window_s: tuple[float, float] | None = None) -> Animation:
+                        neutral_window_s: tuple[float, float] | None = None,
+                        stabilise_with_head: bool = True) -> Animation:
     """Resample, neutralise, compute FAPs and map them to shape keys.
 
     Parameters
@@ -107,6 +108,10 @@ def animation_from_take(take, fps: Fraction | int | str = 24, mapping: str | Sha
     neutral_frame : int, optional
         Output frame whose pose is neutral; default the median of the first
         :data:`DEFAULT_NEUTRAL_WINDOW_S` seconds (or ``neutral_window_s``, in source seconds).
+    stabilise_with_head : bool
+        When the take has a head rotation, take it out of the facial markers in 3D
+        (:func:`mocap2anim.mpeg4.stabilise_points_with_rotation`); else, and where the head is lost, a
+        2D similarity on the rigid markers (:func:`mocap2anim.mpeg4.stabilise_points`).
 
     Returns
     -------
@@ -122,7 +127,7 @@ def animation_from_take(take, fps: Fraction | int | str = 24, mapping: str | Sha
     parts: list[FapValues] = []
     if r.blink is not None:
         parts.append(faps_from_blink(r.blink))        # open eyes, unless eyelid markers say otherwise
-    head_rel = None
+    head_rel = head_abs_rotation = None
     if r.head_quat_wxyz is not None:
         valid = np.isfinite(r.head_quat_wxyz).all(axis=1)
         if valid.any():
@@ -131,12 +136,20 @@ def animation_from_take(take, fps: Fraction | int | str = 24, mapping: str | Sha
             except InputError:
                 n = r.head_quat_wxyz[np.flatnonzero(valid)[0]]
             head_rel = relative_rotation(r.head_quat_wxyz, n)
+            if stabilise_with_head:
+                # The head's turn from neutral in camera axes, R_k R_n^T, to take it out of the markers.
+                Rk = np.array([matrix_from_quat(q) if np.isfinite(q).all() else np.full((3, 3), np.nan)
+                               for q in r.head_quat_wxyz])
+                head_abs_rotation = Rk @ matrix_from_quat(n).T
             parts.append(faps_from_head(head_rel))
     if r.markers_xy_px is not None:
         vis = np.isfinite(r.markers_xy_px).all(axis=2)
         neutral = neutral_points(t, r.markers_xy_px, vis, neutral_frame, window)
         names = r.marker_names
-        stable = stabilise_points(r.markers_xy_px, names, neutral)
+        if head_abs_rotation is not None:
+            stable = stabilise_points_with_rotation(r.markers_xy_px, names, neutral, head_abs_rotation)
+        else:
+            stable = stabilise_points(r.markers_xy_px, names, neutral)
         fapus = fapus_from_neutral({n: neutral[i] for i, n in enumerate(names)})
         parts.append(faps_from_points(stable, names, neutral, fapus))
     eye_l = eye_r = None

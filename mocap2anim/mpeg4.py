@@ -23,7 +23,8 @@ from .errors import InputError
 __all__ = [
     "Fap", "FAPS", "FAP_BY_NAME", "FAP_BY_NUMBER", "FDP_IDS", "FDP_GROUPS", "AU_RAD", "FAPU_NAMES",
     "Fapus", "fapus_from_neutral", "FapValues", "faps_from_points", "faps_from_head", "faps_from_gaze",
-    "faps_from_blink", "merge_faps", "stabilise_points", "RIGID_FDPS", "fap_name",
+    "faps_from_blink", "merge_faps", "stabilise_points", "stabilise_points_with_rotation", "RIGID_FDPS",
+    "fap_name",
 ]
 
 #: The angle unit: 1e-5 rad.
@@ -303,6 +304,95 @@ def stabilise_points(xy: np.ndarray, names: tuple[str, ...], neutral: np.ndarray
     moved = (z - ca[:, None]) * scale_rot[:, None] + cb[:, None]
     z = np.where(ok[:, None], moved, z)
     return np.stack([z.real, z.imag], axis=-1)
+
+
+def stabilise_points_with_rotation(xy: np.ndarray, names: tuple[str, ...], neutral: np.ndarray,
+                                   rotation: np.ndarray, rigid: tuple[str, ...] = RIGID_FDPS,
+                                   iterations: int = 4, depth_prior: float = 0.05) -> np.ndarray:
+    """Remove rigid head motion with the measured head rotation: what is left is the face's own motion
+    in the face plane, drawn at the neutral view.
+
+    A 2D similarity (:func:`stabilise_points`) cannot undo a head that turns in depth: a brow that sits
+    2 cm behind the nose moves 3 mm against it when the head pitches by 8 degrees, which reads as a
+    raised brow. Here each point is a 3D point of the head, seen in weak perspective::
+
+        x_ik = s_k * P(R_k (X_i + e_ik)) + c_k
+
+    with R_k the head's rotation from neutral (camera axes), X_i the point at neutral (its image
+    position and an unknown depth z_i), e_ik its own motion in the face plane (zero for rigid points),
+    s_k and c_k the frame's scale and shift (from the rigid points, else from all points). Each point's
+    depth is the one that explains the most of its motion by the head's rotation (least squares over
+    the take, pulled towards the neutral plane by ``depth_prior``), so a take whose head turns teaches
+    the face's relief; one whose head keeps still needs none.
+
+    Parameters
+    ----------
+    xy : (F, N, 2) float array
+        Image points, NaN where not seen.
+    names : N FDP ids
+    neutral : (N, 2) float array
+    rotation : (F, 3, 3) float array
+        Head rotation relative to neutral in camera axes (x right, y down, z forward); NaN where the
+        head was lost (those frames fall back to :func:`stabilise_points`).
+    rigid : FDP ids on rigid parts of the face
+    iterations : int
+        Alternations of depths and per-frame scale/shift.
+    depth_prior : float
+        Weight of the neutral plane (z = 0) against the data, relative to the take's rotation energy.
+
+    Returns
+    -------
+    (F, N, 2) float array
+    """
+    xy = np.asarray(xy, dtype=np.float64)
+    R = np.asarray(rotation, dtype=np.float64)
+    F, N = xy.shape[:2]
+    fallback = stabilise_points(xy, names, neutral, rigid)
+    have_r = np.isfinite(R).all(axis=(1, 2))
+    seen = np.isfinite(xy).all(axis=2) & have_r[:, None]
+    if not have_r.any() or not np.isfinite(neutral).all(axis=1).any():
+        return fallback
+    ridx = np.array([i for i, n in enumerate(names) if n in rigid and np.isfinite(neutral[i]).all()], int)
+    centre = np.nanmean(neutral[ridx] if len(ridx) else neutral, axis=0)
+    X = np.zeros((N, 3))
+    X[:, :2] = neutral - centre
+    X[~np.isfinite(X)] = 0.0
+    ref = ridx if len(ridx) >= 1 else np.arange(N)
+    scale, shift = np.ones(F), np.tile(centre, (F, 1))
+    RX = np.zeros((F, N, 2))
+    for _ in range(iterations):
+        RX = np.einsum("fij,nj->fni", R[:, :2, :], X)          # (F, N, 2) projected rotated points
+        # Per frame scale and shift from the reference points: x = s * RX + c, least squares.
+        w = seen[:, ref].astype(np.float64)
+        n = w.sum(axis=1)
+        ok = n >= 1
+        with np.errstate(invalid="ignore", divide="ignore"):
+            mx = np.einsum("fn,fni->fi", w, np.where(w[..., None] > 0, xy[:, ref], 0)) / n[:, None]
+            mr = np.einsum("fn,fni->fi", w, np.where(w[..., None] > 0, RX[:, ref], 0)) / n[:, None]
+            dx = np.where(w[..., None] > 0, xy[:, ref] - mx[:, None], 0)
+            dr = np.where(w[..., None] > 0, RX[:, ref] - mr[:, None], 0)
+            s = np.einsum("fni,fni->f", dx, dr) / np.einsum("fni,fni->f", dr, dr)
+        s = np.where(ok & (n >= 2) & np.isfinite(s), s, 1.0)
+        scale = np.where(ok, s, 1.0)
+        shift = np.where(ok[:, None], mx - scale[:, None] * mr, centre)
+        # Each point's own motion in the face plane: solve the 2x2 system A e = v - P(R X) per frame,
+        # with A the rotation's top-left block; e is affine in the point's depth z.
+        v = (xy - shift[:, None]) / scale[:, None, None]
+        A = R[:, :2, :2]
+        Ainv = np.linalg.inv(np.where(have_r[:, None, None], A, np.eye(2)))
+        base = np.einsum("fij,fnj->fni", Ainv, v - np.einsum("fij,nj->fni", R[:, :2, :2], X[:, :2]))
+        slope = -np.einsum("fij,fj->fi", Ainv, R[:, :2, 2])    # de/dz, (F, 2), the same for every point
+        m = seen.astype(np.float64)
+        b0 = np.where(m[..., None] > 0, base, 0)
+        energy = np.einsum("fn,fi,fi->n", m, slope, slope)
+        prior = depth_prior * max(float(energy.max()), 1e-9)
+        X[:, 2] = -np.einsum("fn,fni,fi->n", m, b0, slope) / (energy + prior)
+    e = base + slope[:, None, :] * X[None, :, 2, None]
+    rigid_mask = np.isin(np.arange(N), ridx)
+    e[:, rigid_mask] = np.where(np.isfinite(e[:, rigid_mask]), e[:, rigid_mask], 0)
+    out = neutral[None] + e
+    out = np.where(seen[..., None], out, np.nan)
+    return np.where(have_r[:, None, None], out, fallback)
 
 
 def faps_from_points(xy: np.ndarray, names: tuple[str, ...], neutral: np.ndarray, fapus: Fapus) -> FapValues:

@@ -1,0 +1,648 @@
+"""3D truth: a performer rendered with Blender (the PyPI ``bpy``, Workbench), with everything the
+trackers estimate known exactly.
+
+The performer is built here from its own numbers, not from the library's models:
+
+- a head (an ellipsoid with a nose) wearing a real portrait (scikit-image's astronaut) projected from
+  the front, with two holes where the eyes are;
+- eyeballs (sclera, iris, pupil, on a sphere of :data:`EYEBALL_RADIUS_M`) that turn in their sockets by
+  a known gaze, and upper lids (a skin shell with a lash line) that close over them;
+- a face that deforms: shape keys (jaw open, smile left/right, brows up left/right, upper lip up) move
+  the skin and the texture with it; coloured facial markers (small spheres) sit on the skin at their
+  MPEG-4 feature points and move with it;
+- a 30 mm AprilTag 36h11 on a band on the forehead; a real photograph (scikit-image's coffee) behind.
+
+It is driven by a known animation (:func:`performance`): head rotation and translation, shape values,
+gaze in degrees, lid closure. :func:`render_clip` writes the video (H.264, noise added before encoding)
+and the truth: head pose in the camera frame (OpenCV axes), 3D and 2D marker positions with their
+visibility (a ray cast: the nose hides a cheek when the head turns), pupils in pixels, gaze, blink state,
+FAP values. The FAP truth is measured on the animated points themselves (their displacement in the head's
+frame along the direction each FAP names, in this performer's own FAPUs), so a wrong axis or sign in
+``mocap2anim.mpeg4`` disagrees with it.
+
+Renders are cached by a hash of this file and the arguments (:func:`cached_clip`), so a test run renders
+each clip once.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+W, H, FPS = 640, 480, 30
+FOCAL_PX = 900.0
+#: The portrait's pixels per metre on the face, and the image point that sits between the eyes.
+TEXTURE_PX_PER_M = 726.0
+TEXTURE_EYES_PX = (224.2, 101.3)
+HEAD_RADII = (0.076, 0.095, 0.118)        # Blender axes: half width (x), half depth (y), half height (z)
+EYE_Z = 0.030
+EYE_X = 0.031                              # half the eye separation (62 mm between the pupils)
+EYEBALL_RADIUS_M = 0.0118
+EYE_DEPTH_M = 0.0125                       # eyeball centre behind the skin surface
+IRIS_DEG, PUPIL_DEG = 31.0, 11.0           # angular radii on the eyeball
+HOLE = (0.0105, 0.0052)                    # eye opening half width, half height
+LID_OPEN_DEG, LID_CLOSED_DEG = 48.0, -32.0 # elevation of the upper lid's margin
+TAG_M = 0.030
+TAG_Z = 0.083
+MARKER_RADIUS_M = 0.0032
+HEAD_DISTANCE_M = 0.55
+
+#: Feature points as (x, z) on the skin: measured on the portrait (image point -> metres).
+def _fdp_from_px(px: float, py: float) -> tuple[float, float]:
+    return ((px - TEXTURE_EYES_PX[0]) / TEXTURE_PX_PER_M, EYE_Z + (TEXTURE_EYES_PX[1] - py) / TEXTURE_PX_PER_M)
+
+
+FDP_XZ = {
+    "2.1": _fdp_from_px(224.5, 178), "8.1": _fdp_from_px(224.5, 137), "8.2": _fdp_from_px(224.5, 153),
+    "8.3": _fdp_from_px(244, 142.5), "8.4": _fdp_from_px(205, 143),
+    "4.1": _fdp_from_px(238, 88), "4.2": _fdp_from_px(210, 88), "4.5": _fdp_from_px(260, 92),
+    "4.6": _fdp_from_px(191, 92), "9.1": _fdp_from_px(234, 130), "9.2": _fdp_from_px(215, 130),
+    "9.3": _fdp_from_px(224.5, 126), "9.15": _fdp_from_px(224.5, 123),
+}
+#: The FAP each marked point drives, and the head-frame direction (Blender axes: +x the face's own left,
+#: +z up) of a positive value, written from the MPEG-4 standard's words ("raise" is up, "stretch_l" is
+#: towards the face's left), with this performer's FAPU.
+FAP_TRUTH = {
+    "open_jaw": ("2.1", (0, 0, -1), "MNS"), "lower_t_midlip_o": ("8.1", (0, 0, -1), "MNS"),
+    "raise_b_midlip_o": ("8.2", (0, 0, 1), "MNS"),
+    "stretch_l_cornerlip_o": ("8.3", (1, 0, 0), "MW"), "stretch_r_cornerlip_o": ("8.4", (-1, 0, 0), "MW"),
+    "raise_l_cornerlip_o": ("8.3", (0, 0, 1), "MNS"), "raise_r_cornerlip_o": ("8.4", (0, 0, 1), "MNS"),
+    "raise_l_i_eyebrow": ("4.1", (0, 0, 1), "ENS"), "raise_r_i_eyebrow": ("4.2", (0, 0, 1), "ENS"),
+    "raise_l_o_eyebrow": ("4.5", (0, 0, 1), "ENS"), "raise_r_o_eyebrow": ("4.6", (0, 0, 1), "ENS"),
+}
+#: The demo's marker set: colour per feature point.
+MARKER_COLOURS = {"4.1": "green", "4.2": "green", "4.5": "green", "4.6": "green", "8.1": "blue",
+                  "8.2": "blue", "8.3": "blue", "8.4": "blue", "2.1": "blue", "9.1": "magenta",
+                  "9.2": "magenta"}
+RGB = {"green": (0.16, 0.78, 0.22), "blue": (0.08, 0.35, 0.9), "magenta": (0.82, 0.16, 0.78)}
+
+
+def _nose(x, z):
+    """How far the nose stands out of the ellipsoid (metres) at (x, z)."""
+    return 0.016 * np.exp(-0.5 * ((x / 0.009) ** 2 + ((z + 0.004) / 0.016) ** 2))
+
+
+def surface_y(x, z):
+    """The front skin's y (Blender: the face looks along -y) at (x, z), head-local metres."""
+    a, b, c = HEAD_RADII
+    inside = np.clip(1 - (np.asarray(x) / a) ** 2 - (np.asarray(z) / c) ** 2, 0, None)
+    return -b * np.sqrt(inside) - _nose(x, z)
+
+
+def surface_normal(x, z, eps=1e-4):
+    p = lambda x_, z_: np.array([x_, surface_y(x_, z_), z_])
+    n = np.cross(p(x, z + eps) - p(x, z - eps), p(x + eps, z) - p(x - eps, z))
+    return n / np.linalg.norm(n)
+
+
+# --------------------------------------------------------------------------------------------------
+# Shapes: displacement of a skin point per unit shape value (head-local metres).
+
+def _gauss(x, z, cx, cz, s):
+    return np.exp(-0.5 * ((x - cx) ** 2 + (z - cz) ** 2) / s ** 2)
+
+
+def shape_offsets(x: np.ndarray, z: np.ndarray) -> dict[str, np.ndarray]:
+    """{shape: (N, 3) displacement at full value} for skin points (x, z) on the front of the head."""
+    x, z = np.asarray(x, float), np.asarray(z, float)
+    mouth_z = FDP_XZ["8.3"][1]
+    out = {}
+    jaw = np.clip((mouth_z - 0.006 - z) / 0.018, 0, 1) * np.exp(-0.5 * (x / 0.05) ** 2)
+    out["jaw_open"] = np.stack([0 * x, -0.002 * jaw, -0.011 * jaw], -1)
+    for side, sign in (("L", 1), ("R", -1)):
+        cx, cz = FDP_XZ["8.3"][0] * sign, FDP_XZ["8.3"][1]
+        g = _gauss(x, z, cx, cz, 0.009)
+        out[f"smile_{side}"] = np.stack([sign * 0.0045 * g, 0 * g, 0.0035 * g], -1)
+        g = np.exp(-0.5 * (((x - sign * 0.034) / 0.022) ** 2 + ((z - 0.047) / 0.007) ** 2))
+        out[f"brow_up_{side}"] = np.stack([0 * g, 0 * g, 0.0055 * g], -1)
+    g = _gauss(x, z, 0.0, FDP_XZ["8.1"][1], 0.007)
+    out["upper_lip_up"] = np.stack([0 * g, 0 * g, 0.003 * g], -1)
+    return out
+
+
+SHAPES = ("jaw_open", "smile_L", "smile_R", "brow_up_L", "brow_up_R", "upper_lip_up")
+
+
+# --------------------------------------------------------------------------------------------------
+# The animation.
+
+@dataclass
+class Performance:
+    """What the performer does, per frame.
+
+    Attributes
+    ----------
+    time_s : (F,) seconds
+    head_rot_deg : (F, 3) yaw (towards the face's left), pitch (down), roll (towards the face's right),
+        degrees, applied as R = Rz(yaw) Rx(pitch) Ry(roll) in Blender axes
+    head_pos_m : (F, 3) head centre, Blender world (camera at the origin looking along +y)
+    shapes : {name: (F,)} shape values 0..1
+    gaze_deg : (F, 2) yaw (towards the face's left) and pitch (down) of both eyes, degrees
+    closure : (F,) upper lid closure, 0 open .. 1 shut
+    """
+
+    time_s: np.ndarray
+    head_rot_deg: np.ndarray
+    head_pos_m: np.ndarray
+    shapes: dict
+    gaze_deg: np.ndarray
+    closure: np.ndarray
+
+
+def _bump(t, start, stop):
+    u = np.clip((t - start) / (stop - start), 0, 1)
+    return np.sin(np.pi * u) ** 2
+
+
+def performance(n: int = 90, fps: int = FPS, head_deg: float = 1.0, gaze_deg: float = 1.0,
+                blinks_s: tuple[float, ...] = (1.25, 2.35)) -> Performance:
+    """The test animation: neutral for 0.5 s (the trackers' neutral), then head, face and eyes moving.
+
+    ``head_deg`` and ``gaze_deg`` scale the head and eye motion (0 holds them still).
+    """
+    t = np.arange(n) / fps
+    on = np.clip((t - 0.5) / 0.4, 0, 1)
+    on = on * on * (3 - 2 * on)
+    rot = head_deg * on[:, None] * np.column_stack([
+        16 * np.sin(2 * np.pi * (t - 0.5) / 2.6), 8 * np.sin(2 * np.pi * (t - 0.5) / 1.9),
+        6 * np.sin(2 * np.pi * (t - 0.5) / 3.1)])
+    pos = np.column_stack([0.015 * on * np.sin(2 * np.pi * t / 2.9), HEAD_DISTANCE_M + 0.02 * on * np.sin(t),
+                           0.01 * on * np.sin(2 * np.pi * t / 2.3)])
+    shapes = {"jaw_open": 0.9 * _bump(t, 0.7, 1.7), "smile_L": _bump(t, 1.5, 2.5),
+              "smile_R": 0.7 * _bump(t, 1.8, 2.8), "brow_up_L": _bump(t, 2.0, 2.9),
+              "brow_up_R": 0.8 * _bump(t, 0.9, 1.9), "upper_lip_up": _bump(t, 2.2, 3.0)}
+    gaze = gaze_deg * on[:, None] * np.column_stack([14 * np.sin(2 * np.pi * (t - 0.5) / 1.7),
+                                                    8 * np.sin(2 * np.pi * (t - 0.5) / 2.3 + 0.8)])
+    closure = np.zeros(n)
+    for b in blinks_s:        # 2 frames closing, 3 shut, 2 opening
+        k = int(round(b * fps))
+        ramp = [0.5, 0.85, 1, 1, 1, 0.85, 0.5]
+        for i, c in enumerate(ramp):
+            if 0 <= k + i - 1 < n:
+                closure[k + i - 1] = max(closure[k + i - 1], c)
+    return Performance(t, rot, pos, shapes, gaze, closure)
+
+
+# --------------------------------------------------------------------------------------------------
+# Geometry helpers (no bpy).
+
+def _rz(a):
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
+
+
+def _rx(a):
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[1.0, 0, 0], [0, c, -s], [0, s, c]])
+
+
+def _ry(a):
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, 0, s], [0, 1.0, 0], [-s, 0, c]])
+
+
+def head_matrix(rot_deg: np.ndarray) -> np.ndarray:
+    """Head rotation in Blender world axes, (3, 3). Yaw turns the face (-y) towards +x (its left)."""
+    yaw, pitch, roll = np.deg2rad(rot_deg)
+    # pitch down: the face's forward (-y) tips to -z, a rotation about +x; roll towards the face's right
+    # (-x) for the top of the head: a rotation about -y... about the face's forward axis (-y), positive.
+    return _rz(yaw) @ _rx(pitch) @ _ry(-roll)
+
+
+def eye_matrix(gaze_deg: np.ndarray) -> np.ndarray:
+    """An eyeball's rotation in the head's frame: yaw towards +x (the face's left), pitch down."""
+    yaw, pitch = np.deg2rad(gaze_deg)
+    return _rz(yaw) @ _rx(pitch)
+
+
+#: Blender world -> OpenCV camera axes for a camera at the origin looking along +y, z up.
+BLENDER_TO_CV = np.array([[1.0, 0, 0], [0, 0, -1.0], [0, 1.0, 0]])
+
+
+def camera_matrix() -> np.ndarray:
+    """The intrinsics in OpenCV's convention (pixel centres at integers), (3, 3)."""
+    return np.array([[FOCAL_PX, 0, W / 2 - 0.5], [0, FOCAL_PX, H / 2 - 0.5], [0, 0, 1.0]])
+
+
+def project(world: np.ndarray) -> np.ndarray:
+    """Blender world points (..., 3) -> pixels (..., 2)."""
+    cam = np.asarray(world) @ BLENDER_TO_CV.T
+    uvw = cam @ camera_matrix().T
+    return uvw[..., :2] / uvw[..., 2:]
+
+
+def eye_centres() -> np.ndarray:
+    """(2, 3) head-local eyeball centres: the subject's left (+x) first."""
+    out = []
+    for sign in (1, -1):
+        x = sign * EYE_X
+        out.append([x, surface_y(x, EYE_Z) + EYE_DEPTH_M, EYE_Z])
+    return np.array(out)
+
+
+def marker_points(shape_values: dict[str, float] | None = None) -> dict[str, np.ndarray]:
+    """{FDP: (3,) head-local marker centre} with the shapes at the given values (neutral if None)."""
+    out = {}
+    for fdp, (x, z) in FDP_XZ.items():
+        base = np.array([x, surface_y(x, z), z])
+        n = surface_normal(x, z)
+        n = n if n[1] < 0 else -n                          # outwards: towards -y on the face
+        p = base + n * 0.55 * MARKER_RADIUS_M
+        if shape_values:
+            offs = shape_offsets(np.array([x]), np.array([z]))
+            for name, v in shape_values.items():
+                p = p + v * offs[name][0]
+        out[fdp] = p
+    return out
+
+
+def fapus_m() -> dict[str, float]:
+    """This performer's FAPUs (metres per unit), from its own neutral points."""
+    m = marker_points()
+    es = 2 * EYE_X
+    mw = float(np.linalg.norm(m["8.3"] - m["8.4"]))
+    mns = float(m["9.15"][2] - m["8.1"][2])
+    ens = float(EYE_Z - m["9.15"][2])
+    return {"ES": es / 1024, "MW": mw / 1024, "MNS": mns / 1024, "ENS": ens / 1024}
+
+
+def truth_faps(perf: Performance) -> dict[str, np.ndarray]:
+    """{FAP name: (F,)} measured on the animated points (head frame, this performer's FAPUs)."""
+    units = fapus_m()
+    neutral = marker_points()
+    out = {name: np.zeros(len(perf.time_s)) for name in FAP_TRUTH}
+    for k in range(len(perf.time_s)):
+        moved = marker_points({s: float(v[k]) for s, v in perf.shapes.items()})
+        for name, (fdp, direction, unit) in FAP_TRUTH.items():
+            out[name][k] = float((moved[fdp] - neutral[fdp]) @ np.array(direction, float)) / units[unit]
+    return out
+
+
+# --------------------------------------------------------------------------------------------------
+# The Blender scene.
+
+def _image(bpy, name: str, rgb: np.ndarray):
+    """A packed Blender image from an (h, w, 3) float RGB array (row 0 at the top)."""
+    h, w = rgb.shape[:2]
+    img = bpy.data.images.new(name, w, h)
+    rgba = np.concatenate([rgb[::-1], np.ones((h, w, 1))], axis=2).astype(np.float32)
+    img.pixels.foreach_set(rgba.ravel())
+    img.pack()
+    return img
+
+
+def _material(bpy, name: str, image):
+    mat = bpy.data.materials.new(name)
+    mat.use_nodes = True
+    nt = mat.node_tree
+    tex = nt.nodes.new("ShaderNodeTexImage")
+    tex.image = image
+    tex.interpolation = "Cubic"
+    nt.links.new(tex.outputs[0], nt.nodes["Principled BSDF"].inputs[0])
+    nt.nodes.active = tex
+    return mat
+
+
+def _flat(bpy, name, rgb):
+    return _material(bpy, name, _image(bpy, name, np.ones((2, 2, 3)) * np.array(rgb)))
+
+
+def _mesh(bpy, name, verts, faces, uvs=None):
+    me = bpy.data.meshes.new(name)
+    me.from_pydata([tuple(v) for v in verts], [], [tuple(f) for f in faces])
+    if uvs is not None:
+        layer = me.uv_layers.new(name="UV")
+        loops = np.zeros(len(me.loops), dtype=np.int64)
+        me.loops.foreach_get("vertex_index", loops)
+        layer.data.foreach_set("uv", uvs[loops].ravel())
+    me.update()
+    ob = bpy.data.objects.new(name, me)
+    bpy.context.scene.collection.objects.link(ob)
+    return ob
+
+
+def _grid_sphere(rows, cols):
+    """A lat-long unit sphere with poles on z: vertices (V, 3) and quad/tri faces."""
+    verts = [(0, 0, 1.0)]
+    for r in range(1, rows):
+        phi = np.pi * r / rows
+        for c in range(cols):
+            th = 2 * np.pi * c / cols
+            verts.append((np.sin(phi) * np.cos(th), np.sin(phi) * np.sin(th), np.cos(phi)))
+    verts.append((0, 0, -1.0))
+    faces = [(0, 1 + c, 1 + (c + 1) % cols) for c in range(cols)]
+    for r in range(rows - 2):
+        for c in range(cols):
+            a, b = 1 + r * cols + c, 1 + r * cols + (c + 1) % cols
+            faces.append((a, a + cols, b + cols, b))
+    last, base = len(verts) - 1, 1 + (rows - 2) * cols
+    faces += [(last, base + (c + 1) % cols, base + c) for c in range(cols)]
+    return np.array(verts), faces
+
+
+def _portrait_rgb() -> np.ndarray:
+    import skimage.data
+
+    return skimage.data.astronaut().astype(np.float64) / 255.0
+
+
+def _texture_uv(x, z):
+    px = TEXTURE_EYES_PX[0] + x * TEXTURE_PX_PER_M
+    py = TEXTURE_EYES_PX[1] + (EYE_Z - z) * TEXTURE_PX_PER_M
+    return np.column_stack([px / 512.0, 1 - py / 512.0])
+
+
+def _build_head(bpy):
+    a, b, c = HEAD_RADII
+    unit, faces = _grid_sphere(120, 160)
+    v = unit * [a, b, c]
+    front = v[:, 1] < 0
+    v[front, 1] -= _nose(v[front, 0], v[front, 2])
+    centres = eye_centres()
+    keep, cut = [], np.zeros(len(v), bool)
+    for f in faces:
+        fc = v[list(f)].mean(axis=0)
+        hole = any(((fc[0] - e[0]) / HOLE[0]) ** 2 + ((fc[2] - e[2]) / HOLE[1]) ** 2 < 1 for e in centres)
+        if not (hole and fc[1] < 0):
+            keep.append(f)
+        else:
+            cut[list(f)] = True
+    # Snap the vertices on each hole's rim onto its ellipse, so the eye opening is smooth, not stepped.
+    used = np.zeros(len(v), bool)
+    used[np.array([i for f in keep for i in f])] = True
+    for i in np.flatnonzero(used & cut & front):
+        e = centres[np.argmin(np.abs(centres[:, 0] - v[i, 0]))]
+        dx, dz = v[i, 0] - e[0], v[i, 2] - e[2]
+        r = np.hypot(dx / HOLE[0], dz / HOLE[1])
+        if r > 0:
+            v[i, 0], v[i, 2] = e[0] + dx / r, e[2] + dz / r
+            v[i, 1] = surface_y(v[i, 0], v[i, 2])
+    ob = _mesh(bpy, "Head", v, keep, _texture_uv(v[:, 0], v[:, 2]))
+    ob.data.materials.append(_material(bpy, "Skin", _image(bpy, "Portrait", _portrait_rgb())))
+    ob.shape_key_add(name="Basis", from_mix=False)
+    offs = shape_offsets(v[:, 0], v[:, 2])
+    for name in SHAPES:
+        kb = ob.shape_key_add(name=name, from_mix=False)
+        kb.data.foreach_set("co", (v + offs[name] * front[:, None]).ravel())
+        kb.value = 0.0
+    return ob
+
+
+def _band(rows: int, stops: list[tuple[float, tuple[float, float, float]]]) -> np.ndarray:
+    """A (rows, 4, 3) texture whose colour depends on the row: stops (fraction from the top, RGB)."""
+    img = np.zeros((rows, 4, 3))
+    for r in range(rows):
+        u = (r + 0.5) / rows
+        colour = stops[-1][1]
+        for limit, rgb in stops:
+            if u <= limit:
+                colour = rgb
+                break
+        img[r] = colour
+    return img
+
+
+def _build_eye(bpy, name, centre, parent):
+    unit, faces = _grid_sphere(64, 64)
+    # The pole (row 0, +z) becomes the pupil: rotate +z onto -y (the gaze).
+    R = np.array([[1.0, 0, 0], [0, 0, -1.0], [0, 1.0, 0]])
+    verts = unit * EYEBALL_RADIUS_M
+    polar = np.arccos(np.clip(unit[:, 2], -1, 1))
+    uv = np.column_stack([np.full(len(unit), 0.5), 1 - polar / np.pi])
+    ob = _mesh(bpy, name, verts @ R.T, faces, uv)
+    tex = _band(720, [(PUPIL_DEG / 180, (0.02, 0.02, 0.025)), (IRIS_DEG / 180, (0.32, 0.2, 0.1)),
+                      (1.0, (0.9, 0.88, 0.86))])
+    ob.data.materials.append(_material(bpy, name + "Mat", _image(bpy, name + "Tex", tex)))
+    ob.parent = parent
+    ob.location = centre
+    ob.rotation_mode = "XYZ"
+    return ob
+
+
+def _build_lid(bpy, name, centre, parent, skin_rgb):
+    """The upper lid: the upper half of a shell a little larger than the eyeball, a lash line at its
+    margin; it turns about the eye's horizontal axis."""
+    unit, faces = _grid_sphere(48, 64)
+    upper = unit[:, 2] >= -1e-9
+    idx = np.full(len(unit), -1)
+    idx[upper] = np.arange(upper.sum())
+    faces = [tuple(idx[list(f)]) for f in faces if all(upper[list(f)])]
+    verts = unit[upper] * EYEBALL_RADIUS_M * 1.07
+    elev = np.arcsin(np.clip(unit[upper][:, 2], -1, 1))
+    uv = np.column_stack([np.full(len(verts), 0.5), elev / (np.pi / 2)])
+    ob = _mesh(bpy, name, verts, faces, uv)
+    lashes = (0.08, 0.06, 0.05)
+    tex = _band(64, [(0.9, skin_rgb), (1.0, lashes)])        # the last rows (elevation near 0) are lashes
+    ob.data.materials.append(_material(bpy, name + "Mat", _image(bpy, name + "Tex", tex)))
+    ob.parent = parent
+    ob.location = centre
+    ob.rotation_mode = "XYZ"
+    return ob
+
+
+def _build_tag(bpy, parent):
+    tag = cv2.aruco.generateImageMarker(cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_APRILTAG_36h11), 3, 80)
+    cell = 80 // 10          # 36h11 is 8 cells + a 1-cell border each side: 10 cells
+    quiet = 2 * cell
+    img = np.pad(tag, quiet, constant_values=255)
+    side = TAG_M * img.shape[0] / tag.shape[0]
+    y = surface_y(0.0, TAG_Z - side / 2) - 0.002
+    hs = side / 2
+    verts = np.array([[-hs, y, TAG_Z - hs], [hs, y, TAG_Z - hs], [hs, y, TAG_Z + hs], [-hs, y, TAG_Z + hs]])
+    uvs = np.array([[0, 0], [1, 0], [1, 1], [0, 1.0]])
+    ob = _mesh(bpy, "Tag", verts, [(0, 1, 2, 3)], uvs)
+    rgb = np.repeat(img[..., None] / 255.0, 3, axis=2)
+    ob.data.materials.append(_material(bpy, "TagMat", _image(bpy, "TagTex", rgb)))
+    mat = ob.active_material.node_tree.nodes.active
+    mat.interpolation = "Closest"
+    ob.parent = parent
+    return ob
+
+
+def _build_background(bpy):
+    import skimage.data
+
+    rgb = skimage.data.coffee().astype(np.float64) / 255.0
+    d = 1.6
+    hw = (W / 2) / FOCAL_PX * d * 1.15
+    hh = hw * rgb.shape[0] / rgb.shape[1]
+    verts = np.array([[-hw, d, -hh], [hw, d, -hh], [hw, d, hh], [-hw, d, hh]])
+    ob = _mesh(bpy, "Background", verts, [(0, 1, 2, 3)], np.array([[0, 0], [1, 0], [1, 1], [0, 1.0]]))
+    ob.data.materials.append(_material(bpy, "BgMat", _image(bpy, "BgTex", rgb)))
+    return ob
+
+
+def build_scene(bpy, markers: bool = True, tag: bool = True):
+    """The whole scene; returns the objects the animation drives."""
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    sc = bpy.context.scene
+    sc.render.engine = "BLENDER_WORKBENCH"
+    sc.display.shading.light = "STUDIO"
+    sc.display.shading.color_type = "TEXTURE"
+    sc.display.shading.show_specular_highlight = True
+    sc.display.render_aa = "8"
+    sc.view_settings.view_transform = "Standard"
+    sc.view_settings.exposure = 0.6
+    sc.render.resolution_x, sc.render.resolution_y, sc.render.resolution_percentage = W, H, 100
+    sc.render.image_settings.file_format = "PNG"
+    cam_data = bpy.data.cameras.new("Camera")
+    cam_data.sensor_fit = "HORIZONTAL"
+    cam_data.sensor_width = 36.0
+    cam_data.lens = FOCAL_PX / W * 36.0
+    cam_data.clip_start = 0.05
+    cam = bpy.data.objects.new("Camera", cam_data)
+    sc.collection.objects.link(cam)
+    cam.rotation_euler = (np.pi / 2, 0, 0)
+    sc.camera = cam
+    _build_background(bpy)
+    head = _build_head(bpy)
+    head.rotation_mode = "QUATERNION"
+    skin = tuple(_portrait_rgb()[int(TEXTURE_EYES_PX[1] - 12), int(TEXTURE_EYES_PX[0] + 22)])
+    objs = {"head": head, "eyes": [], "lids": [], "markers": {}}
+    for i, c in enumerate(eye_centres()):
+        side = "L" if i == 0 else "R"
+        objs["eyes"].append(_build_eye(bpy, f"Eye_{side}", c, head))
+        objs["lids"].append(_build_lid(bpy, f"Lid_{side}", c, head, skin))
+    if tag:
+        objs["tag"] = _build_tag(bpy, head)
+    if markers:
+        unit, faces = _grid_sphere(10, 14)
+        for fdp, colour in MARKER_COLOURS.items():
+            ob = _mesh(bpy, f"Marker_{fdp}", unit * MARKER_RADIUS_M, faces, np.full((len(unit), 2), 0.5))
+            ob.data.materials.append(_flat(bpy, f"M{fdp}", RGB[colour]))
+            ob.parent = head
+            objs["markers"][fdp] = ob
+    return objs
+
+
+def _pose(bpy, objs, perf: Performance, k: int):
+    head = objs["head"]
+    R = head_matrix(perf.head_rot_deg[k])
+    from mathutils import Matrix
+
+    head.matrix_world = Matrix.Translation(perf.head_pos_m[k]) @ Matrix(R.tolist()).to_4x4()
+    for name, values in perf.shapes.items():
+        head.data.shape_keys.key_blocks[name].value = float(values[k])
+    E = eye_matrix(perf.gaze_deg[k])
+    for eye in objs["eyes"]:
+        eye.rotation_euler = Matrix(E.tolist()).to_euler("XYZ")
+    margin = LID_OPEN_DEG + (LID_CLOSED_DEG - LID_OPEN_DEG) * perf.closure[k]
+    for lid in objs["lids"]:
+        lid.rotation_euler = (np.deg2rad(-margin), 0, 0)    # the shell's margin is at elevation 0
+    moved = marker_points({s: float(v[k]) for s, v in perf.shapes.items()})
+    for fdp, ob in objs["markers"].items():
+        ob.location = moved[fdp]
+    bpy.context.view_layer.update()
+
+
+def _visible(bpy, world_point, target) -> bool:
+    from mathutils import Vector
+
+    dg = bpy.context.evaluated_depsgraph_get()
+    p = Vector(world_point)
+    d = p.length
+    hit, loc, _, _, ob, _ = bpy.context.scene.ray_cast(dg, Vector((0, 0, 0)), p / d, distance=d + 0.01)
+    return bool(hit and (ob.name == target or (loc - p).length < 1.5 * MARKER_RADIUS_M))
+
+
+@dataclass
+class Clip:
+    video: Path
+    truth: dict
+
+    def array(self, key):
+        return np.array(self.truth[key], dtype=np.float64)
+
+
+def render_clip(folder: str | os.PathLike, perf: Performance | None = None, markers: bool = True,
+                tag: bool = True, noise: float = 2.0, seed: int = 5, progress: bool = False) -> Clip:
+    """Render ``perf`` into ``folder/clip.mp4`` with ``folder/truth.json``; returns the clip."""
+    import bpy
+
+    from mocap2anim.axes import quat_from_matrix
+    from mocap2anim.frames import write_video
+
+    perf = perf or performance()
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    objs = build_scene(bpy, markers=markers, tag=tag)
+    rng = np.random.default_rng(seed)
+    still = folder / "frame.png"
+    bpy.context.scene.render.filepath = str(still)
+    frames, truth = [], {k: [] for k in ("head_quat_wxyz", "head_t_m", "markers_px", "markers_visible",
+                                         "markers_head_m", "pupils_left_px", "pupils_right_px")}
+    centres = eye_centres()
+    for k in range(len(perf.time_s)):
+        _pose(bpy, objs, perf, k)
+        bpy.ops.render.render(write_still=True)
+        img = cv2.imread(str(still)).astype(np.float64)
+        frames.append(np.clip(img + rng.normal(0, noise, img.shape), 0, 255).astype(np.uint8))
+        R = head_matrix(perf.head_rot_deg[k])
+        pos = perf.head_pos_m[k]
+        truth["head_quat_wxyz"].append(quat_from_matrix(BLENDER_TO_CV @ R @ BLENDER_TO_CV.T).tolist())
+        truth["head_t_m"].append((BLENDER_TO_CV @ pos).tolist())
+        moved = marker_points({s: float(v[k]) for s, v in perf.shapes.items()})
+        pts = {f: R @ p + pos for f, p in moved.items() if f in MARKER_COLOURS}
+        truth["markers_head_m"].append([moved[f].tolist() for f in MARKER_COLOURS])
+        truth["markers_px"].append([project(pts[f]).tolist() for f in MARKER_COLOURS])
+        truth["markers_visible"].append([_visible(bpy, pts[f], f"Marker_{f}") if markers else False
+                                         for f in MARKER_COLOURS])
+        E = eye_matrix(perf.gaze_deg[k])
+        for side, c in zip(("left", "right"), centres):
+            pupil = c + E @ np.array([0, -EYEBALL_RADIUS_M, 0])
+            truth[f"pupils_{side}_px"].append(project(R @ pupil + pos).tolist())
+        if progress:
+            print(f"\rrendered {k + 1}/{len(perf.time_s)}", end="", flush=True)
+    still.unlink(missing_ok=True)
+    video = write_video(folder / "clip.mp4", frames, perf.time_s, fps=FPS, crf=18, force=True)
+    truth.update({
+        "format": "mocap2anim.render3d truth", "width": W, "height": H, "fps": FPS,
+        "camera_matrix": camera_matrix().tolist(), "time_s": perf.time_s.tolist(),
+        "head_rot_deg": perf.head_rot_deg.tolist(), "marker_fdps": list(MARKER_COLOURS),
+        "marker_colours": [MARKER_COLOURS[f] for f in MARKER_COLOURS],
+        "gaze_deg": perf.gaze_deg.tolist(), "closure": perf.closure.tolist(),
+        "blink": (perf.closure >= 0.8).tolist(), "eyes_open": (perf.closure <= 0.2).tolist(),
+        "shapes": {k: v.tolist() for k, v in perf.shapes.items()},
+        "faps": {k: v.tolist() for k, v in truth_faps(perf).items()}, "fapus_m": fapus_m(),
+        "tag_m": TAG_M, "tag_dict": "apriltag_36h11", "eyeball_radius_m": EYEBALL_RADIUS_M,
+    })
+    (folder / "truth.json").write_text(json.dumps(truth))
+    return Clip(video, truth)
+
+
+def cached_clip(cache_root: str | os.PathLike, name: str, **kwargs) -> Clip:
+    """:func:`render_clip` once per source version and arguments: reuse ``cache_root/name-<hash>``."""
+    perf_kwargs = kwargs.pop("perf_kwargs", {})
+    key = hashlib.sha1(Path(__file__).read_bytes() + repr(sorted(kwargs.items())).encode()
+                       + repr(sorted(perf_kwargs.items())).encode()).hexdigest()[:12]
+    folder = Path(cache_root) / f"{name}-{key}"
+    if (folder / "truth.json").exists() and (folder / "clip.mp4").exists():
+        return Clip(folder / "clip.mp4", json.loads((folder / "truth.json").read_text()))
+    return render_clip(folder, performance(**perf_kwargs), **kwargs)
+
+
+def write_layout(path: str | os.PathLike, name: str = "render3d: 11 coloured markers") -> Path:
+    """The marker layout of the rendered performer (``mocap2anim.layout``), from its own neutral points."""
+    pts = marker_points()
+    es = 2 * EYE_X
+    rows = [{"fdp": f, "colour": c,
+             "neutral_xy": [round(float(pts[f][0] / es), 3), round(float((EYE_Z - pts[f][2]) / es), 3)]}
+            for f, c in MARKER_COLOURS.items()]
+    doc = {"format": "mocap2anim.layout", "name": name, "camera": "static", "mode": "colour",
+           "max_area_px": 600, "markers": rows}
+    Path(path).write_text(json.dumps(doc, indent=1))
+    return Path(path)
+
+
+def write_camera(path: str | os.PathLike) -> Path:
+    """The render camera as a ``mocap2anim.camera`` file."""
+    from mocap2anim.camera import Camera, save_camera
+
+    K = camera_matrix()
+    return save_camera(Camera(W, H, K[0, 0], K[1, 1], K[0, 2], K[1, 2]), path, force=True)

@@ -1,0 +1,166 @@
+"""The trackers and the whole loop against 3D truth: a performer rendered with Blender (tests/render3d.py).
+
+The clip (90 frames, 640x480, 30 fps, H.264) is rendered once per test run into pytest's cache and
+tracked once; every assertion compares with what the renderer was told to do, never with the
+library's own models. The thresholds are the README's figures with the margin stated beside each.
+"""
+
+from __future__ import annotations
+
+import json
+import warnings
+
+import numpy as np
+import pytest
+
+bpy = pytest.importorskip("bpy")
+
+import render3d  # noqa: E402
+
+from mocap2anim import mpeg4  # noqa: E402
+from mocap2anim.animation import animation_from_take  # noqa: E402
+from mocap2anim.axes import (matrix_from_quat, quat_angle_between, quat_from_matrix,  # noqa: E402
+                             rotation_camera_to_blender)
+from mocap2anim.track import TrackOptions, track  # noqa: E402
+
+
+@pytest.fixture(scope="session")
+def performer(request):
+    root = request.config.cache.mkdir("render3d")
+    clip = render3d.cached_clip(root, "performer")
+    folder = clip.video.parent
+    layout = render3d.write_layout(folder / "layout.json")
+    camera = render3d.write_camera(folder / "camera.json")
+    options = TrackOptions(head="fiducial", camera=str(camera), marker_size_m=render3d.TAG_M,
+                           face_markers=str(layout), pupils=True)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        take = track(str(clip.video), options, progress=False)
+    return clip, take
+
+
+def _truth(clip, key):
+    return np.array(clip.truth[key], dtype=np.float64)
+
+
+def test_fiducial_head_rotation_against_3d_truth(performer):
+    clip, take = performer
+    h = take.head
+    assert h.valid.mean() >= 0.98
+    err = np.rad2deg(quat_angle_between(h.quat_wxyz[h.valid], _truth(clip, "head_quat_wxyz")[h.valid]))
+    # README: 0.6 deg median, 2.3 deg p95 on this clip (30 mm tag, about 50 px); margin +0.2 / +1.
+    assert np.median(err) <= 0.8, np.median(err)
+    assert np.percentile(err, 95) <= 3.3, np.percentile(err, 95)
+
+
+def test_facial_markers_against_3d_truth(performer):
+    clip, take = performer
+    m = take.markers
+    assert m.names == tuple(clip.truth["marker_fdps"])
+    seen = np.array(clip.truth["markers_visible"])
+    assert seen.mean() > 0.9                                  # the clip is mostly frontal
+    tracked = m.visible & seen
+    assert tracked.sum() >= 0.98 * seen.sum()
+    assert not (m.visible & ~seen).any(), "a marker the nose hides was reported"
+    d = np.linalg.norm(m.xy_px - _truth(clip, "markers_px"), axis=2)[tracked]
+    # README: 1.0 px median, under 2 px everywhere (a 3 mm sphere lit from one side: its coloured part's
+    # centroid sits 0.7 px towards the light); margin +0.3 / +0.7 px.
+    assert np.median(d) <= 1.3, np.median(d)
+    assert d.max() <= 2.5, d.max()
+
+
+def fap_agreement(take, truth) -> dict[str, tuple[float, float]]:
+    """{FAP: (correlation, gain)} of the take's FAPs (at the source rate) against the rendered truth,
+    for every FAP the truth drives by more than 100 units (4-12 mm on this face)."""
+    anim = animation_from_take(take, truth["fps"], "fap")
+    assert anim.frame_count == len(truth["time_s"])
+    out = {}
+    for name, values in truth["faps"].items():
+        t = np.array(values)
+        if np.ptp(t) < 100 or name not in anim.faps:
+            continue
+        v = anim.faps[name]
+        ok = np.isfinite(v)
+        corr = float(np.corrcoef(v[ok], t[ok])[0, 1])
+        gain = float(np.polyfit(t[ok], v[ok], 1)[0])
+        out[name] = (corr, gain)
+    return out
+
+
+def test_faps_agree_with_the_rendered_face(performer):
+    """Axis, sign and size of every driven FAP against the performer's own shapes."""
+    clip, take = performer
+    agreement = fap_agreement(take, clip.truth)
+    assert len(agreement) >= 9, sorted(agreement)
+    for name, (corr, gain) in agreement.items():
+        # README: correlation 0.87-0.97 with the head turning +-16 deg (0.5-0.8 before the head's
+        # rotation was taken out in 3D), gain 0.77-1.3 (the FAPUs are measured in the image, the
+        # truth's in metres on the head); margin 0.02 / 0.07.
+        assert corr >= 0.85, (name, corr)
+        assert 0.7 <= gain <= 1.4, (name, gain)
+
+
+def test_head_rotation_is_taken_out_of_the_markers_in_3d(performer):
+    """The same take through the 2D similarity alone: the head's turns read as expressions."""
+    clip, take = performer
+    anim = animation_from_take(take, 30, "fap", stabilise_with_head=False)
+    corr = [np.corrcoef(anim.faps[n], clip.truth["faps"][n])[0, 1] for n in fap_agreement(take, clip.truth)]
+    assert np.median(corr) < 0.8
+
+
+def test_a_flipped_fap_axis_fails_the_fap_check(performer, monkeypatch):
+    clip, take = performer
+    monkeypatch.setitem(mpeg4._AXES, "up", (0, -1, 0))          # "raise" read as "lower"
+    agreement = fap_agreement(take, clip.truth)
+    flipped = [n for n in agreement if "raise" in n]
+    assert flipped and all(agreement[n][0] < -0.8 for n in flipped)
+
+
+def test_closed_loop_render_track_export_onto_the_rig(performer, tmp_path):
+    """Render animation A, track it, key it onto the sample rig, read the keys back: per channel, the
+    keyed curves follow A."""
+    from pathlib import Path
+
+    from mocap2anim.blender.blend_writer import write_blend
+    from mocap2anim.retarget import FAP_FULL_SCALE
+
+    clip, take = performer
+    anim = animation_from_take(take, 30, "fap")
+    rig = Path(__file__).resolve().parents[1] / "rigs" / "head_rig.blend"
+    write_blend(anim, tmp_path / "loop.blend", rig)
+    bpy.ops.wm.open_mainfile(filepath=str(tmp_path / "loop.blend"))
+    head = bpy.data.objects["Head"]
+    keys = head.data.shape_keys
+    bag = keys.animation_data.action.layers[0].strips[0].channelbag(keys.animation_data.action_slot)
+    report = {}
+    for name, values in clip.truth["faps"].items():
+        if np.ptp(values) < 100:             # as in fap_agreement: FAPs the face drives by 4 mm or more
+            continue
+        truth = np.array(values) / FAP_FULL_SCALE[name]
+        fc = bag.fcurves.find(f'key_blocks["{name}"].value')
+        assert fc is not None, f"{name} is not keyed"
+        keyed = np.array([fc.evaluate(1 + k) for k in range(len(truth))])
+        report[name] = (float(np.corrcoef(keyed, truth)[0, 1]), float(np.sqrt(np.mean((keyed - truth) ** 2))))
+    # The head bone as a user sees it: its pose against its rest, in Blender's axes, frame by frame.
+    arm = bpy.data.objects["FaceRig"]
+    rest = np.array(arm.data.bones["head"].matrix_local)[:3, :3]
+    scene = bpy.context.scene
+    keyed_R = []
+    for k in range(len(clip.truth["time_s"])):
+        scene.frame_set(1 + k)
+        keyed_R.append(np.array(arm.pose.bones["head"].matrix)[:3, :3] @ rest.T)
+    truth_R = rotation_camera_to_blender(np.array([matrix_from_quat(q) for q in _truth(clip, "head_quat_wxyz")]))
+    truth_R = truth_R @ truth_R[0].T                            # from the neutral pose (frame 0)
+    head_err = np.rad2deg(quat_angle_between(np.array([quat_from_matrix(m) for m in keyed_R]),
+                                             np.array([quat_from_matrix(m) for m in truth_R])))
+    print("closed loop per channel (correlation, rms error in weights):",
+          json.dumps({k: [round(a, 3), round(b, 3)] for k, v in report.items() for a, b in [v]}),
+          f"head median {np.median(head_err):.2f} deg, max {head_err.max():.2f} deg")
+    assert len(report) >= 9
+    for name, (corr, err) in report.items():
+        assert corr >= 0.85, (name, corr)
+        assert err <= 0.12, (name, err)
+    # README: the keyed head follows the rendered one to 0.85 deg median (the fiducial's 0.6 and the
+    # neutral taken as the first half second's median); margin 0.15 deg.
+    assert np.median(head_err) <= 1.0 and np.percentile(head_err, 95) <= 3.5, np.percentile(head_err, [50, 95])
+
