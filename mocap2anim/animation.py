@@ -14,10 +14,11 @@ from fractions import Fraction
 
 import numpy as np
 
-from .axes import matrix_from_quat, quat_from_axis_angle, quat_multiply
+from .axes import matrix_from_quat, quat_from_axis_angle, quat_make_continuous, quat_multiply
 from .errors import InputError
 from .mpeg4 import (FapValues, fapus_from_neutral, faps_from_blink, faps_from_gaze, faps_from_head,
-                    faps_from_points, merge_faps, stabilise_points, stabilise_points_with_rotation)
+                    faps_from_points, merge_faps, stabilise_points, stabilise_points_with_pose,
+                    stabilise_points_with_rotation)
 from .retarget import ShapeKeyMapping, apply_mapping, resolve_mapping
 from .timestamps import TimingWarning, analyse_timestamps
 from .timeline import (GapReport, OutputGrid, ResampleOptions, neutral_points, neutral_quat, relative_rotation,
@@ -91,6 +92,44 @@ def warn_out_of_order(take) -> bool:
     return bool(text)
 
 
+#: Gaussian sigma (seconds) of the head pose that is taken out of the facial markers (not of the keys).
+POSE_SMOOTHING_S = 0.067
+
+
+def smooth_quats(q: np.ndarray, sigma_frames: float) -> np.ndarray:
+    """Gaussian-smoothed rotations (T, 4): one hemisphere, a normalised convolution that skips NaN
+    rows (they stay NaN), renormalised. sigma_frames <= 0 returns a copy."""
+    q = quat_make_continuous(q)
+    if sigma_frames <= 0:
+        return q
+    finite = np.isfinite(q).all(axis=1)
+    radius = int(np.ceil(3 * sigma_frames))
+    kernel = np.exp(-0.5 * (np.arange(-radius, radius + 1) / sigma_frames) ** 2)
+    data = np.where(finite[:, None], q, 0.0)
+    num = np.stack([np.convolve(data[:, i], kernel, mode="same") for i in range(4)], axis=1)
+    den = np.convolve(finite.astype(np.float64), kernel, mode="same")[:, None]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out = num / den
+        out = out / np.linalg.norm(out, axis=1, keepdims=True)
+    return np.where(finite[:, None], out, np.nan)
+
+
+def _neutral_pose(take, r, rotations: np.ndarray, neutral_q: np.ndarray, neutral_frame, window):
+    """(R, t, K, R0, t0) for :func:`stabilise_points_with_pose`, or None when the take has no
+    translation or no camera matrix."""
+    h = take.head
+    if r.head_translation_m is None or h is None or h.camera_matrix is None:
+        return None
+    t = r.head_translation_m
+    valid = np.isfinite(t).all(axis=1) & np.isfinite(rotations).all(axis=(1, 2))
+    try:
+        t0 = neutral_points(r.times_s, t[:, None, :2], valid[:, None], neutral_frame, window)[0]
+        z0 = neutral_points(r.times_s, t[:, None, 1:], valid[:, None], neutral_frame, window)[0, 1]
+    except InputError:
+        return None
+    return rotations, t, h.camera_matrix, matrix_from_quat(neutral_q), np.array([t0[0], t0[1], z0])
+
+
 def animation_from_take(take, fps: Fraction | int | str = 24, mapping: str | ShapeKeyMapping = "fap",
                         start_s: float | None = None, options: ResampleOptions | None = None,
                         neutral_frame: int | None = None,
@@ -109,7 +148,8 @@ def animation_from_take(take, fps: Fraction | int | str = 24, mapping: str | Sha
         Output frame whose pose is neutral; default the median of the first
         :data:`DEFAULT_NEUTRAL_WINDOW_S` seconds (or ``neutral_window_s``, in source seconds).
     stabilise_with_head : bool
-        When the take has a head rotation, take it out of the facial markers in 3D
+        When the take has a head rotation and its markers were filmed by a static camera (not
+        ``markers.camera == "head-mounted"``), take the rotation out of the facial markers in 3D
         (:func:`mocap2anim.mpeg4.stabilise_points_with_rotation`); else, and where the head is lost, a
         2D similarity on the rigid markers (:func:`mocap2anim.mpeg4.stabilise_points`).
 
@@ -127,7 +167,7 @@ def animation_from_take(take, fps: Fraction | int | str = 24, mapping: str | Sha
     parts: list[FapValues] = []
     if r.blink is not None:
         parts.append(faps_from_blink(r.blink))        # open eyes, unless eyelid markers say otherwise
-    head_rel = head_abs_rotation = None
+    head_rel = head_abs_rotation = head_pose = None
     if r.head_quat_wxyz is not None:
         valid = np.isfinite(r.head_quat_wxyz).all(axis=1)
         if valid.any():
@@ -136,17 +176,23 @@ def animation_from_take(take, fps: Fraction | int | str = 24, mapping: str | Sha
             except InputError:
                 n = r.head_quat_wxyz[np.flatnonzero(valid)[0]]
             head_rel = relative_rotation(r.head_quat_wxyz, n)
-            if stabilise_with_head:
+            if stabilise_with_head and take.markers is not None and take.markers.camera != "head-mounted":
                 # The head's turn from neutral in camera axes, R_k R_n^T, to take it out of the markers.
+                # A lightly smoothed pose: its frame-to-frame noise (a fiducial's tenths of a degree) would
+                # move points 10 cm from the head's origin by a pixel.
+                smooth = smooth_quats(r.head_quat_wxyz, POSE_SMOOTHING_S * float(r.grid.fps))
                 Rk = np.array([matrix_from_quat(q) if np.isfinite(q).all() else np.full((3, 3), np.nan)
-                               for q in r.head_quat_wxyz])
+                               for q in smooth])
                 head_abs_rotation = Rk @ matrix_from_quat(n).T
+                head_pose = _neutral_pose(take, r, Rk, n, neutral_frame, window)
             parts.append(faps_from_head(head_rel))
     if r.markers_xy_px is not None:
         vis = np.isfinite(r.markers_xy_px).all(axis=2)
         neutral = neutral_points(t, r.markers_xy_px, vis, neutral_frame, window)
         names = r.marker_names
-        if head_abs_rotation is not None:
+        if head_pose is not None:
+            stable = stabilise_points_with_pose(r.markers_xy_px, names, neutral, *head_pose)
+        elif head_abs_rotation is not None:
             stable = stabilise_points_with_rotation(r.markers_xy_px, names, neutral, head_abs_rotation)
         else:
             stable = stabilise_points(r.markers_xy_px, names, neutral)

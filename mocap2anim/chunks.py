@@ -50,7 +50,7 @@ def stitch_takes(parts: list[Take], ranges: list[tuple[int, int, int]]) -> Take:
         cat = lambda attr: (None if getattr(first.head, attr) is None else
                             np.concatenate([getattr(t.head, attr)[k] for t, k in pieces]))
         head = HeadTrack(first.head.method, cat("quat_wxyz"), cat("euler_deg"), cat("valid"), cat("translation_m"),
-                         cat("error_px"))
+                         cat("error_px"), first.head.camera_matrix)
     if first.markers is not None:
         xy = np.concatenate([t.markers.xy_px[k] for t, k in pieces])
         vis = np.concatenate([t.markers.visible[k] for t, k in pieces])
@@ -67,7 +67,7 @@ def stitch_takes(parts: list[Take], ranges: list[tuple[int, int, int]]) -> Take:
             rigid = tuple(n for n in first.markers.names if n in RIGID_FDPS)
             face = stabilise_points(xy, first.markers.names, neutral, rigid=rigid)
             face[~vis] = np.nan
-        markers = MarkerTracks(first.markers.names, xy, vis, face)
+        markers = MarkerTracks(first.markers.names, xy, vis, face, camera=first.markers.camera)
     if first.pupils is not None:
         cat = lambda attr: np.concatenate([getattr(t.pupils, attr)[k] for t, k in pieces])
         pupils = PupilTracks(cat("left_px"), cat("right_px"), cat("gaze_left_deg"), cat("gaze_right_deg"), cat("blink"))

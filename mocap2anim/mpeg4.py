@@ -13,6 +13,7 @@ tracked supports is absent from the result, not zero.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -23,7 +24,8 @@ from .errors import InputError
 __all__ = [
     "Fap", "FAPS", "FAP_BY_NAME", "FAP_BY_NUMBER", "FDP_IDS", "FDP_GROUPS", "AU_RAD", "FAPU_NAMES",
     "Fapus", "fapus_from_neutral", "FapValues", "faps_from_points", "faps_from_head", "faps_from_gaze",
-    "faps_from_blink", "merge_faps", "stabilise_points", "stabilise_points_with_rotation", "RIGID_FDPS",
+    "faps_from_blink", "merge_faps", "stabilise_points", "stabilise_points_with_rotation",
+    "stabilise_points_with_pose", "RIGID_FDPS",
     "fap_name",
 ]
 
@@ -393,6 +395,122 @@ def stabilise_points_with_rotation(xy: np.ndarray, names: tuple[str, ...], neutr
     out = neutral[None] + e
     out = np.where(seen[..., None], out, np.nan)
     return np.where(have_r[:, None, None], out, fallback)
+
+
+#: The share of a take's frames (best explained by the head's motion alone) that fixes a point's depth.
+TRIM_KEEP = 0.5
+#: At most this many frames fix the depths (spread evenly over the take).
+DEPTH_FIT_FRAMES = 300
+
+
+def stabilise_points_with_pose(xy: np.ndarray, names: tuple[str, ...], neutral: np.ndarray,
+                               rotation: np.ndarray, translation_m: np.ndarray, camera_matrix: np.ndarray,
+                               neutral_rotation: np.ndarray, neutral_translation_m: np.ndarray,
+                               rigid: tuple[str, ...] = RIGID_FDPS, depth_range_m: float = 0.1,
+                               depth_prior_m: float = 0.0005) -> np.ndarray:
+    """Remove rigid head motion with the measured head pose, in full perspective: each point is a point
+    of the head that moves in the face plane, seen through the camera; what is returned is where it
+    would appear at the neutral pose.
+
+    A point's neutral 3D position lies on its neutral ray at an unknown depth; per frame its ray meets
+    the face plane through that position (the head frame's x-y plane, carried by the measured pose),
+    and the offset in that plane is its own motion. The depth is the one that explains the most of the
+    point's image motion by the head's (least squares over the take, on a 2 mm grid within
+    ``depth_range_m`` of the head origin's depth, then 0.1 mm steps around the best; a depth at the end of the range costs as much as
+    ``depth_prior_m`` of rms motion, so a take whose head keeps still keeps its points at that depth).
+    Last, the rigid points' mean offset from neutral (when there are any) is taken out of all points:
+    what is left of the pose's noise (a fiducial's depth is its least certain coordinate).
+
+    Parameters
+    ----------
+    xy : (F, N, 2) float array
+        Image points, NaN where not seen.
+    names : N FDP ids
+    neutral : (N, 2) float array
+        Neutral image positions.
+    rotation : (F, 3, 3) float array
+        Head rotation in the camera frame (absolute), NaN where lost.
+    translation_m : (F, 3) float array
+        Head origin in the camera frame, metres, NaN where lost.
+    camera_matrix : (3, 3) float array
+    neutral_rotation : (3, 3) float array
+    neutral_translation_m : (3,) float array
+    rigid : FDP ids on rigid parts of the face
+    depth_range_m, depth_prior_m : float
+
+    Returns
+    -------
+    (F, N, 2) float array
+        Frames without a pose fall back to :func:`stabilise_points`.
+    """
+    xy = np.asarray(xy, dtype=np.float64)
+    R = np.asarray(rotation, dtype=np.float64)
+    t = np.asarray(translation_m, dtype=np.float64)
+    K = np.asarray(camera_matrix, dtype=np.float64)
+    R0, t0 = np.asarray(neutral_rotation, float), np.asarray(neutral_translation_m, float)
+    F, N = xy.shape[:2]
+    fallback = stabilise_points(xy, names, neutral, rigid)
+    posed = np.isfinite(R).all(axis=(1, 2)) & np.isfinite(t).all(axis=1)
+    if not posed.any() or not (np.isfinite(R0).all() and np.isfinite(t0).all()):
+        return fallback
+    Kinv = np.linalg.inv(K)
+
+    def rays(p):                                     # (..., 2) pixels -> (..., 3) rays with z = 1
+        return np.concatenate([p, np.ones(p.shape[:-1] + (1,))], axis=-1) @ Kinv.T
+
+    seen = np.isfinite(xy).all(axis=2) & posed[:, None]
+    Rs = np.where(posed[:, None, None], R, np.eye(3))
+    ts = np.where(posed[:, None], t, 0.0)
+    origin = -np.einsum("fji,fj->fi", Rs, ts)                             # camera centre, head frame (F, 3)
+    direction = np.einsum("fji,fnj->fni", Rs, rays(np.where(seen[..., None], xy, 0.0)))   # (F, N, 3)
+    r0 = rays(neutral)                                                    # (N, 3)
+
+    def offsets(depths, rows):
+        """Per candidate depth (D, N), on frames ``rows``: the neutral 3D points (D, N, 3), their
+        in-plane offsets per frame (R, D, N, 3) and the cost (D, N)."""
+        X0 = np.einsum("ji,dnj->dni", R0, depths[..., None] * r0[None] - t0)
+        o, d, ok = origin[rows], direction[rows], seen[rows]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            s = (X0[None, :, :, 2] - o[:, None, None, 2]) / d[:, None, :, 2]
+            Q = o[:, None, None, :] + s[..., None] * d[:, None]
+        e = Q - X0[None]
+        # Trimmed least squares: the frames the rigid model explains best (an expression is an
+        # outlier to it; left in, it drags the depth towards whatever correlates with the head's turns).
+        sq = np.where(ok[:, None], (e[..., :2] ** 2).sum(axis=-1), np.inf)
+        sq = np.where(np.isfinite(sq), sq, np.inf)
+        keep = np.maximum((TRIM_KEEP * ok.sum(axis=0)).astype(int), 1)                  # (N,)
+        ranked = np.sort(sq, axis=0)
+        inside = np.arange(len(rows))[:, None, None] < keep[None, None, :]
+        cost = np.where(inside, ranked, 0.0).sum(axis=0) / keep
+        cost = cost + (depth_prior_m * (depths - t0[2]) / depth_range_m) ** 2
+        return X0, e, np.where(np.isfinite(cost), cost, np.inf)
+
+    # The depths from at most DEPTH_FIT_FRAMES posed frames spread over the take (memory stays small
+    # on long takes): a 2 mm grid over the range, then 0.1 mm steps around each point's best.
+    posed_rows = np.flatnonzero(posed)
+    rows = posed_rows[np.linspace(0, len(posed_rows) - 1, min(len(posed_rows), DEPTH_FIT_FRAMES)).astype(int)]
+    coarse = np.tile(t0[2] + np.arange(-depth_range_m, depth_range_m + 1e-9, 0.002)[:, None], (1, N))
+    _, _, cost = offsets(coarse, rows)
+    centre = coarse[np.argmin(cost, axis=0), np.arange(N)]
+    fine = centre[None] + np.arange(-0.002, 0.002 + 1e-9, 0.0001)[:, None]
+    _, _, cost = offsets(fine, rows)
+    depth = fine[np.argmin(cost, axis=0), np.arange(N)]
+    X0, e, _ = offsets(depth[None], np.arange(F))
+    X_best, e_best = X0[0], e[:, 0]                                                   # (N, 3), (F, N, 3)
+    P = np.einsum("ij,fnj->fni", R0, X_best[None] + e_best) + t0                      # neutral view, camera
+    with np.errstate(invalid="ignore", divide="ignore"):
+        uv = P @ K.T
+        out = uv[..., :2] / uv[..., 2:]
+    out = np.where(seen[..., None], out, np.nan)
+    ridx = [i for i, n in enumerate(names) if n in rigid]
+    if ridx:
+        # A shift only: a similarity fitted to two nostrils turns their pixel of noise into millimetres
+        # at the brows.
+        with np.errstate(invalid="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            shift = np.nanmean(out[:, ridx] - neutral[ridx][None], axis=1)
+        out = out - np.where(np.isfinite(shift), shift, 0.0)[:, None]
+    return np.where(posed[:, None, None], out, fallback)
 
 
 def faps_from_points(xy: np.ndarray, names: tuple[str, ...], neutral: np.ndarray, fapus: Fapus) -> FapValues:

@@ -248,6 +248,9 @@ class HeadTrack:
         Head (marker) origin in the camera frame, metres; None when the method gives no translation.
     error_px : (T,) float array or None
         Reprojection error per frame, pixels, where the method has one.
+    camera_matrix : (3, 3) float array or None
+        The intrinsics the pose was measured with (OpenCV's K, pixels of the decoded picture); with the
+        translation it places the facial markers in 3D (see ``mocap2anim.mpeg4``).
     """
 
     method: str
@@ -256,6 +259,7 @@ class HeadTrack:
     valid: np.ndarray
     translation_m: np.ndarray | None = None
     error_px: np.ndarray | None = None
+    camera_matrix: np.ndarray | None = None
 
     def __post_init__(self):
         if not isinstance(self.method, str) or not self.method:
@@ -282,6 +286,8 @@ class HeadTrack:
             err = _float_array("head.error_px", self.error_px, (T,))
             _check_lost_rows("head.error_px", err, valid, "head.valid")
             object.__setattr__(self, "error_px", err)
+        if self.camera_matrix is not None:
+            object.__setattr__(self, "camera_matrix", _float_array("head.camera_matrix", self.camera_matrix, (3, 3)))
 
     @property
     def frame_count(self) -> int:
@@ -302,12 +308,16 @@ class MarkerTracks:
     xy_face_px : (T, N, 2) float array or None
         The same tracks with the rigid head motion removed (a face frame aligned with the neutral
         pose, in pixels), NaN where not visible; None when not computed.
+    camera : {"static", "head-mounted"} or None
+        Where the camera was (the layout's ``camera``): a static camera sees the markers move with the
+        head, so a measured head rotation is taken out of them; None when not recorded (older takes).
     """
 
     names: tuple[str, ...]
     xy_px: np.ndarray
     visible: np.ndarray
     xy_face_px: np.ndarray | None = None
+    camera: str | None = None
 
     def __post_init__(self):
         names = self.names
@@ -326,6 +336,8 @@ class MarkerTracks:
             face = _float_array("markers.xy_face_px", self.xy_face_px, (T, N, 2))
             _check_lost_rows("markers.xy_face_px", face, visible, "markers.visible")
             object.__setattr__(self, "xy_face_px", face)
+        if self.camera not in (None, "static", "head-mounted"):
+            raise TakeFormatError("markers.camera", f"is {self.camera!r}, expected 'static', 'head-mounted' or null")
         object.__setattr__(self, "names", names)
         object.__setattr__(self, "visible", visible)
         object.__setattr__(self, "xy_px", xy)
@@ -480,11 +492,13 @@ def take_to_dict(take: Take) -> dict:
             "translation_m": None if h.translation_m is None else _encode(h.translation_m),
             "error_px": None if h.error_px is None else _encode(h.error_px),
             "valid": _encode(h.valid),
+            "camera_matrix": None if h.camera_matrix is None else _encode(h.camera_matrix),
         }
     if take.markers is not None:
         m = take.markers
         doc["markers"] = {"names": list(m.names), "xy_px": _encode(m.xy_px), "visible": _encode(m.visible),
-                          "xy_face_px": None if m.xy_face_px is None else _encode(m.xy_face_px)}
+                          "xy_face_px": None if m.xy_face_px is None else _encode(m.xy_face_px),
+                          "camera": m.camera}
     if take.pupils is not None:
         p = take.pupils
         doc["pupils"] = {
@@ -588,6 +602,7 @@ def take_from_dict(doc: Any) -> Take:
             valid=_get(h, "valid", "head", list),
             translation_m=_get(h, "translation_m", "head", list, optional=True),
             error_px=_get(h, "error_px", "head", list, optional=True),
+            camera_matrix=_get(h, "camera_matrix", "head", list, optional=True),
         )
     markers = None
     m = _get(doc, "markers", "", dict, optional=True)
@@ -595,7 +610,8 @@ def take_from_dict(doc: Any) -> Take:
         markers = MarkerTracks(names=tuple(_get(m, "names", "markers", list)),
                                xy_px=_get(m, "xy_px", "markers", list),
                                visible=_get(m, "visible", "markers", list),
-                               xy_face_px=_get(m, "xy_face_px", "markers", list, optional=True))
+                               xy_face_px=_get(m, "xy_face_px", "markers", list, optional=True),
+                               camera=_get(m, "camera", "markers", str, optional=True))
     pupils = None
     p = _get(doc, "pupils", "", dict, optional=True)
     if p is not None:

@@ -225,7 +225,7 @@ class _FaceRecorder:
                 neutral = np.nanmedian(xy[:first], axis=0)
             face = stabilise_points(xy, self.layout.names, neutral, rigid=self.layout.rigid)
             face[~visible] = np.nan
-        return MarkerTracks(self.layout.names, xy, visible, face)
+        return MarkerTracks(self.layout.names, xy, visible, face, camera=self.layout.camera)
 
 
 def _face_recorder(options: TrackOptions) -> _FaceRecorder | None:
@@ -243,9 +243,10 @@ def _face_recorder(options: TrackOptions) -> _FaceRecorder | None:
 class _HeadRecorder:
     """Runs a head tracker on every frame and collects its rows (lost frames included)."""
 
-    def __init__(self, method: str, tracker):
+    def __init__(self, method: str, tracker, camera: Camera | None = None):
         self.method = method
         self.tracker = tracker
+        self.camera = camera
         self.quat: list[np.ndarray] = []
         self.translation: list[np.ndarray] = []
         self.error: list[float] = []
@@ -284,7 +285,8 @@ class _HeadRecorder:
         has_translation = any(t is not None for t in self.translation)
         translation = (np.array(self.translation, dtype=np.float64).reshape(-1, 3) if has_translation else None)
         return HeadTrack(method=self.method, quat_wxyz=quat, euler_deg=euler_seed_from_quat(quat), valid=valid,
-                         translation_m=translation, error_px=np.array(self.error, dtype=np.float64))
+                         translation_m=translation, error_px=np.array(self.error, dtype=np.float64),
+                         camera_matrix=None if self.camera is None else self.camera.matrix)
 
 
 def _camera_for(options: TrackOptions, width_px: int, height_px: int) -> Camera:
@@ -299,9 +301,9 @@ def _head_recorder(options: TrackOptions, width_px: int, height_px: int) -> _Hea
     if options.head == "fiducial":
         from .head.fiducial import FiducialTracker
 
-        tracker = FiducialTracker(_camera_for(options, width_px, height_px), options.marker_size_m,
-                                  options.fiducial_dict, options.marker_id)
-        return _HeadRecorder("fiducial", tracker)
+        camera = _camera_for(options, width_px, height_px)
+        tracker = FiducialTracker(camera, options.marker_size_m, options.fiducial_dict, options.marker_id)
+        return _HeadRecorder("fiducial", tracker, camera)
     if options.head in ("markers3", "markers3-approx"):
         from .head.three_point import HeadRig, ThreePointTracker
         from .markers.segment import load_marker_classes
@@ -313,8 +315,9 @@ def _head_recorder(options: TrackOptions, width_px: int, height_px: int) -> _Hea
                 raise InputError(f"--head-ranges {options.head_ranges!r} must hold one class with count 3 "
                                  f"(the head rig's markers), found {[(c.name, c.count) for c in classes]}")
             marker = classes[0]
-        tracker = ThreePointTracker(_camera_for(options, width_px, height_px), HeadRig(*options.head_rig_m), marker,
+        camera = _camera_for(options, width_px, height_px)
+        tracker = ThreePointTracker(camera, HeadRig(*options.head_rig_m), marker,
                                     options.marker_mode or "colour", approx=options.head == "markers3-approx",
                                     colour=options.head_colour)
-        return _HeadRecorder(options.head, tracker)
+        return _HeadRecorder(options.head, tracker, camera)
     raise NotAvailableError(f"--head {options.head} is not yet available in this version of mocap2anim")

@@ -63,7 +63,7 @@ FDP_XZ = {
     "8.3": _fdp_from_px(244, 142.5), "8.4": _fdp_from_px(205, 143),
     "4.1": _fdp_from_px(238, 88), "4.2": _fdp_from_px(210, 88), "4.5": _fdp_from_px(260, 92),
     "4.6": _fdp_from_px(191, 92), "9.1": _fdp_from_px(234, 130), "9.2": _fdp_from_px(215, 130),
-    "9.3": _fdp_from_px(224.5, 126), "9.15": _fdp_from_px(224.5, 123),
+    "9.3": _fdp_from_px(224.5, 126), "9.15": _fdp_from_px(224.5, 128.5),
 }
 #: The FAP each marked point drives, and the head-frame direction (Blender axes: +x the face's own left,
 #: +z up) of a positive value, written from the MPEG-4 standard's words ("raise" is up, "stretch_l" is

@@ -30,7 +30,8 @@ def performance_take(n=120, fps=30):
     pupils[blink] = np.nan
     take = Take(SourceInfo("perf.mp4", "video", 640, 480, n, Fraction(fps)), t,
                 head=HeadTrack("fiducial", q, euler_seed_from_quat(q), np.ones(n, bool)),
-                markers=MarkerTracks(POINTS, xy, np.ones((n, len(POINTS)), bool)),
+                # The markers do not follow the head's turn: a head-mounted camera's view.
+                markers=MarkerTracks(POINTS, xy, np.ones((n, len(POINTS)), bool), camera="head-mounted"),
                 pupils=PupilTracks(pupils, pupils, gaze, gaze, blink))
     return take, jaw
 

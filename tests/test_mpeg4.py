@@ -9,7 +9,8 @@ import pytest
 
 from mocap2anim.axes import quat_from_euler_seed
 from mocap2anim.mpeg4 import (FAP_BY_NAME, FAP_BY_NUMBER, FAPS, FDP_IDS, fapus_from_neutral, faps_from_blink,
-                              faps_from_gaze, faps_from_head, faps_from_points, merge_faps, stabilise_points)
+                              faps_from_gaze, faps_from_head, faps_from_points, merge_faps, stabilise_points,
+                              stabilise_points_with_pose, stabilise_points_with_rotation)
 from mocap2anim.retarget import (ARKIT_52, MappingError, apply_mapping, arkit_preset, fap_preset, load_mapping)
 from synth_face import POINTS, express, neutral_face, true_fapus
 
@@ -82,6 +83,52 @@ def test_head_motion_is_removed_by_the_rigid_points():
     faps = faps_from_points(stable, POINTS, ref, fapus_from_neutral(neutral))
     for name, value in EXPRESSION.items():
         assert faps[name][0] == pytest.approx(value, abs=1e-6), name
+
+
+def test_head_turning_in_depth_is_removed_with_the_measured_rotation():
+    """A face with relief (nose 2 cm in front of the brows) turning +-15 deg in yaw and pitch, seen in
+    full perspective: the 2D similarity reads the turns as brow and mouth motion, the head's measured
+    rotation removes them; the one real expression (a raised brow) survives."""
+    from mocap2anim.axes import matrix_from_euler_seed
+
+    rng = np.random.default_rng(4)
+    names = ("4.1", "4.2", "8.3", "8.4", "2.1", "9.1", "9.2", "9.3")
+    # Head frame (camera axes at neutral: x right, y down, z away from the camera), metres.
+    X = np.array([[0.02, -0.045, 0.012], [-0.02, -0.045, 0.012], [0.025, 0.05, 0.008], [-0.025, 0.05, 0.008],
+                  [0.0, 0.085, 0.015], [0.011, 0.02, -0.012], [-0.011, 0.02, -0.012], [0.0, 0.012, -0.02]])
+    F = 120
+    t = np.linspace(0, 4, F)
+    angles = np.column_stack([15 * np.sin(t * 1.7), 15 * np.sin(t * 1.1 + 1), 5 * np.sin(t)])
+    angles[:10] = 0
+    R = matrix_from_euler_seed(angles)                          # (F, 3, 3)
+    raise_brow = np.where((t > 1.5) & (t < 3.0), -0.004, 0.0)    # 4 mm up (-y) on 4.1 only
+    f, depth = 900.0, 0.55
+    xy = np.zeros((F, len(names), 2))
+    for k in range(F):
+        P = X.copy()
+        P[0, 1] += raise_brow[k]
+        cam = P @ R[k].T + [0.0, 0.0, depth]
+        xy[k] = cam[:, :2] / cam[:, 2:] * f + [320.0, 240.0]
+    xy += rng.normal(0, 0.05, xy.shape)
+    neutral = xy[:10].mean(axis=0)
+    rigid = ("9.1", "9.2", "9.3")
+    truth = neutral.copy()[None].repeat(F, axis=0)
+    truth[:, 0, 1] += raise_brow * f / depth
+    flat = stabilise_points(xy, names, neutral, rigid=rigid)
+    weak = stabilise_points_with_rotation(xy, names, neutral, R, rigid=rigid)
+    K = np.array([[f, 0, 320.0], [0, f, 240.0], [0, 0, 1]])
+    t_head = np.tile([0.0, 0.0, depth], (F, 1))
+    full = stabilise_points_with_pose(xy, names, neutral, R, t_head, K, np.eye(3), t_head[0], rigid=rigid)
+    err_flat, err_weak, err_full = (np.abs(a - truth).max() for a in (flat, weak, full))
+    assert err_flat > 15.0                   # pixels: turns read as expressions
+    # Rotation only, in weak perspective: 5x better; the whole pose in perspective: exact to the noise.
+    assert err_weak < 0.25 * err_flat, (err_flat, err_weak)
+    assert err_full < 0.4, err_full
+    # A lost head frame falls back to the 2D similarity, not to NaN.
+    R_lost = R.copy()
+    R_lost[50] = np.nan
+    again = stabilise_points_with_rotation(xy, names, neutral, R_lost, rigid=rigid)
+    np.testing.assert_allclose(again[50], flat[50])
 
 
 def test_head_gaze_and_blink_faps():
