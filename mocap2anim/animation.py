@@ -16,6 +16,7 @@ import numpy as np
 
 from .axes import matrix_from_quat, quat_from_axis_angle, quat_make_continuous, quat_multiply
 from .errors import InputError
+from .gaze import gaze_from_pose, plausible_gaze
 from .mpeg4 import (FapValues, fapus_from_neutral, faps_from_blink, faps_from_gaze, faps_from_head,
                     faps_from_points, merge_faps, stabilise_points, stabilise_points_with_pose,
                     stabilise_points_with_rotation)
@@ -114,6 +115,19 @@ def smooth_quats(q: np.ndarray, sigma_frames: float) -> np.ndarray:
     return np.where(finite[:, None], out, np.nan)
 
 
+def _bridge(values: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """(F, C) values with the given rows filled by linear interpolation between the finite rows around
+    them (rows beyond the first or last finite row take its value)."""
+    out = np.array(values, dtype=np.float64)
+    good = np.isfinite(out).all(axis=1)
+    if not rows.any() or not good.any():
+        return out
+    idx = np.arange(len(out))
+    for c in range(out.shape[1]):
+        out[rows, c] = np.interp(idx[rows], idx[good], out[good, c])
+    return out
+
+
 def _neutral_pose(take, r, rotations: np.ndarray, neutral_q: np.ndarray, neutral_frame, window):
     """(R, t, K, R0, t0) for :func:`stabilise_points_with_pose`, or None when the take has no
     translation or no camera matrix."""
@@ -176,23 +190,24 @@ def animation_from_take(take, fps: Fraction | int | str = 24, mapping: str | Sha
             except InputError:
                 n = r.head_quat_wxyz[np.flatnonzero(valid)[0]]
             head_rel = relative_rotation(r.head_quat_wxyz, n)
-            if stabilise_with_head and take.markers is not None and take.markers.camera != "head-mounted":
-                # The head's turn from neutral in camera axes, R_k R_n^T, to take it out of the markers.
-                # A lightly smoothed pose: its frame-to-frame noise (a fiducial's tenths of a degree) would
-                # move points 10 cm from the head's origin by a pixel.
+            if stabilise_with_head:
+                # The head's pose, to take its motion out of the markers and the eyes. Lightly smoothed:
+                # its frame-to-frame noise (a fiducial's tenths of a degree) would move points 10 cm from
+                # the head's origin by a pixel.
                 smooth = smooth_quats(r.head_quat_wxyz, POSE_SMOOTHING_S * float(r.grid.fps))
                 Rk = np.array([matrix_from_quat(q) if np.isfinite(q).all() else np.full((3, 3), np.nan)
                                for q in smooth])
-                head_abs_rotation = Rk @ matrix_from_quat(n).T
+                head_abs_rotation = Rk @ matrix_from_quat(n).T          # R_k R_n^T, camera axes
                 head_pose = _neutral_pose(take, r, Rk, n, neutral_frame, window)
             parts.append(faps_from_head(head_rel))
+    static_markers = take.markers is not None and take.markers.camera != "head-mounted"
     if r.markers_xy_px is not None:
         vis = np.isfinite(r.markers_xy_px).all(axis=2)
         neutral = neutral_points(t, r.markers_xy_px, vis, neutral_frame, window)
         names = r.marker_names
-        if head_pose is not None:
+        if head_pose is not None and static_markers:
             stable = stabilise_points_with_pose(r.markers_xy_px, names, neutral, *head_pose)
-        elif head_abs_rotation is not None:
+        elif head_abs_rotation is not None and static_markers:
             stable = stabilise_points_with_rotation(r.markers_xy_px, names, neutral, head_abs_rotation)
         else:
             stable = stabilise_points(r.markers_xy_px, names, neutral)
@@ -200,8 +215,25 @@ def animation_from_take(take, fps: Fraction | int | str = 24, mapping: str | Sha
         parts.append(faps_from_points(stable, names, neutral, fapus))
     eye_l = eye_r = None
     if r.gaze_left_deg is not None:
-        parts.append(faps_from_gaze(r.gaze_left_deg, r.gaze_right_deg))
-        eye_l, eye_r = eye_rotations(r.gaze_left_deg), eye_rotations(r.gaze_right_deg)
+        gaze_l, gaze_r = r.gaze_left_deg, r.gaze_right_deg
+        if head_pose is not None and r.pupil_left_px is not None:
+            # Eyeballs carried by the measured head: the pupils' offsets from a point on the face
+            # (the tracker's own gaze) move when the head turns.
+            pupils = np.stack([r.pupil_left_px, r.pupil_right_px], axis=1)          # (F, 2, 2)
+            seen = np.isfinite(pupils).all(axis=2)
+            try:
+                neutral_pupils = neutral_points(t, pupils, seen, neutral_frame, window)
+            except InputError:
+                neutral_pupils = None
+            if neutral_pupils is not None and np.isfinite(neutral_pupils).all():
+                R, tr, K, R0, t0 = head_pose
+                g = gaze_from_pose(pupils, neutral_pupils, R, tr, K, R0, t0)
+                gaze_l, gaze_r = g[:, 0], g[:, 1]
+        gaze_l, gaze_r, rejected = plausible_gaze(gaze_l, gaze_r)
+        # Frames dropped for crossed or impossible eyes are bridged from their neighbours.
+        gaze_l, gaze_r = _bridge(gaze_l, rejected), _bridge(gaze_r, rejected)
+        parts.append(faps_from_gaze(gaze_l, gaze_r))
+        eye_l, eye_r = eye_rotations(gaze_l), eye_rotations(gaze_r)
     if r.blink is not None:
         parts.append(faps_from_blink(r.blink, open_value=np.nan))   # a blink closes the eye, always
     faps = merge_faps(*parts) if parts else FapValues((), np.zeros((r.grid.frame_count, 0)))

@@ -251,6 +251,7 @@ class _HeadRecorder:
         self.translation: list[np.ndarray] = []
         self.error: list[float] = []
         self.valid: list[bool] = []
+        self.candidates: list = []      # (quats (2, 4), translations (2, 3), errors (2,)) for the fiducial
 
         # Trackers that calibrate from the first frames see them first; every frame is still tracked.
         self._warmup: list[np.ndarray] | None = [] if getattr(tracker, "needs_warmup", False) else None
@@ -276,10 +277,25 @@ class _HeadRecorder:
         self.quat.append(pose.quat_wxyz)
         self.translation.append(pose.translation_m)
         self.error.append(pose.error_px)
+        if hasattr(pose, "candidates_quat"):
+            self.candidates.append((pose.candidates_quat, pose.candidates_translation_m, pose.candidates_error_px))
 
     def result(self) -> HeadTrack:
         if self._warmup:
             self._flush_warmup()
+        if self.candidates and len(self.candidates) == len(self.quat):
+            # The square's two poses per frame, decided over the whole take.
+            from .head.fiducial import choose_branches
+
+            cq = np.array([c[0] for c in self.candidates])
+            ct = np.array([c[1] for c in self.candidates])
+            ce = np.array([c[2] for c in self.candidates])
+            pick = choose_branches(cq, ce)
+            rows = np.arange(len(pick))
+            found = np.array(self.valid)
+            self.quat = list(np.where(found[:, None], cq[rows, pick], np.nan))
+            self.translation = list(np.where(found[:, None], ct[rows, pick], np.nan))
+            self.error = list(np.where(found, ce[rows, pick], np.nan))
         quat = np.array(self.quat, dtype=np.float64).reshape(-1, 4)
         valid = np.array(self.valid, dtype=bool)
         has_translation = any(t is not None for t in self.translation)

@@ -5,8 +5,8 @@ The performer is built here from its own numbers, not from the library's models:
 
 - a head (an ellipsoid with a nose) wearing a real portrait (scikit-image's astronaut) projected from
   the front, with two holes where the eyes are;
-- eyeballs (sclera, iris, pupil, on a sphere of :data:`EYEBALL_RADIUS_M`) that turn in their sockets by
-  a known gaze, and upper lids (a skin shell with a lash line) that close over them;
+- eyeballs (sclera, iris, pupil, on a sphere of :data:`EYEBALL_RADIUS_M`, glossy: the key light leaves a
+  small glint on the cornea) that turn in their sockets by a known gaze, and upper lids (a skin shell with a lash line) that close over them;
 - a face that deforms: shape keys (jaw open, smile left/right, brows up left/right, upper lip up) move
   the skin and the texture with it; coloured facial markers (small spheres) sit on the skin at their
   MPEG-4 feature points and move with it;
@@ -47,7 +47,7 @@ EYEBALL_RADIUS_M = 0.0118
 EYE_DEPTH_M = 0.0125                       # eyeball centre behind the skin surface
 IRIS_DEG, PUPIL_DEG = 31.0, 11.0           # angular radii on the eyeball
 HOLE = (0.0105, 0.0052)                    # eye opening half width, half height
-LID_OPEN_DEG, LID_CLOSED_DEG = 48.0, -32.0 # elevation of the upper lid's margin
+LID_OPEN_DEG, LID_CLOSED_DEG = 48.0, -27.0 # elevation of the upper lid's margin (shut: the lashes along the opening's lower edge)
 TAG_M = 0.030
 TAG_Z = 0.083
 MARKER_RADIUS_M = 0.0032
@@ -177,8 +177,8 @@ def performance(n: int = 90, fps: int = FPS, head_deg: float = 1.0, gaze_deg: fl
     shapes = {"jaw_open": 0.9 * _bump(t, 0.7, 1.7), "smile_L": _bump(t, 1.5, 2.5),
               "smile_R": 0.7 * _bump(t, 1.8, 2.8), "brow_up_L": _bump(t, 2.0, 2.9),
               "brow_up_R": 0.8 * _bump(t, 0.9, 1.9), "upper_lip_up": _bump(t, 2.2, 3.0)}
-    gaze = gaze_deg * on[:, None] * np.column_stack([14 * np.sin(2 * np.pi * (t - 0.5) / 1.7),
-                                                    8 * np.sin(2 * np.pi * (t - 0.5) / 2.3 + 0.8)])
+    gaze = gaze_deg * on[:, None] * np.column_stack([22 * np.sin(2 * np.pi * (t - 0.5) / 1.7),
+                                                    12 * np.sin(2 * np.pi * (t - 0.5) / 2.3 + 0.8)])
     closure = np.zeros(n)
     for b in blinks_s:        # 2 frames closing, 3 shut, 2 opening
         k = int(round(b * fps))
@@ -418,7 +418,9 @@ def _build_eye(bpy, name, centre, parent):
     ob = _mesh(bpy, name, verts @ R.T, faces, uv)
     tex = _band(720, [(PUPIL_DEG / 180, (0.02, 0.02, 0.025)), (IRIS_DEG / 180, (0.32, 0.2, 0.1)),
                       (1.0, (0.9, 0.88, 0.86))])
-    ob.data.materials.append(_material(bpy, name + "Mat", _image(bpy, name + "Tex", tex)))
+    mat = _material(bpy, name + "Mat", _image(bpy, name + "Tex", tex))
+    mat.roughness, mat.specular_intensity = 0.03, 0.5           # a wet cornea: a small, sharp glint
+    ob.data.materials.append(mat)
     ob.parent = parent
     ob.location = centre
     ob.rotation_mode = "XYZ"
@@ -433,7 +435,7 @@ def _build_lid(bpy, name, centre, parent, skin_rgb):
     idx = np.full(len(unit), -1)
     idx[upper] = np.arange(upper.sum())
     faces = [tuple(idx[list(f)]) for f in faces if all(upper[list(f)])]
-    verts = unit[upper] * EYEBALL_RADIUS_M * 1.07
+    verts = unit[upper] * (EYEBALL_RADIUS_M + 0.0004)          # inside the skin, just over the eyeball
     elev = np.arcsin(np.clip(unit[upper][:, 2], -1, 1))
     uv = np.column_stack([np.full(len(verts), 0.5), elev / (np.pi / 2)])
     ob = _mesh(bpy, name, verts, faces, uv)
@@ -607,7 +609,7 @@ def render_clip(folder: str | os.PathLike, perf: Performance | None = None, mark
         "head_rot_deg": perf.head_rot_deg.tolist(), "marker_fdps": list(MARKER_COLOURS),
         "marker_colours": [MARKER_COLOURS[f] for f in MARKER_COLOURS],
         "gaze_deg": perf.gaze_deg.tolist(), "closure": perf.closure.tolist(),
-        "blink": (perf.closure >= 0.8).tolist(), "eyes_open": (perf.closure <= 0.2).tolist(),
+        "blink": (perf.closure >= 0.95).tolist(), "eyes_open": (perf.closure <= 0.2).tolist(),
         "shapes": {k: v.tolist() for k, v in perf.shapes.items()},
         "faps": {k: v.tolist() for k, v in truth_faps(perf).items()}, "fapus_m": fapus_m(),
         "tag_m": TAG_M, "tag_dict": "apriltag_36h11", "eyeball_radius_m": EYEBALL_RADIUS_M,

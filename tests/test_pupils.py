@@ -65,8 +65,11 @@ def test_rendered_gaze_and_blinks():
     assert np.all(np.isnan(pl[found_blink]))                 # no pupil reported during a blink
     assert recall >= 0.95 and precision >= 0.95
     assert measured >= 0.95
+    # The eyes here are drawn with the tracker's own 2D eyeball model, so its gaze only checks that
+    # the pupils are followed smoothly; gaze accuracy against independent 3D truth is in test_render3d.
     assert np.all(np.median(err, axis=0) <= 3.0)
-    assert np.all(np.percentile(err, 95, axis=0) <= 4.0)
+    assert np.all(np.percentile(err, 95, axis=0) <= 5.0)
+    assert np.nanmedian(np.linalg.norm(pl[open_] - left[open_], axis=1)) <= 0.5
     assert tracker.haar_full == 1                            # Haar on the whole frame only to acquire
 
 

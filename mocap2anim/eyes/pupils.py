@@ -7,7 +7,8 @@ The seed's hierarchy, each step a function of its own:
    3:2:5 down it, split into the image-left half (the subject's right eye) and the image-right half
    (the subject's left eye).
 3. :func:`match_eye`: the eye within its half by minimum sum of absolute differences (eq. 3.15;
-   ours uses zero-mean normalised correlation instead) against a generic low-resolution grey eye pattern (``data/eye_pattern.png``, made by
+   ours centres it on the iris found by image gradients, :func:`eye_centre_by_gradients`; the pattern
+   match with zero-mean normalised correlation is kept as ``measure="ncc"``) against a generic low-resolution grey eye pattern (``data/eye_pattern.png``, made by
    ``scripts/make_eye_pattern.py``), which steers clear of the eyebrow.
 4. :func:`locate_pupil_seed`: threshold the eye so the pupil is "on", count "on" pixels per row and
    per column, and take the row and the column with the most (the seed's P).
@@ -27,7 +28,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-__all__ = ["detect_faces", "eye_regions", "match_eye", "locate_pupil_seed", "locate_pupil", "PupilResult",
+__all__ = ["detect_faces", "eye_regions", "match_eye", "eye_centre_by_gradients", "locate_pupil_seed", "locate_pupil", "PupilResult",
            "PupilTracker", "EYE_PATTERN", "EYEBALL_RADIUS_OF_FACE"]
 
 _CASCADE = None
@@ -45,6 +46,20 @@ ANCHOR_MIN_SCORE = 0.6
 MAX_MISSES = 10
 #: An eye is closed when its dark blob's contrast falls below this share of the performer's open eye.
 BLINK_OPENNESS = 0.6
+BLINK_CONFIDENCE = 0.6
+#: Both eyes together show less than this share of their open whites: a blink (when the open eyes
+#: show at least SCLERA_MIN of their boxes as white).
+BLINK_SCLERA = 0.35
+SCLERA_MIN = 0.05
+#: The window an eye is searched in once seen, in eye widths (across, down), and the confidence an
+#: eye needs to move it.
+FOLLOW_WINDOW = (1.3, 0.8)
+FOLLOW_MIN_CONFIDENCE = 0.3
+FOLLOW_MIN_OPENNESS = 0.8
+#: Frames without a clearly open pair of eyes after which they are searched in the face box again.
+REACQUIRE_EYES_AFTER = 15
+#: The farthest an eye's box may move between two frames (eye widths) before it is held where it was.
+MAX_JUMP = 0.25
 
 
 def _cascade():
@@ -77,14 +92,68 @@ def eye_regions(face: np.ndarray) -> tuple[tuple[int, int, int, int], tuple[int,
     return left, right
 
 
+#: Width (pixels) an eye region is scaled to for :func:`eye_centre_by_gradients`.
+GRADIENT_WIDTH = 48
+
+
+def eye_centre_by_gradients(grey: np.ndarray, width: int = GRADIENT_WIDTH) -> tuple[float, float, float]:
+    """The centre of the most circular dark thing in ``grey``: the point that most image gradients point
+    away from (Timm & Barth 2011, "Accurate eye centre localisation by means of gradients"), weighted
+    by darkness.
+
+    An iris is a dark disc in a bright sclera: its edge gradients all point away from its centre, from
+    every side. An eyebrow or a glasses frame is a long edge, whose gradients agree on no centre; a
+    nose's shadow is one-sided.
+
+    Parameters
+    ----------
+    grey : (h, w) array
+        The region to search (e.g. half the eye band).
+    width : int
+        Working width (the region is resized to it; the search is O(width^4)).
+
+    Returns
+    -------
+    x, y : float
+        In ``grey``'s pixels.
+    score : float
+        The objective at the centre relative to its median over the region (about 1 for no eye).
+    """
+    h, w = grey.shape[:2]
+    scale = width / max(w, 1)
+    hh = max(8, int(round(h * scale)))
+    g = cv2.resize(grey.astype(np.float32), (width, hh), interpolation=cv2.INTER_AREA)
+    g = cv2.GaussianBlur(g, (3, 3), 0)
+    gx = cv2.Sobel(g, cv2.CV_32F, 1, 0, ksize=3)
+    gy = cv2.Sobel(g, cv2.CV_32F, 0, 1, ksize=3)
+    mag = np.hypot(gx, gy)
+    strong = mag > mag.mean() + 0.5 * mag.std()
+    ys, xs = np.nonzero(strong)
+    if len(xs) < 4:
+        return w / 2, h / 2, 0.0
+    ux, uy = gx[ys, xs] / mag[ys, xs], gy[ys, xs] / mag[ys, xs]
+    cy, cx = np.mgrid[0:hh, 0:width]
+    dx = xs[None, :] - cx.reshape(-1, 1).astype(np.float32)
+    dy = ys[None, :] - cy.reshape(-1, 1).astype(np.float32)
+    norm = np.sqrt(dx * dx + dy * dy) + 1e-6
+    dot = np.maximum((dx * ux + dy * uy) / norm, 0.0)
+    objective = (dot * dot).mean(axis=1).reshape(hh, width)
+    objective *= cv2.GaussianBlur(255.0 - g, (0, 0), 2.0)           # dark centres: iris and pupil
+    my, mx = np.unravel_index(int(np.argmax(objective)), objective.shape)
+    score = float(objective[my, mx] / (np.median(objective) + 1e-9))
+    return (mx + 0.5) / scale - 0.5, (my + 0.5) / (hh / h) - 0.5, score
+
+
 def match_eye(grey: np.ndarray, region: tuple[int, int, int, int], eye_w: float,
-              measure: str = "ncc") -> tuple[int, int, int, int]:
+              measure: str = "gradients") -> tuple[int, int, int, int]:
     """Step 3: the eye box in ``region`` by pattern matching against the eye pattern scaled to ``eye_w``
     pixels wide. Returns (x, y, w, h) in image coordinates.
 
     ``measure="sad"`` is the seed's eq. 3.15, the minimum sum of absolute differences of grey values;
-    ``"ncc"`` (default) is the maximum zero-mean normalised correlation, which does not care how bright
-    the face is lit (SAD picks whatever patch has the pattern's mean brightness).
+    ``"ncc"`` is the maximum zero-mean normalised correlation, which does not care how bright the face
+    is lit (SAD picks whatever patch has the pattern's mean brightness); ``"gradients"`` (default)
+    centres the box on :func:`eye_centre_by_gradients` (the iris), which a nose's shadow, a brow or a
+    marker on the brow does not pull away as they pull the pattern.
     """
     x, y, w, h = region
     x0, y0 = max(x, 0), max(y, 0)
@@ -93,6 +162,9 @@ def match_eye(grey: np.ndarray, region: tuple[int, int, int, int], eye_w: float,
     ph = max(4, int(round(eye_w / 2)))
     if roi.shape[0] < ph or roi.shape[1] < pw:
         return x0, y0, min(w, pw), min(h, ph)
+    if measure == "gradients":
+        cx, cy, _ = eye_centre_by_gradients(roi)
+        return x0 + int(round(cx - pw / 2)), y0 + int(round(cy - ph / 2)), pw, ph
     pattern = cv2.resize(EYE_PATTERN, (pw, ph), interpolation=cv2.INTER_AREA).astype(np.float32)
     if measure == "sad":
         windows = np.lib.stride_tricks.sliding_window_view(roi, (ph, pw))
@@ -151,6 +223,10 @@ def locate_pupil(eye: np.ndarray) -> tuple[float, float, float, bool, float]:
     # A grey closing removes dark structures thinner than the kernel: lashes, lid lines and glasses
     # frames go, the iris and pupil (a dark disc a quarter of the eye wide) stay.
     k = max(3, int(round(0.07 * w)) | 1)
+    # A grey opening first removes small bright spots: the light's glint on the cornea, which sits on
+    # or beside the pupil and would push a dark blob's centre away from it.
+    g = max(3, int(round(0.1 * w)) | 1)
+    e = cv2.morphologyEx(e, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (g, g)))
     e = cv2.morphologyEx(e, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)))
     lo, median = np.percentile(e, DARK_PERCENTILE), np.median(e)
     contrast = (median - lo) / (median + 1e-6)
@@ -228,6 +304,10 @@ class PupilTracker:
         self._neutral_offset: np.ndarray | None = None
         self._openness: list[list[float]] = []
         self._open_ref: list[float] | None = None
+        self._confidences: list[list[float]] = []
+        self._whites: list[float] = []
+        self._white_ref: float | None = None
+        self._conf_ref: list[float] | None = None
         self._eye_samples: list = []                    # eye boxes relative to the face, neutral frames
         self._eye_rel: np.ndarray | None = None
         self._widths: list[float] = []
@@ -236,6 +316,9 @@ class PupilTracker:
         self._patch_origin: np.ndarray | None = None
         self._anchor_rels: list[np.ndarray] = []           # the anchor in face-box units, neutral frames
         self._anchor_rel: np.ndarray | None = None
+        self._last_eyes: np.ndarray | None = None       # (2, 2) image-left, image-right eye last seen open
+        self._eyes_age = 0                               # frames since the eyes were last followed
+        self._box_eyes: np.ndarray | None = None         # the eyes' mean when the face box was last moved
         self._frame = -1
         self._misses = 0
         self.haar_full = 0
@@ -256,9 +339,15 @@ class PupilTracker:
                 f = faces[0].astype(np.float64) + [x0, y0, 0, 0]
                 self._box = 0.6 * self._box + 0.4 * f           # the box jitters by a pixel or two
                 self._misses = 0
+                self._box_eyes = None if self._last_eyes is None else self._last_eyes.mean(axis=0)
                 return self._box
-            # A face is not gone because one detection failed (a hand, a marker, motion blur): keep
-            # the box a few frames before searching the whole frame again.
+            # A face is not gone because one detection failed (a hand, a marker, a turn, closed eyes):
+            # while the eyes are still followed, the box moves with them; else it waits a few frames
+            # before the whole frame is searched again.
+            if self._last_eyes is not None and self._eyes_age == 0 and self._box_eyes is not None:
+                self._box = self._box + np.r_[self._last_eyes.mean(axis=0) - self._box_eyes, 0, 0]
+                self._box_eyes = self._last_eyes.mean(axis=0)
+                return self._box
             self._misses += 1
             if self._misses <= MAX_MISSES:
                 return self._box
@@ -268,6 +357,13 @@ class PupilTracker:
             self._box = None
             return None
         if self._box is not None:       # of several candidates, the one nearest the last face
+            # A face does not shrink or grow by half between two looks: a box that does is something
+            # in the background.
+            w = self._box[2]
+            faces = [f for f in faces if 0.6 * w <= f[2] <= 1.7 * w]
+            if not faces:
+                self._box = None
+                return None
             centre = self._box[:2] + self._box[2:] / 2
             faces = sorted(faces, key=lambda f: np.linalg.norm(f[:2] + f[2:] / 2 - centre))
         elif len(faces) > 1:            # else the one whose eye band looks most like two eyes
@@ -277,29 +373,43 @@ class PupilTracker:
         return self._box
 
     def _eye_boxes(self, grey: np.ndarray, face: np.ndarray, anchor: np.ndarray) -> list[tuple[int, int, int, int]]:
-        """The two eye boxes: found by pattern matching until the neutral pose is known, then held at
-        their neutral place relative to the face-fixed anchor (padded), so that neither gaze, a closed
-        lid nor the Haar box's jitter moves them."""
-        eye_w = EYE_WIDTH_OF_FACE * face[2]
+        """The two eye boxes (image-left eye first), each centred on the iris that
+        :func:`eye_centre_by_gradients` finds: in the halves of the eye band until the eyes are known
+        (and again after :data:`REACQUIRE_EYES_AFTER` frames without them), else in a window around
+        where each was last seen open. Not moved with the face box: Haar's box on a turning head jumps
+        by a sixth of its size between frames, the eyes do not."""
+        eye_w = EYE_WIDTH_OF_FACE * (self._neutral_width or face[2])
+        following = (self._last_eyes is not None and not self.seed_method
+                     and self._eyes_age <= REACQUIRE_EYES_AFTER)
+        if following:
+            rw, rh = FOLLOW_WINDOW[0] * eye_w, FOLLOW_WINDOW[1] * eye_w
+            regions = [(int(round(cx - rw / 2)), int(round(cy - rh / 2)), int(round(rw)), int(round(rh)))
+                       for cx, cy in self._last_eyes]
+        else:
+            regions = eye_regions(face)
+        boxes = [match_eye(grey, region, eye_w, "sad" if self.seed_method else "gradients") for region in regions]
+        if following:
+            # An eye moves little between frames; an iris found far from where it was is something else
+            # (a brow, a marker) while the lid is down: look where the eye was.
+            for i, ((cx, cy), (bx, by, bw, bh)) in enumerate(zip(self._last_eyes, boxes)):
+                if np.hypot(bx + bw / 2 - cx, by + bh / 2 - cy) > MAX_JUMP * eye_w:
+                    boxes[i] = (int(round(cx - bw / 2)), int(round(cy - bh / 2)), bw, bh)
         if self._eye_rel is None:
-            boxes = [match_eye(grey, region, eye_w, "sad" if self.seed_method else "ncc")
-                     for region in eye_regions(face)]
             self._eye_samples.append([(bx + bw / 2 - anchor[0], by + bh / 2 - anchor[1]) for bx, by, bw, bh in boxes])
-            return boxes
-        eye_w = EYE_WIDTH_OF_FACE * self._neutral_width
-        pw, ph = eye_w * 1.25, eye_w * 0.7
-        return [(int(round(anchor[0] + dx - pw / 2)), int(round(anchor[1] + dy - ph / 2)), int(round(pw)),
-                 int(round(ph))) for dx, dy in self._eye_rel]
+        return boxes
 
     def __call__(self, image: np.ndarray) -> PupilResult:
         grey = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+        colour = image if image.ndim == 3 else None
         nan2 = np.full(2, np.nan)
         face = self._face(grey)
         if face is None:
             return PupilResult(nan2, nan2, nan2, nan2, False, np.zeros(2), np.full(4, np.nan))
         anchor = self._anchor(grey, face)
         found, closed, conf, openness = [], [], [], []
-        for ex, ey, ew, eh in self._eye_boxes(grey, face, anchor):
+        boxes = self._eye_boxes(grey, face, anchor)
+        white = sum(sclera_fraction(colour, b) for b in boxes) if colour is not None else float("nan")
+        for ex, ey, ew, eh in boxes:
             ex, ey = max(ex, 0), max(ey, 0)
             box = grey[ey:ey + eh, ex:ex + ew]
             if box.size == 0:
@@ -319,15 +429,33 @@ class PupilTracker:
             openness.append(o)
         if self._open_ref is not None and not self.seed_method:
             # Relative to this performer's own open eyes: a lid down leaves little of the dark iris.
-            closed = [cl or o < BLINK_OPENNESS * ref for cl, o, ref in zip(closed, openness, self._open_ref)]
+            # And a lid leaves no round iris: the blob's confidence falls far below the open eye's.
+            closed = [cl or o < BLINK_OPENNESS * ref or c < BLINK_CONFIDENCE * cref
+                      for cl, o, ref, c, cref in zip(closed, openness, self._open_ref, conf, self._conf_ref)]
         # A blink closes both eyes; one eye that looks closed alone is more likely a shadow or a squint,
-        # so its darkest blob still stands for the pupil.
+        # so its darkest blob still stands for the pupil. A shaded face has dark blobs everywhere; but
+        # only open eyes show their whites.
         blink = bool(closed[0] and closed[1])
+        if self._white_ref is not None and np.isfinite(white) and self._white_ref >= SCLERA_MIN:
+            blink = blink or white < BLINK_SCLERA * self._white_ref
+        if self._white_ref is None and np.isfinite(white) and not blink:
+            self._whites.append(white)
+            if len(self._whites) >= self.neutral_frames:
+                self._white_ref = float(np.median(self._whites))
+        # Follow only eyes that are clearly open: a half-closed lid's lashes would lead the window away.
+        wide_open = self._open_ref is None or all(o >= FOLLOW_MIN_OPENNESS * ref
+                                                  for o, ref in zip(openness, self._open_ref))
+        if (not any(closed) and wide_open and all(np.isfinite(f).all() for f in found)
+                and min(conf) >= FOLLOW_MIN_CONFIDENCE):
+            self._last_eyes = np.array(found)
+            self._eyes_age = 0
+        else:
+            self._eyes_age += 1
         image_left, image_right = found
         right_px, left_px = image_left, image_right            # the subject's own left and right
         if blink:
             right_px = left_px = nan2
-        gaze_l, gaze_r = self._gaze(anchor, face, left_px, right_px, openness)
+        gaze_l, gaze_r = self._gaze(anchor, face, left_px, right_px, openness, conf)
         return PupilResult(left_px, right_px, gaze_l, gaze_r, blink, np.array([conf[1], conf[0]]), face.copy())
 
     def _anchor(self, grey: np.ndarray, face: np.ndarray) -> np.ndarray:
@@ -363,7 +491,7 @@ class PupilTracker:
         return anchor
 
     def _gaze(self, anchor: np.ndarray, face: np.ndarray, left_px: np.ndarray, right_px: np.ndarray,
-              openness: list[float]):
+              openness: list[float], confidence: list[float]):
         """Yaw and pitch per eye from the pupils' offsets from a face-fixed anchor, relative to neutral,
         through an eyeball of radius :data:`EYEBALL_RADIUS_OF_FACE` face widths."""
         radius = EYEBALL_RADIUS_OF_FACE * (self._neutral_width or face[2])
@@ -372,10 +500,12 @@ class PupilTracker:
             if np.isfinite(offsets).all():
                 self._neutral.append(offsets)
                 self._openness.append(openness)
+                self._confidences.append(confidence)
                 self._widths.append(face[2])
             if len(self._neutral) >= self.neutral_frames:
                 self._neutral_offset = np.median(np.array(self._neutral), axis=0)
                 self._open_ref = list(np.median(np.array(self._openness), axis=0))
+                self._conf_ref = list(np.median(np.array(self._confidences), axis=0))
                 self._neutral_width = float(np.median(self._widths))
                 if self._eye_samples:
                     self._eye_rel = np.median(np.array(self._eye_samples), axis=0)
@@ -386,6 +516,18 @@ class PupilTracker:
         # Image x right is the subject's left: yaw (to the subject's left) follows +x; pitch down, +y.
         angles = np.rad2deg(np.arcsin(np.clip(d, -1, 1)))
         return angles[0], angles[1]
+
+
+def sclera_fraction(image: np.ndarray, box: tuple[int, int, int, int]) -> float:
+    """Share of an eye box's pixels that look like the white of the eye: brighter than the box's
+    median and much less saturated (skin is saturated; sclera is not)."""
+    x, y, w, h = box
+    roi = image[max(y, 0):y + h, max(x, 0):x + w]
+    if roi.size == 0:
+        return 0.0
+    hsv = cv2.cvtColor(roi, cv2.COLOR_BGR2HSV)
+    sat, val = hsv[..., 1].astype(np.float32), hsv[..., 2].astype(np.float32)
+    return float(((sat < 0.6 * np.median(sat)) & (val > np.median(val))).mean())
 
 
 def _eyes_score(grey: np.ndarray, face: np.ndarray) -> float:

@@ -7,7 +7,9 @@ of sight); picking the lower error alone makes near-frontal markers flip from fr
 lower-error pose is taken only when it is clearly better (error ratio above
 :data:`AMBIGUITY_RATIO` and difference above :data:`AMBIGUITY_MARGIN_PX`). Otherwise the tracker
 follows the branch continuous with the previous frame and switches to the other branch only when
-that one has reprojected clearly better over the last frames (:data:`SWITCH_EVIDENCE_PX`).
+that one has reprojected clearly better over the last frames (:data:`SWITCH_EVIDENCE_PX`). That is
+the live choice; a take is decided again as a whole by :func:`choose_branches` (both poses are kept
+per frame), which also sees the frames after an ambiguous stretch.
 
 The **head frame** is the marker frame turned so that a marker facing the camera gives the identity:
 x along the marker's x (image right when frontal), y down, z away from the camera, like the camera's
@@ -29,7 +31,7 @@ from ..axes import euler_seed_from_quat, quat_angle_between, quat_from_matrix
 from ..camera import Camera
 from ..errors import InputError
 
-__all__ = ["DICTIONARIES", "aruco_dictionary", "FiducialPose", "FiducialTracker", "AMBIGUITY_RATIO",
+__all__ = ["DICTIONARIES", "aruco_dictionary", "FiducialPose", "FiducialTracker", "choose_branches", "AMBIGUITY_RATIO",
            "MARKER_TO_HEAD"]
 
 DICTIONARIES = {
@@ -87,6 +89,11 @@ class FiducialPose:
         The two poses were close in error; continuity decided.
     reason : str
         Why the frame is lost ("" when found).
+    candidates_quat : (2, 4) float array
+        Both poses of the square (the chosen one and its mirror), NaN rows where there is only one;
+        :func:`choose_branches` picks among them over a whole take.
+    candidates_translation_m : (2, 3) float array
+    candidates_error_px : (2,) float array
     """
 
     found: bool
@@ -97,11 +104,76 @@ class FiducialPose:
     marker_id: int = -1
     ambiguous: bool = False
     reason: str = ""
+    candidates_quat: np.ndarray = field(default_factory=lambda: np.full((2, 4), np.nan))
+    candidates_translation_m: np.ndarray = field(default_factory=lambda: np.full((2, 3), np.nan))
+    candidates_error_px: np.ndarray = field(default_factory=lambda: np.full(2, np.nan))
 
     @property
     def euler_deg(self) -> np.ndarray:
         """The seed's (alpha, beta, gamma), degrees."""
         return euler_seed_from_quat(self.quat_wxyz)
+
+
+#: :func:`choose_branches`: the reprojection noise (px) and the frame-to-frame turn (deg) that cost one unit.
+BRANCH_ERROR_PX = 0.12
+BRANCH_TURN_DEG = 4.0
+
+
+def choose_branches(quats: np.ndarray, errors: np.ndarray) -> np.ndarray:
+    """The pose of every frame chosen over the whole take: of the square's two poses per frame, the
+    sequence that best trades reprojection error against turning between frames (a Viterbi pass).
+
+    Near frontal the two poses reproject within the corners' noise and lie 8-30 degrees apart; a frame's
+    own error picks the wrong one about half the time, and following the previous frame carries one
+    wrong pick along. Over the take, the true branch is the one that moves smoothly and reprojects
+    well where the two differ.
+
+    Parameters
+    ----------
+    quats : (T, 2, 4) float array
+        Both poses per frame (unit quaternions in one hemisphere per frame); NaN rows where absent
+        (a lost frame has two NaN rows and breaks the chain).
+    errors : (T, 2) float array
+        Their RMS reprojection errors, pixels.
+
+    Returns
+    -------
+    (T,) int array
+        0 or 1 per frame (0 for lost frames).
+    """
+    quats = np.asarray(quats, float)
+    errors = np.asarray(errors, float)
+    T = len(quats)
+    cost = np.where(np.isfinite(errors), (errors / BRANCH_ERROR_PX) ** 2, np.inf)
+    present = np.isfinite(quats).all(axis=2)
+    cost[~present] = np.inf
+    total = np.zeros((T, 2))
+    back = np.zeros((T, 2), dtype=int)
+    for k in range(T):
+        if not present[k].any():
+            continue
+        if k == 0 or not present[k - 1].any():
+            total[k] = cost[k]
+            continue
+        dots = np.abs(np.clip(quats[k - 1] @ quats[k].T, -1, 1))            # (2 previous, 2 now)
+        turn = np.rad2deg(2 * np.arccos(dots))
+        step = np.where(np.isfinite(turn), (turn / BRANCH_TURN_DEG) ** 2, np.inf)
+        cand = total[k - 1][:, None] + step                                   # (previous, now)
+        back[k] = np.argmin(cand, axis=0)
+        total[k] = cand[back[k], [0, 1]] + cost[k]
+    choice = np.zeros(T, dtype=int)
+    k = T - 1
+    while k >= 0:
+        if not present[k].any():
+            k -= 1
+            continue
+        # The end of a run: its best state, then back along the run.
+        choice[k] = int(np.argmin(total[k]))
+        while k > 0 and present[k - 1].any():
+            choice[k - 1] = back[k, choice[k]]
+            k -= 1
+        k -= 1
+    return choice
 
 
 def _lost(reason: str) -> FiducialPose:
@@ -193,8 +265,12 @@ class FiducialTracker:
         if self._previous is not None and np.dot(q, self._previous) < 0:
             q = -q   # keep the sign continuous through the sequence
         self._previous = q
+        cq, ct, ce = np.full((2, 4), np.nan), np.full((2, 3), np.nan), np.full(2, np.nan)
+        for slot, k in enumerate([best] + [k for k in range(min(n, 2)) if k != best]):
+            qk = quats[k] if np.dot(quats[k], q) >= 0 else -quats[k]
+            cq[slot], ct[slot], ce[slot] = qk, np.ravel(tvecs[k]), errors[k]
         return FiducialPose(True, q, np.ravel(tvecs[best]).astype(np.float64), float(errors[best]), corners, mid,
-                            self._ambiguous)
+                            self._ambiguous, candidates_quat=cq, candidates_translation_m=ct, candidates_error_px=ce)
 
     def _choose(self, quats: list[np.ndarray], errors: np.ndarray) -> int:
         """Index of the pose to report (see the module docstring)."""
