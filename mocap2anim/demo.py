@@ -39,8 +39,10 @@ class DemoResult:
     notes: list[str] = field(default_factory=list)
 
 
-def _accuracy(take, truth: dict) -> dict:
+def _accuracy(take, anim, truth: dict) -> dict:
+    """Every tracker and the exported animation against the example's ground truth."""
     from .axes import quat_angle_between
+    from .mpeg4 import AU_RAD
 
     acc: dict = {}
     h = take.head
@@ -57,15 +59,34 @@ def _accuracy(take, truth: dict) -> dict:
     p = take.pupils
     if p is not None:
         blink = np.array(truth["blink"])
-        errs = [np.linalg.norm(getattr(p, f"{s}_px") - np.array(truth[f"pupils_{s}_px"]), axis=1)[~blink]
-                for s in ("left", "right")]
-        acc["pupils_median_px"] = float(np.nanmedian(np.concatenate(errs)))
+        open_ = np.array(truth.get("eyes_open", ~blink))
+        left, right = np.array(truth["pupils_left_px"]), np.array(truth["pupils_right_px"])
+        es = np.linalg.norm(left - right, axis=1)
+        e = np.maximum(np.linalg.norm(p.left_px - left, axis=1), np.linalg.norm(p.right_px - right, axis=1)) / es
+        acc["pupils_within_005"] = float(np.mean(e[open_] <= 0.05))
+        acc["pupils_median_px"] = float(np.nanmedian(np.concatenate(
+            [np.linalg.norm(getattr(p, f"{s}_px") - np.array(truth[f"pupils_{s}_px"]), axis=1)[open_]
+             for s in ("left", "right")])))
+        scored = blink | open_
         tp = int(np.sum(p.blink & blink))
         acc["blink_recall"] = tp / max(int(blink.sum()), 1)
-        acc["blink_precision"] = tp / max(int(p.blink.sum()), 1)
-        gaze = np.array(truth["gaze_deg"])[~blink]
-        err = np.abs(p.gaze_left_deg[~blink] - gaze)
-        acc["gaze_median_deg"] = float(np.nanmedian(err))
+        acc["blink_precision"] = tp / max(int(np.sum(p.blink & scored)), 1)
+        if "yaw_l_eyeball" in anim.faps and len(anim.grid.times_s) == len(blink):
+            gaze = np.array(truth["gaze_deg"])
+            deg = lambda n: np.rad2deg(anim.faps[n] * AU_RAD)
+            errs = [np.abs(deg(f"{axis}_{side}_eyeball") - gaze[:, i])[open_]
+                    for side in ("l", "r") for i, axis in enumerate(("yaw", "pitch"))]
+            acc["gaze_median_deg"] = float(np.nanmedian(np.concatenate(errs)))
+    if "faps" in truth and len(anim.grid.times_s) == len(truth["time_s"]):
+        corr = {}
+        for name, values in truth["faps"].items():
+            t = np.array(values)
+            if np.ptp(t) >= 80 and name in anim.faps and np.isfinite(anim.faps[name]).sum() > 2:
+                v = anim.faps[name]
+                ok = np.isfinite(v)
+                corr[name] = float(np.corrcoef(v[ok], t[ok])[0, 1])
+        if corr:
+            acc["fap_correlation"] = corr
     return acc
 
 
@@ -125,7 +146,9 @@ def run_demo(out_dir: str | Path, force: bool = False, progress: bool | None = N
                                         force=force))
     result.written.append(plot_take(take, out / "curves.png", force=force))
     result.seconds["pictures"] = time.perf_counter() - t0
-    result.accuracy = _accuracy(take, json.loads((example / manifest["truth"]).read_text()))
+    truth = json.loads((example / manifest["truth"]).read_text())
+    # At the example's own rate the exported channels line up frame for frame with the truth.
+    result.accuracy = _accuracy(take, animation_from_take(take, truth.get("fps", 24), "fap"), truth)
     lines = [f"mocap2anim demo on {video.name}: {take.frame_count} frames ({take.duration_s:.2f} s)",
              f"animation: {anim.frame_count} frames at 24 fps, {len(anim.shape_keys)} shape keys, head and eye joints",
              "accuracy against the example's ground truth:"]
@@ -137,9 +160,15 @@ def run_demo(out_dir: str | Path, force: bool = False, progress: bool | None = N
         lines.append(f"  facial markers: visible {a['markers_visible']:.1%}, error median {a['markers_median_px']:.2f} px,"
                      f" max {a['markers_max_px']:.2f} px")
     if "pupils_median_px" in a:
-        lines.append(f"  pupils: error median {a['pupils_median_px']:.2f} px; blinks recall {a['blink_recall']:.0%}, "
-                     f"precision {a['blink_precision']:.0%}; gaze error median {a['gaze_median_deg']:.1f} deg "
-                     f"(the portrait's head motion is a 2D warp, which the gaze model reads as eye motion)")
+        lines.append(f"  pupils: e <= 0.05 on {a['pupils_within_005']:.0%} of open-eye frames, error median "
+                     f"{a['pupils_median_px']:.2f} px; blinks recall {a['blink_recall']:.0%}, precision "
+                     f"{a['blink_precision']:.0%}")
+    if "gaze_median_deg" in a:
+        lines.append(f"  gaze (exported, eyeballs carried by the head's pose): error median {a['gaze_median_deg']:.1f} deg")
+    if "fap_correlation" in a:
+        c = a["fap_correlation"]
+        lines.append(f"  FAPs against the rendered face: correlation {min(c.values()):.2f}..{max(c.values()):.2f} over "
+                     f"{len(c)} driven FAPs (lowest: {min(c, key=c.get)})")
     lines += [f"time: {', '.join(f'{k} {v:.1f} s' for k, v in result.seconds.items())}"] + result.notes
     from .atomic import atomic_output
 

@@ -1,5 +1,6 @@
-"""Build the sample rig: a stylised head with one shape key per FAP the trackers drive, the ARKit
-alias set, and eyes.
+"""Build the sample rig: a stylised head that reads as a face (nose, brows, lips and a mouth that opens,
+a chin, eye openings with eyeballs and lids that close), with one shape key per FAP the trackers drive,
+the ARKit alias set, and eye bones.
 
     python rigs/build_rigs.py [-o rigs/] [--usd-only]
 
@@ -32,11 +33,11 @@ from mocap2anim.retarget import _ARKIT, FAP_FULL_SCALE  # noqa: E402
 
 HEAD_CENTRE = np.array([0.0, 1.6, 0.0])         # USD, the head joint
 HEAD_RADII = np.array([0.075, 0.105, 0.09])      # half width, half height, half depth
-EYE_OFFSET = np.array([0.032, 0.03, 0.07])      # left eye (+x is the face's left) from the head joint
+EYE_OFFSET = np.array([0.032, 0.03, 0.0645])    # left eye (+x is the face's left) from the head joint
 EYE_RADIUS = 0.012
 #: The rig's FAPUs (metres / 1024): eye separation 64 mm, mouth width 50 mm, mouth-nose 20 mm, ...
 RIG_FAPU = {"ES": 0.064 / 1024, "MW": 0.05 / 1024, "MNS": 0.02 / 1024, "ENS": 0.04 / 1024,
-            "IRISD": 0.011 / 1024}
+            "IRISD": 0.0124 / 1024}       # IRISD: the eye opening's height (a full close_t_*_eyelid shuts it)
 #: Feature points on the face surface, as (x, y) in head-joint space (metres; +x the face's left).
 FDP_XY = {
     "2.1": (0.0, -0.085), "2.2": (0.0, -0.048), "2.3": (0.0, -0.050), "2.4": (0.022, -0.049),
@@ -49,7 +50,7 @@ FDP_XY = {
     "8.5": (0.012, -0.044), "8.6": (-0.012, -0.044), "8.7": (0.012, -0.056), "8.8": (-0.012, -0.056),
     "9.1": (0.012, -0.022), "9.2": (-0.012, -0.022), "9.3": (0.0, -0.012),
 }
-FALLOFF_M = 0.012
+FALLOFF_M = 0.009
 
 
 def rig_faps() -> list[str]:
@@ -57,13 +58,28 @@ def rig_faps() -> list[str]:
     return [f.name for f in FAPS if f.fdp in FDP_XY and np.any(f.axis[:2]) and f.name in FAP_FULL_SCALE]
 
 
-def _sphere(rows: int, cols: int):
-    """A UV sphere of unit radius: points (V, 3), quads/triangles as (counts, indices)."""
+def _warp(u: np.ndarray, knots: list[tuple[float, float]]) -> np.ndarray:
+    """A piecewise-linear monotone map of [0, 1] through (input, output) knots."""
+    xs, ys = zip(*([(0.0, 0.0)] + knots + [(1.0, 1.0)]))
+    return np.interp(u, xs, ys)
+
+
+def _sphere(rows: int, cols: int, face_detail: bool = False):
+    """A UV sphere of unit radius: points (V, 3), quads/triangles as (counts, indices).
+
+    ``face_detail`` spends most rows and columns on the face (latitudes 50-158 degrees from the top,
+    longitudes within 50 degrees of the front), where the nose, lips and eyes need them."""
     pts = [(0.0, 1.0, 0.0)]
-    for r in range(1, rows):
-        phi = np.pi * r / rows
-        for c in range(cols):
-            th = 2 * np.pi * c / cols
+    u_rows = np.arange(1, rows) / rows
+    u_cols = np.arange(cols) / cols
+    if face_detail:
+        phis = np.pi * _warp(u_rows, [(0.12, 50 / 180), (0.88, 158 / 180)])
+        # Longitude from the front (0) both ways: 60 % of the columns within 50 degrees of it.
+        ths = 2 * np.pi * _warp(u_cols, [(0.3, 50 / 360), (0.7, 310 / 360)])
+    else:
+        phis, ths = np.pi * u_rows, 2 * np.pi * u_cols
+    for phi in phis:
+        for th in ths:
             pts.append((np.sin(phi) * np.sin(th), np.cos(phi), np.sin(phi) * np.cos(th)))
     pts.append((0.0, -1.0, 0.0))
     counts, idx = [], []
@@ -84,30 +100,114 @@ def _sphere(rows: int, cols: int):
     return np.array(pts), np.array(counts), np.array(idx)
 
 
+#: Colours (linear RGB) of the face's parts: skin, lips, brows, the mouth's inside; the eye's sclera,
+#: iris and pupil.
+COLOURS = {"skin": (0.80, 0.56, 0.43), "lips": (0.62, 0.22, 0.22), "brows": (0.18, 0.11, 0.07),
+           "mouth": (0.08, 0.02, 0.02), "sclera": (0.92, 0.90, 0.88), "iris": (0.18, 0.28, 0.42),
+           "pupil": (0.02, 0.02, 0.02)}
+HEAD_PARTS = ("skin", "lips", "brows", "mouth")
+EYE_PARTS = ("sclera", "iris", "pupil")
+EYE_HOLE = (0.0115, 0.0062)           # the eye opening's half width and half height, metres
+MOUTH_Y = -0.049
+IRIS_DEG, PUPIL_DEG = 33.0, 13.0      # angular radii on the eyeball
+
+
+def _relief(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """How far the face stands out of the ellipsoid (metres, along +z) at (x, y): nose, brow ridge,
+    lips with the mouth's line between them, chin, cheekbones."""
+    g = lambda cx, cy, sx, sy: np.exp(-0.5 * (((x - cx) / sx) ** 2 + ((y - cy) / sy) ** 2))
+    nose = 0.017 * g(0, -0.010, 0.008, 0.017) + 0.006 * g(0, 0.018, 0.006, 0.012)
+    brows = 0.004 * (g(0.028, 0.052, 0.02, 0.007) + g(-0.028, 0.052, 0.02, 0.007))
+    lips = 0.0045 * (g(0, MOUTH_Y + 0.0055, 0.019, 0.0035) + g(0, MOUTH_Y - 0.0065, 0.017, 0.004))
+    line = -0.004 * g(0, MOUTH_Y, 0.021, 0.0012)
+    chin = 0.008 * g(0, -0.086, 0.016, 0.011)
+    cheeks = 0.003 * (g(0.045, -0.01, 0.015, 0.015) + g(-0.045, -0.01, 0.015, 0.015))
+    return nose + brows + lips + line + chin + cheeks
+
+
+def _part_of(x: float, y: float) -> int:
+    """Index into :data:`HEAD_PARTS` of a head face whose centre is at (x, y) on the front."""
+    if abs(y - (MOUTH_Y - 0.001)) < 0.0014 and abs(x) < 0.021:      # the row that opens with the jaw
+        return HEAD_PARTS.index("mouth")
+    if ((x / 0.024) ** 2 + ((y - MOUTH_Y) / 0.0105) ** 2) < 1:
+        return HEAD_PARTS.index("lips")
+    if 0.047 < y < 0.058 and 0.008 < abs(x) < 0.05 and y < 0.058 - 0.12 * (abs(x) - 0.03) ** 2 * 40:
+        return HEAD_PARTS.index("brows")
+    return HEAD_PARTS.index("skin")
+
+
+def _front_weight(x, y, fx, fy, front):
+    d2 = (x - fx) ** 2 + (y - fy) ** 2
+    w = np.where(front, np.exp(-d2 / (2 * FALLOFF_M ** 2)), 0.0)
+    w[w < 5e-3] = 0.0          # local deformation: sparse targets, small files
+    return w
+
+
 def head_geometry() -> dict:
     """Everything both rig files are built from (USD axes, head-joint space for the head)."""
-    unit, counts, idx = _sphere(40, 56)
+    unit, counts, idx = _sphere(72, 84, face_detail=True)
     head = unit * HEAD_RADII
+    front = head[:, 2] > 0
+    head[front, 2] += _relief(head[front, 0], head[front, 1])
+    # Eye openings: the faces over each eyeball go, so the eye shows through and a lid can close on it.
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    keep, parts = [], []
+    for f, (st, n) in enumerate(zip(starts, counts)):
+        c = head[idx[st:st + n]].mean(axis=0)
+        hole = c[2] > 0 and any(((c[0] - sx * EYE_OFFSET[0]) / EYE_HOLE[0]) ** 2
+                                + ((c[1] - EYE_OFFSET[1]) / EYE_HOLE[1]) ** 2 < 1 for sx in (1, -1))
+        if not hole:
+            keep.append(f)
+            parts.append(_part_of(c[0], c[1]) if c[2] > 0 else 0)
+    counts_kept = counts[keep]
+    idx_kept = np.concatenate([idx[starts[f]:starts[f] + counts[f]] for f in keep])
+    x, y = head[:, 0], head[:, 1]
     offsets = {}
     for name in rig_faps():
         fap = FAP_BY_NAME[name]
         fx, fy = FDP_XY[fap.fdp]
-        front = head[:, 2] > 0
-        d2 = (head[:, 0] - fx) ** 2 + (head[:, 1] - fy) ** 2
-        weight = np.where(front, np.exp(-d2 / (2 * FALLOFF_M ** 2)), 0.0)
-        weight[weight < 1e-3] = 0.0          # local deformation: sparse targets, small files
         amplitude = FAP_FULL_SCALE[name] * RIG_FAPU[fap.unit]
-        offsets[name] = weight[:, None] * fap.axis[None, :] * amplitude
+        if name == "open_jaw":
+            # The jaw: everything below the mouth's line goes down with the chin, fading at the sides.
+            below = np.clip((MOUTH_Y - 0.0005 - y) / 0.0015, 0, 1)
+            lateral = np.exp(-0.5 * (x / 0.03) ** 2) * (np.hypot(x - fx, y - fy) < 5.0 * FALLOFF_M)
+            w = np.where(front, below * lateral, 0.0)
+            w[w < 5e-3] = 0.0
+            offsets[name] = w[:, None] * np.array([0, -1.0, -0.15]) * amplitude
+            continue
+        if name.startswith("close_t_"):
+            # The upper lid: at full value its rim comes down the eye opening's local height to meet the
+            # lower rim (the opening is IRISD tall at its middle), sliding in front of the eyeball;
+            # the skin above follows less and less.
+            ex = EYE_OFFSET[0] * np.sign(fx)
+            dx = (x - ex) / EYE_HOLE[0]
+            rim = EYE_OFFSET[1] + EYE_HOLE[1] * np.sqrt(np.clip(1 - dx ** 2, 0, 1))
+            height = 2 * (rim - EYE_OFFSET[1]) / (2 * EYE_HOLE[1])           # 1 at the middle
+            above = np.exp(-0.5 * (np.clip(y - rim, 0, None) / 0.006) ** 2) * (y > EYE_OFFSET[1])
+            w = np.where(front & (np.abs(dx) < 1.3), height * above, 0.0)
+            w[w < 5e-3] = 0.0
+            offsets[name] = w[:, None] * np.array([0, -1.0, 0.22]) * amplitude * 1.04
+            continue
+        w = _front_weight(x, y, fx, fy, front)
+        offsets[name] = w[:, None] * fap.axis[None, :] * amplitude
     bidirectional = {n: FAP_BY_NAME[n].bidirectional for n in offsets}
     # The ARKit alias set: each ARKit shape is the combination of FAP shapes the ARKit preset maps to it
     # (a sign of -1 is the FAP's opposite direction), so --map arkit drives this rig as well.
     for target, sources in _ARKIT.items():
-        parts = [sign * offsets[src] for src, sign in sources if src in offsets]
-        if parts and "eyeLook" not in target:      # eye looks are the eye bones' job on this rig
-            offsets[target] = np.sum(parts, axis=0)
+        parts_ = [sign * offsets[src] for src, sign in sources if src in offsets]
+        if parts_ and "eyeLook" not in target:      # eye looks are the eye bones' job on this rig
+            offsets[target] = np.sum(parts_, axis=0)
             bidirectional[target] = False
-    eye, e_counts, e_idx = _sphere(12, 16)
-    return {"head_points": head, "counts": counts, "indices": idx, "offsets": offsets,
+    eye, e_counts, e_idx = _sphere(24, 32)
+    e_starts = np.concatenate([[0], np.cumsum(e_counts)[:-1]])
+    # Iris and pupil by each face's angle from the sphere's pole (+y), which is then turned to the
+    # front (+z, a rotation about x).
+    centres = np.array([eye[e_idx[st:st + n]].mean(axis=0) for st, n in zip(e_starts, e_counts)])
+    polar = np.rad2deg(np.arccos(np.clip(centres[:, 1] / np.linalg.norm(centres, axis=1), -1, 1)))
+    eye_parts = np.where(polar < PUPIL_DEG, 2, np.where(polar < IRIS_DEG, 1, 0))
+    eye = np.stack([eye[:, 0], -eye[:, 2], eye[:, 1]], axis=1)
+    return {"head_points": head, "counts": counts_kept, "indices": idx_kept, "offsets": offsets,
+            "head_parts": np.array(parts), "eye_parts": eye_parts,
             "eye_points": eye * EYE_RADIUS, "eye_counts": e_counts, "eye_indices": e_idx,
             "bidirectional": bidirectional}
 
@@ -131,8 +231,10 @@ def write_usd_rig(path: Path) -> Path:
     skel.CreateRestTransformsAttr(Vt.Matrix4dArray(local))
     skel.CreateBindTransformsAttr(Vt.Matrix4dArray(world))
 
-    def mesh(path_, points_world, counts, indices, joint):
+    def mesh(path_, points_world, counts, indices, joint, parts, names):
         m = UsdGeom.Mesh.Define(stage, path_)
+        colours = np.array([COLOURS[names[k]] for k in parts], dtype=np.float32)     # one per face
+        m.CreateDisplayColorPrimvar(UsdGeom.Tokens.uniform).Set(Vt.Vec3fArray.FromNumpy(colours))
         m.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(points_world.astype(np.float32)))
         m.CreateFaceVertexCountsAttr(Vt.IntArray.FromNumpy(counts.astype(np.int32)))
         m.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(indices.astype(np.int32)))
@@ -146,7 +248,8 @@ def write_usd_rig(path: Path) -> Path:
         binding.CreateGeomBindTransformAttr(Gf.Matrix4d(1))
         return m, binding
 
-    head, binding = mesh("/Face/Head", g["head_points"] + HEAD_CENTRE, g["counts"], g["indices"], 0)
+    head, binding = mesh("/Face/Head", g["head_points"] + HEAD_CENTRE, g["counts"], g["indices"], 0,
+                         g["head_parts"], HEAD_PARTS)
     names = list(g["offsets"])
     targets = []
     for name in names:
@@ -157,8 +260,10 @@ def write_usd_rig(path: Path) -> Path:
         targets.append(shape.GetPath())
     binding.CreateBlendShapesAttr(names)
     binding.CreateBlendShapeTargetsRel().SetTargets(targets)
-    mesh("/Face/Eye_L", g["eye_points"] + HEAD_CENTRE + EYE_OFFSET, g["eye_counts"], g["eye_indices"], 1)
-    mesh("/Face/Eye_R", g["eye_points"] + HEAD_CENTRE + eye_r, g["eye_counts"], g["eye_indices"], 2)
+    mesh("/Face/Eye_L", g["eye_points"] + HEAD_CENTRE + EYE_OFFSET, g["eye_counts"], g["eye_indices"], 1,
+         g["eye_parts"], EYE_PARTS)
+    mesh("/Face/Eye_R", g["eye_points"] + HEAD_CENTRE + eye_r, g["eye_counts"], g["eye_indices"], 2,
+         g["eye_parts"], EYE_PARTS)
     stage.GetRootLayer().Save()
     return path
 
@@ -177,7 +282,7 @@ def write_blend_rig(path: Path) -> Path:
     bpy.context.preferences.filepaths.save_version = 0      # no .blend1 backup beside the rig
     scene = bpy.context.scene
 
-    def make_mesh(name, points, counts, indices):
+    def make_mesh(name, points, counts, indices, parts, part_names):
         me = bpy.data.meshes.new(name)
         starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
         me.vertices.add(len(points))
@@ -187,6 +292,11 @@ def write_blend_rig(path: Path) -> Path:
         me.polygons.add(len(counts))
         me.polygons.foreach_set("loop_start", starts)
         me.polygons.foreach_set("loop_total", counts)
+        for part in part_names:
+            mat = bpy.data.materials.get(part) or bpy.data.materials.new(part)
+            mat.diffuse_color = (*COLOURS[part], 1.0)              # what the viewport's Solid mode shows
+            me.materials.append(mat)
+        me.polygons.foreach_set("material_index", np.asarray(parts, dtype=np.int32))
         me.update()
         me.validate()
         ob = bpy.data.objects.new(name, me)
@@ -210,7 +320,7 @@ def write_blend_rig(path: Path) -> Path:
         arm_data.edit_bones[side].parent = arm_data.edit_bones["head"]
     bpy.ops.object.mode_set(mode="OBJECT")
 
-    head = make_mesh("Head", g["head_points"] + HEAD_CENTRE, g["counts"], g["indices"])
+    head = make_mesh("Head", g["head_points"] + HEAD_CENTRE, g["counts"], g["indices"], g["head_parts"], HEAD_PARTS)
     head.parent, head.parent_type, head.parent_bone = arm, "BONE", "head"
     head.matrix_parent_inverse = (arm.matrix_world @ arm.pose.bones["head"].matrix
                                   @ _translation(0, arm_data.bones["head"].length, 0)).inverted()
@@ -223,7 +333,7 @@ def write_blend_rig(path: Path) -> Path:
         kb.value = 0.0            # new keys come at 1.0: the rig must open at rest, every shape off
     for side, sign in (("eye_L", 1), ("eye_R", -1)):
         eye = make_mesh(side.replace("eye", "Eye"), g["eye_points"] + HEAD_CENTRE + EYE_OFFSET * [sign, 1, 1],
-                        g["eye_counts"], g["eye_indices"])
+                        g["eye_counts"], g["eye_indices"], g["eye_parts"], EYE_PARTS)
         eye.parent, eye.parent_type, eye.parent_bone = arm, "BONE", side
         eye.matrix_parent_inverse = (arm.matrix_world @ arm.pose.bones[side].matrix
                                      @ _translation(0, arm_data.bones[side].length, 0)).inverted()

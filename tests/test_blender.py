@@ -231,7 +231,8 @@ def test_sample_rig_opens_at_rest_and_each_shape_moves_only_its_region():
         local = basis - centre
         d = np.hypot(local[:, 0] - fx, local[:, 2] - fy)
         assert moved.any(), name
-        assert d[moved].max() < 4 * FALLOFF_M, (name, d[moved].max())          # only its region
+        # Only its region: a few falloffs around the point (the jaw reaches the mouth's corners).
+        assert d[moved].max() < 5 * FALLOFF_M, (name, d[moved].max())
 
 
 def test_blend_writer_output_keeps_undriven_shape_keys_at_rest(take_file, tmp_path):

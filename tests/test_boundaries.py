@@ -6,11 +6,15 @@ import subprocess
 import sys
 
 import pytest
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
 
 # Modules on the take-to-animation path: numpy and the standard library only (Blender's Python).
 NUMPY_ONLY = ["mocap2anim", "mocap2anim.take", "mocap2anim.timestamps", "mocap2anim.atomic",
               "mocap2anim.errors", "mocap2anim.progress", "mocap2anim.axes",
-              "mocap2anim.timeline", "mocap2anim.mpeg4", "mocap2anim.retarget", "mocap2anim.animation"]
+              "mocap2anim.timeline", "mocap2anim.mpeg4", "mocap2anim.retarget", "mocap2anim.animation",
+              "mocap2anim.gaze"]
 # Everything else may use cv2/scipy/av, but never bpy or pxr.
 NO_DCC = ["mocap2anim.frames", "mocap2anim.track", "mocap2anim.cli", "mocap2anim.camera", "mocap2anim.head.fiducial",
           "mocap2anim.head.three_point", "mocap2anim.markers.segment", "mocap2anim.markers.face_tracker",
@@ -47,6 +51,18 @@ def test_take_path_needs_numpy_only(module):
 def test_no_bpy_or_pxr_outside_the_writers(module):
     r = _run(["pxr", "bpy"], [module])
     assert r.returncode == 0, r.stderr
+
+
+def test_the_addon_bundles_what_it_imports_and_only_numpy_only_modules():
+    sys.path.insert(0, str(ROOT / "blender_addon"))
+    from build_zip import bundled_modules
+
+    mods = bundled_modules()
+    assert "gaze.py" in mods and "animation.py" in mods and "blender/keying.py" in mods
+    names = ["mocap2anim." + m[:-3].replace("/", ".").removesuffix(".__init__") for m in mods]
+    names = [n.removesuffix(".__init__") if n != "mocap2anim.__init__" else "mocap2anim" for n in names]
+    allowed = set(NUMPY_ONLY) | {"mocap2anim.blender", "mocap2anim.blender.keying"}
+    assert set(names) <= allowed, sorted(set(names) - allowed)
 
 
 def test_the_blocker_blocks():

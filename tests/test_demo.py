@@ -24,9 +24,25 @@ def test_take_has_every_tracker_and_good_accuracy(demo):
     assert take.frame_count == 120 and take.head is not None and take.markers is not None and take.pupils is not None
     assert take.head.valid.mean() > 0.95 and take.markers.visible.mean() > 0.99
     text = (demo / "summary.txt").read_text()
-    numbers = {line.split(":")[0].strip(): line for line in text.splitlines()}
-    assert "head rotation (fiducial)" in numbers and "facial markers" in numbers and "pupils" in numbers
-    assert "blinks recall 100%" in text
+    for what in ("head rotation (fiducial)", "facial markers", "pupils", "gaze (exported", "FAPs against"):
+        assert what in text, what
+
+
+def test_demo_summary_agrees_with_the_rendered_truth(tmp_path):
+    """The README's demo figures (the example is a 3D render with known head, face, eyes and blinks),
+    with the margins stated here."""
+    from mocap2anim.demo import run_demo
+
+    a = run_demo(tmp_path / "d", progress=False).accuracy
+    assert a["head_found"] == 1.0
+    assert a["head_median_deg"] <= 0.7                   # README 0.57 deg (the issue's aim: 0.5)
+    assert a["markers_median_px"] <= 1.2                 # README 0.93 px
+    assert a["pupils_within_005"] >= 0.9                 # README 96 %
+    assert a["blink_recall"] >= 0.95 and a["blink_precision"] >= 0.95    # README 100 %, 100 %
+    assert a["gaze_median_deg"] <= 2.5                   # README 1.4 deg
+    corr = a["fap_correlation"]
+    assert len(corr) >= 9 and min(corr.values()) >= 0.8  # README 0.84..0.98
+    assert np.median(list(corr.values())) >= 0.9
 
 
 def test_usd_validates_and_carries_the_animation(demo):
