@@ -8,12 +8,13 @@ from pathlib import Path
 import numpy as np
 
 from .atomic import atomic_output
+from .mpeg4 import AU_RAD
 from .take import Take
 
 __all__ = ["plot_take", "MAIN_FAPS"]
 
 MAIN_FAPS = ("open_jaw", "raise_l_cornerlip_o", "raise_r_cornerlip_o", "stretch_l_cornerlip_o", "raise_l_i_eyebrow",
-             "raise_r_i_eyebrow", "close_t_l_eyelid")
+             "raise_r_i_eyebrow", "raise_l_o_eyebrow", "lower_t_midlip_o")      # blinks: grey in the gaze panel
 
 
 def plot_take(take: Take, out: str | os.PathLike, force: bool = False) -> Path:
@@ -50,10 +51,14 @@ def plot_take(take: Take, out: str | os.PathLike, force: bool = False) -> Path:
                     ax.plot(ta, anim.faps[name], label=name, lw=1.2)
             ax.set_ylabel("FAP units")
         elif panel == "gaze":
+            # The gaze the rig gets (with a head pose: eyeballs carried by it; kept within the human
+            # range and conjugate), not the tracker's raw per-frame estimate.
             p = take.pupils
-            ax.plot(t, p.gaze_left_deg[:, 0], label="left yaw", lw=1.2)
-            ax.plot(t, p.gaze_left_deg[:, 1], label="left pitch", lw=1.2)
-            ax.plot(t, p.gaze_right_deg[:, 0], label="right yaw", lw=1, ls="--")
+            ta = anim.grid.times_s - take.time_s[0]
+            deg = lambda name: np.rad2deg(anim.faps[name] * AU_RAD) if name in anim.faps else np.full(len(ta), np.nan)
+            ax.plot(ta, deg("yaw_l_eyeball"), label="left yaw", lw=1.2)
+            ax.plot(ta, deg("pitch_l_eyeball"), label="left pitch", lw=1.2)
+            ax.plot(ta, deg("yaw_r_eyeball"), label="right yaw", lw=1, ls="--")
             for k in np.flatnonzero(p.blink):
                 ax.axvspan(t[k] - 0.5 / float(fps), t[k] + 0.5 / float(fps), color="0.85", lw=0)
             ax.set_ylabel("gaze, deg (grey: blink)")
