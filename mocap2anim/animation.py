@@ -93,8 +93,12 @@ def warn_out_of_order(take) -> bool:
     return bool(text)
 
 
-#: Gaussian sigma (seconds) of the head pose that is taken out of the facial markers (not of the keys).
+#: Gaussian sigma (seconds) of the head pose that is taken out of the facial markers.
 POSE_SMOOTHING_S = 0.067
+#: Gaussian sigma (seconds, zero phase) of the keyed head rotation, per head tracker. A square
+#: fiducial within 10 degrees of frontal jitters by degrees from frame to frame (its corners' noise);
+#: 0.05 s takes a rendered test clip from 0.57 to 0.42 deg median and from 8.4 to 3 deg at worst.
+HEAD_SMOOTHING_S = {"fiducial": 0.05}
 
 
 def smooth_quats(q: np.ndarray, sigma_frames: float) -> np.ndarray:
@@ -148,7 +152,7 @@ def animation_from_take(take, fps: Fraction | int | str = 24, mapping: str | Sha
                         start_s: float | None = None, options: ResampleOptions | None = None,
                         neutral_frame: int | None = None,
                         neutral_window_s: tuple[float, float] | None = None,
-                        stabilise_with_head: bool = True) -> Animation:
+                        stabilise_with_head: bool = True, head_smoothing_s: float | None = None) -> Animation:
     """Resample, neutralise, compute FAPs and map them to shape keys.
 
     Parameters
@@ -166,6 +170,9 @@ def animation_from_take(take, fps: Fraction | int | str = 24, mapping: str | Sha
         ``markers.camera == "head-mounted"``), take the rotation out of the facial markers in 3D
         (:func:`mocap2anim.mpeg4.stabilise_points_with_rotation`); else, and where the head is lost, a
         2D similarity on the rigid markers (:func:`mocap2anim.mpeg4.stabilise_points`).
+    head_smoothing_s : float, optional
+        Gaussian sigma (seconds, zero phase) of the keyed head rotation; default per head tracker
+        (:data:`HEAD_SMOOTHING_S`: a fiducial's near-frontal frames jitter by degrees), 0 for none.
 
     Returns
     -------
@@ -189,7 +196,12 @@ def animation_from_take(take, fps: Fraction | int | str = 24, mapping: str | Sha
                 n = neutral_quat(t, r.head_quat_wxyz, valid, neutral_frame, window)
             except InputError:
                 n = r.head_quat_wxyz[np.flatnonzero(valid)[0]]
-            head_rel = relative_rotation(r.head_quat_wxyz, n)
+            keyed = r.head_quat_wxyz
+            smoothing = (HEAD_SMOOTHING_S.get(take.head.method, 0.0) if head_smoothing_s is None
+                         else head_smoothing_s)
+            if smoothing > 0:
+                keyed = smooth_quats(keyed, smoothing * float(r.grid.fps))
+            head_rel = relative_rotation(keyed, n)
             if stabilise_with_head:
                 # The head's pose, to take its motion out of the markers and the eyes. Lightly smoothed:
                 # its frame-to-frame noise (a fiducial's tenths of a degree) would move points 10 cm from

@@ -51,6 +51,14 @@ def _accuracy(take, anim, truth: dict) -> dict:
         e = np.rad2deg(quat_angle_between(h.quat_wxyz[h.valid], q[h.valid]))
         acc["head_found"] = float(h.valid.mean())
         acc["head_median_deg"], acc["head_p95_deg"] = float(np.median(e)), float(np.percentile(e, 95))
+        if anim.head_quat_wxyz is not None and len(anim.grid.times_s) == len(q):
+            # What the rig gets: rotation from the neutral pose (the truth's first frames are neutral).
+            from .axes import quat_conjugate, quat_multiply
+
+            rel_truth = quat_multiply(quat_conjugate(q[:1]), q)
+            ok = np.isfinite(anim.head_quat_wxyz).all(axis=1)
+            e = np.rad2deg(quat_angle_between(anim.head_quat_wxyz[ok], rel_truth[ok]))
+            acc["head_keyed_median_deg"], acc["head_keyed_max_deg"] = float(np.median(e)), float(e.max())
     m = take.markers
     if m is not None:
         d = np.linalg.norm(m.xy_px - np.array(truth["markers_px"]), axis=2)
@@ -156,6 +164,9 @@ def run_demo(out_dir: str | Path, force: bool = False, progress: bool | None = N
     if "head_median_deg" in a:
         lines.append(f"  head rotation (fiducial): found in {a['head_found']:.0%} of frames, error median "
                      f"{a['head_median_deg']:.2f} deg, 95th percentile {a['head_p95_deg']:.2f} deg")
+    if "head_keyed_median_deg" in a:
+        lines.append(f"  head rotation keyed on the rig (from neutral, smoothed): error median "
+                     f"{a['head_keyed_median_deg']:.2f} deg, max {a['head_keyed_max_deg']:.2f} deg")
     if "markers_median_px" in a:
         lines.append(f"  facial markers: visible {a['markers_visible']:.1%}, error median {a['markers_median_px']:.2f} px,"
                      f" max {a['markers_max_px']:.2f} px")

@@ -33,7 +33,7 @@ from mocap2anim.retarget import _ARKIT, FAP_FULL_SCALE  # noqa: E402
 
 HEAD_CENTRE = np.array([0.0, 1.6, 0.0])         # USD, the head joint
 HEAD_RADII = np.array([0.075, 0.105, 0.09])      # half width, half height, half depth
-EYE_OFFSET = np.array([0.032, 0.03, 0.0645])    # left eye (+x is the face's left) from the head joint
+EYE_OFFSET = np.array([0.032, 0.03, 0.0625])    # left eye (+x is the face's left) from the head joint
 EYE_RADIUS = 0.012
 #: The rig's FAPUs (metres / 1024): eye separation 64 mm, mouth width 50 mm, mouth-nose 20 mm, ...
 RIG_FAPU = {"ES": 0.064 / 1024, "MW": 0.05 / 1024, "MNS": 0.02 / 1024, "ENS": 0.04 / 1024,
@@ -161,6 +161,23 @@ def head_geometry() -> dict:
             parts.append(_part_of(c[0], c[1]) if c[2] > 0 else 0)
     counts_kept = counts[keep]
     idx_kept = np.concatenate([idx[starts[f]:starts[f] + counts[f]] for f in keep])
+    # The rim of each opening onto its ellipse (on the skin), so the eye opening is smooth, not stepped.
+    cut = np.ones(len(counts), bool)
+    cut[keep] = False
+    on_cut = np.zeros(len(head), bool)
+    on_cut[np.concatenate([idx[starts[f]:starts[f] + counts[f]] for f in np.flatnonzero(cut)])] = True
+    used = np.zeros(len(head), bool)
+    used[idx_kept] = True
+    for i in np.flatnonzero(on_cut & used & (head[:, 2] > 0)):
+        sx = 1.0 if head[i, 0] > 0 else -1.0
+        dx, dy = (head[i, 0] - sx * EYE_OFFSET[0]) / EYE_HOLE[0], (head[i, 1] - EYE_OFFSET[1]) / EYE_HOLE[1]
+        r = np.hypot(dx, dy)
+        if r > 0:
+            x_new = sx * EYE_OFFSET[0] + dx / r * EYE_HOLE[0]
+            y_new = EYE_OFFSET[1] + dy / r * EYE_HOLE[1]
+            radial = np.array([x_new, y_new]) / HEAD_RADII[:2]
+            head[i] = [x_new, y_new, HEAD_RADII[2] * np.sqrt(max(1 - radial @ radial, 0.0))
+                       + _relief(np.array([x_new]), np.array([y_new]))[0]]
     x, y = head[:, 0], head[:, 1]
     offsets = {}
     for name in rig_faps():
@@ -179,14 +196,16 @@ def head_geometry() -> dict:
             # The upper lid: at full value its rim comes down the eye opening's local height to meet the
             # lower rim (the opening is IRISD tall at its middle), sliding in front of the eyeball;
             # the skin above follows less and less.
+            # The mesh's opening is cut along faces, so its rim lies up to a face outside the ideal
+            # ellipse: the lid works on a slightly larger one, so that the corners close too.
             ex = EYE_OFFSET[0] * np.sign(fx)
-            dx = (x - ex) / EYE_HOLE[0]
-            rim = EYE_OFFSET[1] + EYE_HOLE[1] * np.sqrt(np.clip(1 - dx ** 2, 0, 1))
-            height = 2 * (rim - EYE_OFFSET[1]) / (2 * EYE_HOLE[1])           # 1 at the middle
-            above = np.exp(-0.5 * (np.clip(y - rim, 0, None) / 0.006) ** 2) * (y > EYE_OFFSET[1])
-            w = np.where(front & (np.abs(dx) < 1.3), height * above, 0.0)
+            dx = (x - ex) / (EYE_HOLE[0] * 1.3)
+            rim = EYE_OFFSET[1] + EYE_HOLE[1] * 1.15 * np.sqrt(np.clip(1 - dx ** 2, 0, 1))
+            height = (rim - EYE_OFFSET[1]) / EYE_HOLE[1]                   # 1.15 at the middle
+            above = np.exp(-0.5 * (np.clip(y - rim, 0, None) / 0.006) ** 2) * (y > EYE_OFFSET[1] - 0.0005)
+            w = np.where(front & (np.abs(dx) < 1.0), height * above, 0.0)
             w[w < 5e-3] = 0.0
-            offsets[name] = w[:, None] * np.array([0, -1.0, 0.22]) * amplitude * 1.04
+            offsets[name] = w[:, None] * np.array([0, -1.0, 0.22]) * amplitude
             continue
         w = _front_weight(x, y, fx, fy, front)
         offsets[name] = w[:, None] * fap.axis[None, :] * amplitude

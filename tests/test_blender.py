@@ -248,3 +248,62 @@ def test_blend_writer_output_keeps_undriven_shape_keys_at_rest(take_file, tmp_pa
     undriven = {kb.name: kb.value for kb in head.data.shape_keys.key_blocks
                 if kb.name != "Basis" and kb.name not in driven and kb.value != 0.0}
     assert not undriven, sorted(undriven)[:5]
+
+
+RIG_RENDER_PX = 200
+
+
+def _render_rig(path, values: dict[str, float]) -> np.ndarray:
+    """The sample rig as the viewport's Solid mode shows it (Workbench, material colours), frontal."""
+    import sys
+
+    sys.path.insert(0, str(ROOT / "rigs"))
+    from build_rigs import HEAD_CENTRE, usd_to_blender
+
+    bpy.ops.wm.open_mainfile(filepath=str(RIG))
+    scene = bpy.context.scene
+    scene.render.engine = "BLENDER_WORKBENCH"
+    scene.display.shading.light = "FLAT"
+    scene.display.shading.color_type = "MATERIAL"
+    scene.view_settings.view_transform = "Standard"
+    scene.render.resolution_x = scene.render.resolution_y = RIG_RENDER_PX
+    cam = bpy.data.objects.new("TestCamera", bpy.data.cameras.new("TestCamera"))
+    scene.collection.objects.link(cam)
+    scene.camera = cam
+    cam.location = tuple(usd_to_blender(HEAD_CENTRE) + [0, -0.5, -0.01])
+    cam.rotation_euler = (np.pi / 2, 0, 0)
+    cam.data.lens = 80
+    for kb in bpy.data.objects["Head"].data.shape_keys.key_blocks[1:]:
+        kb.value = values.get(kb.name, 0.0)
+    scene.render.filepath = str(path)
+    bpy.ops.render.render(write_still=True)
+    import cv2
+
+    return cv2.imread(str(path))[..., ::-1].astype(float) / 255.0      # RGB, 0..1
+
+
+def _pixels_like(img: np.ndarray, linear_rgb, tol: float = 0.06) -> int:
+    """Pixels showing a material colour (given linear, as Blender stores it; the render is sRGB)."""
+    c = np.asarray(linear_rgb, dtype=float)
+    srgb = np.where(c <= 0.0031308, 12.92 * c, 1.055 * c ** (1 / 2.4) - 0.055)
+    return int((np.abs(img - srgb).max(axis=2) < tol).sum())
+
+
+def test_sample_rig_renders_as_a_face_that_opens_its_mouth_and_closes_its_eyes(tmp_path):
+    """What a user sees in the viewport: at rest two irises and a closed mouth; the jaw shape opens a
+    dark mouth; the upper-lid shapes hide the irises."""
+    import sys
+
+    sys.path.insert(0, str(ROOT / "rigs"))
+    from build_rigs import COLOURS
+
+    rest = _render_rig(tmp_path / "rest.png", {})
+    jaw = _render_rig(tmp_path / "jaw.png", {"open_jaw": 1.0})
+    shut = _render_rig(tmp_path / "shut.png", {"close_t_l_eyelid": 1.0, "close_t_r_eyelid": 1.0})
+    iris, mouth = COLOURS["iris"], COLOURS["mouth"]
+    h, w = rest.shape[:2]
+    left, right = rest[:, : w // 2], rest[:, w // 2:]
+    assert _pixels_like(left, iris) > 10 and _pixels_like(right, iris) > 10      # two eyes, looking ahead
+    assert _pixels_like(rest, COLOURS["lips"]) > 20
+    assert _pixels_like(jaw, mouth) > 4 * max(_pixels_like(rest, mouth), 10)     # the mouth opens
+    assert _pixels_like(shut, iris) < 0.15 * _pixels_like(rest, iris)            # the lids cover the irises
