@@ -92,8 +92,10 @@ def eye_regions(face: np.ndarray) -> tuple[tuple[int, int, int, int], tuple[int,
     return left, right
 
 
-#: Width (pixels) an eye region is scaled to for :func:`eye_centre_by_gradients`.
+#: Width (pixels) an eye region is scaled to for :func:`eye_centre_by_gradients`, and the most
+#: gradient points it lets vote.
 GRADIENT_WIDTH = 48
+GRADIENT_POINTS = 160
 
 
 def eye_centre_by_gradients(grey: np.ndarray, width: int = GRADIENT_WIDTH) -> tuple[float, float, float]:
@@ -131,21 +133,26 @@ def eye_centre_by_gradients(grey: np.ndarray, width: int = GRADIENT_WIDTH) -> tu
     ys, xs = np.nonzero(strong)
     if len(xs) < 4:
         return w / 2, h / 2, 0.0
+    if len(xs) > GRADIENT_POINTS:                    # the strongest edges carry the vote
+        keep = np.argpartition(-mag[ys, xs], GRADIENT_POINTS)[:GRADIENT_POINTS]
+        ys, xs = ys[keep], xs[keep]
     ux, uy = gx[ys, xs] / mag[ys, xs], gy[ys, xs] / mag[ys, xs]
-    cy, cx = np.mgrid[0:hh, 0:width]
-    dx = xs[None, :] - cx.reshape(-1, 1).astype(np.float32)
-    dy = ys[None, :] - cy.reshape(-1, 1).astype(np.float32)
+    dark = cv2.GaussianBlur(255.0 - g, (0, 0), 2.0)                  # dark centres: iris and pupil
+    # Only the darker part of the region can hold the iris's centre: a third of the candidates.
+    cy, cx = np.nonzero(dark >= np.percentile(dark, 65))
+    dx = xs[None, :] - cx[:, None].astype(np.float32)
+    dy = ys[None, :] - cy[:, None].astype(np.float32)
     norm = np.sqrt(dx * dx + dy * dy) + 1e-6
     dot = np.maximum((dx * ux + dy * uy) / norm, 0.0)
-    objective = (dot * dot).mean(axis=1).reshape(hh, width)
-    objective *= cv2.GaussianBlur(255.0 - g, (0, 0), 2.0)           # dark centres: iris and pupil
+    objective = np.zeros((hh, width), np.float32)
+    objective[cy, cx] = (dot * dot).mean(axis=1) * dark[cy, cx]
     my, mx = np.unravel_index(int(np.argmax(objective)), objective.shape)
-    score = float(objective[my, mx] / (np.median(objective) + 1e-9))
+    score = float(objective[my, mx] / (np.median(objective[cy, cx]) + 1e-9))
     return (mx + 0.5) / scale - 0.5, (my + 0.5) / (hh / h) - 0.5, score
 
 
 def match_eye(grey: np.ndarray, region: tuple[int, int, int, int], eye_w: float,
-              measure: str = "gradients") -> tuple[int, int, int, int]:
+              measure: str = "gradients", width: int = GRADIENT_WIDTH) -> tuple[int, int, int, int]:
     """Step 3: the eye box in ``region`` by pattern matching against the eye pattern scaled to ``eye_w``
     pixels wide. Returns (x, y, w, h) in image coordinates.
 
@@ -163,7 +170,7 @@ def match_eye(grey: np.ndarray, region: tuple[int, int, int, int], eye_w: float,
     if roi.shape[0] < ph or roi.shape[1] < pw:
         return x0, y0, min(w, pw), min(h, ph)
     if measure == "gradients":
-        cx, cy, _ = eye_centre_by_gradients(roi)
+        cx, cy, _ = eye_centre_by_gradients(roi, width)
         return x0 + int(round(cx - pw / 2)), y0 + int(round(cy - ph / 2)), pw, ph
     pattern = cv2.resize(EYE_PATTERN, (pw, ph), interpolation=cv2.INTER_AREA).astype(np.float32)
     if measure == "sad":
@@ -387,7 +394,9 @@ class PupilTracker:
                        for cx, cy in self._last_eyes]
         else:
             regions = eye_regions(face)
-        boxes = [match_eye(grey, region, eye_w, "sad" if self.seed_method else "gradients") for region in regions]
+        boxes = [match_eye(grey, region, eye_w, "sad" if self.seed_method else "gradients",
+                           width=int(round(GRADIENT_WIDTH * FOLLOW_WINDOW[0] / 1.3)) if following else GRADIENT_WIDTH)
+                 for region in regions]
         if following:
             # An eye moves little between frames; an iris found far from where it was is something else
             # (a brow, a marker) while the lid is down: look where the eye was.
