@@ -99,6 +99,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="shape-key mapping: FAP names (the sample rig), ARKit-52 names, or a JSON/TOML file")
     e.add_argument("--smooth", metavar="HZ[,BETA]",
                    help="zero-phase One-Euro smoothing: cut-off at rest in Hz (e.g. 1.5), optional speed coefficient")
+    e.add_argument("--head-smoothing", metavar="S", type=_seconds,
+                   help="zero-phase Gaussian sigma of the keyed head rotation, seconds (default 0.05 for "
+                        "--head fiducial takes, else 0; 0 turns it off)")
     e.add_argument("--force", action="store_true", help="replace an existing output")
     e.set_defaults(func=_cmd_export)
 
@@ -168,6 +171,19 @@ def _cmd_track(args) -> int:
 EXPORT_SUFFIXES = (".usda", ".usdc", ".usdz", ".blend")
 
 
+def _seconds(text: str) -> float:
+    """A non-negative number of seconds, for argparse (one clear error line otherwise)."""
+    import argparse
+
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number of seconds") from None
+    if not value >= 0 or value != value:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected seconds >= 0")
+    return value
+
+
 def _cmd_export(args) -> int:
     from pathlib import Path
 
@@ -193,7 +209,7 @@ def _cmd_export(args) -> int:
             from .blender.blend_writer import write_blend
         except ImportError:
             raise InputError("writing .blend needs the bpy module: pip install 'mocap2anim[blender]'") from None
-        anim = animation_from_take(take, args.fps, mapping, options=options)
+        anim = animation_from_take(take, args.fps, mapping, options=options, head_smoothing_s=args.head_smoothing)
         report = write_blend(anim, out, args.rig, force=args.force, strict=strict)
         print(f"wrote {args.output}: {report.summary()} at {format_fps(anim.grid.fps)} fps")
         return EXIT_OK
@@ -203,7 +219,7 @@ def _cmd_export(args) -> int:
         shapes = rig_blend_shapes(args.rig)
         if strict:
             mapping.check_targets(shapes)
-    anim = animation_from_take(take, args.fps, mapping, options=options)
+    anim = animation_from_take(take, args.fps, mapping, options=options, head_smoothing_s=args.head_smoothing)
     not_on_rig = []
     if args.rig is not None and not strict:
         not_on_rig = [k for k in anim.shape_keys if k not in shapes]

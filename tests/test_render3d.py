@@ -19,8 +19,8 @@ import render3d  # noqa: E402
 
 from mocap2anim import mpeg4  # noqa: E402
 from mocap2anim.animation import animation_from_take  # noqa: E402
-from mocap2anim.axes import (matrix_from_quat, quat_angle_between, quat_from_matrix,  # noqa: E402
-                             rotation_camera_to_blender)
+from mocap2anim.axes import (matrix_from_quat, quat_angle_between, quat_conjugate, quat_from_matrix,  # noqa: E402
+                             quat_multiply, rotation_camera_to_blender)
 from mocap2anim.track import TrackOptions, track  # noqa: E402
 
 
@@ -246,3 +246,17 @@ def test_a_wrong_eyeball_radius_fails_the_gaze_check(performer, monkeypatch):
         left, _ = _exported_gaze(take)
         err = np.abs(left - truth)[open_]
         assert np.nanmedian(err[:, 0]) > 2.7, (wrong, np.nanmedian(err, axis=0))
+
+
+def test_fiducial_head_keys_are_smoothed_without_lag(performer):
+    """Near frontal a fiducial's frames jitter by degrees: the default 0.05 s zero-phase smoothing of the
+    keyed head takes the worst frame down and does not shift the motion in time."""
+    clip, take = performer
+    truth = _truth(clip, "head_quat_wxyz")
+    rel_truth = quat_multiply(quat_conjugate(truth[:1]), truth)
+    errs = {}
+    for label, s in (("raw", 0.0), ("smoothed", None)):
+        anim = animation_from_take(take, 30, "fap", head_smoothing_s=s)
+        errs[label] = np.rad2deg(quat_angle_between(anim.head_quat_wxyz, rel_truth))
+    assert errs["smoothed"].max() < 0.6 * errs["raw"].max(), (errs["raw"].max(), errs["smoothed"].max())
+    assert np.median(errs["smoothed"]) <= np.median(errs["raw"]) + 0.1
