@@ -189,6 +189,26 @@ def performance(n: int = 90, fps: int = FPS, head_deg: float = 1.0, gaze_deg: fl
     return Performance(t, rot, pos, shapes, gaze, closure)
 
 
+SWAY_YAW_DEG, SWAY_PERIOD_S = 35.0, 2.4
+
+
+def sway(n: int = 80, seed: int = 9) -> Performance:
+    """A head swaying +-35 deg in yaw through frontal, filmed at a variable rate (25-45 ms between
+    frames, as a phone does), face and eyes still: the fiducial's export test."""
+    rng = np.random.default_rng(seed)
+    t = np.concatenate([[0.0], np.cumsum(rng.uniform(0.025, 0.045, n - 1))])
+    yaw = SWAY_YAW_DEG * np.sin(2 * np.pi * t / SWAY_PERIOD_S)
+    rot = np.column_stack([yaw, np.zeros(n), np.zeros(n)])
+    pos = np.tile([0.0, HEAD_DISTANCE_M, 0.0], (n, 1))
+    return Performance(t, rot, pos, {s: np.zeros(n) for s in SHAPES}, np.zeros((n, 2)), np.zeros(n))
+
+
+def sway_rotation(t: np.ndarray) -> np.ndarray:
+    """The sway's true head rotation at any times (F,), OpenCV camera axes, (F, 3, 3)."""
+    yaw = SWAY_YAW_DEG * np.sin(2 * np.pi * np.asarray(t) / SWAY_PERIOD_S)
+    return np.array([BLENDER_TO_CV @ head_matrix(np.array([y, 0, 0])) @ BLENDER_TO_CV.T for y in yaw])
+
+
 # --------------------------------------------------------------------------------------------------
 # Geometry helpers (no bpy).
 
@@ -621,12 +641,13 @@ def render_clip(folder: str | os.PathLike, perf: Performance | None = None, mark
 def cached_clip(cache_root: str | os.PathLike, name: str, **kwargs) -> Clip:
     """:func:`render_clip` once per source version and arguments: reuse ``cache_root/name-<hash>``."""
     perf_kwargs = kwargs.pop("perf_kwargs", {})
+    make = kwargs.pop("make", performance)
     key = hashlib.sha1(Path(__file__).read_bytes() + repr(sorted(kwargs.items())).encode()
-                       + repr(sorted(perf_kwargs.items())).encode()).hexdigest()[:12]
+                       + repr(sorted(perf_kwargs.items())).encode() + make.__name__.encode()).hexdigest()[:12]
     folder = Path(cache_root) / f"{name}-{key}"
     if (folder / "truth.json").exists() and (folder / "clip.mp4").exists():
         return Clip(folder / "clip.mp4", json.loads((folder / "truth.json").read_text()))
-    return render_clip(folder, performance(**perf_kwargs), **kwargs)
+    return render_clip(folder, make(**perf_kwargs), **kwargs)
 
 
 def write_layout(path: str | os.PathLike, name: str = "render3d: 11 coloured markers") -> Path:

@@ -260,3 +260,37 @@ def test_fiducial_head_keys_are_smoothed_without_lag(performer):
         errs[label] = np.rad2deg(quat_angle_between(anim.head_quat_wxyz, rel_truth))
     assert errs["smoothed"].max() < 0.6 * errs["raw"].max(), (errs["raw"].max(), errs["smoothed"].max())
     assert np.median(errs["smoothed"]) <= np.median(errs["raw"]) + 0.1
+
+
+@pytest.fixture(scope="session")
+def swaying(request):
+    clip = render3d.cached_clip(request.config.cache.mkdir("render3d"), "sway", make=render3d.sway, markers=False)
+    camera = render3d.write_camera(clip.video.parent / "camera.json")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        take = track(str(clip.video), TrackOptions(head="fiducial", camera=str(camera),
+                                                    marker_size_m=render3d.TAG_M), progress=False)
+    return clip, take
+
+
+@pytest.mark.xfail(strict=True, reason="the fiducial within 10 deg of frontal: the first keys' frames are 2-3 deg "
+                   "off and two frames at the frontal crossing 9-10 deg, so keys measured from the first one are "
+                   "3.6 deg off (median) where the aim is 0.3; README, where it breaks")
+def test_fiducial_export_of_a_vfr_sway_follows_the_head(swaying):
+    """A tag swaying +-35 deg in yaw through frontal, filmed at a variable rate, exported at 24 fps: every
+    key against the true rotation at the key's own time, relative to the first key (what an animator
+    measures from)."""
+    clip, take = swaying
+    np.testing.assert_allclose(take.time_s, clip.truth["time_s"], atol=1e-4)        # the source's clock
+    anim = animation_from_take(take, 24, "fap")
+    q = anim.head_quat_wxyz
+    ok = np.isfinite(q).all(axis=1)
+    assert ok.all()
+    keyed = quat_multiply(quat_conjugate(q[:1]), q)                                  # from the first key
+    R = render3d.sway_rotation(anim.grid.times_s)
+    truth = np.array([quat_from_matrix(R[0].T @ Rk) for Rk in R])
+    err = np.rad2deg(quat_angle_between(keyed, truth))
+    print(f"sway export: {len(err)} keys, error median {np.median(err):.2f} deg, max {err.max():.2f} deg")
+    # The aim (#20): 0.3 deg median, 1.5 deg at worst. Measured now: 3.6 / 5.6 (the per-frame tracking
+    # error is 0.8 deg median, 9.9 at the frontal crossing).
+    assert np.median(err) <= 0.3 and err.max() <= 1.5, (np.median(err), err.max())
