@@ -96,9 +96,12 @@ def eye_regions(face: np.ndarray) -> tuple[tuple[int, int, int, int], tuple[int,
 #: gradient points it lets vote.
 GRADIENT_WIDTH = 48
 GRADIENT_POINTS = 160
+#: The weight of a place that does not look like an eye at all, against 1 + its pattern correlation.
+PATTERN_FLOOR = 0.2
 
 
-def eye_centre_by_gradients(grey: np.ndarray, width: int = GRADIENT_WIDTH) -> tuple[float, float, float]:
+def eye_centre_by_gradients(grey: np.ndarray, width: int = GRADIENT_WIDTH,
+                            prior: np.ndarray | None = None) -> tuple[float, float, float]:
     """The centre of the most circular dark thing in ``grey``: the point that most image gradients point
     away from (Timm & Barth 2011, "Accurate eye centre localisation by means of gradients"), weighted
     by darkness.
@@ -113,6 +116,9 @@ def eye_centre_by_gradients(grey: np.ndarray, width: int = GRADIENT_WIDTH) -> tu
         The region to search (e.g. half the eye band).
     width : int
         Working width (the region is resized to it; the search is O(width^4)).
+    prior : (h, w) array, optional
+        A non-negative weight per pixel of ``grey`` (e.g. how much an eye centred there looks like an
+        eye), multiplied into the objective.
 
     Returns
     -------
@@ -146,6 +152,8 @@ def eye_centre_by_gradients(grey: np.ndarray, width: int = GRADIENT_WIDTH) -> tu
     dot = np.maximum((dx * ux + dy * uy) / norm, 0.0)
     objective = np.zeros((hh, width), np.float32)
     objective[cy, cx] = (dot * dot).mean(axis=1) * dark[cy, cx]
+    if prior is not None:
+        objective *= cv2.resize(prior.astype(np.float32), (width, hh), interpolation=cv2.INTER_AREA)
     my, mx = np.unravel_index(int(np.argmax(objective)), objective.shape)
     score = float(objective[my, mx] / (np.median(objective[cy, cx]) + 1e-9))
     return (mx + 0.5) / scale - 0.5, (my + 0.5) / (hh / h) - 0.5, score
@@ -169,10 +177,15 @@ def match_eye(grey: np.ndarray, region: tuple[int, int, int, int], eye_w: float,
     ph = max(4, int(round(eye_w / 2)))
     if roi.shape[0] < ph or roi.shape[1] < pw:
         return x0, y0, min(w, pw), min(h, ph)
-    if measure == "gradients":
-        cx, cy, _ = eye_centre_by_gradients(roi, width)
-        return x0 + int(round(cx - pw / 2)), y0 + int(round(cy - ph / 2)), pw, ph
     pattern = cv2.resize(EYE_PATTERN, (pw, ph), interpolation=cv2.INTER_AREA).astype(np.float32)
+    if measure == "gradients":
+        # The iris that most gradients point away from, among places that look like an eye: the
+        # pattern's correlation, per centre, steers the vote away from brows, hair and shadows.
+        ncc = cv2.matchTemplate(roi, pattern, cv2.TM_CCOEFF_NORMED)
+        prior = np.full(roi.shape, PATTERN_FLOOR, np.float32)
+        prior[ph // 2:ph // 2 + ncc.shape[0], pw // 2:pw // 2 + ncc.shape[1]] += np.maximum(ncc, 0)
+        cx, cy, _ = eye_centre_by_gradients(roi, width, prior)
+        return x0 + int(round(cx - pw / 2)), y0 + int(round(cy - ph / 2)), pw, ph
     if measure == "sad":
         windows = np.lib.stride_tricks.sliding_window_view(roi, (ph, pw))
         score = np.abs(windows - pattern).sum(axis=(2, 3))
