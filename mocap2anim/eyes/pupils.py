@@ -28,7 +28,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-__all__ = ["detect_faces", "eye_regions", "match_eye", "eye_centre_by_gradients", "locate_pupil_seed", "locate_pupil", "PupilResult",
+__all__ = ["detect_faces", "eye_regions", "match_eye", "eye_centre_by_gradients", "find_eye_pair", "locate_pupil_seed", "locate_pupil", "PupilResult",
            "PupilTracker", "EYE_PATTERN", "EYEBALL_RADIUS_OF_FACE"]
 
 _CASCADE = None
@@ -56,6 +56,8 @@ SCLERA_MIN = 0.05
 FOLLOW_WINDOW = (1.3, 0.8)
 FOLLOW_MIN_CONFIDENCE = 0.3
 FOLLOW_MIN_OPENNESS = 0.8
+#: How far (eye-box widths) the pupil blob may lie from the box's centre, the iris found by gradients.
+MAX_BLOB_SHIFT = 0.15
 #: Frames without a clearly open pair of eyes after which they are searched in the face box again.
 REACQUIRE_EYES_AFTER = 15
 #: The farthest an eye's box may move between two frames (eye widths) before it is held where it was.
@@ -98,10 +100,12 @@ GRADIENT_WIDTH = 48
 GRADIENT_POINTS = 160
 #: The weight of a place that does not look like an eye at all, against 1 + its pattern correlation.
 PATTERN_FLOOR = 0.2
+#: Two eyes of one face (in face-box widths): about PAIR_SEPARATION apart, level within PAIR_LEVEL_SIGMA.
+PAIR_SEPARATION, PAIR_SEPARATION_SIGMA, PAIR_LEVEL_SIGMA = 0.38, 0.1, 0.05
 
 
 def eye_centre_by_gradients(grey: np.ndarray, width: int = GRADIENT_WIDTH,
-                            prior: np.ndarray | None = None) -> tuple[float, float, float]:
+                            prior: np.ndarray | None = None, candidates: int = 1):
     """The centre of the most circular dark thing in ``grey``: the point that most image gradients point
     away from (Timm & Barth 2011, "Accurate eye centre localisation by means of gradients"), weighted
     by darkness.
@@ -119,6 +123,10 @@ def eye_centre_by_gradients(grey: np.ndarray, width: int = GRADIENT_WIDTH,
     prior : (h, w) array, optional
         A non-negative weight per pixel of ``grey`` (e.g. how much an eye centred there looks like an
         eye), multiplied into the objective.
+
+    candidates : int
+        With more than 1, the best few separate peaks (a list of the triples below, best first), for a
+        choice made with more evidence (the other eye).
 
     Returns
     -------
@@ -138,7 +146,7 @@ def eye_centre_by_gradients(grey: np.ndarray, width: int = GRADIENT_WIDTH,
     strong = mag > mag.mean() + 0.5 * mag.std()
     ys, xs = np.nonzero(strong)
     if len(xs) < 4:
-        return w / 2, h / 2, 0.0
+        return (w / 2, h / 2, 0.0) if candidates == 1 else [(w / 2, h / 2, 0.0)]
     if len(xs) > GRADIENT_POINTS:                    # the strongest edges carry the vote
         keep = np.argpartition(-mag[ys, xs], GRADIENT_POINTS)[:GRADIENT_POINTS]
         ys, xs = ys[keep], xs[keep]
@@ -154,9 +162,17 @@ def eye_centre_by_gradients(grey: np.ndarray, width: int = GRADIENT_WIDTH,
     objective[cy, cx] = (dot * dot).mean(axis=1) * dark[cy, cx]
     if prior is not None:
         objective *= cv2.resize(prior.astype(np.float32), (width, hh), interpolation=cv2.INTER_AREA)
-    my, mx = np.unravel_index(int(np.argmax(objective)), objective.shape)
-    score = float(objective[my, mx] / (np.median(objective[cy, cx]) + 1e-9))
-    return (mx + 0.5) / scale - 0.5, (my + 0.5) / (hh / h) - 0.5, score
+    peaks = []
+    reference = np.median(objective[cy, cx]) + 1e-9
+    work = objective.copy()
+    radius = max(2, int(round(0.12 * width)))
+    for _ in range(max(1, candidates)):
+        my, mx = np.unravel_index(int(np.argmax(work)), work.shape)
+        if work[my, mx] <= 0 and peaks:
+            break
+        peaks.append(((mx + 0.5) / scale - 0.5, (my + 0.5) / (hh / h) - 0.5, float(work[my, mx] / reference)))
+        work[max(my - radius, 0):my + radius + 1, max(mx - radius, 0):mx + radius + 1] = 0   # the next peak
+    return peaks[0] if candidates == 1 else peaks
 
 
 def match_eye(grey: np.ndarray, region: tuple[int, int, int, int], eye_w: float,
@@ -181,10 +197,7 @@ def match_eye(grey: np.ndarray, region: tuple[int, int, int, int], eye_w: float,
     if measure == "gradients":
         # The iris that most gradients point away from, among places that look like an eye: the
         # pattern's correlation, per centre, steers the vote away from brows, hair and shadows.
-        ncc = cv2.matchTemplate(roi, pattern, cv2.TM_CCOEFF_NORMED)
-        prior = np.full(roi.shape, PATTERN_FLOOR, np.float32)
-        prior[ph // 2:ph // 2 + ncc.shape[0], pw // 2:pw // 2 + ncc.shape[1]] += np.maximum(ncc, 0)
-        cx, cy, _ = eye_centre_by_gradients(roi, width, prior)
+        cx, cy, _ = eye_centre_by_gradients(roi, width, _eye_prior(roi, pattern))
         return x0 + int(round(cx - pw / 2)), y0 + int(round(cy - ph / 2)), pw, ph
     if measure == "sad":
         windows = np.lib.stride_tricks.sliding_window_view(roi, (ph, pw))
@@ -194,6 +207,43 @@ def match_eye(grey: np.ndarray, region: tuple[int, int, int, int], eye_w: float,
         score = cv2.matchTemplate(roi, pattern, cv2.TM_CCOEFF_NORMED)
         _, _, _, (mx, my) = cv2.minMaxLoc(score)
     return x0 + int(mx), y0 + int(my), pw, ph
+
+
+def _eye_prior(roi: np.ndarray, pattern: np.ndarray) -> np.ndarray:
+    """Per pixel of ``roi`` (float32): :data:`PATTERN_FLOOR` + the eye pattern's positive correlation
+    with the window centred there."""
+    ph, pw = pattern.shape
+    ncc = cv2.matchTemplate(roi, pattern, cv2.TM_CCOEFF_NORMED)
+    prior = np.full(roi.shape, PATTERN_FLOOR, np.float32)
+    prior[ph // 2:ph // 2 + ncc.shape[0], pw // 2:pw // 2 + ncc.shape[1]] += np.maximum(ncc, 0)
+    return prior
+
+
+def find_eye_pair(grey: np.ndarray, face: np.ndarray, eye_w: float, candidates: int = 4) -> list[tuple[int, int, int, int]]:
+    """Both eye boxes at once (image-left first): the best few iris candidates in each half of the eye
+    band, then the pair that is most like two eyes of one face (level, about half a face apart) times
+    their own evidence. One eye alone can lose to a brow or a shadow; the two together rarely do."""
+    pw, ph = max(8, int(round(eye_w))), max(4, int(round(eye_w / 2)))
+    pattern = cv2.resize(EYE_PATTERN, (pw, ph), interpolation=cv2.INTER_AREA).astype(np.float32)
+    found = []
+    for x, y, w, h in eye_regions(face):
+        x0, y0 = max(x, 0), max(y, 0)
+        roi = grey[y0:y + h, x0:x + w].astype(np.float32)
+        if roi.shape[0] < ph or roi.shape[1] < pw:
+            return [match_eye(grey, r, eye_w) for r in eye_regions(face)]
+        peaks = eye_centre_by_gradients(roi, GRADIENT_WIDTH, _eye_prior(roi, pattern), candidates=candidates)
+        found.append([(x0 + px, y0 + py, sc) for px, py, sc in peaks])
+    fw = float(face[2])
+    best, pair = -1.0, None
+    for lx, ly, ls in found[0]:
+        for rx, ry, rs in found[1]:
+            d = rx - lx
+            level = np.exp(-0.5 * ((ry - ly) / (PAIR_LEVEL_SIGMA * fw)) ** 2)
+            apart = np.exp(-0.5 * ((d / fw - PAIR_SEPARATION) / PAIR_SEPARATION_SIGMA) ** 2) if d > 0 else 0.0
+            score = ls * rs * level * apart
+            if score > best:
+                best, pair = score, ((lx, ly), (rx, ry))
+    return [(int(round(cx - pw / 2)), int(round(cy - ph / 2)), pw, ph) for cx, cy in pair]
 
 
 def locate_pupil_seed(eye: np.ndarray, threshold: float) -> tuple[float, float]:
@@ -338,6 +388,7 @@ class PupilTracker:
         self._anchor_rel: np.ndarray | None = None
         self._last_eyes: np.ndarray | None = None       # (2, 2) image-left, image-right eye last seen open
         self._eyes_age = 0                               # frames since the eyes were last followed
+        self._acquiring = True                           # this frame's eye boxes come from find_eye_pair
         self._box_eyes: np.ndarray | None = None         # the eyes' mean when the face box was last moved
         self._frame = -1
         self._misses = 0
@@ -401,6 +452,13 @@ class PupilTracker:
         eye_w = EYE_WIDTH_OF_FACE * (self._neutral_width or face[2])
         following = (self._last_eyes is not None and not self.seed_method
                      and self._eyes_age <= REACQUIRE_EYES_AFTER)
+        self._acquiring = not following and not self.seed_method
+        if self._acquiring:
+            boxes = find_eye_pair(grey, face, eye_w)
+            if self._eye_rel is None:
+                self._eye_samples.append([(bx + bw / 2 - anchor[0], by + bh / 2 - anchor[1])
+                                          for bx, by, bw, bh in boxes])
+            return boxes
         if following:
             rw, rh = FOLLOW_WINDOW[0] * eye_w, FOLLOW_WINDOW[1] * eye_w
             regions = [(int(round(cx - rw / 2)), int(round(cy - rh / 2)), int(round(rw)), int(round(rh)))
@@ -445,6 +503,11 @@ class PupilTracker:
                 c, shut, o = 1.0, False, 1.0
             else:
                 px, py, c, shut, o = locate_pupil(box)
+                # While the eyes are being found the box is centred on the iris the gradients chose
+                # with the other eye's help; a dark blob far from it is a shadow, a brow or hair.
+                bh_, bw_ = box.shape
+                if self._acquiring and np.hypot(px - bw_ / 2, py - bh_ / 2) > MAX_BLOB_SHIFT * bw_:
+                    px, py = bw_ / 2 - 0.5, bh_ / 2 - 0.5
             found.append(np.array([ex + px, ey + py]))
             closed.append(shut)
             conf.append(c)
