@@ -22,8 +22,8 @@ from .mpeg4 import (FapValues, fapus_from_neutral, faps_from_blink, faps_from_ga
                     stabilise_points_with_rotation)
 from .retarget import ShapeKeyMapping, apply_mapping, resolve_mapping
 from .timestamps import TimingWarning, analyse_timestamps
-from .timeline import (GapReport, OutputGrid, ResampleOptions, neutral_points, neutral_quat, relative_rotation,
-                       resample_take)
+from .timeline import (GapReport, OutputGrid, ResampleOptions, _window_rows, neutral_points, neutral_quat,
+                       relative_rotation, resample_take)
 
 __all__ = ["Animation", "animation_from_take", "warn_out_of_order", "DEFAULT_NEUTRAL_WINDOW_S", "eye_rotations"]
 
@@ -141,11 +141,13 @@ def _neutral_pose(take, r, rotations: np.ndarray, neutral_q: np.ndarray, neutral
     t = r.head_translation_m
     valid = np.isfinite(t).all(axis=1) & np.isfinite(rotations).all(axis=(1, 2))
     try:
-        t0 = neutral_points(r.times_s, t[:, None, :2], valid[:, None], neutral_frame, window)[0]
-        z0 = neutral_points(r.times_s, t[:, None, 1:], valid[:, None], neutral_frame, window)[0, 1]
+        rows = _window_rows(r.times_s, valid, neutral_frame, window, "head translation")
     except InputError:
         return None
-    return rotations, t, h.camera_matrix, matrix_from_quat(neutral_q), np.array([t0[0], t0[1], z0])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)       # a window with the head lost throughout
+        t0 = np.nanmedian(t[rows], axis=0)
+    return rotations, t, h.camera_matrix, matrix_from_quat(neutral_q), t0
 
 
 def animation_from_take(take, fps: Fraction | int | str = 24, mapping: str | ShapeKeyMapping = "fap",
@@ -167,9 +169,11 @@ def animation_from_take(take, fps: Fraction | int | str = 24, mapping: str | Sha
         :data:`DEFAULT_NEUTRAL_WINDOW_S` seconds (or ``neutral_window_s``, in source seconds).
     stabilise_with_head : bool
         When the take has a head rotation and its markers were filmed by a static camera (not
-        ``markers.camera == "head-mounted"``), take the rotation out of the facial markers in 3D
-        (:func:`mocap2anim.mpeg4.stabilise_points_with_rotation`); else, and where the head is lost, a
-        2D similarity on the rigid markers (:func:`mocap2anim.mpeg4.stabilise_points`).
+        ``markers.camera == "head-mounted"``), take the head's motion out of the facial markers in 3D
+        (:func:`mocap2anim.mpeg4.stabilise_points_with_pose` with a translation and camera matrix,
+        else :func:`~mocap2anim.mpeg4.stabilise_points_with_rotation`) and carry the eyeballs with it
+        (:func:`mocap2anim.gaze.gaze_from_pose`); else, and where the head is lost, a 2D similarity on
+        the rigid markers (:func:`mocap2anim.mpeg4.stabilise_points`).
     head_smoothing_s : float, optional
         Gaussian sigma (seconds, zero phase) of the keyed head rotation; default per head tracker
         (:data:`HEAD_SMOOTHING_S`: a fiducial's near-frontal frames jitter by degrees), 0 for none.

@@ -578,9 +578,6 @@ class Clip:
     video: Path
     truth: dict
 
-    def array(self, key):
-        return np.array(self.truth[key], dtype=np.float64)
-
 
 def render_clip(folder: str | os.PathLike, perf: Performance | None = None, markers: bool = True,
                 tag: bool = True, noise: float = 2.0, seed: int = 5, progress: bool = False) -> Clip:

@@ -378,8 +378,6 @@ class PupilTracker:
         self._whites: list[float] = []
         self._white_ref: float | None = None
         self._conf_ref: list[float] | None = None
-        self._eye_samples: list = []                    # eye boxes relative to the face, neutral frames
-        self._eye_rel: np.ndarray | None = None
         self._widths: list[float] = []
         self._neutral_width: float | None = None
         self._patch: np.ndarray | None = None           # brows and nose bridge, from the first frame
@@ -443,7 +441,7 @@ class PupilTracker:
         self._misses = 0
         return self._box
 
-    def _eye_boxes(self, grey: np.ndarray, face: np.ndarray, anchor: np.ndarray) -> list[tuple[int, int, int, int]]:
+    def _eye_boxes(self, grey: np.ndarray, face: np.ndarray) -> list[tuple[int, int, int, int]]:
         """The two eye boxes (image-left eye first), each centred on the iris that
         :func:`eye_centre_by_gradients` finds: in the halves of the eye band until the eyes are known
         (and again after :data:`REACQUIRE_EYES_AFTER` frames without them), else in a window around
@@ -454,16 +452,12 @@ class PupilTracker:
                      and self._eyes_age <= REACQUIRE_EYES_AFTER)
         self._acquiring = not following and not self.seed_method
         if self._acquiring:
-            boxes = find_eye_pair(grey, face, eye_w)
-            if self._eye_rel is None:
-                self._eye_samples.append([(bx + bw / 2 - anchor[0], by + bh / 2 - anchor[1])
-                                          for bx, by, bw, bh in boxes])
-            return boxes
+            return find_eye_pair(grey, face, eye_w)
         if following:
             rw, rh = FOLLOW_WINDOW[0] * eye_w, FOLLOW_WINDOW[1] * eye_w
             regions = [(int(round(cx - rw / 2)), int(round(cy - rh / 2)), int(round(rw)), int(round(rh)))
                        for cx, cy in self._last_eyes]
-        else:
+        else:                           # the seed's own steps: each half of the eye band
             regions = eye_regions(face)
         boxes = [match_eye(grey, region, eye_w, "sad" if self.seed_method else "gradients",
                            width=int(round(GRADIENT_WIDTH * FOLLOW_WINDOW[0] / 1.3)) if following else GRADIENT_WIDTH)
@@ -474,8 +468,6 @@ class PupilTracker:
             for i, ((cx, cy), (bx, by, bw, bh)) in enumerate(zip(self._last_eyes, boxes)):
                 if np.hypot(bx + bw / 2 - cx, by + bh / 2 - cy) > MAX_JUMP * eye_w:
                     boxes[i] = (int(round(cx - bw / 2)), int(round(cy - bh / 2)), bw, bh)
-        if self._eye_rel is None:
-            self._eye_samples.append([(bx + bw / 2 - anchor[0], by + bh / 2 - anchor[1]) for bx, by, bw, bh in boxes])
         return boxes
 
     def __call__(self, image: np.ndarray) -> PupilResult:
@@ -487,7 +479,7 @@ class PupilTracker:
             return PupilResult(nan2, nan2, nan2, nan2, False, np.zeros(2), np.full(4, np.nan))
         anchor = self._anchor(grey, face)
         found, closed, conf, openness = [], [], [], []
-        boxes = self._eye_boxes(grey, face, anchor)
+        boxes = self._eye_boxes(grey, face)
         white = sum(sclera_fraction(colour, b) for b in boxes) if colour is not None else float("nan")
         for ex, ey, ew, eh in boxes:
             ex, ey = max(ex, 0), max(ey, 0)
@@ -592,8 +584,6 @@ class PupilTracker:
                 self._open_ref = list(np.median(np.array(self._openness), axis=0))
                 self._conf_ref = list(np.median(np.array(self._confidences), axis=0))
                 self._neutral_width = float(np.median(self._widths))
-                if self._eye_samples:
-                    self._eye_rel = np.median(np.array(self._eye_samples), axis=0)
             reference = np.median(np.array(self._neutral), axis=0) if self._neutral else offsets
         else:
             reference = self._neutral_offset
