@@ -4,8 +4,8 @@
 
 Renders a marker clip with known pose (tests/synth_fiducial.py), writes it as H.264, then times
 decode-only and decode + detection + pose on the same file, and prints the rotation error, per band
-of tilt from frontal, beside plain ``cv2.aruco`` (sub-pixel corner refinement + IPPE) on the same
-frames. ``--small``: the hard case, a 3.5 cm tag 39-60 px a side.
+of tilt from frontal, beside AprilTag 3's edge fit alone and plain ``cv2.aruco`` (sub-pixel corner
+refinement + IPPE) on the same frames. ``--small``: the hard case, a 3.5 cm tag 39-60 px a side.
 """
 
 from __future__ import annotations
@@ -52,30 +52,33 @@ def main() -> None:
         total = n / (time.perf_counter() - start)
         with open_frames(video) as src:
             decoded = [f.image for f in src]
-    plain = FiducialTracker(CAMERA, clip.marker_size_m)
-    params = plain._detector.getDetectorParameters()
-    params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
-    plain._detector.setDetectorParameters(params)
-    plain_poses = [plain(f) for f in decoded]
+    others = {}
+    for refine in ("edges", "subpixel"):
+        other = FiducialTracker(CAMERA, clip.marker_size_m, refine=refine)
+        start = time.perf_counter()
+        others[refine] = [other(f) for f in decoded]
+        others[refine + " fps"] = len(decoded) / (time.perf_counter() - start)
     found = np.array([p.found for p in poses])
     err = np.rad2deg(quat_angle_between(np.array([p.quat_wxyz for p in poses])[found], clip.quat_wxyz[found]))
     print(f"clip: {n} frames 640x480, marker {clip.marker_size_m * 1000:.0f} mm, "
           f"{clip.width_px.min():.0f}-{clip.width_px.max():.0f} px wide")
     print(f"decode-only:                 {decode:8.1f} fps")
     print(f"decode + fiducial pose:      {total:8.1f} fps  (ratio to decode-only {total / decode:.2f})")
-    print(f"fiducial pose alone:         {n / track_only:8.1f} fps")
+    print(f"fiducial pose alone:         {n / track_only:8.1f} fps  (edges only {others['edges fps']:.1f}, "
+          f"plain cv2 {others['subpixel fps']:.1f})")
     print(f"detected {found.mean():.1%}; rotation error median {np.median(err):.3f} deg, "
           f"p95 {np.percentile(err, 95):.3f} deg, max {err.max():.3f} deg (seed's ARToolKit: up to 7.3 deg)")
     tilt = np.degrees(np.arccos(np.abs([matrix_from_quat(q)[2, 2] for q in clip.quat_wxyz])))
-    print(f"{'tilt from frontal':20s} {'frames':>6s}   {'mocap2anim median / p95':>24s}   {'plain cv2 median / p95':>24s}")
+    print(f"{'tilt from frontal':20s} {'frames':>6s}   {'mocap2anim median / p95':>24s}   "
+          f"{'edges only median / p95':>24s}   {'plain cv2 median / p95':>24s}")
     for lo, hi in ((0, 10), (10, 30), (30, 90), (0, 90)):
         band = (tilt >= lo) & (tilt < hi)
         row = []
-        for ps in (poses, plain_poses):
+        for ps in (poses, others["edges"], others["subpixel"]):
             ok = band & np.array([p.found for p in ps])
             e = np.rad2deg(quat_angle_between(np.array([p.quat_wxyz for p in ps])[ok], clip.quat_wxyz[ok]))
             row.append(f"{np.median(e):8.3f} / {np.percentile(e, 95):6.3f} deg" if e.size else " " * 24)
-        print(f"{lo:3d}-{hi:2d} deg{'':11s} {int(band.sum()):6d}   {row[0]:>24s}   {row[1]:>24s}")
+        print(f"{lo:3d}-{hi:2d} deg{'':11s} {int(band.sum()):6d}   " + "   ".join(f"{r:>24s}" for r in row))
 
 
 if __name__ == "__main__":

@@ -14,7 +14,8 @@ from fractions import Fraction
 
 import numpy as np
 
-from .axes import matrix_from_quat, quat_from_axis_angle, quat_make_continuous, quat_multiply
+from .axes import (matrix_from_quat, quat_conjugate, quat_from_axis_angle, quat_from_rotvec, quat_make_continuous,
+                   quat_multiply, rotvec_from_quat)
 from .errors import InputError
 from .gaze import gaze_from_pose, plausible_gaze
 from .mpeg4 import (FapValues, fapus_from_neutral, faps_from_blink, faps_from_gaze, faps_from_head,
@@ -101,22 +102,57 @@ POSE_SMOOTHING_S = 0.067
 HEAD_SMOOTHING_S = {"fiducial": 0.05}
 
 
-def smooth_quats(q: np.ndarray, sigma_frames: float) -> np.ndarray:
-    """Gaussian-smoothed rotations (T, 4): one hemisphere, a normalised convolution that skips NaN
-    rows (they stay NaN), renormalised. sigma_frames <= 0 returns a copy."""
+#: Degree of the local polynomial in :func:`smooth_quats` (2: a turning head's curvature is followed).
+SMOOTHING_DEGREE = 2
+
+
+def smooth_quats(q: np.ndarray, sigma_frames: float, degree: int = SMOOTHING_DEGREE) -> np.ndarray:
+    """Rotations (T, 4) smoothed with zero phase: at each frame a polynomial of ``degree``, weighted by a
+    Gaussian of ``sigma_frames``, fitted to its neighbours' rotation vectors about it (local polynomial
+    regression on the rotation group), taken at the frame itself. NaN rows are skipped and stay NaN;
+    sigma_frames <= 0 returns a copy.
+
+    A polynomial, not a weighted mean: at the ends of a take (and beside a gap) the window holds frames
+    on one side only, and their mean would stand for a time inside the take (a quarter of a window's
+    width late at the first frame); a mean also flattens the peaks of a sway. Frames with too few
+    neighbours for the degree get a lower one.
+    """
     q = quat_make_continuous(q)
     if sigma_frames <= 0:
         return q
     finite = np.isfinite(q).all(axis=1)
     radius = int(np.ceil(3 * sigma_frames))
-    kernel = np.exp(-0.5 * (np.arange(-radius, radius + 1) / sigma_frames) ** 2)
-    data = np.where(finite[:, None], q, 0.0)
-    num = np.stack([np.convolve(data[:, i], kernel, mode="same") for i in range(4)], axis=1)
-    den = np.convolve(finite.astype(np.float64), kernel, mode="same")[:, None]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        out = num / den
-        out = out / np.linalg.norm(out, axis=1, keepdims=True)
-    return np.where(finite[:, None], out, np.nan)
+    T = len(q)
+    moments = np.zeros((T, 2 * degree + 1))          # sum of w * o^k
+    targets = np.zeros((T, degree + 1, 3))           # sum of w * o^k * v
+    counts = np.zeros(T, dtype=int)
+    base = np.where(finite[:, None], q, [1.0, 0, 0, 0])
+    inverse = quat_conjugate(base)
+    for o in range(-radius, radius + 1):
+        i = np.arange(max(0, -o), min(T, T - o))     # frames i with i + o inside the take
+        i = i[finite[i] & finite[i + o]]
+        if i.size == 0:
+            continue
+        w = np.exp(-0.5 * (o / sigma_frames) ** 2)
+        v = rotvec_from_quat(quat_multiply(inverse[i], q[i + o]))   # the neighbour about frame i, its axes
+        powers = w * float(o) ** np.arange(2 * degree + 1)
+        moments[i] += powers
+        targets[i] += powers[None, : degree + 1, None] * v[:, None, :]
+        counts[i] += 1
+    fit = np.zeros((T, 3))
+    done = ~finite
+    for d in range(degree, -1, -1):
+        rows = np.flatnonzero(~done & (counts > d))
+        if rows.size == 0:
+            continue
+        A = np.stack([moments[rows, k: k + d + 1] for k in range(d + 1)], axis=1)    # (n, d+1, d+1)
+        ok = np.abs(np.linalg.det(A)) > 1e-12 * np.abs(A).max(axis=(1, 2)) ** (d + 1)
+        rows, A = rows[ok], A[ok]
+        if rows.size:
+            fit[rows] = np.linalg.solve(A, targets[rows, : d + 1])[:, 0]
+            done[rows] = True
+    out = quat_multiply(base, quat_from_rotvec(fit))
+    return quat_make_continuous(np.where(finite[:, None], out, np.nan))
 
 
 def _bridge(values: np.ndarray, rows: np.ndarray) -> np.ndarray:

@@ -43,6 +43,8 @@ __all__ = [
     "quat_from_matrix",
     "matrix_from_quat",
     "quat_from_axis_angle",
+    "rotvec_from_quat",
+    "quat_from_rotvec",
     "quat_angle_between",
     "quat_make_continuous",
     "quat_slerp",
@@ -143,10 +145,31 @@ def quat_from_axis_angle(axis: np.ndarray, angle_rad) -> np.ndarray:
     return np.concatenate([np.cos(half)[..., None], np.sin(half)[..., None] * axis], -1)
 
 
+def rotvec_from_quat(q: np.ndarray) -> np.ndarray:
+    """Rotation vector (axis times angle, radians, angle in [0, pi]) of unit quaternions; (..., 4) -> (..., 3)."""
+    q = np.asarray(q, dtype=np.float64)
+    q = np.where(q[..., :1] < 0, -q, q)
+    s = np.linalg.norm(q[..., 1:], axis=-1)
+    angle = 2 * np.arctan2(s, q[..., 0])
+    # angle / sin(angle / 2), which tends to 2 as the rotation vanishes
+    scale = np.where(s > 1e-12, angle / np.where(s > 1e-12, s, 1.0), 2.0)
+    return q[..., 1:] * scale[..., None]
+
+
+def quat_from_rotvec(v: np.ndarray) -> np.ndarray:
+    """Unit quaternions (w, x, y, z) of rotation vectors (radians); (..., 3) -> (..., 4)."""
+    v = np.asarray(v, dtype=np.float64)
+    angle = np.linalg.norm(v, axis=-1)
+    half = 0.5 * angle
+    scale = np.where(angle > 1e-12, np.sin(half) / np.where(angle > 1e-12, angle, 1.0), 0.5)
+    return np.concatenate([np.cos(half)[..., None], v * scale[..., None]], -1)
+
+
 def quat_angle_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Angle of the rotation from ``a`` to ``b``, radians, in [0, pi]; (..., 4) -> (...)."""
-    d = np.abs(np.sum(quat_normalize(a) * quat_normalize(b), axis=-1))
-    return 2 * np.arccos(np.clip(d, 0.0, 1.0))
+    # atan2 of the relative rotation's parts, not arccos of a dot product: exact for small angles too
+    r = quat_multiply(quat_conjugate(quat_normalize(a)), quat_normalize(b))
+    return 2 * np.arctan2(np.linalg.norm(r[..., 1:], axis=-1), np.abs(r[..., 0]))
 
 
 def quat_make_continuous(q: np.ndarray) -> np.ndarray:

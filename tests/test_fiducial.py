@@ -11,11 +11,12 @@ from mocap2anim.camera import save_camera
 from mocap2anim.cli import main
 from mocap2anim.errors import InputError
 from mocap2anim.frames import open_frames, write_video
-from mocap2anim.head.fiducial import FiducialTracker
+from mocap2anim.head.fiducial import REFINEMENTS, FiducialTracker
 from mocap2anim.take import load_take
 from synth_fiducial import CAMERA, render_clip
 
-MEDIAN_DEG, P95_DEG, FLIP_DEG = 0.5, 2.0, 10.0
+#: Measured 0.05 / 0.13-0.15 deg median / p95, 2.2 at worst (a blurred frame).
+MEDIAN_DEG, P95_DEG, FLIP_DEG = 0.1, 0.3, 5.0
 
 
 @pytest.fixture(scope="module")
@@ -96,7 +97,7 @@ def test_continuity_prevents_near_frontal_flips():
     truth = head_rotation(18.0, 2.0, 20.0)
     pts = (obj @ (matrix_from_quat(truth) @ MARKER_TO_HEAD).T + [0, 0, 0.5]) @ CAMERA.matrix.T
     pts = pts[:, :2] / pts[:, 2:]
-    tracker = FiducialTracker(CAMERA, s)
+    tracker = FiducialTracker(CAMERA, s, refine="edges")     # the branch choice on the given corners
     naive_flips = ours_flips = 0
     for k in range(400):
         noisy = pts + rng.normal(0, 1.0, pts.shape)
@@ -156,16 +157,16 @@ def _rotation_errors(clip, tracker) -> np.ndarray:
 
 
 @pytest.mark.slow
-def test_small_tags_edge_refined_corners_beat_plain_subpixel_corners(small_clip):
+def test_small_tags_pattern_aligned_corners_beat_edges_and_plain_cv2(small_clip):
+    """The hard case (#20): 40-60 px tags through frontal. Aligning the marker's pattern must beat both
+    AprilTag 3's edge fit alone and plain cv2.aruco (sub-pixel corners) on the same frames."""
     clip = small_clip
-    ours = _rotation_errors(clip, FiducialTracker(CAMERA, clip.marker_size_m))
-    plain = FiducialTracker(CAMERA, clip.marker_size_m)
-    params = plain._detector.getDetectorParameters()
-    params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX      # plain cv2.aruco
-    plain._detector.setDetectorParameters(params)
-    theirs = _rotation_errors(clip, plain)
-    print(f"\nsmall tags: ours median {np.median(ours):.3f} p95 {np.percentile(ours, 95):.3f} deg; "
-          f"sub-pixel corners median {np.median(theirs):.3f} p95 {np.percentile(theirs, 95):.3f} deg")
+    errs = {r: _rotation_errors(clip, FiducialTracker(CAMERA, clip.marker_size_m, refine=r)) for r in REFINEMENTS}
+    print("\nsmall tags: " + "; ".join(f"{r} median {np.median(e):.3f} p95 {np.percentile(e, 95):.3f} deg"
+                                      for r, e in errs.items()))
+    ours = errs["pattern"]
     assert np.isfinite(ours).mean() >= 0.99
-    assert np.median(ours) <= 0.3 and np.percentile(ours, 95) <= 2.0
-    assert np.median(ours) < 0.5 * np.median(theirs)
+    # Measured 0.18 / 0.48 deg (edges 0.28 / 1.2, plain cv2 0.63 / 2.2); the issue's aim 0.25 / 2.
+    assert np.median(ours) <= 0.25 and np.percentile(ours, 95) <= 1.0
+    assert np.median(ours) < 0.8 * np.median(errs["edges"]) and np.percentile(ours, 95) < 0.6 * np.percentile(errs["edges"], 95)
+    assert np.median(ours) < 0.5 * np.median(errs["subpixel"])

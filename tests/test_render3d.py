@@ -48,9 +48,9 @@ def test_fiducial_head_rotation_against_3d_truth(performer):
     h = take.head
     assert h.valid.mean() >= 0.98
     err = np.rad2deg(quat_angle_between(h.quat_wxyz[h.valid], _truth(clip, "head_quat_wxyz")[h.valid]))
-    # README: 0.6 deg median, 2.3 deg p95 on this clip (30 mm tag, about 50 px); margin +0.2 / +1.
-    assert np.median(err) <= 0.8, np.median(err)
-    assert np.percentile(err, 95) <= 3.3, np.percentile(err, 95)
+    # README: 0.2 deg median, 0.5 deg p95 on this clip (30 mm tag, about 50 px); margin +0.1 / +0.3.
+    assert np.median(err) <= 0.3, np.median(err)
+    assert np.percentile(err, 95) <= 0.8, np.percentile(err, 95)
 
 
 def test_facial_markers_against_3d_truth(performer):
@@ -93,9 +93,9 @@ def test_faps_agree_with_the_rendered_face(performer):
     agreement = fap_agreement(take, clip.truth)
     assert len(agreement) >= 9, sorted(agreement)
     for name, (corr, gain) in agreement.items():
-        # README: correlation 0.87-0.98 with the head turning +-16 deg (0.06-0.78 before the head's
-        # pose was taken out in 3D); margin 0.04.
-        assert corr >= 0.83, (name, corr)
+        # README: correlation 0.98-1.00 with the head turning +-16 deg (0.06-0.78 before the head's
+        # pose was taken out in 3D); margin 0.03.
+        assert corr >= 0.95, (name, corr)
         # The layout measures MW (its mouth corners); ES, ENS and MNS come from average proportions,
         # which this smiling face does not have, so only MW FAPs must have the right size.
         if mpeg4.FAP_BY_NAME[name].unit == "MW":
@@ -162,14 +162,14 @@ def test_closed_loop_render_track_export_onto_the_rig(performer, tmp_path):
           f"head median {np.median(head_err):.2f} deg, max {head_err.max():.2f} deg")
     assert len(report) >= 9
     for name, (corr, err) in report.items():
-        assert corr >= 0.83, (name, corr)
+        assert corr >= 0.95, (name, corr)
         # README: rms 0.015-0.05 where the FAPU is measured or the face has average proportions (MW,
         # ENS); up to 0.19 for MNS, which the layout cannot measure and this smile makes small.
         unit = mpeg4.FAP_BY_NAME[name].unit
         assert err <= (0.06 if unit in ("MW", "ENS") else 0.25), (name, err)
-    # README: the keyed head follows the rendered one to 0.85 deg median (the fiducial's 0.6 and the
-    # neutral taken as the first half second's median); margin 0.15 deg.
-    assert np.median(head_err) <= 1.0 and np.percentile(head_err, 95) <= 3.5, np.percentile(head_err, [50, 95])
+    # The keyed head follows the rendered one to 0.4 deg median, 0.93 at worst (the fiducial's 0.2 and
+    # the neutral taken as the first half second's median, where the tag faces the camera: 0.4 off).
+    assert np.median(head_err) <= 0.55 and head_err.max() <= 1.3, (np.median(head_err), head_err.max())
 
 
 
@@ -227,8 +227,8 @@ def test_exported_gaze_against_3d_truth(performer):
     for gaze in _exported_gaze(take):
         err = np.abs(gaze - truth)[open_]
         assert np.isfinite(err).all()
-        # README: 1.3-1.9 deg median per eye and axis; margin 0.8 deg (the issue's target is 3).
-        assert np.all(np.median(err, axis=0) <= 2.7), np.median(err, axis=0)
+        # README: yaw 0.5-0.8, pitch 1.9-2.7 deg median per eye; the bound is the issue's target.
+        assert np.all(np.median(err, axis=0) <= 3.0), np.median(err, axis=0)
     # The tracker's own 2D gaze (pupils against a point on the face) is what a take without a head
     # pose gets: a turning head reads as eye motion.
     own = np.abs(take.pupils.gaze_left_deg - truth)[open_]
@@ -249,17 +249,22 @@ def test_a_wrong_eyeball_radius_fails_the_gaze_check(performer, monkeypatch):
 
 
 def test_fiducial_head_keys_are_smoothed_without_lag(performer):
-    """Near frontal a fiducial's frames jitter by degrees: the default 0.05 s zero-phase smoothing of the
-    keyed head takes the worst frame down and does not shift the motion in time."""
+    """The default 0.05 s zero-phase smoothing of a fiducial's keyed head (a local quadratic on the
+    rotations) takes out the frame-to-frame jitter and neither lags nor flattens the motion."""
     clip, take = performer
     truth = _truth(clip, "head_quat_wxyz")
     rel_truth = quat_multiply(quat_conjugate(truth[:1]), truth)
-    errs = {}
+    errs, jitter = {}, {}
     for label, s in (("raw", 0.0), ("smoothed", None)):
-        anim = animation_from_take(take, 30, "fap", head_smoothing_s=s)
-        errs[label] = np.rad2deg(quat_angle_between(anim.head_quat_wxyz, rel_truth))
-    assert errs["smoothed"].max() < 0.6 * errs["raw"].max(), (errs["raw"].max(), errs["smoothed"].max())
-    assert np.median(errs["smoothed"]) <= np.median(errs["raw"]) + 0.1
+        q = animation_from_take(take, 30, "fap", head_smoothing_s=s).head_quat_wxyz
+        errs[label] = np.rad2deg(quat_angle_between(q, rel_truth))
+        off = quat_multiply(quat_conjugate(rel_truth), q)              # the error rotation per frame
+        jitter[label] = np.rad2deg(quat_angle_between(off[1:], off[:-1]))
+    # Measured: jitter median 0.19 -> 0.06 deg, worst frame 1.2 -> 0.93 deg, median error 0.40 both.
+    assert np.median(jitter["smoothed"]) < 0.5 * np.median(jitter["raw"]), (np.median(jitter["raw"]),
+                                                                            np.median(jitter["smoothed"]))
+    assert errs["smoothed"].max() < errs["raw"].max(), (errs["raw"].max(), errs["smoothed"].max())
+    assert np.median(errs["smoothed"]) <= np.median(errs["raw"]) + 0.05
 
 
 @pytest.fixture(scope="session")
@@ -273,9 +278,9 @@ def swaying(request):
     return clip, take
 
 
-@pytest.mark.xfail(strict=True, reason="the fiducial within 10 deg of frontal: the first keys' frames are 2-3 deg "
-                   "off and two frames at the frontal crossing 9-10 deg, so keys measured from the first one are "
-                   "3.6 deg off (median) where the aim is 0.3; README, where it breaks")
+@pytest.mark.xfail(strict=True, reason="the first frame faces the camera exactly, where the tag's tilt is least "
+                   "determined (0.8 deg off): keys measured from the first one are 0.7 deg off (median, max 1.0) "
+                   "where the aim is 0.3 (max 1.5 is met); README, where it breaks")
 def test_fiducial_export_of_a_vfr_sway_follows_the_head(swaying):
     """A tag swaying +-35 deg in yaw through frontal, filmed at a variable rate, exported at 24 fps: every
     key against the true rotation at the key's own time, relative to the first key (what an animator
@@ -291,6 +296,6 @@ def test_fiducial_export_of_a_vfr_sway_follows_the_head(swaying):
     truth = np.array([quat_from_matrix(R[0].T @ Rk) for Rk in R])
     err = np.rad2deg(quat_angle_between(keyed, truth))
     print(f"sway export: {len(err)} keys, error median {np.median(err):.2f} deg, max {err.max():.2f} deg")
-    # The aim (#20): 0.3 deg median, 1.5 deg at worst. Measured now: 3.6 / 5.6 (the per-frame tracking
-    # error is 0.8 deg median, 9.9 at the frontal crossing).
+    # The aim (#20): 0.3 deg median, 1.5 deg at worst. Measured now: 0.72 / 0.96 (the per-frame tracking
+    # error is 0.20 deg median, 0.96 at worst; the first frame's 0.78 is in every key).
     assert np.median(err) <= 0.3 and err.max() <= 1.5, (np.median(err), err.max())

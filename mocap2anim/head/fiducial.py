@@ -1,7 +1,9 @@
 """Head pose from one square fiducial (ArUco / AprilTag), the seed's ARToolKit path rebuilt on ``cv2.aruco``.
 
-Per frame: detect the marker (``cv2.aruco.ArucoDetector``, sub-pixel corners), solve both poses of
-the flat square with ``cv2.solvePnPGeneric(..., SOLVEPNP_IPPE_SQUARE)``, and pick one. A flat square
+Per frame: detect the marker (``cv2.aruco.ArucoDetector``), refine its corners by aligning the
+marker's own image to the picture (:func:`align_marker`: every
+cell edge of the pattern, not only the four sides, constrains them), solve both poses of the flat
+square with ``cv2.solvePnPGeneric(..., SOLVEPNP_IPPE_SQUARE)``, and pick one. A flat square
 seen near frontally has two poses that reproject almost equally well (mirror images about the line
 of sight); picking the lower error alone makes near-frontal markers flip from frame to frame. So the
 lower-error pose is taken only when it is clearly better (error ratio above
@@ -32,7 +34,7 @@ from ..camera import Camera
 from ..errors import InputError
 
 __all__ = ["DICTIONARIES", "aruco_dictionary", "FiducialPose", "FiducialTracker", "choose_branches", "AMBIGUITY_RATIO",
-           "MARKER_TO_HEAD"]
+           "MARKER_TO_HEAD", "align_marker", "REFINEMENTS"]
 
 DICTIONARIES = {
     "apriltag_16h5": cv2.aruco.DICT_APRILTAG_16h5,
@@ -59,6 +61,89 @@ MARKER_TO_HEAD = np.diag([1.0, -1.0, -1.0])
 
 #: The corner refinement of the detector (see :class:`FiducialTracker`).
 CORNER_REFINEMENT = cv2.aruco.CORNER_REFINE_APRILTAG
+#: How the corners are found (:class:`FiducialTracker`'s ``refine``): ``"pattern"`` aligns the whole
+#: marker image to the picture after the edge fit (the default), ``"edges"`` stops at AprilTag 3's
+#: edge fit, ``"subpixel"`` is plain ``cv2.aruco`` (OpenCV's sub-pixel corner search).
+REFINEMENTS = ("pattern", "edges", "subpixel")
+#: :func:`align_marker`: template pixels per cell (about the picture's own, within these bounds), the
+#: white quiet zone around the marker that takes part (cells), ECC's smoothing kernel (template
+#: pixels), iterations, and the largest corner move (px) and lowest correlation that are believed.
+ALIGN_CELL_PX = (3, 10)
+ALIGN_QUIET_CELLS = 1
+ALIGN_GAUSS = 5
+ALIGN_ITERATIONS = 30
+ALIGN_MAX_MOVE_PX = 2.0
+ALIGN_MIN_CORRELATION = 0.6
+
+
+def _marker_template(dictionary: "cv2.aruco.Dictionary", marker_id: int, cell_px: int):
+    """(image (S, S) uint8, corners (4, 2) float32): the marker's pattern with a white quiet zone, and
+    where the black square's outer corners lie in it (pixel centres at integer coordinates)."""
+    cells = dictionary.markerSize + 2
+    pattern = cv2.aruco.generateImageMarker(dictionary, marker_id, cells * cell_px)
+    quiet = ALIGN_QUIET_CELLS * cell_px
+    image = np.pad(pattern, quiet, constant_values=255)
+    a, b = quiet - 0.5, quiet + cells * cell_px - 0.5
+    return image, np.array([[a, a], [b, a], [b, b], [a, b]], np.float32)
+
+
+def align_marker(grey: np.ndarray, corners: np.ndarray, dictionary: "cv2.aruco.Dictionary",
+                 marker_id: int, cache: dict | None = None) -> tuple[np.ndarray, float]:
+    """Corners refined by aligning the marker's own image to the picture.
+
+    The marker's pattern is known, so the homography that maps it onto the picture can be fitted to
+    every pixel of it (OpenCV's ECC, ``cv2.findTransformECC`` with ``MOTION_HOMOGRAPHY``): the edges of
+    all its cells take part, not only the four sides, and ECC's correlation does not mind contrast,
+    lighting or a symmetric blur. On 40-60 px tags the rotation error is about half that of AprilTag
+    3's edge fit, and a third of it within 10 degrees of frontal, where corner noise becomes degrees
+    of rotation (``bench/fiducial.py --small``). Lens distortion within the marker is ignored (the
+    marker is small).
+
+    Parameters
+    ----------
+    grey : (H, W) uint8 array
+    corners : (4, 2) float array
+        The detector's corners (top-left, top-right, bottom-right, bottom-left of the marker image).
+    dictionary, marker_id : the marker's pattern
+    cache : dict, optional
+        Templates by (id, cell size), kept by the caller between frames.
+
+    Returns
+    -------
+    corners : (4, 2) float array
+        Refined, or the given ones when the alignment fails, moves a corner more than
+        :data:`ALIGN_MAX_MOVE_PX` or correlates less than :data:`ALIGN_MIN_CORRELATION`.
+    correlation : float
+        ECC's correlation of the alignment (0 when it failed).
+    """
+    corners = np.asarray(corners, np.float64)
+    cells = dictionary.markerSize + 2
+    edge = float(np.mean(np.linalg.norm(np.roll(corners, -1, axis=0) - corners, axis=1)))
+    cell_px = int(np.clip(round(edge / cells), *ALIGN_CELL_PX))
+    key = (marker_id, cell_px)
+    if cache is None or key not in cache:
+        made = _marker_template(dictionary, marker_id, cell_px)
+        if cache is not None:
+            cache[key] = made
+    template, template_corners = made if cache is None else cache[key]
+    # ECC smooths and differentiates its whole input: give it the marker's surroundings only.
+    pad = edge / cells * (ALIGN_QUIET_CELLS + 2) + ALIGN_GAUSS
+    h, w = grey.shape[:2]
+    x0, y0 = (int(max(0, np.floor(v - pad))) for v in corners.min(axis=0))
+    x1, y1 = int(min(w, np.ceil(corners[:, 0].max() + pad) + 1)), int(min(h, np.ceil(corners[:, 1].max() + pad) + 1))
+    crop = np.ascontiguousarray(grey[y0:y1, x0:x1])
+    local = (corners - [x0, y0]).astype(np.float32)
+    H = cv2.getPerspectiveTransform(template_corners, local).astype(np.float32)
+    criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, ALIGN_ITERATIONS, 1e-4)
+    try:
+        correlation, H = cv2.findTransformECC(template, crop, H, cv2.MOTION_HOMOGRAPHY, criteria, None, ALIGN_GAUSS)
+    except cv2.error:            # no convergence, or a degenerate warp
+        return corners, 0.0
+    refined = cv2.perspectiveTransform(template_corners[None], H)[0].astype(np.float64) + [x0, y0]
+    if (not np.isfinite(refined).all() or np.abs(refined - corners).max() > ALIGN_MAX_MOVE_PX
+            or correlation < ALIGN_MIN_CORRELATION):
+        return corners, float(correlation)
+    return refined, float(correlation)
 
 
 def aruco_dictionary(name: str) -> "cv2.aruco.Dictionary":
@@ -176,6 +261,16 @@ def choose_branches(quats: np.ndarray, errors: np.ndarray) -> np.ndarray:
     return choice
 
 
+def _subpixel_corners(grey: np.ndarray, corners: np.ndarray) -> np.ndarray:
+    """(4, 2) corners moved by OpenCV's sub-pixel corner search; unchanged where it cannot run."""
+    try:
+        found = cv2.cornerSubPix(grey, corners.astype(np.float32).reshape(-1, 1, 2), (4, 4), (-1, -1),
+                                 (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 50, 0.01))
+    except cv2.error:              # an image smaller than the search window
+        return corners
+    return found.reshape(4, 2).astype(np.float64)
+
+
 def _lost(reason: str) -> FiducialPose:
     nan3 = np.full(3, np.nan)
     return FiducialPose(False, np.full(4, np.nan), nan3, reason=reason)
@@ -193,24 +288,34 @@ class FiducialTracker:
         See :data:`DICTIONARIES`.
     marker_id : int, optional
         The marker to follow; default: the first one seen, then that one.
+    refine : str
+        How the corners are found, one of :data:`REFINEMENTS` (``"pattern"``: the most accurate).
     """
 
     def __init__(self, camera: Camera, marker_size_m: float, dictionary: str = "apriltag_36h11",
-                 marker_id: int | None = None):
+                 marker_id: int | None = None, refine: str = "pattern"):
         if not marker_size_m > 0:
             raise InputError(f"--marker-size-m is {marker_size_m!r}, expected a positive size in metres")
+        if refine not in REFINEMENTS:
+            raise InputError(f"corner refinement is {refine!r}, expected one of {', '.join(REFINEMENTS)}")
+        self.refine = refine
         self.camera = camera
         self.marker_size_m = float(marker_size_m)
         self.marker_id = marker_id
         params = cv2.aruco.DetectorParameters()
-        # Corners from edges: AprilTag 3's quad refinement (lines fitted to the gradient along each
-        # side, intersected), which OpenCV carries for every dictionary. On 40-60 px tags it is about
-        # three times less noisy than the sub-pixel corner search (bench/fiducial.py --small).
-        params.cornerRefinementMethod = CORNER_REFINEMENT
+        # "pattern" aligns the marker's image starting from the quad's own corners (as accurate as from
+        # the edge fit, and twice as fast); "edges" is AprilTag 3's quad refinement (lines fitted to the
+        # gradient along each side, intersected), which OpenCV carries for every dictionary; "subpixel"
+        # is plain cv2.aruco. On 40-60 px tags each is about half as noisy as the next
+        # (bench/fiducial.py --small).
+        params.cornerRefinementMethod = {"pattern": cv2.aruco.CORNER_REFINE_NONE, "edges": CORNER_REFINEMENT,
+                                         "subpixel": cv2.aruco.CORNER_REFINE_SUBPIX}[refine]
         params.cornerRefinementWinSize = 4
         params.cornerRefinementMaxIterations = 50
         params.cornerRefinementMinAccuracy = 0.01
-        self._detector = cv2.aruco.ArucoDetector(aruco_dictionary(dictionary), params)
+        self._dictionary = aruco_dictionary(dictionary)
+        self._detector = cv2.aruco.ArucoDetector(self._dictionary, params)
+        self._templates: dict = {}
         h = self.marker_size_m / 2
         self._object = np.array([[-h, h, 0], [h, h, 0], [h, -h, 0], [-h, -h, 0]], dtype=np.float64)
         self._previous: np.ndarray | None = None   # head quaternion of the last found frame
@@ -254,6 +359,10 @@ class FiducialTracker:
             what = "no marker" if self.marker_id is None else f"marker {self.marker_id} not found"
             return _lost(what)
         self._update_box(corners, grey.shape)
+        if self.refine == "pattern":
+            corners, correlation = align_marker(grey, corners, self._dictionary, mid, self._templates)
+            if correlation < ALIGN_MIN_CORRELATION:         # not aligned: at least the corners' sub-pixel search
+                corners = _subpixel_corners(grey, corners)
         n, rvecs, tvecs, errors = cv2.solvePnPGeneric(self._object, corners, self.camera.matrix,
                                                       self.camera.dist_coeffs, flags=cv2.SOLVEPNP_IPPE_SQUARE)
         if n == 0:
