@@ -96,9 +96,9 @@ def warn_out_of_order(take) -> bool:
 
 #: Gaussian sigma (seconds) of the head pose that is taken out of the facial markers.
 POSE_SMOOTHING_S = 0.067
-#: Gaussian sigma (seconds, zero phase) of the keyed head rotation, per head tracker. A square
-#: fiducial within 10 degrees of frontal jitters by degrees from frame to frame (its corners' noise);
-#: 0.05 s takes a rendered test clip from 0.57 to 0.42 deg median and from 8.4 to 3 deg at worst.
+#: Gaussian sigma (seconds, zero phase, :func:`smooth_quats`) of the keyed head rotation, per head
+#: tracker. A square fiducial's frames jitter by tenths of a degree (its corners' noise, most near
+#: frontal): 0.05 s takes the rendered performer's frame-to-frame jitter from 0.19 to 0.06 deg median.
 HEAD_SMOOTHING_S = {"fiducial": 0.05}
 
 
