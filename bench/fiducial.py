@@ -16,7 +16,6 @@ import tempfile
 import time
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
@@ -41,31 +40,30 @@ def main() -> None:
             n = sum(1 for _ in src)
         decode = n / (time.perf_counter() - start)
         tracker = FiducialTracker(CAMERA, clip.marker_size_m)
-        poses = []
-        track_only = 0.0
         start = time.perf_counter()
         with open_frames(video) as src:
-            for frame in src:
-                t0 = time.perf_counter()
-                poses.append(tracker(frame.image))
-                track_only += time.perf_counter() - t0
+            poses = [tracker(frame.image) for frame in src]
         total = n / (time.perf_counter() - start)
         with open_frames(video) as src:
             decoded = [f.image for f in src]
-    others = {}
-    for refine in ("edges", "subpixel"):
-        other = FiducialTracker(CAMERA, clip.marker_size_m, refine=refine)
-        start = time.perf_counter()
-        others[refine] = [other(f) for f in decoded]
-        others[refine + " fps"] = len(decoded) / (time.perf_counter() - start)
+    # Pose alone, on decoded frames, each refinement the best of three runs (this machine's load varies).
+    rates, others = {}, {}
+    for refine in ("pattern", "edges", "subpixel"):
+        best = 0.0
+        for _ in range(3):
+            other = FiducialTracker(CAMERA, clip.marker_size_m, refine=refine)
+            start = time.perf_counter()
+            others[refine] = [other(f) for f in decoded]
+            best = max(best, len(decoded) / (time.perf_counter() - start))
+        rates[refine] = best
     found = np.array([p.found for p in poses])
     err = np.rad2deg(quat_angle_between(np.array([p.quat_wxyz for p in poses])[found], clip.quat_wxyz[found]))
     print(f"clip: {n} frames 640x480, marker {clip.marker_size_m * 1000:.0f} mm, "
           f"{clip.width_px.min():.0f}-{clip.width_px.max():.0f} px wide")
     print(f"decode-only:                 {decode:8.1f} fps")
     print(f"decode + fiducial pose:      {total:8.1f} fps  (ratio to decode-only {total / decode:.2f})")
-    print(f"fiducial pose alone:         {n / track_only:8.1f} fps  (edges only {others['edges fps']:.1f}, "
-          f"plain cv2 {others['subpixel fps']:.1f})")
+    print(f"fiducial pose alone:         {rates['pattern']:8.1f} fps  (edges only {rates['edges']:.1f}, "
+          f"plain cv2 {rates['subpixel']:.1f}; decoded frames, best of 3)")
     print(f"detected {found.mean():.1%}; rotation error median {np.median(err):.3f} deg, "
           f"p95 {np.percentile(err, 95):.3f} deg, max {err.max():.3f} deg (seed's ARToolKit: up to 7.3 deg)")
     tilt = np.degrees(np.arccos(np.abs([matrix_from_quat(q)[2, 2] for q in clip.quat_wxyz])))

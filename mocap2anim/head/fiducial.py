@@ -68,10 +68,10 @@ REFINEMENTS = ("pattern", "edges", "subpixel")
 #: :func:`align_marker`: template pixels per cell (about the picture's own, within these bounds), the
 #: white quiet zone around the marker that takes part (cells), ECC's smoothing kernel (template
 #: pixels), iterations, and the largest corner move (px) and lowest correlation that are believed.
-ALIGN_CELL_PX = (3, 10)
+ALIGN_CELL_PX = (3, 8)
 ALIGN_QUIET_CELLS = 1
 ALIGN_GAUSS = 5
-ALIGN_ITERATIONS = 30
+ALIGN_ITERATIONS = 20
 ALIGN_MAX_MOVE_PX = 2.0
 ALIGN_MIN_CORRELATION = 0.6
 
@@ -368,7 +368,7 @@ class FiducialTracker:
         if n == 0:
             return _lost("pose could not be solved")
         errors = np.ravel(errors) if errors is not None else np.zeros(n)
-        quats = [quat_from_matrix(cv2.Rodrigues(r)[0] @ MARKER_TO_HEAD) for r in rvecs]
+        quats = list(quat_from_matrix(np.array([cv2.Rodrigues(r)[0] @ MARKER_TO_HEAD for r in rvecs])))
         best = self._choose(quats, errors)
         q = quats[best]
         if self._previous is not None and np.dot(q, self._previous) < 0:
