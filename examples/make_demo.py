@@ -1,14 +1,16 @@
 """Make the demo take in ``examples/demo/``: a performer rendered in 3D with Blender, with its ground truth.
 
-    python examples/make_demo.py [--force]
+    python examples/make_demo.py [--force] [--sound-only]
 
 The performer is ``tests/render3d.py``'s: a head wearing a real portrait (scikit-image's astronaut),
 eyeballs that turn in their sockets and lids that blink, a face that opens its jaw, smiles and raises
 its brows, 11 coloured markers on the skin at their MPEG-4 feature points, a 30 mm AprilTag on a head
 band and a real photograph behind; the head turns +-16 deg, the eyes +-22 deg. Written: ``demo.mp4``
 (4 s, 30 fps, H.264), ``camera.json``, ``layout.json``, ``truth.json`` (head pose, markers, pupils,
-gaze, blinks, FAPs: what the renderer was told to do) and ``demo.json``. Needs ``bpy``
-(``pip install -e '.[blender]'``); about a minute.
+gaze, blinks, FAPs: what the renderer was told to do) and ``demo.json``. The video carries a sound
+track: a short tone as each blink begins (the truth's own onsets), so sync can be heard. Needs ``bpy``
+(``pip install -e '.[blender]'``); about a minute. ``--sound-only`` puts the sound track on the existing
+``demo.mp4`` (its pictures copied as they are).
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
 
 import render3d  # noqa: E402
+from synth_av import add_audio, tone_bursts  # noqa: E402
 
 OUT = ROOT / "examples" / "demo"
 FRAMES = 120
@@ -40,10 +43,27 @@ def _rounded(value, digits: int = 5):
     return value
 
 
+def add_soundtrack(video: Path, truth: dict) -> None:
+    """Replace ``video`` by itself with a tone at each blink onset of ``truth`` (audio from time 0)."""
+    import numpy as np
+
+    t, shut = np.array(truth["time_s"]), np.array(truth["blink"], bool)
+    onsets = t[np.flatnonzero(shut[1:] & ~shut[:-1]) + 1]
+    samples = tone_bursts(float(t[-1]) + 0.5, onsets)
+    with tempfile.TemporaryDirectory() as tmp:
+        add_audio(video, Path(tmp) / "with_sound.mp4", samples, start_s=0.0)
+        shutil.copyfile(Path(tmp) / "with_sound.mp4", video)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--force", action="store_true", help="replace an existing example")
+    parser.add_argument("--sound-only", action="store_true", help="only put the sound track on demo.mp4")
     args = parser.parse_args()
+    if args.sound_only:
+        add_soundtrack(OUT / "demo.mp4", json.loads((OUT / "truth.json").read_text()))
+        print(f"wrote {OUT / 'demo.mp4'} with its sound track")
+        return
     if (OUT / "demo.mp4").exists() and not args.force:
         sys.exit(f"error: {OUT / 'demo.mp4'} exists (use --force to replace it)")
     perf = render3d.performance(FRAMES, blinks_s=(1.25, 2.35, 3.45))
@@ -52,6 +72,7 @@ def main() -> None:
         print()
         OUT.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(clip.video, OUT / "demo.mp4")
+    add_soundtrack(OUT / "demo.mp4", clip.truth)
     (OUT / "truth.json").write_text(json.dumps(_rounded(clip.truth)))
     render3d.write_layout(OUT / "layout.json", "demo: 11 coloured markers on a rendered performer, static camera")
     render3d.write_camera(OUT / "camera.json")

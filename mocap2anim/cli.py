@@ -100,8 +100,14 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--smooth", metavar="HZ[,BETA]",
                    help="zero-phase One-Euro smoothing: cut-off at rest in Hz (e.g. 1.5), optional speed coefficient")
     e.add_argument("--head-smoothing", metavar="S", type=_seconds,
-                   help="zero-phase Gaussian sigma of the keyed head rotation, seconds (default 0.05 for "
-                        "--head fiducial takes, else 0; 0 turns it off)")
+                   help="zero-phase smoothing of the keyed head rotation, Gaussian sigma in seconds (default "
+                        "0.05 for --head fiducial takes, else 0; 0 turns it off)")
+    e.add_argument("--no-sound", dest="sound", action="store_false",
+                   help="leave the source's sound out (default: OUT.wav beside the output, in the .blend's "
+                        "sequencer or the USD's SpatialAudio prim, on the keys' clock)")
+    e.add_argument("--no-reference", dest="reference", action="store_false",
+                   help="leave the reference video out of a .blend (default: OUT.reference.mp4 beside it, one "
+                        "picture per key, as a movie strip and behind the camera)")
     e.add_argument("--force", action="store_true", help="replace an existing output")
     e.set_defaults(func=_cmd_export)
 
@@ -184,10 +190,20 @@ def _seconds(text: str) -> float:
     return value
 
 
+def _media_text(media) -> str:
+    parts = []
+    if media.sound is not None:
+        parts.append(f"sound {media.sound.path.name} from frame {1 + media.sound.frame_offset}")
+    if media.reference is not None:
+        parts.append(f"reference video {media.reference.name}")
+    return f"; {', '.join(parts)}" if parts else ""
+
+
 def _cmd_export(args) -> int:
     from pathlib import Path
 
     from .animation import animation_from_take
+    from .media import MediaWarning, media_beside
     from .retarget import resolve_mapping
     from .take import format_fps, load_take
     from .timeline import ResampleOptions, parse_smoothing
@@ -206,12 +222,15 @@ def _cmd_export(args) -> int:
         if args.rig is None:
             raise InputError("a .blend output needs --rig RIG.blend (the sample rig is rigs/head_rig.blend)")
         try:
-            from .blender.blend_writer import write_blend
+            from .blender.blend_writer import check_rig_path, write_blend
         except ImportError:
             raise InputError("writing .blend needs the bpy module: pip install 'mocap2anim[blender]'") from None
+        check_rig_path(args.rig)
         anim = animation_from_take(take, args.fps, mapping, options=options, head_smoothing_s=args.head_smoothing)
-        report = write_blend(anim, out, args.rig, force=args.force, strict=strict)
-        print(f"wrote {args.output}: {report.summary()} at {format_fps(anim.grid.fps)} fps")
+        media = media_beside(out, take.source, anim.grid.times_s, anim.grid.fps, args.take, sound=args.sound,
+                             reference=args.reference, force=args.force)
+        report = write_blend(anim, out, args.rig, force=args.force, strict=strict, media=media)
+        print(f"wrote {args.output}: {report.summary()} at {format_fps(anim.grid.fps)} fps{_media_text(media)}")
         return EXIT_OK
     from .export.usd import rig_blend_shapes, write_usd
 
@@ -223,9 +242,14 @@ def _cmd_export(args) -> int:
     not_on_rig = []
     if args.rig is not None and not strict:
         not_on_rig = [k for k in anim.shape_keys if k not in shapes]
-    write_usd(anim, out, args.rig, force=args.force)
+    media = media_beside(out, take.source, anim.grid.times_s, anim.grid.fps, args.take,
+                         sound=args.sound and suffix != ".usdz", reference=False, force=args.force)
+    if args.sound and suffix == ".usdz":
+        warnings.warn("a .usdz output carries no sound (write .usda or .usdc for the SpatialAudio prim)",
+                      MediaWarning, stacklevel=1)
+    write_usd(anim, out, args.rig, force=args.force, sound=media.sound)
     text = (f"wrote {args.output}: {anim.frame_count} frames at {format_fps(anim.grid.fps)} fps, "
-            f"{len(anim.shape_keys)} blend shapes, head and eye joints")
+            f"{len(anim.shape_keys)} blend shapes, head and eye joints{_media_text(media)}")
     if not_on_rig:
         text += f"; not on the rig: {', '.join(not_on_rig)}"
     if anim.gaps:

@@ -19,7 +19,8 @@ from .errors import InputError, OutputError
 
 __all__ = ["run_demo", "find_repo_dir", "DemoResult", "OUTPUTS"]
 
-OUTPUTS = ("take.json", "demo.usda", "demo.blend", "overlay.mp4", "curves.png", "summary.txt")
+OUTPUTS = ("take.json", "demo.usda", "demo.blend", "demo.wav", "demo.reference.mp4", "overlay.mp4", "curves.png",
+           "summary.txt")
 
 
 def find_repo_dir(relative: str) -> Path:
@@ -109,6 +110,7 @@ def run_demo(out_dir: str | Path, force: bool = False, progress: bool | None = N
     from .animation import animation_from_take
     from .camera import load_camera
     from .export.usd import validate_stage, write_usd
+    from .media import media_beside
     from .overlay import write_overlay
     from .plot import plot_take
     from .take import save_take
@@ -134,7 +136,14 @@ def run_demo(out_dir: str | Path, force: bool = False, progress: bool | None = N
     result.written.append(save_take(take, out / "take.json", force=force))
     t0 = time.perf_counter()
     anim = animation_from_take(take, 24, "fap")
-    result.written.append(write_usd(anim, out / "demo.usda", rigs / "head_rig.usda", force=force))
+    # The sound and reference video beside both writers' outputs (demo.wav, demo.reference.mp4).
+    media = media_beside(out / "demo.usda", take.source, anim.grid.times_s, anim.grid.fps, force=force)
+    result.written += [p for p in (media.sound and media.sound.path, media.reference) if p is not None]
+    if media.sound is not None:
+        result.notes.append(f"sound: {media.sound.path.name} from frame {1 + media.sound.frame_offset} in demo.blend "
+                            f"and demo.usda (a tone as each blink begins); reference video: "
+                            f"{media.reference.name if media.reference else 'none'}")
+    result.written.append(write_usd(anim, out / "demo.usda", rigs / "head_rig.usda", force=force, sound=media.sound))
     problems = validate_stage(out / "demo.usda")
     if problems:
         result.notes.append(f"USD validation: {problems}")
@@ -145,7 +154,7 @@ def run_demo(out_dir: str | Path, force: bool = False, progress: bool | None = N
         result.notes.append("demo.blend skipped: the bpy module is not installed (pip install 'mocap2anim[blender]')")
     else:
         t0 = time.perf_counter()
-        report = write_blend(anim, out / "demo.blend", rigs / "head_rig.blend", force=force)
+        report = write_blend(anim, out / "demo.blend", rigs / "head_rig.blend", force=force, media=media)
         result.written.append(out / "demo.blend")
         result.notes.append(f"demo.blend: {report.summary()}")
         result.seconds["blend"] = time.perf_counter() - t0

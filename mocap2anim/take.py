@@ -29,6 +29,7 @@ __all__ = [
     "FORMAT",
     "VERSION",
     "SourceInfo",
+    "AudioInfo",
     "HeadTrack",
     "MarkerTracks",
     "PupilTracks",
@@ -158,6 +159,36 @@ def _check_lost_rows(name: str, values: np.ndarray, valid: np.ndarray, valid_nam
 # The data model.
 
 @dataclass(frozen=True, slots=True)
+class AudioInfo:
+    """The source's first audio stream.
+
+    Attributes
+    ----------
+    codec : str
+    sample_rate : int
+        Samples per second.
+    channels : int
+    start_s : float
+        Container time of its first sample, on the clock of the take's ``time_s``.
+    duration_s : float or None
+    """
+
+    codec: str
+    sample_rate: int
+    channels: int
+    start_s: float
+    duration_s: float | None = None
+
+    def __post_init__(self):
+        for name in ("sample_rate", "channels"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v <= 0:
+                raise TakeFormatError(f"source.audio.{name}", f"is {v!r}, expected a positive integer")
+        if not isinstance(self.start_s, (int, float)) or not np.isfinite(self.start_s):
+            raise TakeFormatError("source.audio.start_s", f"is {self.start_s!r}, expected seconds")
+
+
+@dataclass(frozen=True, slots=True)
 class SourceInfo:
     """Where a take came from and what its timestamps reveal.
 
@@ -193,6 +224,8 @@ class SourceInfo:
         Packets the decoder could not decode (each is a picture missing from the take).
     damaged : tuple of int
         Indices of frames whose picture the decoder concealed (damaged data).
+    audio : AudioInfo or None
+        The container's audio stream, when it has one.
     """
 
     uri: str
@@ -210,6 +243,7 @@ class SourceInfo:
     deinterlace: str | None = None
     decode_errors: int = 0
     damaged: tuple[int, ...] = ()
+    audio: AudioInfo | None = None
 
     def __post_init__(self):
         if self.kind not in ("video", "images"):
@@ -476,6 +510,9 @@ def take_to_dict(take: Take) -> dict:
             "deinterlace": src.deinterlace,
             "decode_errors": src.decode_errors,
             "damaged": [int(i) for i in src.damaged],
+            "audio": None if src.audio is None else {
+                "codec": src.audio.codec, "sample_rate": src.audio.sample_rate, "channels": src.audio.channels,
+                "start_s": src.audio.start_s, "duration_s": src.audio.duration_s},
         },
         "options": dict(take.options),
         "frames": {"time_s": _encode(take.time_s)},
@@ -530,6 +567,15 @@ def _get(doc: Mapping, key: str, where: str, kind: type | tuple[type, ...] | Non
 
 def _tuple(kind) -> tuple:
     return kind if isinstance(kind, tuple) else (kind,)
+
+
+def _audio_from_dict(a: Mapping | None) -> AudioInfo | None:
+    if a is None:
+        return None
+    where = "source.audio"
+    return AudioInfo(codec=_get(a, "codec", where, str), sample_rate=_get(a, "sample_rate", where, int),
+                     channels=_get(a, "channels", where, int), start_s=float(_get(a, "start_s", where, (int, float))),
+                     duration_s=_get(a, "duration_s", where, (int, float), optional=True))
 
 
 def take_from_dict(doc: Any) -> Take:
@@ -588,6 +634,7 @@ def take_from_dict(doc: Any) -> Take:
         deinterlace=_get(s, "deinterlace", "source", str, optional=True),
         decode_errors=_get(s, "decode_errors", "source", int, optional=True) or 0,
         damaged=tuple(_int_list(s, "damaged")),
+        audio=_audio_from_dict(_get(s, "audio", "source", dict, optional=True)),
     )
     frames = _get(doc, "frames", "", dict)
     time_s = _get(frames, "time_s", "frames", list)
@@ -741,6 +788,15 @@ def describe_take(take: Take, name: str = "take") -> str:
                      f"about {gap.missing_frames} frame(s) missing")
     if len(src.timing.gaps) > 5:
         lines.append(f"           ... and {len(src.timing.gaps) - 5} more gap(s)")
+    if src.audio is not None:
+        a = src.audio
+        lead = a.start_s - float(take.time_s[0])
+        when = ("with the first frame" if abs(lead) < 5e-4 else
+                f"{abs(lead):.3f} s {'after' if lead > 0 else 'before'} the first frame")
+        length = f", {a.duration_s:.3f} s" if a.duration_s else ""
+        lines.append(f"audio    {a.codec}, {a.sample_rate} Hz, {a.channels} channel(s){length}, starts {when}")
+    elif src.kind == "video":
+        lines.append("audio    none")
     picture = []
     if src.rotation_deg:
         picture.append(f"rotated {src.rotation_deg} deg counter-clockwise to its display orientation")

@@ -15,6 +15,7 @@ import numpy as np
 
 from .errors import InputError, NotAvailableError
 from .frames import DEFAULT_IMAGES_FPS, DEINTERLACE_MODES, open_frames
+from .media import probe_audio
 from .progress import Progress
 from .axes import euler_seed_from_quat
 from .camera import Camera, load_camera
@@ -150,6 +151,7 @@ def track(uri: str, options: TrackOptions | None = None, progress: bool | None =
             timestamps=source.timestamps, rotation_deg=source.rotation_deg,
             display_rotation_deg=source.display_rotation_deg, interlaced=source.interlaced,
             deinterlace=source.deinterlace_filter, decode_errors=source.decode_errors, damaged=damaged,
+            audio=probe_audio(uri) if source.kind == "video" else None,
         )
         run = {"decode_errors": source.decode_errors, "pts_estimated": source.pts_estimated}
     damage = damage_summary(info)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -67,6 +69,31 @@ def test_blend_loads_with_keys(demo):
     assert key.animation_data is not None and key.animation_data.action is not None
     scene = bpy.context.scene
     assert (scene.render.fps, scene.frame_start, scene.frame_end) == (24, 1, 96)
+
+
+def test_blend_plays_the_sound_in_step_and_shows_the_reference(demo):
+    """The example's sound has a tone as each blink begins (the truth's onsets): in demo.blend each tone
+    starts on the key of its blink, and the reference video sits behind the camera from frame 1."""
+    import wave
+
+    bpy = pytest.importorskip("bpy")
+    bpy.ops.wm.open_mainfile(filepath=str(demo / "demo.blend"))
+    scene = bpy.context.scene
+    strips = {s.type: s for s in scene.sequence_editor.strips}
+    wav = Path(bpy.path.abspath(strips["SOUND"].sound.filepath))
+    with wave.open(str(wav)) as w:
+        rate, x = w.getframerate(), np.frombuffer(w.readframes(w.getnframes()), "<i2")
+    loud = np.flatnonzero(np.abs(x) > 3000)
+    onsets = loud[np.concatenate([[True], np.diff(loud) > rate // 10])] / rate          # first loud sample of each
+    tone_frames = strips["SOUND"].frame_start + onsets * 24
+    truth = json.loads((Path(__file__).resolve().parents[1] / "examples/demo/truth.json").read_text())
+    t, shut = np.array(truth["time_s"]), np.array(truth["blink"], bool)
+    blink_frames = 1 + t[np.flatnonzero(shut[1:] & ~shut[:-1]) + 1] * 24
+    assert len(tone_frames) == len(blink_frames) == 3
+    np.testing.assert_allclose(tone_frames, blink_frames, atol=0.1)     # within a tenth of a frame (4 ms)
+    assert strips["MOVIE"].frame_start == 1 and strips["MOVIE"].frame_duration == 96
+    bg = scene.camera.data.background_images[0]
+    assert scene.camera.data.show_background_images and bg.clip.frame_start == 1
 
 
 def test_overlay_video_and_curves(demo):

@@ -104,8 +104,24 @@ def _open_rig(rig_path) -> Usd.Stage:
     return stage
 
 
-def build_stage(anim: Animation, rig_path: str | os.PathLike | None = None, start_frame: int = 1) -> Usd.Stage:
-    """The animation as an in-memory stage (flattened with the rig, when given)."""
+def _add_sound(stage: Usd.Stage, sound, start_frame: int, fps: float) -> None:
+    """The take's sound as a ``UsdMediaSpatialAudio`` prim: heard as is (non-spatial), its first sample at
+    the time code of the output frame it was written to start on (:class:`mocap2anim.media.SoundTrack`)."""
+    from pxr import UsdMedia
+
+    audio = UsdMedia.SpatialAudio.Define(stage, "/Face/Sound")
+    start = float(start_frame + sound.frame_offset)
+    audio.CreateFilePathAttr(Sdf.AssetPath("./" + Path(sound.path).name))
+    audio.CreateAuralModeAttr(UsdMedia.Tokens.nonSpatial)
+    audio.CreatePlaybackModeAttr(UsdMedia.Tokens.onceFromStartToEnd)
+    audio.CreateStartTimeAttr(Sdf.TimeCode(start))
+    audio.CreateEndTimeAttr(Sdf.TimeCode(start + sound.duration_s * fps))
+
+
+def build_stage(anim: Animation, rig_path: str | os.PathLike | None = None, start_frame: int = 1,
+                sound=None) -> Usd.Stage:
+    """The animation as an in-memory stage (flattened with the rig, when given), with the take's sound
+    (a :class:`mocap2anim.media.SoundTrack` beside the output) when given."""
     F = anim.frame_count
     fps = float(anim.grid.fps)
     stage = Usd.Stage.CreateInMemory()
@@ -169,6 +185,8 @@ def build_stage(anim: Animation, rig_path: str | os.PathLike | None = None, star
         "mocap2anim": {"version": __version__, "take": anim.source_uri, "fps": format_fps(anim.grid.fps),
                        "start_frame": start_frame, "frames": F, "shape_keys": len(anim.shape_keys),
                        "unmapped": json.dumps(list(anim.unmapped))}}
+    if sound is not None:
+        _add_sound(stage, sound, start_frame, fps)
     if rig_path is not None:
         flat = stage.Flatten()
         flat_stage = Usd.Stage.Open(flat)
@@ -177,8 +195,9 @@ def build_stage(anim: Animation, rig_path: str | os.PathLike | None = None, star
 
 
 def write_usd(anim: Animation, path: str | os.PathLike, rig_path: str | os.PathLike | None = None,
-              force: bool = False, start_frame: int = 1) -> Path:
-    """Write ``anim`` as .usda, .usdc or .usdz, atomically.
+              force: bool = False, start_frame: int = 1, sound=None) -> Path:
+    """Write ``anim`` as .usda, .usdc or .usdz, atomically; ``sound`` (a
+    :class:`mocap2anim.media.SoundTrack` written beside ``path``) becomes a ``SpatialAudio`` prim.
 
     Raises
     ------
@@ -188,7 +207,7 @@ def write_usd(anim: Animation, path: str | os.PathLike, rig_path: str | os.PathL
     suffix = Path(path).suffix.lower()
     if suffix not in USD_SUFFIXES:
         raise OutputError(f"output {str(path)!r} ends in {suffix!r}, expected one of {', '.join(USD_SUFFIXES)}")
-    stage = build_stage(anim, rig_path, start_frame)
+    stage = build_stage(anim, rig_path, start_frame, sound=None if suffix == ".usdz" else sound)
     with atomic_output(path, force) as tmp:
         if suffix == ".usdz":
             with tempfile.TemporaryDirectory() as folder:
