@@ -7,7 +7,7 @@ Blender. Typed errors become ``self.report({'ERROR'}, ...)``, never a traceback.
 """
 
 import bpy
-from bpy.props import EnumProperty, FloatProperty, IntProperty, StringProperty
+from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
 from bpy_extras.io_utils import ImportHelper
 
 RATE_POLICIES = [
@@ -24,8 +24,8 @@ MAPPINGS = [
 def _lib():
     """The bundled library (imported lazily so that registering never fails on it)."""
     from .mocap2anim import animation, errors, take, timeline
-    from .mocap2anim.blender import keying
-    return animation, errors, take, timeline, keying
+    from .mocap2anim.blender import keying, media_strips
+    return animation, errors, take, timeline, keying, media_strips
 
 
 def _scene_fps(scene):
@@ -35,9 +35,10 @@ def _scene_fps(scene):
 
 
 def import_take(context, filepath: str, mesh_name: str = "", armature_name: str = "", mapping: str = "fap",
-                rate_policy: str = "TAKE", start_frame: int = 1, smoothing_hz: float = 0.0):
-    """The operator's work, callable from scripts: returns the keying report."""
-    animation, errors, take_mod, timeline, keying = _lib()
+                rate_policy: str = "TAKE", start_frame: int = 1, smoothing_hz: float = 0.0, sound: bool = True,
+                reference: bool = True):
+    """The operator's work, callable from scripts: returns (the keying report, notes for the user)."""
+    animation, errors, take_mod, timeline, keying, media_strips = _lib()
     take = take_mod.load_take(filepath)
     if rate_policy == "TAKE":
         fps = take.source.fps_nominal or 30
@@ -49,8 +50,28 @@ def import_take(context, filepath: str, mesh_name: str = "", armature_name: str 
         smoothing=timeline.Smoothing(min_cutoff_hz=smoothing_hz, zero_phase=True) if smoothing_hz > 0 else None)
     anim = animation.animation_from_take(take, fps, mapping, options=options)
     mesh, armature = keying.find_rig(mesh_name or None, armature_name or None)
-    return keying.key_animation(anim, mesh, armature, start_frame=start_frame,
-                                strict=mapping not in ("fap", "arkit"), scene=context.scene)
+    report = keying.key_animation(anim, mesh, armature, start_frame=start_frame,
+                                  strict=mapping not in ("fap", "arkit"), scene=context.scene)
+    notes = []
+    if (sound or reference) and take.source.kind == "video":
+        source = take_mod.find_source(take.source.uri, filepath)
+        if source is None:
+            notes.append(f"source video {take.source.uri!r} not found: no sound and no reference video")
+        else:
+            scene = context.scene
+            if sound and take.source.audio is None:
+                notes.append(f"{source.name} has no audio: no sound")
+            elif sound:
+                # Blender decodes the video's own audio; its first sample is at the container time the
+                # take recorded, which lands on the keys' clock here.
+                first = start_frame + (take.source.audio.start_s - anim.grid.start_s) * float(anim.grid.fps)
+                media_strips.add_source_sound(scene, source, first)
+            if reference:
+                media_strips.add_reference_video(scene, source, start_frame, target=mesh, relative=False)
+                if take.source.timing.vfr:
+                    notes.append("the reference video plays at its nominal rate and drifts from the keys (a "
+                                 "variable-rate source); mocap2anim export -o X.blend re-times it")
+    return report, notes
 
 
 class IMPORT_SCENE_OT_mocap2anim_take(bpy.types.Operator, ImportHelper):
@@ -70,9 +91,13 @@ class IMPORT_SCENE_OT_mocap2anim_take(bpy.types.Operator, ImportHelper):
     start_frame: IntProperty(name="Start frame", default=1)
     smoothing_hz: FloatProperty(name="Smoothing (Hz)", default=0.0, min=0.0,
                                 description="Zero-phase One-Euro cut-off in hertz; 0 keeps the raw data")
+    sound: BoolProperty(name="Sound", default=True,
+                        description="The source video's sound as a sound strip, on the keys' clock")
+    reference: BoolProperty(name="Reference video", default=True,
+                            description="The source video as a movie strip and behind the camera")
 
     def execute(self, context):
-        _, errors, _, _, _ = _lib()
+        errors = _lib()[1]
         mapping = self.mapping
         if mapping == "FILE":
             if not self.mapping_file:
@@ -80,14 +105,16 @@ class IMPORT_SCENE_OT_mocap2anim_take(bpy.types.Operator, ImportHelper):
                 return {"CANCELLED"}
             mapping = bpy.path.abspath(self.mapping_file)
         try:
-            report = import_take(context, self.filepath, self.mesh, self.armature, mapping, self.rate_policy,
-                                 self.start_frame, self.smoothing_hz)
+            report, notes = import_take(context, self.filepath, self.mesh, self.armature, mapping, self.rate_policy,
+                                        self.start_frame, self.smoothing_hz, self.sound, self.reference)
         except errors.Mocap2AnimError as exc:
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
         self.report({"INFO"}, report.summary())
         if report.not_on_rig:
             self.report({"WARNING"}, f"not on the rig: {', '.join(report.not_on_rig)}")
+        for note in notes:
+            self.report({"WARNING"}, note)
         return {"FINISHED"}
 
 

@@ -27,9 +27,9 @@ import numpy as np
 
 from .atomic import atomic_output
 from .errors import InputError
-from .take import AudioInfo
+from .take import AudioInfo, find_source
 
-__all__ = ["probe_audio", "SoundTrack", "MediaFiles", "extract_audio", "write_reference_video", "find_source",
+__all__ = ["probe_audio", "SoundTrack", "MediaFiles", "extract_audio", "write_reference_video",
            "media_beside", "MediaWarning"]
 
 
@@ -69,18 +69,6 @@ def probe_audio(uri: str | os.PathLike) -> AudioInfo | None:
         duration = float(stream.duration * stream.time_base) if stream.duration else None
         return AudioInfo(codec=ctx.name, sample_rate=int(ctx.sample_rate), channels=int(ctx.channels),
                          start_s=float(start or 0.0), duration_s=duration)
-
-
-def find_source(uri: str, take_path: str | os.PathLike | None = None) -> Path | None:
-    """The take's source file: as recorded, else beside the take (the name recorded); None if neither."""
-    p = Path(uri)
-    if p.is_file():
-        return p
-    if take_path is not None:
-        beside = Path(take_path).parent / p.name
-        if beside.is_file():
-            return beside
-    return None
 
 
 @dataclass(frozen=True, slots=True)

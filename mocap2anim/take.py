@@ -30,6 +30,7 @@ __all__ = [
     "VERSION",
     "SourceInfo",
     "AudioInfo",
+    "find_source",
     "HeadTrack",
     "MarkerTracks",
     "PupilTracks",
@@ -766,6 +767,19 @@ def _ranges(indices, limit: int = 6) -> str:
             runs.append([i, i])
     text = [f"{a}" if a == b else f"{a}-{b}" for a, b in runs[:limit]]
     return ", ".join(text) + (f", ... ({len(runs) - limit} more)" if len(runs) > limit else "")
+
+
+def find_source(uri: str, take_path: str | os.PathLike | None = None) -> Path | None:
+    """The take's source file: where the take recorded it, else beside the take (by its name); None if
+    neither exists."""
+    p = Path(uri)
+    if p.is_file():
+        return p
+    if take_path is not None:
+        beside = Path(take_path).parent / p.name
+        if beside.is_file():
+            return beside
+    return None
 
 
 def describe_take(take: Take, name: str = "take") -> str:

@@ -13,7 +13,7 @@ bpy = pytest.importorskip("bpy")
 
 from mocap2anim.animation import animation_from_take  # noqa: E402
 from mocap2anim.cli import main  # noqa: E402
-from mocap2anim.take import save_take  # noqa: E402
+from mocap2anim.take import load_take, save_take  # noqa: E402
 from test_animation import performance_take  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -307,3 +307,21 @@ def test_sample_rig_renders_as_a_face_that_opens_its_mouth_and_closes_its_eyes(t
     assert _pixels_like(rest, COLOURS["lips"]) > 20
     assert _pixels_like(jaw, mouth) > 4 * max(_pixels_like(rest, mouth), 10)     # the mouth opens
     assert _pixels_like(shut, iris) < 0.15 * _pixels_like(rest, iris)            # the lids cover the irises
+
+
+@pytest.mark.parametrize("lead", [0.3, -0.2])
+def test_addon_import_brings_the_sound_on_the_keys_clock(addon, tmp_path, lead):
+    """The add-on has no PyAV: Blender decodes the video's own audio, placed by the start the take recorded
+    (whole frames by the strip, the fraction by its sound offset)."""
+    import importlib
+
+    from test_media import _clip, _key_of, _mixdown_click_frame
+
+    take, t_flash, _ = _clip(tmp_path, lead)
+    bpy.ops.wm.open_mainfile(filepath=str(RIG))
+    scene = bpy.context.scene
+    scene.render.fps, scene.render.fps_base = 24, 1.0
+    _, notes = importlib.import_module(MODULE).import_take(bpy.context, str(take), rate_policy="SCENE")
+    assert any("drifts" in n for n in notes)          # a variable-rate reference is said to drift
+    heard = _mixdown_click_frame(scene, tmp_path / "mix.wav")
+    assert abs(heard - _key_of(t_flash, load_take(take).time_s, Fraction(24))) / 24 < 1.5e-3, heard

@@ -61,7 +61,7 @@ def test_the_addon_bundles_what_it_imports_and_only_numpy_only_modules():
     assert "gaze.py" in mods and "animation.py" in mods and "blender/keying.py" in mods
     names = ["mocap2anim." + m[:-3].replace("/", ".").removesuffix(".__init__") for m in mods]
     names = [n.removesuffix(".__init__") if n != "mocap2anim.__init__" else "mocap2anim" for n in names]
-    allowed = set(NUMPY_ONLY) | {"mocap2anim.blender", "mocap2anim.blender.keying"}
+    allowed = set(NUMPY_ONLY) | {"mocap2anim.blender", "mocap2anim.blender.keying", "mocap2anim.blender.media_strips"}
     assert set(names) <= allowed, sorted(set(names) - allowed)
 
 
@@ -73,7 +73,7 @@ def test_the_blocker_blocks():
 def test_pxr_only_in_the_usd_writer_and_bpy_only_in_the_blender_package():
     r = _run(["bpy"], ["mocap2anim.export.usd"])
     assert r.returncode == 0, r.stderr
-    r = _run(["pxr"], ["mocap2anim.blender.keying", "mocap2anim.blender.blend_writer"])
+    r = _run(["pxr"], ["mocap2anim.blender.keying", "mocap2anim.blender.blend_writer", "mocap2anim.blender.media_strips"])
     if "No module named 'bpy'" in r.stderr:
         pytest.skip("bpy is not installed here")
     assert r.returncode == 0, r.stderr

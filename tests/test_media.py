@@ -142,3 +142,26 @@ def test_no_sound_no_reference_and_a_missing_source(tmp_path, capsys):
     (tmp_path / "c.wav").write_bytes(b"keep")
     assert main(["export", str(take), "-o", str(tmp_path / "c.usda")]) != 0
     assert (tmp_path / "c.wav").read_bytes() == b"keep" and not (tmp_path / "c.usda").exists()
+
+
+def _mixdown_click_frame(scene, path: Path) -> float:
+    """Blender's own mix of the scene's sound: the scene frame where the click is heard."""
+    import bpy
+
+    scene.frame_start = 0                                 # the earliest Blender mixes from
+    first = scene.frame_start
+    bpy.ops.sound.mixdown(filepath=str(path), container="WAV", codec="PCM", format="S16", mixrate=48000)
+    fps = scene.render.fps / scene.render.fps_base
+    return first + _click_time(path) * fps
+
+
+def test_blender_mixes_the_click_onto_the_flash_key(tmp_path):
+    """What an animator hears when the .blend plays: Blender's mixdown of the exported scene."""
+    import bpy
+
+    take, t_flash, _ = _clip(tmp_path, 0.3)
+    out = tmp_path / "anim.blend"
+    assert main(["export", str(take), "-o", str(out), "--rig", str(RIGS / "head_rig.blend"), "--no-reference"]) == 0
+    bpy.ops.wm.open_mainfile(filepath=str(out))
+    heard = _mixdown_click_frame(bpy.context.scene, tmp_path / "mix.wav")
+    assert abs(heard - _key_of(t_flash, load_take(take).time_s, Fraction(24))) / 24 < 1.5e-3

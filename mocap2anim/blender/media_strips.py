@@ -13,7 +13,7 @@ from pathlib import Path
 import bpy
 from mathutils import Vector
 
-__all__ = ["add_sound", "add_reference_video", "REFERENCE_CAMERA"]
+__all__ = ["add_sound", "add_source_sound", "add_reference_video", "REFERENCE_CAMERA"]
 
 #: Name of the camera that shows the reference video behind the rig (made when the scene has none).
 REFERENCE_CAMERA = "Reference camera"
@@ -30,6 +30,20 @@ def add_sound(scene, wav: str | os.PathLike, frame_start: int, relative: bool = 
     strip = _editor(scene).strips.new_sound("Take sound", str(path), 1, int(frame_start))
     if relative:
         strip.sound.filepath = "//" + path.name
+    scene.sync_mode = "AUDIO_SYNC"
+    return strip
+
+
+def add_source_sound(scene, media: str | os.PathLike, first_sample_frame: float):
+    """A sound strip of a media file's own audio (Blender decodes it) whose first sample plays at the
+    fractional scene frame ``first_sample_frame``: the strip starts on the frame before it and its
+    ``sound_offset`` (seconds, a delay) carries the fraction. Kept by its absolute path. Returns the strip."""
+    import math
+
+    start = math.floor(first_sample_frame)
+    strip = _editor(scene).strips.new_sound("Take sound", str(Path(media).absolute()), 1, int(start))
+    fps = scene.render.fps / scene.render.fps_base
+    strip.sound_offset = (first_sample_frame - start) / fps
     scene.sync_mode = "AUDIO_SYNC"
     return strip
 
