@@ -34,6 +34,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from .errors import InputError, Mocap2AnimError
+from .export.take_export import SPEC_KEYS as EXPORT_KEYS       # one list with the command line's
 
 __all__ = ["Job", "load_batch", "run_job", "run_batch", "summary_table", "TRACK_KEYS", "EXPORT_KEYS"]
 
@@ -41,7 +42,6 @@ TRACK_KEYS = ("head", "camera", "fiducial_dict", "marker_id", "marker_size_m", "
               "pupils", "images_fps", "head_rig_m", "head_colour", "head_ranges", "face_labels", "autorotate", "deinterlace",
               "field_rate")
 PATH_KEYS = ("camera", "face_markers", "head_ranges", "face_labels")
-EXPORT_KEYS = ("output", "fps", "map", "rig", "smooth")
 
 
 @dataclass(frozen=True)
@@ -116,8 +116,10 @@ def load_batch(path: str | os.PathLike, force: bool = False) -> list[Job]:
                 if bad or "output" not in ex:
                     raise InputError(f"batch file {str(path)!r}: {where}.export[{j}] needs 'output' and takes only "
                                      f"{', '.join(EXPORT_KEYS)} (found {sorted(ex)})")
-                exports.append({**ex, "output": str(out_dir / ex["output"].format(name=name)),
-                                "rig": _resolve(base, ex.get("rig"))})
+                spec = {**ex, "output": str(out_dir / ex["output"].format(name=name)),
+                        "rig": _resolve(base, ex.get("rig"))}
+                _export_spec(spec, f"batch file {str(path)!r}: {where}.export[{j}]")       # checked now
+                exports.append(spec)
             whole = Job(name, inp, str(out_dir / f"{name}.json"), track, tuple(exports), force)
             chunk = merged.get("chunk_frames")
             if chunk:
@@ -213,8 +215,6 @@ def _up_to_date(job: Job, digest: str) -> bool:
 
 def run_job(job: Job) -> dict:
     """Track one take and write its exports. Never raises: the result says what happened."""
-    from fractions import Fraction
-
     from .take import Take, save_take
     from .track import TrackOptions, track
 
@@ -226,18 +226,14 @@ def run_job(job: Job) -> dict:
             result.update(skipped=True, outputs=[job.take_path] + [e["output"] for e in job.exports])
             return result
         Path(job.take_path).parent.mkdir(parents=True, exist_ok=True)
-        kw = dict(job.track)
-        if "images_fps" in kw:
-            kw["images_fps"] = Fraction(str(kw["images_fps"]))
-        take = track(job.input, TrackOptions(**kw), progress=False, frames=job.frames)
+        take = track(job.input, TrackOptions.from_mapping(job.track), progress=False, frames=job.frames)
         options = {**take.options, "batch": {"hash": digest, "name": job.name}}
         take = Take(take.source, take.time_s, take.head, take.markers, take.pupils, options, take.created_by)
         save_take(take, job.take_path, force=True)
         result["frames"] = take.frame_count
         result["outputs"].append(job.take_path)
         for ex in job.exports:
-            _export(take, ex)
-            result["outputs"].append(ex["output"])
+            result["outputs"] += [str(p) for p in _export(take, ex, job.take_path)]
     except Mocap2AnimError as exc:
         result["error"] = str(exc)
     except Exception as exc:  # a bug in one take must not stop the batch
@@ -247,23 +243,17 @@ def run_job(job: Job) -> dict:
     return result
 
 
-def _export(take, ex: dict) -> None:
-    from .animation import animation_from_take
-    from .timeline import ResampleOptions, parse_smoothing
+def _export_spec(ex: dict, where: str = "export"):
+    from .export.take_export import ExportSpec
 
-    out = Path(ex["output"])
-    anim = animation_from_take(take, ex.get("fps", "24"), ex.get("map", "fap"),
-                               options=ResampleOptions(smoothing=parse_smoothing(ex.get("smooth"))))
-    if out.suffix.lower() == ".blend":
-        if not ex.get("rig"):
-            raise InputError(f"export {str(out)!r}: a .blend output needs a rig")
-        from .blender.blend_writer import write_blend
+    return ExportSpec.from_mapping(ex, where)
 
-        write_blend(anim, out, ex["rig"], force=True)
-    else:
-        from .export.usd import write_usd
 
-        write_usd(anim, out, ex.get("rig"), force=True)
+def _export(take, ex: dict, take_path: str) -> list:
+    """Write one export table of a batch file through the same path as ``mocap2anim export``."""
+    from .export.take_export import export_take
+
+    return export_take(take, _export_spec(ex), force=True, take_path=take_path).written
 
 
 def run_batch(jobs: list[Job], workers: int | None = None, scheduler: str | None = None,
@@ -363,8 +353,7 @@ def _stitch(jobs: list[Job], members: list[int], results: dict[int, dict]) -> di
             Path(layout).unlink(missing_ok=True)
         out["outputs"].append(whole.take_path)
         for ex in whole.exports:
-            _export(take, ex)
-            out["outputs"].append(ex["output"])
+            out["outputs"] += [str(p) for p in _export(take, ex, whole.take_path)]
         out["frames"] = take.frame_count
         seconds = sum(results[i]["frames"] / results[i]["fps"] for i in members if results[i]["fps"])
         out["fps"] = take.frame_count / seconds if seconds else 0.0

@@ -208,7 +208,7 @@ def calibrate_chessboard(images: Sequence[str | os.PathLike], board: tuple[int, 
     obj_points, img_points, used, rejected = [], [], [], []
     size = None
     if charuco_dict is not None:
-        from .head.fiducial import aruco_dictionary
+        from .aruco import aruco_dictionary
 
         charuco = cv2.aruco.CharucoBoard((cols, rows), square_m, square_m * 0.75, aruco_dictionary(charuco_dict))
         detector = cv2.aruco.CharucoDetector(charuco)

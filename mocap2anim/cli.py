@@ -174,9 +174,6 @@ def _cmd_track(args) -> int:
     return EXIT_OK
 
 
-EXPORT_SUFFIXES = (".usda", ".usdc", ".usdz", ".blend")
-
-
 def _seconds(text: str) -> float:
     """A non-negative number of seconds, for argparse (one clear error line otherwise)."""
     import argparse
@@ -190,71 +187,14 @@ def _seconds(text: str) -> float:
     return value
 
 
-def _media_text(media) -> str:
-    parts = []
-    if media.sound is not None:
-        parts.append(f"sound {media.sound.path.name} from frame {1 + media.sound.frame_offset}")
-    if media.reference is not None:
-        parts.append(f"reference video {media.reference.name}")
-    return f"; {', '.join(parts)}" if parts else ""
-
-
 def _cmd_export(args) -> int:
-    from pathlib import Path
+    from .export.take_export import ExportSpec, export_take
+    from .take import load_take
 
-    from .animation import animation_from_take
-    from .media import MediaWarning, media_beside
-    from .retarget import resolve_mapping
-    from .take import format_fps, load_take
-    from .timeline import ResampleOptions, parse_smoothing
-
-    out = Path(args.output)
-    suffix = out.suffix.lower()
-    if suffix not in EXPORT_SUFFIXES:
-        raise InputError(f"output {args.output!r} ends in {suffix or 'nothing'!r}, expected one of "
-                         f"{', '.join(EXPORT_SUFFIXES)}")
+    spec = ExportSpec(output=args.output, fps=args.fps, mapping=args.map, rig=args.rig, smooth=args.smooth,
+                      head_smoothing_s=args.head_smoothing, sound=args.sound, reference=args.reference)
     take = load_take(args.take)
-    check_output_path(args.output, args.force)
-    mapping = resolve_mapping(args.map)
-    options = ResampleOptions(smoothing=parse_smoothing(args.smooth))
-    strict = args.map not in ("fap", "arkit")
-    if suffix == ".blend":
-        if args.rig is None:
-            raise InputError("a .blend output needs --rig RIG.blend (the sample rig is rigs/head_rig.blend)")
-        try:
-            from .blender.blend_writer import check_rig_path, write_blend
-        except ImportError:
-            raise InputError("writing .blend needs the bpy module: pip install 'mocap2anim[blender]'") from None
-        check_rig_path(args.rig)
-        anim = animation_from_take(take, args.fps, mapping, options=options, head_smoothing_s=args.head_smoothing)
-        media = media_beside(out, take.source, anim.grid.times_s, anim.grid.fps, args.take, sound=args.sound,
-                             reference=args.reference, force=args.force)
-        report = write_blend(anim, out, args.rig, force=args.force, strict=strict, media=media)
-        print(f"wrote {args.output}: {report.summary()} at {format_fps(anim.grid.fps)} fps{_media_text(media)}")
-        return EXIT_OK
-    from .export.usd import rig_blend_shapes, write_usd
-
-    if args.rig is not None:
-        shapes = rig_blend_shapes(args.rig)
-        if strict:
-            mapping.check_targets(shapes)
-    anim = animation_from_take(take, args.fps, mapping, options=options, head_smoothing_s=args.head_smoothing)
-    not_on_rig = []
-    if args.rig is not None and not strict:
-        not_on_rig = [k for k in anim.shape_keys if k not in shapes]
-    media = media_beside(out, take.source, anim.grid.times_s, anim.grid.fps, args.take,
-                         sound=args.sound and suffix != ".usdz", reference=False, force=args.force)
-    if args.sound and suffix == ".usdz":
-        warnings.warn("a .usdz output carries no sound (write .usda or .usdc for the SpatialAudio prim)",
-                      MediaWarning, stacklevel=1)
-    write_usd(anim, out, args.rig, force=args.force, sound=media.sound)
-    text = (f"wrote {args.output}: {anim.frame_count} frames at {format_fps(anim.grid.fps)} fps, "
-            f"{len(anim.shape_keys)} blend shapes, head and eye joints{_media_text(media)}")
-    if not_on_rig:
-        text += f"; not on the rig: {', '.join(not_on_rig)}"
-    if anim.gaps:
-        text += f"; {len(anim.gaps)} long gap(s) held"
-    print(text)
+    print(export_take(take, spec, force=args.force, take_path=args.take).summary())
     return EXIT_OK
 
 
@@ -328,9 +268,10 @@ def _cmd_info(args) -> int:
 
 
 def _show_warning(message, category, filename, lineno, file=None, line=None):
+    from .media import MediaNote
     from .track import TrackerInfo
 
-    kind = "note" if issubclass(category, TrackerInfo) else "warning"
+    kind = "note" if issubclass(category, (TrackerInfo, MediaNote)) else "warning"
     message = str(message).splitlines()[0] if str(message) else message
     print(f"mocap2anim: {kind}: {message}", file=sys.stderr)
 

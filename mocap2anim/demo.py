@@ -109,7 +109,8 @@ def run_demo(out_dir: str | Path, force: bool = False, progress: bool | None = N
     """
     from .animation import animation_from_take
     from .camera import load_camera
-    from .export.usd import validate_stage, write_usd
+    from .export.take_export import ExportSpec, animation_for, export_take
+    from .export.usd import validate_stage
     from .media import media_beside
     from .overlay import write_overlay
     from .plot import plot_take
@@ -135,7 +136,7 @@ def run_demo(out_dir: str | Path, force: bool = False, progress: bool | None = N
     result.seconds["track"] = time.perf_counter() - start
     result.written.append(save_take(take, out / "take.json", force=force))
     t0 = time.perf_counter()
-    anim = animation_from_take(take, 24, "fap")
+    anim = animation_for(take, 24)                   # what export_take keys, for the summary and the sound
     # The sound and reference video beside both writers' outputs (demo.wav, demo.reference.mp4).
     media = media_beside(out / "demo.usda", take.source, anim.grid.times_s, anim.grid.fps, force=force)
     result.written += [p for p in (media.sound and media.sound.path, media.reference) if p is not None]
@@ -143,20 +144,24 @@ def run_demo(out_dir: str | Path, force: bool = False, progress: bool | None = N
         result.notes.append(f"sound: {media.sound.path.name} from frame {1 + media.sound.frame_offset} in demo.blend "
                             f"and demo.usda (a tone as each blink begins); reference video: "
                             f"{media.reference.name if media.reference else 'none'}")
-    result.written.append(write_usd(anim, out / "demo.usda", rigs / "head_rig.usda", force=force, sound=media.sound))
+    # Both outputs through the command line's export path, sharing one sound and reference video.
+    usd = export_take(take, ExportSpec(out / "demo.usda", 24, "fap", str(rigs / "head_rig.usda")), force=force,
+                      media=media)
+    result.written.append(usd.output)
     problems = validate_stage(out / "demo.usda")
     if problems:
         result.notes.append(f"USD validation: {problems}")
     result.seconds["usd"] = time.perf_counter() - t0
     try:
-        from .blender.blend_writer import write_blend
+        import bpy  # noqa: F401  (the .blend writer needs it)
     except ImportError:
         result.notes.append("demo.blend skipped: the bpy module is not installed (pip install 'mocap2anim[blender]')")
     else:
         t0 = time.perf_counter()
-        report = write_blend(anim, out / "demo.blend", rigs / "head_rig.blend", force=force, media=media)
-        result.written.append(out / "demo.blend")
-        result.notes.append(f"demo.blend: {report.summary()}")
+        blend = export_take(take, ExportSpec(out / "demo.blend", 24, "fap", str(rigs / "head_rig.blend")),
+                            force=force, media=media)
+        result.written.append(blend.output)
+        result.notes.append(f"demo.blend: {blend.text}")
         result.seconds["blend"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     result.written.append(write_overlay(take, video, out / "overlay.mp4", load_camera(example / manifest["camera"]),

@@ -30,11 +30,15 @@ from .errors import InputError
 from .take import AudioInfo, find_source
 
 __all__ = ["probe_audio", "SoundTrack", "MediaFiles", "extract_audio", "write_reference_video",
-           "media_beside", "MediaWarning"]
+           "media_beside", "MediaWarning", "MediaNote"]
 
 
 class MediaWarning(UserWarning):
     """The source's sound or picture could not be brought along (said once, the export goes on)."""
+
+
+class MediaNote(UserWarning):
+    """What the export did about sound that the user should know (a silent source): a note, not a warning."""
 
 
 def _first_audio_time(container, stream) -> float | None:
@@ -253,7 +257,7 @@ def media_beside(output: str | os.PathLike, source_info, times_s: np.ndarray, fp
         check_output_path(wav, force)
         track = extract_audio(src, wav, float(times_s[0]), fps, force=force)
         if track is None:
-            warn_once(f"{src.name} has no audio: the export has no sound")
+            warnings.warn(f"{src.name} has no audio: the export has no sound", MediaNote, stacklevel=2)
     if reference:
         movie = out.with_name(out.stem + ".reference.mp4")
         check_output_path(movie, force)

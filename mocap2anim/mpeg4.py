@@ -20,6 +20,7 @@ import numpy as np
 
 from .axes import euler_seed_from_quat
 from .errors import InputError
+from .fdp import FDP_GROUPS, FDP_IDS, RIGID_FDPS  # noqa: F401  (the FDP names, re-exported here)
 
 __all__ = [
     "Fap", "FAPS", "FAP_BY_NAME", "FAP_BY_NUMBER", "FDP_IDS", "FDP_GROUPS", "AU_RAD", "FAPU_NAMES",
@@ -32,14 +33,6 @@ __all__ = [
 #: The angle unit: 1e-5 rad.
 AU_RAD = 1e-5
 FAPU_NAMES = ("IRISD", "ES", "ENS", "MNS", "MW", "AU")
-
-#: Feature point groups and their sizes (84 FDPs in all).
-FDP_GROUPS = {
-    2: ("chin, jaw, inner lips", 14), 3: ("eyes", 14), 4: ("eyebrows", 6), 5: ("cheeks", 4),
-    6: ("tongue", 4), 7: ("head rotation centre", 1), 8: ("outer lips", 10), 9: ("nose", 15),
-    10: ("ears", 10), 11: ("hairline", 6),
-}
-FDP_IDS = tuple(f"{g}.{i}" for g, (_, n) in FDP_GROUPS.items() for i in range(1, n + 1))
 
 _AXES = {"down": (0, -1, 0), "up": (0, 1, 0), "left": (1, 0, 0), "right": (-1, 0, 0),
          "forward": (0, 0, 1), "growing": (0, 0, 0), "concave upward": (0, 0, 0), "na": (0, 0, 0)}
@@ -122,12 +115,6 @@ def _table() -> tuple[Fap, ...]:
 FAPS = _table()
 FAP_BY_NAME = {f.name: f for f in FAPS}
 FAP_BY_NUMBER = {f.number: f for f in FAPS}
-#: Feature points on rigid parts of the face (nose bridge and tip, ears, hairline): they move with the
-#: head, not with expressions, so they serve to remove head motion.
-RIGID_FDPS = ("9.1", "9.2", "9.3", "9.4", "9.5", "9.12", "9.15", "10.1", "10.2", "10.9", "10.10",
-              "11.1", "11.2", "11.3")
-
-
 def fap_name(key: str | int) -> str:
     """Normalise a FAP given as a name, a number or ``"fapN"`` to its name.
 

@@ -19,7 +19,7 @@ from .media import probe_audio
 from .progress import Progress
 from .axes import euler_seed_from_quat
 from .camera import Camera, load_camera
-from .take import HeadTrack, MarkerTracks, PupilTracks, SourceInfo, Take, damage_summary, format_fps
+from .take import HeadTrack, MarkerTracks, PupilTracks, SourceInfo, Take, damage_summary, format_fps, parse_fps
 from .timestamps import TimingWarning, analyse_timestamps
 
 __all__ = ["TrackOptions", "track", "HEAD_METHODS", "MARKER_MODES", "TrackerInfo"]
@@ -54,6 +54,34 @@ class TrackOptions:
     autorotate: bool = True
     deinterlace: str = "auto"
     field_rate: bool = False
+
+    @classmethod
+    def from_mapping(cls, doc) -> "TrackOptions":
+        """From a batch file's table or a take's recorded ``options.track``, with the command line's
+        readings: rates through :func:`mocap2anim.take.parse_fps` (``29.97`` is 30000/1001), the rig's
+        two lengths as a pair.
+
+        Raises
+        ------
+        InputError
+            An unknown key or an unreadable rate.
+        """
+        from dataclasses import fields
+
+        kw = dict(doc)
+        unknown = sorted(set(kw) - {f.name for f in fields(cls)})
+        if unknown:
+            raise InputError(f"unknown tracking option(s) {', '.join(unknown)}")
+        if kw.get("images_fps") is not None:
+            try:
+                kw["images_fps"] = parse_fps(kw["images_fps"])
+            except ValueError as exc:
+                raise InputError(f"images_fps: {exc}") from None
+        elif "images_fps" in kw:
+            del kw["images_fps"]
+        if kw.get("head_rig_m") is not None:
+            kw["head_rig_m"] = tuple(kw["head_rig_m"])
+        return cls(**kw)
 
     def check(self) -> None:
         """Reject bad or not yet available options before any frame is decoded.

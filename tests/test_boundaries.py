@@ -14,11 +14,11 @@ ROOT = Path(__file__).resolve().parents[1]
 NUMPY_ONLY = ["mocap2anim", "mocap2anim.take", "mocap2anim.timestamps", "mocap2anim.atomic",
               "mocap2anim.errors", "mocap2anim.progress", "mocap2anim.axes",
               "mocap2anim.timeline", "mocap2anim.mpeg4", "mocap2anim.retarget", "mocap2anim.animation",
-              "mocap2anim.gaze"]
+              "mocap2anim.gaze", "mocap2anim.fdp", "mocap2anim.export.take_export"]
 # Everything else may use cv2/scipy/av, but never bpy or pxr.
 NO_DCC = ["mocap2anim.frames", "mocap2anim.track", "mocap2anim.cli", "mocap2anim.camera", "mocap2anim.head.fiducial",
           "mocap2anim.head.three_point", "mocap2anim.markers.segment", "mocap2anim.markers.face_tracker",
-          "mocap2anim.eyes.pupils", "mocap2anim.media"]
+          "mocap2anim.eyes.pupils", "mocap2anim.media", "mocap2anim.aruco"]
 
 BLOCKER = """
 import sys, importlib.abc
@@ -77,3 +77,63 @@ def test_pxr_only_in_the_usd_writer_and_bpy_only_in_the_blender_package():
     if "No module named 'bpy'" in r.stderr:
         pytest.skip("bpy is not installed here")
     assert r.returncode == 0, r.stderr
+
+
+def _import_graph() -> dict[str, set[str]]:
+    """Every package module -> the package modules it imports (at any level of the file)."""
+    import ast
+
+    pkg = Path(__file__).resolve().parents[1] / "mocap2anim"
+    names = {}
+    for f in pkg.rglob("*.py"):
+        rel = f.relative_to(pkg.parent).with_suffix("")
+        parts = rel.parts[:-1] if rel.name == "__init__" else rel.parts
+        names[".".join(parts)] = f
+    graph = {}
+    for mod, f in names.items():
+        is_pkg = f.name == "__init__.py"
+        here = mod.split(".") if is_pkg else mod.split(".")[:-1]
+        found = set()
+        for node in ast.walk(ast.parse(f.read_text(encoding="utf-8"))):
+            targets = []
+            if isinstance(node, ast.ImportFrom):
+                base = here[: len(here) - node.level + 1] if node.level else []
+                stem = ".".join(base + ([node.module] if node.module else []))
+                targets = [stem] + [f"{stem}.{a.name}" for a in node.names]
+            elif isinstance(node, ast.Import):
+                targets = [a.name for a in node.names]
+            found |= {t for t in targets if t in names and t != mod}
+        graph[mod] = found
+    return graph
+
+
+def test_the_package_has_no_import_cycle():
+    graph = _import_graph()
+    # Packages' __init__ files that only re-export are not edges back (there are none with code here).
+    state: dict[str, int] = {}
+    stack: list[str] = []
+
+    def visit(m):
+        state[m] = 1
+        stack.append(m)
+        for n in sorted(graph[m]):
+            if n == m.rsplit(".", 1)[0]:          # a module importing its own package's __init__
+                continue
+            if state.get(n) == 1:
+                raise AssertionError("import cycle: " + " -> ".join(stack[stack.index(n):] + [n]))
+            if n not in state:
+                visit(n)
+        stack.pop()
+        state[m] = 2
+
+    for m in sorted(graph):
+        if m not in state:
+            visit(m)
+
+
+def test_trackers_name_points_without_the_fap_layer():
+    graph = _import_graph()
+    fap_layer = {"mocap2anim.mpeg4", "mocap2anim.retarget", "mocap2anim.animation", "mocap2anim.timeline"}
+    for m, deps in graph.items():
+        if m.split(".")[1:2] and m.split(".")[1] in ("head", "markers", "eyes"):
+            assert not deps & fap_layer, (m, sorted(deps & fap_layer))

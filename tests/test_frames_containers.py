@@ -307,12 +307,13 @@ def test_take_with_backwards_timestamps_warns_on_export(tmp_path, capsys):
     save_take(take_from_dict(doc), tmp_path / "edited.json")
     capsys.readouterr()
     assert main(["export", str(tmp_path / "edited.json"), "-o", str(tmp_path / "a.usda")]) == 0
-    err = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
+    # (The clip is silent: the export also says so, as a note.)
+    err = [line for line in capsys.readouterr().err.splitlines() if line.strip() and "note:" not in line]
     assert len(err) == 1 and "warning" in err[0]
     assert "1 timestamp(s) go backwards (frames 11)" in err[0] and "duplicated timestamp(s) (frames 30)" in err[0]
-    # A clean take exports without a word.
+    # A clean take exports without a warning (a silent source gets its one note).
     assert main(["export", str(take_path), "-o", str(tmp_path / "b.usda")]) == 0
-    assert capsys.readouterr().err.strip() == ""
+    assert capsys.readouterr().err.strip().splitlines() == ["mocap2anim: note: c.mp4 has no audio: the export has no sound"]
 
 
 def test_source_info_round_trips(tmp_path):

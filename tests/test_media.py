@@ -58,7 +58,7 @@ def test_info_shows_the_audio_stream_and_its_offset(tmp_path, capsys):
 
 @pytest.mark.parametrize("lead", [0.3, -0.2])
 def test_blend_sound_and_reference_fall_on_the_flash_key(tmp_path, capsys, lead):
-    import bpy
+    bpy = pytest.importorskip("bpy")
 
     take, t_flash, times = _clip(tmp_path, lead)
     out = tmp_path / "anim.blend"
@@ -120,13 +120,14 @@ def test_a_source_without_audio_says_so_once_and_exports(tmp_path, capsys):
     capsys.readouterr()
     assert main(["export", str(take), "-o", str(tmp_path / "a.usda")]) == 0
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "has no audio" in err[0], err
+    assert len(err) == 1 and "note: mute.mp4 has no audio" in err[0], err
     assert not (tmp_path / "a.wav").exists()
     text = (tmp_path / "a.usda").read_text()
     assert "SpatialAudio" not in text
 
 
 def test_no_sound_no_reference_and_a_missing_source(tmp_path, capsys):
+    pytest.importorskip("bpy")
     take, _, _ = _clip(tmp_path, 0.3)
     out = tmp_path / "anim.blend"
     assert main(["export", str(take), "-o", str(out), "--rig", str(RIGS / "head_rig.blend"),
@@ -146,7 +147,7 @@ def test_no_sound_no_reference_and_a_missing_source(tmp_path, capsys):
 
 def _mixdown_click_frame(scene, path: Path) -> float:
     """Blender's own mix of the scene's sound: the scene frame where the click is heard."""
-    import bpy
+    bpy = pytest.importorskip("bpy")
 
     scene.frame_start = 0                                 # the earliest Blender mixes from
     first = scene.frame_start
@@ -157,7 +158,7 @@ def _mixdown_click_frame(scene, path: Path) -> float:
 
 def test_blender_mixes_the_click_onto_the_flash_key(tmp_path):
     """What an animator hears when the .blend plays: Blender's mixdown of the exported scene."""
-    import bpy
+    bpy = pytest.importorskip("bpy")
 
     take, t_flash, _ = _clip(tmp_path, 0.3)
     out = tmp_path / "anim.blend"

@@ -30,21 +30,13 @@ import cv2
 import numpy as np
 
 from ..axes import euler_seed_from_quat, quat_angle_between, quat_from_matrix
+from ..aruco import DICTIONARIES, aruco_dictionary
 from ..camera import Camera
 from ..errors import InputError
 
 __all__ = ["DICTIONARIES", "aruco_dictionary", "FiducialPose", "FiducialTracker", "choose_branches", "AMBIGUITY_RATIO",
            "MARKER_TO_HEAD", "align_marker", "REFINEMENTS"]
 
-DICTIONARIES = {
-    "apriltag_16h5": cv2.aruco.DICT_APRILTAG_16h5,
-    "apriltag_25h9": cv2.aruco.DICT_APRILTAG_25h9,
-    "apriltag_36h10": cv2.aruco.DICT_APRILTAG_36h10,
-    "apriltag_36h11": cv2.aruco.DICT_APRILTAG_36h11,
-    "aruco_original": cv2.aruco.DICT_ARUCO_ORIGINAL,
-    "aruco_mip_36h12": cv2.aruco.DICT_ARUCO_MIP_36h12,
-    **{f"{n}x{n}_{k}": getattr(cv2.aruco, f"DICT_{n}X{n}_{k}") for n in (4, 5, 6, 7) for k in (50, 100, 250, 1000)},
-}
 #: The lower-error IPPE pose wins outright only when the other's error is this many times larger
 #: and at least :data:`AMBIGUITY_MARGIN_PX` larger (corner noise alone can swap two close errors).
 AMBIGUITY_RATIO = 4.0
@@ -144,14 +136,6 @@ def align_marker(grey: np.ndarray, corners: np.ndarray, dictionary: "cv2.aruco.D
             or correlation < ALIGN_MIN_CORRELATION):
         return corners, float(correlation)
     return refined, float(correlation)
-
-
-def aruco_dictionary(name: str) -> "cv2.aruco.Dictionary":
-    """The predefined dictionary called ``name`` (e.g. ``"apriltag_36h11"``, ``"4x4_50"``)."""
-    key = name.lower().replace("-", "_")
-    if key not in DICTIONARIES:
-        raise InputError(f"--fiducial-dict is {name!r}, expected one of {', '.join(sorted(DICTIONARIES))}")
-    return cv2.aruco.getPredefinedDictionary(DICTIONARIES[key])
 
 
 @dataclass(frozen=True, slots=True)

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from ..mpeg4 import FDP_IDS, RIGID_FDPS
+from ..fdp import FDP_IDS, RIGID_FDPS
 from .segment import MODES, MarkerClass, MarkerRange
 
 __all__ = ["LayoutMarker", "MarkerLayout", "load_layout", "load_override"]
