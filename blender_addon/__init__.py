@@ -29,9 +29,9 @@ def _lib():
 
 
 def _scene_fps(scene):
-    from fractions import Fraction
+    from .mocap2anim.rates import fps_from_blender
 
-    return Fraction(scene.render.fps) / Fraction(scene.render.fps_base).limit_denominator(1001)
+    return fps_from_blender(scene.render.fps, scene.render.fps_base)
 
 
 def import_take(context, filepath: str, mesh_name: str = "", armature_name: str = "", mapping: str = "fap",
@@ -96,6 +96,11 @@ class IMPORT_SCENE_OT_mocap2anim_take(bpy.types.Operator, ImportHelper):
     reference: BoolProperty(name="Reference video", default=True,
                             description="The source video as a movie strip and behind the camera")
 
+    def invoke(self, context, event):
+        # A take dropped on the viewport (the file handler below) has its path set: ask for the options
+        # only; from the menu, the file browser.
+        return self.invoke_popup(context)
+
     def execute(self, context):
         errors = _lib()[1]
         mapping = self.mapping
@@ -118,15 +123,30 @@ class IMPORT_SCENE_OT_mocap2anim_take(bpy.types.Operator, ImportHelper):
         return {"FINISHED"}
 
 
+class IO_FH_mocap2anim_take(bpy.types.FileHandler):
+    """A take (.json) dropped on the 3D viewport imports with the operator above."""
+
+    bl_idname = "IO_FH_mocap2anim_take"
+    bl_label = "mocap2anim take"
+    bl_import_operator = IMPORT_SCENE_OT_mocap2anim_take.bl_idname
+    bl_file_extensions = ".json"
+
+    @classmethod
+    def poll_drop(cls, context):
+        return context.area is not None and context.area.type == "VIEW_3D"
+
+
 def menu_import(self, context):
     self.layout.operator(IMPORT_SCENE_OT_mocap2anim_take.bl_idname, text="mocap2anim take (.json)")
 
 
 def register():
     bpy.utils.register_class(IMPORT_SCENE_OT_mocap2anim_take)
+    bpy.utils.register_class(IO_FH_mocap2anim_take)
     bpy.types.TOPBAR_MT_file_import.append(menu_import)
 
 
 def unregister():
     bpy.types.TOPBAR_MT_file_import.remove(menu_import)
+    bpy.utils.unregister_class(IO_FH_mocap2anim_take)
     bpy.utils.unregister_class(IMPORT_SCENE_OT_mocap2anim_take)

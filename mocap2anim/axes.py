@@ -34,9 +34,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from .rates import fps_to_blender  # noqa: F401  (re-exported for the writers)
+
 __all__ = [
-    "deg_to_rad",
-    "rad_to_deg",
     "quat_normalize",
     "quat_multiply",
     "quat_conjugate",
@@ -61,14 +61,6 @@ __all__ = [
     "rotation_in_basis",
     "fps_to_blender",
 ]
-
-
-def deg_to_rad(deg):
-    return np.deg2rad(deg)
-
-
-def rad_to_deg(rad):
-    return np.rad2deg(rad)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -318,12 +310,3 @@ def rotation_in_basis(R: np.ndarray, basis: np.ndarray) -> np.ndarray:
     columns of ``basis`` (3, 3), e.g. a Blender bone's rest orientation: ``B^T R B``."""
     B = np.asarray(basis, dtype=np.float64)
     return B.T @ np.asarray(R, dtype=np.float64) @ B
-
-
-def fps_to_blender(fps) -> tuple[int, float]:
-    """A rational rate -> Blender's ``(render.fps, render.fps_base)``: 30000/1001 -> (30, 1.001)."""
-    from fractions import Fraction
-
-    rate = Fraction(fps)
-    whole = max(1, round(rate))
-    return int(whole), float(Fraction(whole) / rate)

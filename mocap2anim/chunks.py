@@ -12,7 +12,7 @@ from dataclasses import replace
 import numpy as np
 
 from .errors import InputError
-from .take import HeadTrack, MarkerTracks, PupilTracks, SourceInfo, Take
+from .take import HeadTrack, MarkerTracks, PupilTracks, Take
 from .timestamps import analyse_timestamps
 
 __all__ = ["chunk_ranges", "stitch_takes"]
@@ -27,10 +27,6 @@ def chunk_ranges(frame_count: int, chunk_frames: int, overlap: int) -> list[tupl
     for start in range(0, frame_count, chunk_frames):
         out.append((max(0, start - overlap), start, min(frame_count, start + chunk_frames)))
     return out
-
-
-def _rows(a, keep):
-    return None if a is None else a[keep]
 
 
 def stitch_takes(parts: list[Take], ranges: list[tuple[int, int, int]]) -> Take:

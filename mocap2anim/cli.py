@@ -1,7 +1,8 @@
 """The ``mocap2anim`` command line.
 
-One vocabulary across all subcommands (``docs`` and ``DESIGN.md``): options that several subcommands
-share keep one name and one meaning. Typed errors become one line on stderr and exit code 2;
+One vocabulary across all subcommands (``docs/``, and the project's design notes in
+``../shared/DESIGN.md`` beside the repository): options that several subcommands share keep one name
+and one meaning. Typed errors become one line on stderr and exit code 2;
 ``--debug`` shows the traceback instead.
 """
 
@@ -15,7 +16,7 @@ from fractions import Fraction
 
 from . import __version__
 from .atomic import check_output_path
-from .errors import InputError, Mocap2AnimError
+from .errors import Mocap2AnimError
 
 __all__ = ["main", "build_parser"]
 

@@ -23,6 +23,7 @@ import numpy as np
 from . import __version__
 from .atomic import atomic_output
 from .errors import InputError, TakeFormatError
+from .rates import format_fps, parse_fps  # noqa: F401  (the take's rates, re-exported)
 from .timestamps import Gap, TimingFindings
 
 __all__ = [
@@ -55,45 +56,6 @@ UNIT_QUAT_TOL = 1e-6
 
 # --------------------------------------------------------------------------------------------------
 # Frame rates are rationals: 24000/1001 is not 23.976.
-
-def parse_fps(value: str | int | float | Fraction) -> Fraction:
-    """Parse a frame rate given as ``"24"``, ``"30000/1001"``, an int, a Fraction or a decimal.
-
-    A decimal within 0.002 of an NTSC rate (``23.976``, ``29.97``, ``59.94``) means that rate exactly
-    (``24000/1001``, ...), since that is what such a label stands for.
-
-    Raises
-    ------
-    ValueError
-        The value is not a positive, finite rate.
-    """
-    try:
-        if isinstance(value, Fraction):
-            rate = value
-        elif isinstance(value, float):
-            if not math.isfinite(value):
-                raise ValueError
-            rate = Fraction(value)
-        else:
-            rate = Fraction(str(value).strip())
-    except (ValueError, ZeroDivisionError):
-        raise ValueError(f"frame rate {value!r} is not a number or a ratio such as 30000/1001") from None
-    if rate <= 0:
-        raise ValueError(f"frame rate {value!r} is not positive")
-    if rate.denominator != 1 and not (isinstance(value, str) and "/" in value) and not isinstance(value, Fraction):
-        ntsc = Fraction(round(float(rate) * 1.001) * 1000, 1001)
-        if abs(float(rate - ntsc)) < 0.002:
-            return ntsc
-        rate = rate.limit_denominator(1001)
-    return rate
-
-
-def format_fps(rate: Fraction | None) -> str | None:
-    """``Fraction(30000, 1001)`` -> ``"30000/1001"``, ``Fraction(24)`` -> ``"24"``."""
-    if rate is None:
-        return None
-    return str(rate.numerator) if rate.denominator == 1 else f"{rate.numerator}/{rate.denominator}"
-
 
 # --------------------------------------------------------------------------------------------------
 # Array checks shared by the dataclasses.

@@ -9,7 +9,7 @@ from __future__ import annotations
 import warnings
 from dataclasses import asdict, dataclass
 from fractions import Fraction
-from typing import Callable
+from typing import Any, Callable, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -27,6 +27,31 @@ __all__ = ["TrackOptions", "track", "HEAD_METHODS", "MARKER_MODES", "TrackerInfo
 
 class TrackerInfo(UserWarning):
     """Something a tracker chose that the user should see (e.g. automatic marker ranges)."""
+
+
+@runtime_checkable
+class HeadTracker(Protocol):
+    """What the head trackers offer the recorder: one call per frame, a pose with ``found``,
+    ``quat_wxyz``, ``translation_m`` and ``error_px`` (the fiducial's also both IPPE candidates)."""
+
+    def __call__(self, image: np.ndarray) -> Any: ...
+
+
+@runtime_checkable
+class WarmsUp(Protocol):
+    """A tracker that calibrates from the first frames (automatic marker ranges) before it tracks them:
+    it is shown ``warmup_frames`` frames once, then every frame from the first is tracked."""
+
+    warmup_frames: int
+
+    @property
+    def needs_warmup(self) -> bool: ...
+
+    def warm_up(self, frames: list[np.ndarray]) -> Any: ...
+
+
+def _warms_up(tracker) -> bool:
+    return isinstance(tracker, WarmsUp) and tracker.needs_warmup
 
 HEAD_METHODS = ("none", "markers3", "markers3-approx", "fiducial")
 MARKER_MODES = ("colour", "intensity", "uv")
@@ -217,7 +242,7 @@ class _FaceRecorder:
         self.tracker, self.layout = tracker, layout
         self.xy: list[np.ndarray] = []
         self.visible: list[np.ndarray] = []
-        self._warmup: list | None = [] if tracker.needs_warmup else None
+        self._warmup: list | None = [] if _warms_up(tracker) else None
 
     def add(self, image: np.ndarray, time_s: float) -> None:
         if self._warmup is not None:
@@ -273,7 +298,7 @@ def _face_recorder(options: TrackOptions) -> _FaceRecorder | None:
 class _HeadRecorder:
     """Runs a head tracker on every frame and collects its rows (lost frames included)."""
 
-    def __init__(self, method: str, tracker, camera: Camera | None = None):
+    def __init__(self, method: str, tracker: HeadTracker, camera: Camera | None = None):
         self.method = method
         self.tracker = tracker
         self.camera = camera
@@ -284,7 +309,7 @@ class _HeadRecorder:
         self.candidates: list = []      # (quats (2, 4), translations (2, 3), errors (2,)) for the fiducial
 
         # Trackers that calibrate from the first frames see them first; every frame is still tracked.
-        self._warmup: list[np.ndarray] | None = [] if getattr(tracker, "needs_warmup", False) else None
+        self._warmup: list[np.ndarray] | None = [] if _warms_up(tracker) else None
 
     def add(self, image: np.ndarray) -> None:
         if self._warmup is not None:

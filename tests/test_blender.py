@@ -63,8 +63,12 @@ def test_extension_registers_and_unregister_leaves_nothing(addon):
 
     assert hasattr(bpy.types, "IMPORT_SCENE_OT_mocap2anim_take")
     assert any(getattr(f, "__name__", "") == "menu_import" for f in bpy.types.TOPBAR_MT_file_import._dyn_ui_initialize())
+    # A take dropped on the viewport imports with the operator.
+    handler = bpy.types.IO_FH_mocap2anim_take
+    assert handler.bl_import_operator == "import_scene.mocap2anim_take" and handler.bl_file_extensions == ".json"
     addon_utils.disable(MODULE)
     assert not hasattr(bpy.types, "IMPORT_SCENE_OT_mocap2anim_take")
+    assert not hasattr(bpy.types, "IO_FH_mocap2anim_take")
     assert not any(getattr(f, "__name__", "") == "menu_import"
                    for f in bpy.types.TOPBAR_MT_file_import._dyn_ui_initialize())
     addon_utils.enable(MODULE)

@@ -38,8 +38,6 @@ EYE_WIDTH_OF_FACE = 0.24
 EYEBALL_RADIUS_OF_FACE = 0.09
 #: Percentile of an eye's intensities below which a pixel is "on" (pupil and iris).
 DARK_PERCENTILE = 12.0
-#: Haar runs near the last face box every this many frames (the full frame only to (re)acquire).
-HAAR_EVERY = 1
 #: Below this normalised correlation the face-fixed anchor patch is not trusted (see _anchor).
 ANCHOR_MIN_SCORE = 0.6
 #: Frames a face box is kept without a detection before the whole frame is searched again.
@@ -388,15 +386,11 @@ class PupilTracker:
         self._eyes_age = 0                               # frames since the eyes were last followed
         self._acquiring = True                           # this frame's eye boxes come from find_eye_pair
         self._box_eyes: np.ndarray | None = None         # the eyes' mean when the face box was last moved
-        self._frame = -1
         self._misses = 0
         self.haar_full = 0
         self.haar_local = 0
 
     def _face(self, grey: np.ndarray) -> np.ndarray | None:
-        self._frame += 1
-        if self._box is not None and self._frame % HAAR_EVERY:
-            return self._box        # between checks the face box stays; gaze follows a face-fixed anchor
         if self._box is not None:
             x, y, w, h = self._box
             pad = 0.35 * w

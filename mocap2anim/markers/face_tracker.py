@@ -22,7 +22,7 @@ from ..errors import InputError
 from .layout import MarkerLayout
 from .segment import MarkerClass, calibrate_ranges, segment
 
-__all__ = ["FaceMarkerTracker", "FaceMarkers", "fit_similarity", "label_first_frame"]
+__all__ = ["FaceMarkerTracker", "FaceMarkers", "PointFilters", "fit_similarity", "label_first_frame"]
 
 #: Chi-square gate for a 2D innovation (99.9 %).
 GATE_CHI2 = 13.8
@@ -109,6 +109,54 @@ def label_first_frame(layout_xy: np.ndarray, colours: list[str], detections: dic
     return assigned
 
 
+class PointFilters:
+    """N constant-velocity Kalman filters for image points, advanced together.
+
+    State per point: (x, y, vx, vy) in pixels and pixels a second; measurements are positions with
+    :data:`MEASURE_PX` noise; the motion model's noise is an acceleration of :data:`ACCEL_PX_S2`.
+
+    Attributes
+    ----------
+    x : (N, 4) float array
+    P : (N, 4, 4) float array
+    """
+
+    _H = np.array([[1.0, 0, 0, 0], [0, 1.0, 0, 0]])
+
+    def __init__(self, n: int):
+        self.x = np.zeros((n, 4))
+        self.P = np.tile(np.eye(4), (n, 1, 1))
+
+    @property
+    def positions(self) -> np.ndarray:
+        """(N, 2) predicted or updated positions."""
+        return self.x[:, :2]
+
+    def start(self, rows: np.ndarray, xy: np.ndarray, sigma: tuple[float, float]) -> None:
+        """Points ``rows`` start still at ``xy`` with position and velocity standard deviations ``sigma``."""
+        self.x[rows] = 0
+        self.x[rows, :2] = xy
+        self.P[rows] = np.diag([sigma[0] ** 2, sigma[0] ** 2, sigma[1] ** 2, sigma[1] ** 2])
+
+    def predict(self, dt: float, stop: np.ndarray) -> np.ndarray:
+        """Advance by ``dt`` seconds (points in ``stop`` lose their velocity first); returns the inverse
+        innovation covariances (N, 2, 2) for gating."""
+        F = np.array([[1, 0, dt, 0], [0, 1, 0, dt], [0, 0, 1, 0], [0, 0, 0, 1]], dtype=np.float64)
+        q = ACCEL_PX_S2 ** 2
+        Q = q * np.array([[dt ** 4 / 4, 0, dt ** 3 / 2, 0], [0, dt ** 4 / 4, 0, dt ** 3 / 2],
+                          [dt ** 3 / 2, 0, dt ** 2, 0], [0, dt ** 3 / 2, 0, dt ** 2]])
+        self.x[stop, 2:] = 0
+        self.x = self.x @ F.T
+        self.P = F @ self.P @ F.T + Q
+        return np.linalg.inv(self.P[:, :2, :2] + np.eye(2) * MEASURE_PX ** 2)
+
+    def update(self, i: int, z: np.ndarray, S_inv: np.ndarray) -> None:
+        """Point ``i`` measured at ``z`` (its inverse innovation covariance from :meth:`predict`)."""
+        K = self.P[i][:, :2] @ S_inv
+        self.x[i] = self.x[i] + K @ (z - self.x[i, :2])
+        self.P[i] = (np.eye(4) - K @ self._H) @ self.P[i]
+
+
 class FaceMarkerTracker:
     """Label and track the markers of a layout through a take (temporal state lives here).
 
@@ -136,8 +184,7 @@ class FaceMarkerTracker:
         self.classes = classes if classes is not None else (None if mode == "intensity" else layout.classes())
         self.override = override
         N = len(layout.markers)
-        self._x = np.zeros((N, 4))            # Kalman state: x, y, vx, vy
-        self._P = np.tile(np.eye(4), (N, 1, 1))
+        self._filters = PointFilters(N)
         self._missed = np.full(N, 10 ** 6)    # frames since the last match (huge: never seen)
         self._labelled = False
         self._last_t: float | None = None
@@ -181,14 +228,12 @@ class FaceMarkerTracker:
         found = np.isfinite(xy[:, 0])
         if found.sum() < max(2, len(xy) // 2):
             return
-        self._x[:] = 0
-        self._x[found, :2] = xy[found]
-        self._P[:] = np.diag([MEASURE_PX ** 2, MEASURE_PX ** 2, 100.0 ** 2, 100.0 ** 2])
+        f = self._filters
+        f.start(np.ones(len(xy), bool), np.where(found[:, None], xy, 0.0), (MEASURE_PX, 100.0))
         # A marker hidden in the labelling frame waits where the fitted layout puts it, with a wide
         # gate, and is acquired when it shows.
         unseen = ~found & np.isfinite(projected[:, 0])
-        self._x[unseen, :2] = projected[unseen]
-        self._P[unseen] = np.diag([15.0 ** 2, 15.0 ** 2, 1.0, 1.0])
+        f.start(unseen, projected[unseen], (15.0, 1.0))
         self._missed[:] = np.where(found, 0, np.where(unseen, COAST_FRAMES, 10 ** 6))
         self._labelled = True
 
@@ -201,25 +246,17 @@ class FaceMarkerTracker:
             self._initialise(detections)
             if not self._labelled:
                 return FaceMarkers(np.full((N, 2), np.nan), np.zeros(N, bool))
-            xy = np.where(self._missed[:, None] == 0, self._x[:, :2], np.nan)
+            xy = np.where(self._missed[:, None] == 0, self._filters.positions, np.nan)
             return FaceMarkers(xy, self._missed == 0)
         # Predict (constant velocity; a marker unseen for a while stops coasting).
-        F = np.array([[1, 0, dt, 0], [0, 1, 0, dt], [0, 0, 1, 0], [0, 0, 0, 1]], dtype=np.float64)
-        q = ACCEL_PX_S2 ** 2
-        Q = q * np.array([[dt ** 4 / 4, 0, dt ** 3 / 2, 0], [0, dt ** 4 / 4, 0, dt ** 3 / 2],
-                          [dt ** 3 / 2, 0, dt ** 2, 0], [0, dt ** 3 / 2, 0, dt ** 2]])
-        coast = self._missed >= COAST_FRAMES
-        self._x[coast, 2:] = 0
-        self._x = self._x @ F.T
-        self._P = F @ self._P @ F.T + Q
-        S = self._P[:, :2, :2] + np.eye(2) * MEASURE_PX ** 2
-        S_inv = np.linalg.inv(S)
+        f = self._filters
+        S_inv = f.predict(dt, stop=self._missed >= COAST_FRAMES)
         matched = np.zeros(N, bool)
         for colour, det in detections.items():
             idx = np.array([i for i, c in enumerate(self.colours) if c == colour and self._missed[i] < 10 ** 6])
             if not len(idx) or not len(det):
                 continue
-            d = det[None] - self._x[idx, None, :2]                       # (n, m, 2) innovations
+            d = det[None] - f.positions[idx, None]                       # (n, m, 2) innovations
             m2 = np.einsum("nmi,nij,nmj->nm", d, S_inv[idx], d)          # Mahalanobis^2
             cost = np.where(m2 <= GATE_CHI2, m2, 1e9)
             rows, cols = linear_sum_assignment(cost)
@@ -227,14 +264,12 @@ class FaceMarkerTracker:
                 if cost[r, c] >= 1e9:
                     continue
                 i = idx[r]
-                K = self._P[i][:, :2] @ S_inv[i]
-                self._x[i] = self._x[i] + K @ (det[c] - self._x[i, :2])
-                self._P[i] = (np.eye(4) - K @ np.array([[1, 0, 0, 0], [0, 1, 0, 0]])) @ self._P[i]
+                f.update(i, det[c], S_inv[i])
                 matched[i] = True
         self._missed = np.where(matched, 0, self._missed + 1)
         if not matched.any() and all(len(d) == 0 for d in detections.values()):
             # Nothing seen at all: the face is gone; label afresh when it comes back.
             if (self._missed > 30).all():
                 self._labelled = False
-        xy = np.where(matched[:, None], self._x[:, :2], np.nan)
+        xy = np.where(matched[:, None], f.positions, np.nan)
         return FaceMarkers(xy, matched)

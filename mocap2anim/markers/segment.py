@@ -19,9 +19,9 @@ from __future__ import annotations
 
 import json
 import os
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterable, Sequence
+from typing import Iterable
 
 import cv2
 import numpy as np
@@ -211,11 +211,6 @@ def load_marker_classes(path: str | os.PathLike) -> list[MarkerClass]:
         raise InputError(f"marker range file {str(path)!r} is not valid JSON ({exc})") from None
     except (KeyError, TypeError) as exc:
         raise InputError(f"marker range file {str(path)!r}: missing or bad field {exc}") from None
-
-
-def save_marker_classes(classes: Sequence[MarkerClass]) -> str:
-    """The JSON text of ``classes`` (the format of :func:`load_marker_classes`)."""
-    return json.dumps({"classes": [{**asdict(c), "range": asdict(c.range)} for c in classes]}, indent=2)
 
 
 def calibrate_ranges(frames: Iterable[np.ndarray], counts: dict[str, int], mode: str,
