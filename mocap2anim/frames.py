@@ -182,8 +182,6 @@ class VideoSource(FrameSource):
 
     def __init__(self, path: str | os.PathLike, autorotate: bool = True, deinterlace: str = "auto",
                  field_rate: bool = False):
-        import av  # imported here: the take-to-animation path must not need it
-
         if deinterlace not in DEINTERLACE_MODES:
             raise InputError(f"deinterlace is {deinterlace!r}, expected one of {', '.join(DEINTERLACE_MODES)}")
         self.uri = str(path)

@@ -143,7 +143,7 @@ def test_one_long_take_split_across_workers_matches_a_single_run(tmp_path):
                                            'chunk_frames = 100\nchunk_overlap = 20\n')
     jobs = load_batch(tmp_path / "chunked.toml")
     assert len(jobs) == 4 and jobs[1].frames == (80, 200)
-    single = run_batch(load_batch(tmp_path / "single.toml"), workers=1)
+    run_batch(load_batch(tmp_path / "single.toml"), workers=1)
     chunked = run_batch(jobs, workers=2)
     assert [r["name"] for r in chunked] == ["long"] and not chunked[0]["error"]
     a, b = load_take(tmp_path / "single" / "long.json"), load_take(tmp_path / "chunked" / "long.json")

@@ -182,6 +182,7 @@ def test_rigs_rebuild_identically(tmp_path):
                     assert list(va) == list(vb) if hasattr(va, "__len__") else va == vb, (path, attr.GetName())
                 else:
                     np.testing.assert_allclose(numeric, np.array(vb, dtype=float), atol=1e-7)
+    committed = None
     for blend in (ROOT / "rigs" / "head_rig.blend", tmp_path / "head_rig.blend"):
         bpy.ops.wm.open_mainfile(filepath=str(blend))
         head = bpy.data.objects["Head"]

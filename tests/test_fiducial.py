@@ -85,8 +85,6 @@ def test_continuity_prevents_near_frontal_flips():
     than the other solution of the same frame. At 18 deg yaw the two poses are ~36 deg apart: a flip
     is a visible jerk of the head.
     """
-    import cv2
-
     from mocap2anim.axes import matrix_from_quat, quat_from_matrix
     from mocap2anim.head.fiducial import MARKER_TO_HEAD
     from synth_fiducial import head_rotation

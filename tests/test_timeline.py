@@ -89,8 +89,7 @@ def test_a_change_lasting_one_source_frame_still_shows():
 @pytest.mark.parametrize("fps", [Fraction(24), Fraction(60)])
 def test_rotations_through_180_degrees_do_not_flip(rng, fps):
     t = damage(source_times("29.97", rng, 6.0), rng)
-    yaw = np.deg2rad(150 + 10 * t + 3 * np.sin(3 * t))          # crosses 180 deg at 3 s
-    truth = lambda tt: axes.quat_from_axis_angle(np.array([0, 1.0, 0]),
+    truth = lambda tt: axes.quat_from_axis_angle(np.array([0, 1.0, 0]),          # yaw crosses 180 deg at 3 s
                                                  np.deg2rad(150 + 10 * tt + 3 * np.sin(3 * tt)))
     q = truth(t) * rng.choice([-1, 1], size=(t.size, 1))         # random signs, as trackers give
     grid = OutputGrid.covering(t, fps)
