@@ -23,9 +23,9 @@ MAPPINGS = [
 
 def _lib():
     """The bundled library (imported lazily so that registering never fails on it)."""
-    from .mocap2anim import animation, errors, take, timeline
+    from .mocap2anim import animation, errors, take
     from .mocap2anim.blender import keying, media_strips
-    return animation, errors, take, timeline, keying, media_strips
+    return animation, errors, take, keying, media_strips
 
 
 def _scene_fps(scene):
@@ -38,7 +38,7 @@ def import_take(context, filepath: str, mesh_name: str = "", armature_name: str 
                 rate_policy: str = "TAKE", start_frame: int = 1, smoothing_hz: float = 0.0, sound: bool = True,
                 reference: bool = True):
     """The operator's work, callable from scripts: returns (the keying report, notes for the user)."""
-    animation, errors, take_mod, timeline, keying, media_strips = _lib()
+    animation, errors, take_mod, keying, media_strips = _lib()
     take = take_mod.load_take(filepath)
     if rate_policy == "TAKE":
         fps = take.source.fps_nominal or 30
@@ -46,9 +46,7 @@ def import_take(context, filepath: str, mesh_name: str = "", armature_name: str 
             fps = take_mod.parse_fps(float(fps))
     else:
         fps = _scene_fps(context.scene)
-    options = timeline.ResampleOptions(
-        smoothing=timeline.Smoothing(min_cutoff_hz=smoothing_hz, zero_phase=True) if smoothing_hz > 0 else None)
-    anim = animation.animation_from_take(take, fps, mapping, options=options)
+    anim = animation.animation_for(take, fps, mapping, smooth=repr(smoothing_hz) if smoothing_hz > 0 else None)
     mesh, armature = keying.find_rig(mesh_name or None, armature_name or None)
     report = keying.key_animation(anim, mesh, armature, start_frame=start_frame,
                                   strict=mapping not in ("fap", "arkit"), scene=context.scene)

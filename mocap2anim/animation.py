@@ -24,9 +24,10 @@ from .mpeg4 import (FapValues, fapus_from_neutral, faps_from_blink, faps_from_ga
 from .retarget import ShapeKeyMapping, apply_mapping, resolve_mapping
 from .timestamps import TimingWarning, analyse_timestamps
 from .timeline import (GapReport, OutputGrid, ResampleOptions, _window_rows, neutral_points, neutral_quat,
-                       relative_rotation, resample_take)
+                       parse_smoothing, relative_rotation, resample_take)
 
-__all__ = ["Animation", "animation_from_take", "warn_out_of_order", "DEFAULT_NEUTRAL_WINDOW_S", "eye_rotations"]
+__all__ = ["Animation", "animation_from_take", "animation_for", "warn_out_of_order", "DEFAULT_NEUTRAL_WINDOW_S",
+           "eye_rotations"]
 
 #: Without a chosen neutral frame, the neutral pose is the median of the take's first half second.
 DEFAULT_NEUTRAL_WINDOW_S = 0.5
@@ -291,3 +292,10 @@ def animation_from_take(take, fps: Fraction | int | str = 24, mapping: str | Sha
     faps = merge_faps(*parts) if parts else FapValues((), np.zeros((r.grid.frame_count, 0)))
     keys, weights, unmapped = apply_mapping(faps, mapping)
     return Animation(r.grid, keys, weights, head_rel, eye_l, eye_r, faps, tuple(unmapped), r.gaps, take.source.uri)
+
+
+def animation_for(take, fps, mapping="fap", smooth: str | None = None, head_smoothing_s: float | None = None):
+    """The take's animation as every front end makes it (resampled, neutralised, mapped); ``mapping`` is a
+    name, a mapping file or a :class:`mocap2anim.retarget.ShapeKeyMapping`."""
+    options = ResampleOptions(smoothing=parse_smoothing(smooth))
+    return animation_from_take(take, fps, mapping, options=options, head_smoothing_s=head_smoothing_s)

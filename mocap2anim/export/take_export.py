@@ -1,6 +1,6 @@
 """Take -> outputs, once for every front end: the command line, batch files and the demo call
-:func:`export_take` with an :class:`ExportSpec`; the Blender add-on builds its animation with
-:func:`animation_for` and keys the open scene.
+:func:`export_take` with an :class:`ExportSpec`; the Blender add-on builds its animation with the same
+:func:`mocap2anim.animation.animation_for` and keys the open scene.
 
 The order is the one a user can trust: every check that can fail on bad input (output suffix, existing
 outputs, the mapping, the rig and its targets) comes before anything is written; then the animation,
@@ -16,6 +16,7 @@ from fractions import Fraction
 from pathlib import Path
 from typing import Any, Mapping
 
+from ..animation import animation_for
 from ..atomic import check_output_path
 from ..errors import InputError
 from ..take import format_fps, parse_fps
@@ -108,16 +109,6 @@ class ExportReport:
 
     def summary(self) -> str:
         return f"wrote {self.output}: {self.text}"
-
-
-def animation_for(take, fps, mapping="fap", smooth: str | None = None, head_smoothing_s: float | None = None):
-    """The take's animation as every front end makes it (resampled, neutralised, mapped); ``mapping`` is a
-    name, a mapping file or a :class:`mocap2anim.retarget.ShapeKeyMapping`."""
-    from ..animation import animation_from_take
-    from ..timeline import ResampleOptions, parse_smoothing
-
-    options = ResampleOptions(smoothing=parse_smoothing(smooth))
-    return animation_from_take(take, fps, mapping, options=options, head_smoothing_s=head_smoothing_s)
 
 
 def _media_text(media) -> str:
