@@ -29,6 +29,30 @@ def chunk_ranges(frame_count: int, chunk_frames: int, overlap: int) -> list[tupl
     return out
 
 
+def _gaze_on_one_neutral(parts: list[Take], ranges: list[tuple[int, int, int]], side: str) -> list[np.ndarray]:
+    """Each chunk's own gaze (T_k, 2), shifted onto the first chunk's neutral.
+
+    The pupil tracker measures gaze against a neutral it takes from its first frames, so every chunk
+    has its own; the frames a chunk tracks before its start (the overlap) were also tracked by the
+    chunk before, and the median difference there is what moves it onto the same neutral.
+    """
+    import warnings
+
+    out = []
+    for k, (take, (track_from, start, stop)) in enumerate(zip(parts, ranges)):
+        g = np.array(getattr(take.pupils, f"gaze_{side}_deg"), dtype=np.float64)
+        if k:
+            prev, (prev_from, _, _) = out[-1], ranges[k - 1]
+            rows = np.arange(track_from, start)
+            ours, theirs = g[rows - track_from], prev[rows - prev_from]
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)       # an overlap with the eyes lost
+                shift = np.nanmedian(ours - theirs, axis=0) if rows.size else np.zeros(2)
+            g = g - np.nan_to_num(shift)
+        out.append(g)
+    return out
+
+
 def stitch_takes(parts: list[Take], ranges: list[tuple[int, int, int]]) -> Take:
     """Stitch chunk takes (tracked over ``track_from..own_stop``) into one take of all own frames."""
     if not parts or len(parts) != len(ranges):
@@ -66,7 +90,9 @@ def stitch_takes(parts: list[Take], ranges: list[tuple[int, int, int]]) -> Take:
         markers = MarkerTracks(first.markers.names, xy, vis, face, camera=first.markers.camera)
     if first.pupils is not None:
         cat = lambda attr: np.concatenate([getattr(t.pupils, attr)[k] for t, k in pieces])
-        pupils = PupilTracks(cat("left_px"), cat("right_px"), cat("gaze_left_deg"), cat("gaze_right_deg"), cat("blink"))
+        gaze = {side: np.concatenate([g[k] for g, (_, k) in zip(_gaze_on_one_neutral(parts, ranges, side), pieces)])
+                for side in ("left", "right")}
+        pupils = PupilTracks(cat("left_px"), cat("right_px"), gaze["left"], gaze["right"], cat("blink"))
     s = first.source
     damaged = tuple(track_from + i for t, (track_from, start, stop) in zip(parts, ranges)
                     for i in t.source.damaged if start <= track_from + i < stop)

@@ -153,3 +153,33 @@ def test_one_long_take_split_across_workers_matches_a_single_run(tmp_path):
     both = a.markers.visible & b.markers.visible
     assert np.abs(a.markers.xy_px[both] - b.markers.xy_px[both]).max() < 0.5   # the trackers' tolerance
     assert not list((tmp_path / "chunked").glob(".*part*"))             # chunk takes cleaned up
+
+
+def test_stitched_gaze_has_one_neutral_across_chunks():
+    """Each chunk's pupil tracker takes its own gaze neutral from its first frames: stitched as they are,
+    the gaze jumps at every chunk border. The overlap puts every chunk on the first one's neutral."""
+    from fractions import Fraction
+
+    from mocap2anim.chunks import stitch_takes
+    from mocap2anim.take import PupilTracks, SourceInfo, Take
+
+    T, ranges = 300, [(0, 0, 100), (80, 100, 200), (180, 200, 300)]
+    t = np.arange(T) / 30.0
+    truth = np.stack([20 * np.sin(t), 8 * np.cos(1.3 * t)], axis=1)              # (T, 2) yaw, pitch
+    rng = np.random.default_rng(2)
+    parts = []
+    for k, (a, _, b) in enumerate(ranges):
+        n = b - a
+        off = np.array([3.0 * k - 2.0, -1.5 * k])                                  # its own neutral
+        g = truth[a:b] + off + rng.normal(0, 0.2, (n, 2))
+        g[5] = np.nan                                                            # a lost frame
+        px = np.full((n, 2), 100.0)
+        src = SourceInfo("x.mp4", "video", 64, 64, n, Fraction(30))
+        parts.append(Take(src, t[a:b], pupils=PupilTracks(px, px, g, g - 1.0, np.zeros(n, bool))))
+    take = stitch_takes(parts, ranges)
+    for side in ("gaze_left_deg", "gaze_right_deg"):
+        g = getattr(take.pupils, side)
+        err = g - truth - np.nanmedian((g - truth)[:100], axis=0)               # the first chunk's neutral
+        assert np.nanmax(np.abs(err)) < 1.2, np.nanmax(np.abs(err))           # was 3-6 deg off past a border
+        steps = np.abs(np.diff(g, axis=0))
+        assert np.nanmax(steps[[98, 99, 100, 198, 199, 200]]) < 1.5             # no jump at the borders
