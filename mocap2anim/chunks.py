@@ -7,6 +7,7 @@ own frames only, so every source frame appears exactly once.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import replace
 
 import numpy as np
@@ -36,8 +37,6 @@ def _gaze_on_one_neutral(parts: list[Take], ranges: list[tuple[int, int, int]], 
     has its own; the frames a chunk tracks before its start (the overlap) were also tracked by the
     chunk before, and the median difference there is what moves it onto the same neutral.
     """
-    import warnings
-
     out = []
     for k, (take, (track_from, start, stop)) in enumerate(zip(parts, ranges)):
         g = np.array(getattr(take.pupils, f"gaze_{side}_deg"), dtype=np.float64)
@@ -77,8 +76,6 @@ def stitch_takes(parts: list[Take], ranges: list[tuple[int, int, int]]) -> Take:
         face = None
         if first.markers.xy_face_px is not None:
             # Each chunk stabilised against its own first frames: do it once for the whole take.
-            import warnings
-
             from .mpeg4 import RIGID_FDPS, stabilise_points
 
             with warnings.catch_warnings():

@@ -19,13 +19,14 @@ import math
 import os
 import warnings
 import wave
+from contextlib import contextmanager
 from dataclasses import dataclass
 from fractions import Fraction
 from pathlib import Path
 
 import numpy as np
 
-from .atomic import atomic_output
+from .atomic import atomic_output, check_output_path
 from .errors import InputError
 from .take import AudioInfo, find_source
 
@@ -39,6 +40,20 @@ class MediaWarning(UserWarning):
 
 class MediaNote(UserWarning):
     """What the export did about sound that the user should know (a silent source): a note, not a warning."""
+
+
+@contextmanager
+def _audio_stream(path: str | os.PathLike):
+    """(container, its first audio stream), or None when the file has no audio or is not a media file."""
+    import av
+
+    try:
+        container = av.open(str(path), mode="r")
+    except (av.error.FFmpegError, OSError, UnicodeDecodeError):
+        yield None
+        return
+    with container:
+        yield (container, container.streams.audio[0]) if container.streams.audio else None
 
 
 def _first_audio_time(container, stream) -> float | None:
@@ -56,16 +71,10 @@ def _first_audio_time(container, stream) -> float | None:
 
 def probe_audio(uri: str | os.PathLike) -> AudioInfo | None:
     """The first audio stream of a media file, or None when it has none (or is not a media file)."""
-    import av
-
-    try:
-        container = av.open(str(uri), mode="r")
-    except (av.error.FFmpegError, OSError, UnicodeDecodeError):
-        return None
-    with container:
-        if not container.streams.audio:
+    with _audio_stream(uri) as found:
+        if found is None:
             return None
-        stream = container.streams.audio[0]
+        container, stream = found
         ctx = stream.codec_context
         start = _first_audio_time(container, stream)
         if start is None and stream.start_time is not None:
@@ -101,14 +110,10 @@ def _decode_audio(path: Path) -> tuple[np.ndarray, int, float] | None:
     """(samples (N, C) int16, rate, container time of sample 0) of the first audio stream, or None."""
     import av
 
-    try:
-        container = av.open(str(path), mode="r")
-    except (av.error.FFmpegError, OSError):
-        return None
-    with container:
-        if not container.streams.audio:
+    with _audio_stream(path) as found:
+        if found is None:
             return None
-        stream = container.streams.audio[0]
+        container, stream = found
         rate = int(stream.codec_context.sample_rate)
         channels = int(stream.codec_context.channels)
         resampler = av.AudioResampler(format="s16", layout=stream.codec_context.layout.name, rate=rate)
@@ -208,10 +213,6 @@ def write_reference_video(source: str | os.PathLike, path: str | os.PathLike, ti
     return write_video(path, pictures(), fps=fps, crf=23, force=force)
 
 
-def warn_once(text: str) -> None:
-    warnings.warn(text, MediaWarning, stacklevel=3)
-
-
 @dataclass(frozen=True, slots=True)
 class MediaFiles:
     """What :func:`media_beside` wrote next to an output: the sound and the reference movie, or None."""
@@ -242,25 +243,25 @@ def media_beside(output: str | os.PathLike, source_info, times_s: np.ndarray, fp
         Bring the sound, the reference movie.
     force : bool
     """
-    from .atomic import check_output_path
-
     if not (sound or reference) or source_info.kind != "video":
         return MediaFiles()
     src = find_source(source_info.uri, take_path)
     if src is None:
-        warn_once(f"source video {source_info.uri!r} not found: the export has no sound and no reference video")
+        warnings.warn(f"source video {source_info.uri!r} not found: the export has no sound and no reference video",
+                      MediaWarning, stacklevel=2)
         return MediaFiles()
     out = Path(output)
-    track = movie = None
-    if sound:
-        wav = out.with_name(out.stem + ".wav")
-        check_output_path(wav, force)
+    wav = out.with_name(out.stem + ".wav") if sound else None
+    movie = out.with_name(out.stem + ".reference.mp4") if reference else None
+    for p in (wav, movie):                  # both checked before either is written
+        if p is not None:
+            check_output_path(p, force)
+    track = None
+    if wav is not None:
         track = extract_audio(src, wav, float(times_s[0]), fps, force=force)
         if track is None:
             warnings.warn(f"{src.name} has no audio: the export has no sound", MediaNote, stacklevel=2)
-    if reference:
-        movie = out.with_name(out.stem + ".reference.mp4")
-        check_output_path(movie, force)
+    if movie is not None:
         write_reference_video(src, movie, times_s, fps,
                               autorotate=source_info.rotation_deg == source_info.display_rotation_deg, force=force)
     return MediaFiles(track, movie)

@@ -143,6 +143,10 @@ def test_no_sound_no_reference_and_a_missing_source(tmp_path, capsys):
     (tmp_path / "c.wav").write_bytes(b"keep")
     assert main(["export", str(take), "-o", str(tmp_path / "c.usda")]) != 0
     assert (tmp_path / "c.wav").read_bytes() == b"keep" and not (tmp_path / "c.usda").exists()
+    # Nor is anything written beside a .blend when one of its side files is in the way.
+    (tmp_path / "d.reference.mp4").write_bytes(b"keep")
+    assert main(["export", str(take), "-o", str(tmp_path / "d.blend"), "--rig", str(RIGS / "head_rig.blend")]) != 0
+    assert not (tmp_path / "d.wav").exists() and not (tmp_path / "d.blend").exists()
 
 
 def _mixdown_click_frame(scene, path: Path) -> float:

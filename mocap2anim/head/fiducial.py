@@ -54,8 +54,8 @@ MARKER_TO_HEAD = np.diag([1.0, -1.0, -1.0])
 #: The corner refinement of the detector (see :class:`FiducialTracker`).
 CORNER_REFINEMENT = cv2.aruco.CORNER_REFINE_APRILTAG
 #: How the corners are found (:class:`FiducialTracker`'s ``refine``): ``"pattern"`` aligns the whole
-#: marker image to the picture after the edge fit (the default), ``"edges"`` stops at AprilTag 3's
-#: edge fit, ``"subpixel"`` is plain ``cv2.aruco`` (OpenCV's sub-pixel corner search).
+#: marker image to the picture, from the detector's quad corners (the default), ``"edges"`` is AprilTag
+#: 3's edge fit, ``"subpixel"`` is plain ``cv2.aruco`` (OpenCV's sub-pixel corner search).
 REFINEMENTS = ("pattern", "edges", "subpixel")
 #: :func:`align_marker`: template pixels per cell (about the picture's own, within these bounds), the
 #: white quiet zone around the marker that takes part (cells), ECC's smoothing kernel (template
@@ -80,7 +80,7 @@ def _marker_template(dictionary: "cv2.aruco.Dictionary", marker_id: int, cell_px
 
 
 def align_marker(grey: np.ndarray, corners: np.ndarray, dictionary: "cv2.aruco.Dictionary",
-                 marker_id: int, cache: dict | None = None) -> tuple[np.ndarray, float]:
+                 marker_id: int, cache: dict | None = None) -> tuple[np.ndarray, bool]:
     """Corners refined by aligning the marker's own image to the picture.
 
     The marker's pattern is known, so the homography that maps it onto the picture can be fitted to
@@ -105,19 +105,18 @@ def align_marker(grey: np.ndarray, corners: np.ndarray, dictionary: "cv2.aruco.D
     corners : (4, 2) float array
         Refined, or the given ones when the alignment fails, moves a corner more than
         :data:`ALIGN_MAX_MOVE_PX` or correlates less than :data:`ALIGN_MIN_CORRELATION`.
-    correlation : float
-        ECC's correlation of the alignment (0 when it failed).
+    aligned : bool
+        Whether the corners are the aligned ones.
     """
     corners = np.asarray(corners, np.float64)
     cells = dictionary.markerSize + 2
     edge = float(np.mean(np.linalg.norm(np.roll(corners, -1, axis=0) - corners, axis=1)))
     cell_px = int(np.clip(round(edge / cells), *ALIGN_CELL_PX))
+    cache = {} if cache is None else cache
     key = (marker_id, cell_px)
-    if cache is None or key not in cache:
-        made = _marker_template(dictionary, marker_id, cell_px)
-        if cache is not None:
-            cache[key] = made
-    template, template_corners = made if cache is None else cache[key]
+    if key not in cache:
+        cache[key] = _marker_template(dictionary, marker_id, cell_px)
+    template, template_corners = cache[key]
     # ECC smooths and differentiates its whole input: give it the marker's surroundings only.
     pad = edge / cells * (ALIGN_QUIET_CELLS + 2) + ALIGN_GAUSS
     h, w = grey.shape[:2]
@@ -130,12 +129,12 @@ def align_marker(grey: np.ndarray, corners: np.ndarray, dictionary: "cv2.aruco.D
     try:
         correlation, H = cv2.findTransformECC(template, crop, H, cv2.MOTION_HOMOGRAPHY, criteria, None, ALIGN_GAUSS)
     except cv2.error:            # no convergence, or a degenerate warp
-        return corners, 0.0
+        return corners, False
     refined = cv2.perspectiveTransform(template_corners[None], H)[0].astype(np.float64) + [x0, y0]
     if (not np.isfinite(refined).all() or np.abs(refined - corners).max() > ALIGN_MAX_MOVE_PX
             or correlation < ALIGN_MIN_CORRELATION):
-        return corners, float(correlation)
-    return refined, float(correlation)
+        return corners, False
+    return refined, True
 
 
 @dataclass(frozen=True, slots=True)
@@ -344,8 +343,8 @@ class FiducialTracker:
             return _lost(what)
         self._update_box(corners, grey.shape)
         if self.refine == "pattern":
-            corners, correlation = align_marker(grey, corners, self._dictionary, mid, self._templates)
-            if correlation < ALIGN_MIN_CORRELATION:         # not aligned: at least the corners' sub-pixel search
+            corners, aligned = align_marker(grey, corners, self._dictionary, mid, self._templates)
+            if not aligned:                  # the quad's raw corners: at least the sub-pixel corner search
                 corners = _subpixel_corners(grey, corners)
         n, rvecs, tvecs, errors = cv2.solvePnPGeneric(self._object, corners, self.camera.matrix,
                                                       self.camera.dist_coeffs, flags=cv2.SOLVEPNP_IPPE_SQUARE)
