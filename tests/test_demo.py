@@ -94,6 +94,18 @@ def test_blend_plays_the_sound_in_step_and_shows_the_reference(demo):
     assert strips["MOVIE"].frame_start == 1 and strips["MOVIE"].frame_duration == 96
     bg = scene.camera.data.background_images[0]
     assert scene.camera.data.show_background_images and bg.clip.frame_start == 1
+    # A render of demo.blend is the rig, not the reference movie in its sequencer.
+    from mocap2anim.frames import open_frames
+
+    scene.render.engine = "BLENDER_WORKBENCH"
+    scene.render.resolution_x, scene.render.resolution_y, scene.render.resolution_percentage = 640, 480, 25
+    scene.frame_set(30)
+    scene.render.filepath = str(demo / "frame30.png")
+    bpy.ops.render.render(write_still=True)
+    rendered = cv2.imread(str(demo / "frame30.png")).astype(float)
+    with open_frames(demo / "demo.reference.mp4") as src:
+        movie = [f.image for f in src][29]
+    assert np.abs(rendered - cv2.resize(movie, (160, 120)).astype(float)).mean() > 30
 
 
 def test_overlay_video_and_curves(demo):

@@ -67,7 +67,7 @@ def _reference_camera(scene, target):
 def add_reference_video(scene, movie: str | os.PathLike, frame_start: int, target=None, relative: bool = True):
     """``movie`` (one picture per scene frame) as a movie strip on the channel above the sound, and behind
     the scene's camera (a new reference camera in front of ``target`` when there is none), starting on
-    ``frame_start``. Returns (strip, camera)."""
+    ``frame_start``; renders keep showing the scene, not the strip. Returns (strip, camera)."""
     path = Path(movie).absolute()
     strip = _editor(scene).strips.new_movie("Take reference", str(path), 2, int(frame_start))
     clip = bpy.data.movieclips.load(str(path))
@@ -78,6 +78,9 @@ def add_reference_video(scene, movie: str | os.PathLike, frame_start: int, targe
     bg.source = "MOVIE_CLIP"
     bg.clip = clip
     bg.alpha = 1.0
+    # A movie strip in the sequencer would otherwise become the render: renders show the rig, the
+    # sequencer's preview and the camera background the footage (the sound still plays and mixes).
+    scene.render.use_sequencer = False
     if relative:
         strip.filepath = "//" + path.name
         clip.filepath = "//" + path.name
