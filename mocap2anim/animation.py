@@ -15,7 +15,7 @@ from fractions import Fraction
 import numpy as np
 
 from .axes import (matrix_from_quat, quat_conjugate, quat_from_axis_angle, quat_from_rotvec, quat_make_continuous,
-                   quat_multiply, rotvec_from_quat)
+                   quat_multiply, quat_normalize, rotvec_from_quat)
 from .errors import InputError
 from .gaze import gaze_from_pose, plausible_gaze
 from .mpeg4 import (FapValues, fapus_from_neutral, faps_from_blink, faps_from_gaze, faps_from_head,
@@ -23,11 +23,10 @@ from .mpeg4 import (FapValues, fapus_from_neutral, faps_from_blink, faps_from_ga
                     stabilise_points_with_rotation)
 from .retarget import ShapeKeyMapping, apply_mapping, resolve_mapping
 from .timestamps import TimingWarning, analyse_timestamps
-from .timeline import (GapReport, OutputGrid, ResampleOptions, _window_rows, neutral_points, neutral_quat,
-                       parse_smoothing, relative_rotation, resample_take)
+from .timeline import GapReport, OutputGrid, ResampleOptions, parse_smoothing, resample_take
 
 __all__ = ["Animation", "animation_from_take", "animation_for", "warn_out_of_order", "DEFAULT_NEUTRAL_WINDOW_S",
-           "eye_rotations"]
+           "eye_rotations", "neutral_quat", "neutral_points", "relative_rotation"]
 
 #: Without a chosen neutral frame, the neutral pose is the median of the take's first half second.
 DEFAULT_NEUTRAL_WINDOW_S = 0.5
@@ -169,6 +168,76 @@ def _bridge(values: np.ndarray, rows: np.ndarray) -> np.ndarray:
     return out
 
 
+# The neutral pose: the rest the animation is measured from.
+
+def _neutral_rows(time_s: np.ndarray, ok: np.ndarray, frame: int | None, window_s: tuple[float, float] | None,
+                 what: str) -> np.ndarray:
+    if (frame is None) == (window_s is None):
+        raise InputError(f"neutral {what}: give either a frame or a calibration window")
+    if frame is not None:
+        if not 0 <= frame < time_s.size:
+            raise InputError(f"neutral frame is {frame}, expected 0..{time_s.size - 1}")
+        if not ok[frame].all():
+            raise InputError(f"neutral frame {frame} has no {what} (lost there); choose another frame")
+        return np.array([frame])
+    assert window_s is not None
+    a, b = window_s
+    rows = np.flatnonzero((time_s >= a) & (time_s <= b))
+    if rows.size == 0:
+        raise InputError(f"neutral window {a:.3f}-{b:.3f} s holds no frame")
+    return rows
+
+
+def neutral_quat(time_s: np.ndarray, quat_wxyz: np.ndarray, valid: np.ndarray, frame: int | None = None,
+                 window_s: tuple[float, float] | None = None) -> np.ndarray:
+    """Neutral head rotation: one frame's, or the median of a calibration window.
+
+    Parameters
+    ----------
+    time_s : (T,) float array
+    quat_wxyz : (T, 4) float array
+    valid : (T,) bool array
+    frame : int, optional
+    window_s : (start, end) seconds, optional
+
+    Returns
+    -------
+    (4,) unit quaternion
+    """
+    rows = _neutral_rows(np.asarray(time_s), np.asarray(valid, bool), frame, window_s, "head rotation")
+    q = np.asarray(quat_wxyz, dtype=np.float64)[rows]
+    q = q[np.isfinite(q).all(axis=1)]
+    if q.shape[0] == 0:
+        raise InputError("neutral window holds no valid head rotation")
+    q = np.where((q @ q[0])[:, None] < 0, -q, q)   # one hemisphere, then a robust component median
+    return quat_normalize(np.median(q, axis=0))
+
+
+def neutral_points(time_s: np.ndarray, xy: np.ndarray, visible: np.ndarray, frame: int | None = None,
+                   window_s: tuple[float, float] | None = None) -> np.ndarray:
+    """Neutral marker positions: one frame's, or the per-marker median of a calibration window.
+
+    Parameters
+    ----------
+    xy : (T, N, 2) float array
+    visible : (T, N) bool array
+
+    Returns
+    -------
+    (N, 2) float array (NaN for a marker never seen in the window)
+    """
+    rows = _neutral_rows(np.asarray(time_s), np.asarray(visible, bool), frame, window_s, "marker positions")
+    with np.errstate(all="ignore"):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            return np.nanmedian(np.asarray(xy, dtype=np.float64)[rows], axis=0)
+
+
+def relative_rotation(quat_wxyz: np.ndarray, neutral_wxyz: np.ndarray) -> np.ndarray:
+    """Rotation relative to the neutral pose, in the neutral head frame: ``q_n^-1 * q``; (..., 4)."""
+    return quat_multiply(quat_conjugate(neutral_wxyz), quat_wxyz)
+
+
 def _neutral_pose(take, r, rotations: np.ndarray, neutral_q: np.ndarray, neutral_frame, window):
     """(R, t, K, R0, t0) for :func:`stabilise_points_with_pose`, or None when the take has no
     translation or no camera matrix."""
@@ -178,7 +247,7 @@ def _neutral_pose(take, r, rotations: np.ndarray, neutral_q: np.ndarray, neutral
     t = r.head_translation_m
     valid = np.isfinite(t).all(axis=1) & np.isfinite(rotations).all(axis=(1, 2))
     try:
-        rows = _window_rows(r.times_s, valid, neutral_frame, window, "head translation")
+        rows = _neutral_rows(r.times_s, valid, neutral_frame, window, "head translation")
     except InputError:
         return None
     with warnings.catch_warnings():
@@ -269,7 +338,8 @@ def animation_from_take(take, fps: Fraction | int | str = 24, mapping: str | Sha
     eye_l = eye_r = None
     if r.gaze_left_deg is not None:
         gaze_l, gaze_r = r.gaze_left_deg, r.gaze_right_deg
-        if head_pose is not None and r.pupil_left_px is not None:
+        assert gaze_r is not None, "both eyes' gaze or neither"
+        if head_pose is not None and r.pupil_left_px is not None and r.pupil_right_px is not None:
             # Eyeballs carried by the measured head: the pupils' offsets from a point on the face
             # (the tracker's own gaze) move when the head turns.
             pupils = np.stack([r.pupil_left_px, r.pupil_right_px], axis=1)          # (F, 2, 2)

@@ -32,6 +32,7 @@ import time
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from .errors import InputError, Mocap2AnimError
 from .export.take_export import SPEC_KEYS as EXPORT_KEYS       # one list with the command line's
@@ -61,7 +62,7 @@ class Job:
 
 
 def _resolve(base: Path, value: str | None) -> str | None:
-    if value in (None, ""):
+    if value is None or value == "":
         return None
     p = Path(value).expanduser()
     return str(p if p.is_absolute() else (base / p))
@@ -97,13 +98,15 @@ def load_batch(path: str | os.PathLike, force: bool = False) -> list[Job]:
                                                    "chunk_overlap"}
         if unknown:
             raise InputError(f"batch file {str(path)!r}: {where} has unknown key(s) {sorted(unknown)}")
-        out_dir = Path(_resolve(base, merged.get("output_dir", ".")))
+        out_dir = Path(_resolve(base, merged.get("output_dir")) or base)
         pattern = _resolve(base, merged["input"])
+        if pattern is None:
+            raise InputError(f"batch file {str(path)!r}: {where}.input is empty")
         inputs = sorted(glob.glob(pattern)) if glob.has_magic(pattern) else [pattern]
         if not inputs:
             raise InputError(f"batch file {str(path)!r}: {where}.input {merged['input']!r} matches nothing")
         for inp in inputs:
-            name = merged.get("name") if len(inputs) == 1 and "name" in merged else Path(inp).stem
+            name = str(merged["name"]) if len(inputs) == 1 and merged.get("name") else Path(inp).stem
             track = {k: merged[k] for k in TRACK_KEYS if k in merged and merged[k] != ""}
             for k in PATH_KEYS:
                 if k in track:
@@ -176,10 +179,12 @@ def _calibrated_layout(whole: Job, path: Path) -> str:
             if len(frames) >= tracker.warmup_frames:
                 break
     tracker.warm_up(frames)
+    classes = tracker.classes
+    assert classes is not None, "warm_up sets the classes"
     doc = json.loads(Path(whole.track["face_markers"]).read_text())
-    doc["ranges"] = {name: asdict(cls.range) for name, cls in tracker.classes.items()}
+    doc["ranges"] = {name: asdict(cls.range) for name, cls in classes.items()}
     doc["mode"] = mode
-    cls = next(iter(tracker.classes.values()))
+    cls = next(iter(classes.values()))
     doc["min_area_px"], doc["max_area_px"] = cls.min_area_px, cls.max_area_px
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(doc))
@@ -219,7 +224,7 @@ def run_job(job: Job) -> dict:
     from .track import TrackOptions, track
 
     start = time.perf_counter()
-    result = {"name": job.name, "frames": 0, "fps": 0.0, "outputs": [], "error": "", "skipped": False}
+    result: dict[str, Any] = {"name": job.name, "frames": 0, "fps": 0.0, "outputs": [], "error": "", "skipped": False}
     try:
         digest = job_hash(job)
         if _up_to_date(job, digest):
@@ -279,7 +284,7 @@ def run_batch(jobs: list[Job], workers: int | None = None, scheduler: str | None
     todo = list(range(len(jobs)))
     finished: dict[int, dict] = {}
     for name, members in groups.items():          # a whole take that is up to date skips its chunks
-        whole = jobs[members[0]].final
+        whole = _whole(jobs[members[0]])
         if _up_to_date(whole, job_hash(whole)):
             for i in members:
                 todo.remove(i)
@@ -295,31 +300,9 @@ def run_batch(jobs: list[Job], workers: int | None = None, scheduler: str | None
         print(f"[{len(results)}/{total}] {r['name']}: {state}", file=stream, flush=True)
 
     if scheduler:
-        try:
-            from dask.distributed import Client, as_completed
-        except ImportError:
-            raise InputError("--scheduler needs dask.distributed: pip install 'dask[distributed]'") from None
-        try:
-            client = Client(scheduler, timeout="10s")
-        except OSError as exc:
-            raise InputError(f"cannot reach the Dask scheduler at {scheduler!r} ({exc})") from None
-        try:
-            futures = {client.submit(run_job, jobs[i], key=f"mocap2anim-{i}-{jobs[i].name}", retries=3, pure=False): i
-                       for i in todo}
-            for fut in as_completed(futures):
-                report(futures[fut], fut.result())
-        finally:
-            client.close()
+        _run_on_dask(scheduler, jobs, todo, report)
     elif todo:
-        import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor, as_completed
-
-        n = max(1, min(workers or os.cpu_count() or 1, len(todo)))
-        # "spawn", not fork: a forked child of a process with threads (bpy, OpenCV, Dask) can deadlock.
-        with ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn")) as pool:
-            futures = {pool.submit(run_job, jobs[i]): i for i in todo}
-            for fut in as_completed(futures):
-                report(futures[fut], fut.result())
+        _run_in_processes(workers, jobs, todo, report)
     for name, members in groups.items():
         if members[0] in finished:
             continue
@@ -330,12 +313,47 @@ def run_batch(jobs: list[Job], workers: int | None = None, scheduler: str | None
     return [finished[i] for i in sorted(finished)]
 
 
+def _run_on_dask(scheduler: str, jobs: list[Job], todo: list[int], report) -> None:
+    try:
+        from dask.distributed import Client, as_completed
+    except ImportError:
+        raise InputError("--scheduler needs dask.distributed: pip install 'dask[distributed]'") from None
+    try:
+        client = Client(scheduler, timeout="10s")
+    except OSError as exc:
+        raise InputError(f"cannot reach the Dask scheduler at {scheduler!r} ({exc})") from None
+    try:
+        futures = {client.submit(run_job, jobs[i], key=f"mocap2anim-{i}-{jobs[i].name}", retries=3,
+                                 pure=False): i for i in todo}
+        for fut in as_completed(futures):
+            report(futures[fut], fut.result())
+    finally:
+        client.close()
+
+
+def _run_in_processes(workers: int | None, jobs: list[Job], todo: list[int], report) -> None:
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    n = max(1, min(workers or os.cpu_count() or 1, len(todo)))
+    # "spawn", not fork: a forked child of a process with threads (bpy, OpenCV, Dask) can deadlock.
+    with ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn")) as pool:
+        futures = {pool.submit(run_job, jobs[i]): i for i in todo}
+        for fut in as_completed(futures):
+            report(futures[fut], fut.result())
+
+
+def _whole(chunk: Job) -> Job:
+    assert chunk.final is not None, "a chunk job knows its whole take"
+    return chunk.final
+
+
 def _stitch(jobs: list[Job], members: list[int], results: dict[int, dict]) -> dict:
     from .chunks import stitch_takes
     from .take import Take, load_take, save_take
 
-    whole = jobs[members[0]].final
-    out = {"name": whole.name, "frames": 0, "fps": 0.0, "outputs": [], "error": "", "skipped": False}
+    whole = _whole(jobs[members[0]])
+    out: dict[str, Any] = {"name": whole.name, "frames": 0, "fps": 0.0, "outputs": [], "error": "", "skipped": False}
     errors = [results[i]["error"] for i in members if results.get(i, {}).get("error")]
     if errors:
         out["error"] = errors[0]

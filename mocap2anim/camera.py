@@ -245,6 +245,7 @@ def calibrate_chessboard(images: Sequence[str | os.PathLike], board: tuple[int, 
     if len(used) < 3:
         raise InputError(f"the board was found in {len(used)} of {len(used) + len(rejected)} images, "
                          f"expected at least 3 (check --board: inner corners for a chessboard)")
+    assert size is not None, "set by the first image used"
     rms, K, dist, _, _ = cv2.calibrateCamera(obj_points, img_points, size, None, None)
     camera = Camera(size[0], size[1], float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]),
                     tuple(float(v) for v in np.ravel(dist)))

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import warnings
 from dataclasses import replace
+from typing import Sequence, TypeVar
 
 import numpy as np
 
@@ -17,6 +18,8 @@ from .take import HeadTrack, MarkerTracks, PupilTracks, Take
 from .timestamps import analyse_timestamps
 
 __all__ = ["chunk_ranges", "stitch_takes"]
+
+T = TypeVar("T")
 
 
 def chunk_ranges(frame_count: int, chunk_frames: int, overlap: int) -> list[tuple[int, int, int]]:
@@ -37,7 +40,7 @@ def _gaze_on_one_neutral(parts: list[Take], ranges: list[tuple[int, int, int]], 
     has its own; the frames a chunk tracks before its start (the overlap) were also tracked by the
     chunk before, and the median difference there is what moves it onto the same neutral.
     """
-    out = []
+    out: list[np.ndarray] = []
     for k, (take, (track_from, start, stop)) in enumerate(zip(parts, ranges)):
         g = np.array(getattr(take.pupils, f"gaze_{side}_deg"), dtype=np.float64)
         if k:
@@ -50,6 +53,16 @@ def _gaze_on_one_neutral(parts: list[Take], ranges: list[tuple[int, int, int]], 
             g = g - np.nan_to_num(shift)
         out.append(g)
     return out
+
+
+def _part(track: T | None) -> T:
+    if track is None:
+        raise InputError("the chunks of a take do not all track the same things")
+    return track
+
+
+def _cat_all(parts: Sequence[tuple[object, slice]], attr: str) -> np.ndarray:
+    return np.concatenate([getattr(p, attr)[k] for p, k in parts])
 
 
 def stitch_takes(parts: list[Take], ranges: list[tuple[int, int, int]]) -> Take:
@@ -66,13 +79,15 @@ def stitch_takes(parts: list[Take], ranges: list[tuple[int, int, int]]) -> Take:
     time_s = np.concatenate([t.time_s[k] for t, k in pieces])
     head = markers = pupils = None
     if first.head is not None:
+        heads = [(_part(t.head), k) for t, k in pieces]
         cat = lambda attr: (None if getattr(first.head, attr) is None else
-                            np.concatenate([getattr(t.head, attr)[k] for t, k in pieces]))
-        head = HeadTrack(first.head.method, cat("quat_wxyz"), cat("euler_deg"), cat("valid"), cat("translation_m"),
-                         cat("error_px"), first.head.camera_matrix)
+                            np.concatenate([getattr(h, attr)[k] for h, k in heads]))
+        head = HeadTrack(first.head.method, _cat_all(heads, "quat_wxyz"), _cat_all(heads, "euler_deg"),
+                         _cat_all(heads, "valid"), cat("translation_m"), cat("error_px"), first.head.camera_matrix)
     if first.markers is not None:
-        xy = np.concatenate([t.markers.xy_px[k] for t, k in pieces])
-        vis = np.concatenate([t.markers.visible[k] for t, k in pieces])
+        marks = [(_part(t.markers), k) for t, k in pieces]
+        xy = _cat_all(marks, "xy_px")
+        vis = _cat_all(marks, "visible")
         face = None
         if first.markers.xy_face_px is not None:
             # Each chunk stabilised against its own first frames: do it once for the whole take.

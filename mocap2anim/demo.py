@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import time
 from dataclasses import dataclass, field
+from fractions import Fraction
 from pathlib import Path
 
 import numpy as np
@@ -139,13 +140,13 @@ def run_demo(out_dir: str | Path, force: bool = False, progress: bool | None = N
     anim = animation_for(take, 24)                   # what export_take keys, for the summary and the sound
     # The sound and reference video beside both writers' outputs (demo.wav, demo.reference.mp4).
     media = media_beside(out / "demo.usda", take.source, anim.grid.times_s, anim.grid.fps, force=force)
-    result.written += [p for p in (media.sound and media.sound.path, media.reference) if p is not None]
+    result.written += [p for p in (media.sound.path if media.sound else None, media.reference) if p is not None]
     if media.sound is not None:
         result.notes.append(f"sound: {media.sound.path.name} from frame {1 + media.sound.frame_offset} in demo.blend "
                             f"and demo.usda (a tone as each blink begins); reference video: "
                             f"{media.reference.name if media.reference else 'none'}")
     # Both outputs through the command line's export path, sharing one sound and reference video.
-    usd = export_take(take, ExportSpec(out / "demo.usda", 24, "fap", str(rigs / "head_rig.usda")), force=force,
+    usd = export_take(take, ExportSpec(out / "demo.usda", Fraction(24), "fap", str(rigs / "head_rig.usda")), force=force,
                       media=media)
     result.written.append(usd.output)
     problems = validate_stage(out / "demo.usda")
@@ -158,7 +159,7 @@ def run_demo(out_dir: str | Path, force: bool = False, progress: bool | None = N
         result.notes.append("demo.blend skipped: the bpy module is not installed (pip install 'mocap2anim[blender]')")
     else:
         t0 = time.perf_counter()
-        blend = export_take(take, ExportSpec(out / "demo.blend", 24, "fap", str(rigs / "head_rig.blend")),
+        blend = export_take(take, ExportSpec(out / "demo.blend", Fraction(24), "fap", str(rigs / "head_rig.blend")),
                             force=force, media=media)
         result.written.append(blend.output)
         result.notes.append(f"demo.blend: {blend.text}")

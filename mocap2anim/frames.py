@@ -33,7 +33,7 @@ import re
 from dataclasses import dataclass
 from fractions import Fraction
 from pathlib import Path
-from typing import Iterable, Iterator, Sequence
+from typing import Any, Iterable, Iterator, Sequence
 
 import numpy as np
 
@@ -248,7 +248,7 @@ class VideoSource(FrameSource):
         pending: list[int] = []          # packet timestamps not yet given to a picture (a min-heap)
         reorder = self.timestamps == "dts-reordered"
         step = 1 / self.fps_nominal if self.fps_nominal else Fraction(1, 30)
-        state = {"index": 0, "previous": None, "damage": False}
+        state: dict[str, Any] = {"index": 0, "previous": None, "damage": False}
         graph = None
         flags: list[bool] = []            # corrupt flags of the frames inside the deinterlacer
         self._pulled = 0
@@ -345,19 +345,19 @@ class ImageSequenceSource(FrameSource):
         self.uri = uri
         self.damaged = []
         self._paths = list(paths)
-        self.fps_nominal = fps
+        self.fps_nominal = self._fps = fps
         self.frame_count_hint = len(self._paths)
         first = _read_image(self._paths[0])
         self.height_px, self.width_px = first.shape[:2]
-        self._first = first
+        self._first: np.ndarray | None = first
 
     def __iter__(self) -> Iterator[Frame]:
         for index, path in enumerate(self._paths):
-            image = self._first if index == 0 else _read_image(path)
+            image = self._first if index == 0 and self._first is not None else _read_image(path)
             if image.shape[:2] != (self.height_px, self.width_px):
                 raise InputError(f"image {str(path)!r} is {image.shape[1]}x{image.shape[0]}, expected "
                                  f"{self.width_px}x{self.height_px} like the first image of {self.uri!r}")
-            yield Frame(index=index, time_s=float(Fraction(index) / self.fps_nominal), image=image)
+            yield Frame(index=index, time_s=float(Fraction(index) / self._fps), image=image)
         self._first = None
 
 

@@ -199,7 +199,7 @@ def fapus_from_neutral(points: dict[str, np.ndarray]) -> Fapus:
         pts["eyes"] = (pts["3.5"] + pts["3.6"]) / 2
     measured: dict[str, float] = {}
     for unit, pairs in _FAPU_POINTS.items():
-        dists = [np.linalg.norm(pts[a] - pts[b]) for a, b in pairs if a in pts and b in pts]
+        dists = [float(np.linalg.norm(pts[a] - pts[b])) for a, b in pairs if a in pts and b in pts]
         if unit == "ENS" and dists:   # vertical eye-nose distance
             a, b = pts["eyes"], pts["9.15"]
             dists = [abs(float(a[1] - b[1]))]
@@ -211,7 +211,7 @@ def fapus_from_neutral(points: dict[str, np.ndarray]) -> Fapus:
         raise InputError("cannot measure any FAPU: the neutral frame needs at least one pair of "
                          f"{sorted({p for pairs in _FAPU_POINTS.values() for pair in pairs for p in pair})}")
     # Estimate the missing units from the measured ones through average proportions.
-    es = np.median([measured[u] / _PROPORTION_OF_ES[u] for u in measured])
+    es = float(np.median([measured[u] / _PROPORTION_OF_ES[u] for u in measured]))
     values = {u: measured.get(u, es * _PROPORTION_OF_ES[u]) for u in _PROPORTION_OF_ES}
     return Fapus(**values, measured=tuple(sorted(measured)))
 

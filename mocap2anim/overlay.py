@@ -69,4 +69,4 @@ def write_overlay(take: Take, video: str | os.PathLike, out: str | os.PathLike, 
                      deinterlace=str(opts.get("deinterlace", "auto")),
                      field_rate=bool(opts.get("field_rate", False))) as src:
         frames = (draw_frame(f.image, take, f.index, camera) for f in src)
-        return write_video(out, frames, take.time_s, fps=src.fps_nominal or 30, force=force)
+        return write_video(out, frames, take.time_s.tolist(), fps=src.fps_nominal or 30, force=force)

@@ -41,6 +41,7 @@ def plot_take(take: Take, out: str | os.PathLike, force: bool = False) -> Path:
     t = take.time_s - take.time_s[0]
     for ax, panel in zip(axes[:, 0], panels):
         if panel == "head":
+            assert take.head is not None
             for c, label in enumerate(("alpha (x)", "beta (y)", "gamma (z)")):
                 ax.plot(t, take.head.euler_deg[:, c], label=label, lw=1.2)
             ax.set_ylabel("head, deg")
@@ -54,6 +55,7 @@ def plot_take(take: Take, out: str | os.PathLike, force: bool = False) -> Path:
             # The gaze the rig gets (with a head pose: eyeballs carried by it; kept within the human
             # range and conjugate), not the tracker's raw per-frame estimate.
             p = take.pupils
+            assert p is not None
             ta = anim.grid.times_s - take.time_s[0]
             deg = lambda name: np.rad2deg(anim.faps[name] * AU_RAD) if name in anim.faps else np.full(len(ta), np.nan)
             ax.plot(ta, deg("yaw_l_eyeball"), label="left yaw", lw=1.2)

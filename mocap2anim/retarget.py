@@ -180,7 +180,7 @@ def fap_preset() -> ShapeKeyMapping:
 
 #: The 52 ARKit blend shapes, and for each: (source FAP, sign) pairs whose positive part drives it.
 #: sign -1 takes the FAP's negative part (e.g. a corner lowered drives mouthFrown).
-_ARKIT = {
+_ARKIT: dict[str, list[tuple[str, float]]] = {
     "eyeBlinkLeft": [("close_t_l_eyelid", 1)], "eyeBlinkRight": [("close_t_r_eyelid", 1)],
     "eyeLookDownLeft": [("pitch_l_eyeball", 1)], "eyeLookDownRight": [("pitch_r_eyeball", 1)],
     "eyeLookUpLeft": [("pitch_l_eyeball", -1)], "eyeLookUpRight": [("pitch_r_eyeball", -1)],

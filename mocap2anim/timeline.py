@@ -33,7 +33,7 @@ from typing import Iterable
 
 import numpy as np
 
-from .axes import quat_conjugate, quat_make_continuous, quat_multiply, quat_normalize, quat_slerp
+from .axes import quat_make_continuous, quat_normalize, quat_slerp
 from .errors import InputError
 
 __all__ = [
@@ -49,9 +49,6 @@ __all__ = [
     "resample_flags",
     "resample_take",
     "one_euro",
-    "neutral_quat",
-    "neutral_points",
-    "relative_rotation",
 ]
 
 DEFAULT_MAX_GAP_S = 0.25
@@ -300,6 +297,7 @@ class _Samples:
             g = self.x[i] * (ch * s * (1 - s / 2))[:, None]
             g += self.x[i + 1] * (ch * s * s / 2)[:, None]
         else:
+            assert me is not None
             H00, H10 = s - s**3 + s**4 / 2, s**2 / 2 - 2 * s**3 / 3 + s**4 / 4
             H01, H11 = s**3 - s**4 / 2, -(s**3) / 3 + s**4 / 4
             h = self.h[i]
@@ -324,6 +322,8 @@ class _Samples:
         # Cumulative integral at the samples, built in place: this runs over every source sample.
         seg = self.x[:-1] + self.x[1:]
         seg *= (0.5 * bridged_h)[:, None]
+        ms: np.ndarray | None
+        me: np.ndarray | None
         if method != "linear":
             ms, me = self.slopes(method)
             seg += (ms - me) * (bridged_h * self.h / 12)[:, None]
@@ -638,78 +638,6 @@ def _one_euro_pass(t, x, sm: Smoothing, breaks) -> np.ndarray:
         prev = prev + alpha(cutoff, dt) * (x[k] - prev)
         out[k] = prev
     return out
-
-
-# --------------------------------------------------------------------------------------------------
-# Neutral pose.
-
-def _window_rows(time_s: np.ndarray, ok: np.ndarray, frame: int | None, window_s: tuple[float, float] | None,
-                 what: str) -> np.ndarray:
-    if (frame is None) == (window_s is None):
-        raise InputError(f"neutral {what}: give either a frame or a calibration window")
-    if frame is not None:
-        if not 0 <= frame < time_s.size:
-            raise InputError(f"neutral frame is {frame}, expected 0..{time_s.size - 1}")
-        if not ok[frame].all():
-            raise InputError(f"neutral frame {frame} has no {what} (lost there); choose another frame")
-        return np.array([frame])
-    a, b = window_s
-    rows = np.flatnonzero((time_s >= a) & (time_s <= b))
-    if rows.size == 0:
-        raise InputError(f"neutral window {a:.3f}-{b:.3f} s holds no frame")
-    return rows
-
-
-def neutral_quat(time_s: np.ndarray, quat_wxyz: np.ndarray, valid: np.ndarray, frame: int | None = None,
-                 window_s: tuple[float, float] | None = None) -> np.ndarray:
-    """Neutral head rotation: one frame's, or the median of a calibration window.
-
-    Parameters
-    ----------
-    time_s : (T,) float array
-    quat_wxyz : (T, 4) float array
-    valid : (T,) bool array
-    frame : int, optional
-    window_s : (start, end) seconds, optional
-
-    Returns
-    -------
-    (4,) unit quaternion
-    """
-    rows = _window_rows(np.asarray(time_s), np.asarray(valid, bool), frame, window_s, "head rotation")
-    q = np.asarray(quat_wxyz, dtype=np.float64)[rows]
-    q = q[np.isfinite(q).all(axis=1)]
-    if q.shape[0] == 0:
-        raise InputError("neutral window holds no valid head rotation")
-    q = np.where((q @ q[0])[:, None] < 0, -q, q)   # one hemisphere, then a robust component median
-    return quat_normalize(np.median(q, axis=0))
-
-
-def neutral_points(time_s: np.ndarray, xy: np.ndarray, visible: np.ndarray, frame: int | None = None,
-                   window_s: tuple[float, float] | None = None) -> np.ndarray:
-    """Neutral marker positions: one frame's, or the per-marker median of a calibration window.
-
-    Parameters
-    ----------
-    xy : (T, N, 2) float array
-    visible : (T, N) bool array
-
-    Returns
-    -------
-    (N, 2) float array (NaN for a marker never seen in the window)
-    """
-    rows = _window_rows(np.asarray(time_s), np.asarray(visible, bool), frame, window_s, "marker positions")
-    with np.errstate(all="ignore"):
-        import warnings
-
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)
-            return np.nanmedian(np.asarray(xy, dtype=np.float64)[rows], axis=0)
-
-
-def relative_rotation(quat_wxyz: np.ndarray, neutral_wxyz: np.ndarray) -> np.ndarray:
-    """Rotation relative to the neutral pose, in the neutral head frame: ``q_n^-1 * q``; (..., 4)."""
-    return quat_multiply(quat_conjugate(neutral_wxyz), quat_wxyz)
 
 
 # --------------------------------------------------------------------------------------------------

@@ -50,8 +50,9 @@ class WarmsUp(Protocol):
     def warm_up(self, frames: list[np.ndarray]) -> Any: ...
 
 
-def _warms_up(tracker) -> bool:
-    return isinstance(tracker, WarmsUp) and tracker.needs_warmup
+def _warm_up_first(tracker: object) -> WarmsUp | None:
+    """The tracker, if it must calibrate from the first frames before it tracks; else None."""
+    return tracker if isinstance(tracker, WarmsUp) and tracker.needs_warmup else None
 
 HEAD_METHODS = ("none", "markers3", "markers3-approx", "fiducial")
 MARKER_MODES = ("colour", "intensity", "uv")
@@ -242,19 +243,20 @@ class _FaceRecorder:
         self.tracker, self.layout = tracker, layout
         self.xy: list[np.ndarray] = []
         self.visible: list[np.ndarray] = []
-        self._warmup: list | None = [] if _warms_up(tracker) else None
+        self._warmer = _warm_up_first(tracker)
+        self._warmup: list[tuple[np.ndarray, float]] = []
 
     def add(self, image: np.ndarray, time_s: float) -> None:
-        if self._warmup is not None:
+        if self._warmer is not None:
             self._warmup.append((image, time_s))
-            if len(self._warmup) >= self.tracker.warmup_frames:
-                self._flush_warmup()
+            if len(self._warmup) >= self._warmer.warmup_frames:
+                self._flush_warmup(self._warmer)
             return
         self._record(self.tracker(image, time_s))
 
-    def _flush_warmup(self) -> None:
-        frames, self._warmup = self._warmup, None
-        self.tracker.warm_up([f for f, _ in frames])
+    def _flush_warmup(self, warmer: WarmsUp) -> None:
+        frames, self._warmup, self._warmer = self._warmup, [], None
+        warmer.warm_up([f for f, _ in frames])
         for name, cls in self.tracker.classes.items():
             warnings.warn(f"face markers '{name}': {cls.range.text()}, areas {cls.min_area_px}..{cls.max_area_px} px "
                           f"(calibrated from the first {len(frames)} frames)", TrackerInfo, stacklevel=2)
@@ -268,8 +270,8 @@ class _FaceRecorder:
     def result(self) -> MarkerTracks:
         from .mpeg4 import stabilise_points
 
-        if self._warmup:
-            self._flush_warmup()
+        if self._warmer is not None and self._warmup:
+            self._flush_warmup(self._warmer)
         xy = np.array(self.xy, dtype=np.float64)
         visible = np.array(self.visible, dtype=bool)
         face = None
@@ -309,19 +311,20 @@ class _HeadRecorder:
         self.candidates: list = []      # (quats (2, 4), translations (2, 3), errors (2,)) for the fiducial
 
         # Trackers that calibrate from the first frames see them first; every frame is still tracked.
-        self._warmup: list[np.ndarray] | None = [] if _warms_up(tracker) else None
+        self._warmer = _warm_up_first(tracker)
+        self._warmup: list[np.ndarray] = []
 
     def add(self, image: np.ndarray) -> None:
-        if self._warmup is not None:
+        if self._warmer is not None:
             self._warmup.append(image)
-            if len(self._warmup) >= self.tracker.warmup_frames:
-                self._flush_warmup()
+            if len(self._warmup) >= self._warmer.warmup_frames:
+                self._flush_warmup(self._warmer)
             return
         self._record(self.tracker(image))
 
-    def _flush_warmup(self) -> None:
-        frames, self._warmup = self._warmup, None
-        chosen = self.tracker.warm_up(frames)
+    def _flush_warmup(self, warmer: WarmsUp) -> None:
+        frames, self._warmup, self._warmer = self._warmup, [], None
+        chosen = warmer.warm_up(frames)
         warnings.warn(f"head markers: {chosen.range.text()}, areas {chosen.min_area_px}..{chosen.max_area_px} px "
                       f"(calibrated from the first {len(frames)} frames)", TrackerInfo, stacklevel=2)
         for image in frames:
@@ -336,8 +339,8 @@ class _HeadRecorder:
             self.candidates.append((pose.candidates_quat, pose.candidates_translation_m, pose.candidates_error_px))
 
     def result(self) -> HeadTrack:
-        if self._warmup:
-            self._flush_warmup()
+        if self._warmer is not None and self._warmup:
+            self._flush_warmup(self._warmer)
         if self.candidates and len(self.candidates) == len(self.quat):
             # The square's two poses per frame, decided over the whole take.
             from .head.fiducial import choose_branches
@@ -373,8 +376,9 @@ def _head_recorder(options: TrackOptions, width_px: int, height_px: int) -> _Hea
         from .head.fiducial import FiducialTracker
 
         camera = _camera_for(options, width_px, height_px)
-        tracker = FiducialTracker(camera, options.marker_size_m, options.fiducial_dict, options.marker_id)
-        return _HeadRecorder("fiducial", tracker, camera)
+        assert options.marker_size_m is not None, "TrackOptions checks that a fiducial has a size"
+        fiducial = FiducialTracker(camera, options.marker_size_m, options.fiducial_dict, options.marker_id)
+        return _HeadRecorder("fiducial", fiducial, camera)
     if options.head in ("markers3", "markers3-approx"):
         from .head.three_point import HeadRig, ThreePointTracker
         from .markers.segment import load_marker_classes

@@ -7,7 +7,8 @@ from fractions import Fraction
 import numpy as np
 import pytest
 
-from mocap2anim.animation import animation_from_take
+from mocap2anim import axes
+from mocap2anim.animation import animation_from_take, neutral_points, neutral_quat, relative_rotation
 from mocap2anim.axes import quat_angle_between, quat_from_axis_angle, quat_multiply
 from mocap2anim.take import HeadTrack, MarkerTracks, PupilTracks, SourceInfo, Take
 from mocap2anim.axes import euler_seed_from_quat
@@ -59,3 +60,25 @@ def test_animation_arkit_and_unmapped():
     assert "tongueOut" in anim.unmapped
     assert np.nanmax(anim.weights[:, anim.shape_keys.index("eyeLookOutLeft")]) == pytest.approx(
         np.deg2rad(10) / 1e-5 / 52360)
+
+
+def test_neutral_pose_and_relative_rotation(rng):
+    T = 100
+    t = np.arange(T) / 30
+    rest = axes.quat_from_euler_seed(np.array([5.0, -10.0, 3.0]))
+    q = np.tile(rest, (T, 1))
+    q[50:] = axes.quat_multiply(q[50:], axes.quat_from_axis_angle(np.array([0, 1.0, 0]), np.deg2rad(20)))
+    q[3] = -q[3]
+    valid = np.ones(T, bool)
+    n = neutral_quat(t, q, valid, window_s=(0.0, 1.0))
+    assert np.rad2deg(axes.quat_angle_between(n, rest)) < 1e-6
+    rel = relative_rotation(q, n)
+    assert np.rad2deg(axes.quat_angle_between(rel[60], axes.quat_from_axis_angle(np.array([0, 1.0, 0]),
+                                                                                  np.deg2rad(20)))) < 1e-6
+    xy = rng.normal(size=(T, 2, 2))
+    vis = np.ones((T, 2), bool)
+    np.testing.assert_allclose(neutral_points(t, xy, vis, frame=7), xy[7])
+    from mocap2anim.errors import InputError
+    valid[7] = False
+    with pytest.raises(InputError, match="neutral frame 7"):
+        neutral_quat(t, q, valid, frame=7)

@@ -11,9 +11,8 @@ from hypothesis import strategies as st
 
 from mocap2anim import axes
 from mocap2anim.take import HeadTrack, MarkerTracks, PupilTracks, SourceInfo, Take
-from mocap2anim.timeline import (OutputGrid, ResampleOptions, Smoothing, neutral_points, neutral_quat,
-                                 one_euro, relative_rotation, resample_flags, resample_quats,
-                                 resample_scalars, resample_take)
+from mocap2anim.timeline import (OutputGrid, ResampleOptions, Smoothing, one_euro, resample_flags,
+                                 resample_quats, resample_scalars, resample_take)
 
 NTSC = Fraction(30000, 1001)
 
@@ -156,28 +155,6 @@ def test_smoothing_is_in_seconds_and_zero_phase_has_no_lag(rng):
     causal = one_euro(np.arange(0, 10, 1 / 30), (5 * np.sin(2 * np.pi * 0.4 * np.arange(0, 10, 1 / 30)))[:, None],
                       Smoothing(min_cutoff_hz=0.5))
     assert causal.shape == (300, 1)
-
-
-def test_neutral_pose_and_relative_rotation(rng):
-    T = 100
-    t = np.arange(T) / 30
-    rest = axes.quat_from_euler_seed(np.array([5.0, -10.0, 3.0]))
-    q = np.tile(rest, (T, 1))
-    q[50:] = axes.quat_multiply(q[50:], axes.quat_from_axis_angle(np.array([0, 1.0, 0]), np.deg2rad(20)))
-    q[3] = -q[3]
-    valid = np.ones(T, bool)
-    n = neutral_quat(t, q, valid, window_s=(0.0, 1.0))
-    assert np.rad2deg(axes.quat_angle_between(n, rest)) < 1e-6
-    rel = relative_rotation(q, n)
-    assert np.rad2deg(axes.quat_angle_between(rel[60], axes.quat_from_axis_angle(np.array([0, 1.0, 0]),
-                                                                                  np.deg2rad(20)))) < 1e-6
-    xy = rng.normal(size=(T, 2, 2))
-    vis = np.ones((T, 2), bool)
-    np.testing.assert_allclose(neutral_points(t, xy, vis, frame=7), xy[7])
-    from mocap2anim.errors import InputError
-    valid[7] = False
-    with pytest.raises(InputError, match="neutral frame 7"):
-        neutral_quat(t, q, valid, frame=7)
 
 
 def test_resample_whole_take(rng):

@@ -142,7 +142,7 @@ def export_take(take, spec: ExportSpec, force: bool = False, take_path: str | os
     from ..media import MediaWarning, media_beside
     from ..retarget import resolve_mapping
 
-    out = spec.output
+    out, rig = spec.output, spec.rig
     suffix = out.suffix.lower()
     check_output_path(out, force)
     mapping = resolve_mapping(spec.mapping)
@@ -151,7 +151,8 @@ def export_take(take, spec: ExportSpec, force: bool = False, take_path: str | os
             from ..blender.blend_writer import check_rig_path, write_blend
         except ImportError:
             raise InputError("writing .blend needs the bpy module: pip install 'mocap2anim[blender]'") from None
-        check_rig_path(spec.rig)
+        assert rig is not None, "ExportSpec requires a rig for .blend"
+        check_rig_path(rig)
     else:
         from .usd import rig_blend_shapes, write_usd
 
@@ -168,10 +169,11 @@ def export_take(take, spec: ExportSpec, force: bool = False, take_path: str | os
                           MediaWarning, stacklevel=2)
         media = media_beside(out, take.source, anim.grid.times_s, anim.grid.fps, take_path, sound=sound,
                              reference=spec.reference and suffix == ".blend", force=force)
-    written = [p for p in (media.sound and media.sound.path, media.reference) if p is not None]
+    written = [p for p in (media.sound.path if media.sound else None, media.reference) if p is not None]
     rate = format_fps(anim.grid.fps)
     if suffix == ".blend":
-        report = write_blend(anim, out, spec.rig, force=force, start_frame=spec.start_frame, strict=spec.strict,
+        assert rig is not None
+        report = write_blend(anim, out, rig, force=force, start_frame=spec.start_frame, strict=spec.strict,
                              media=media)
         text = f"{report.summary()} at {rate} fps{_media_text(media)}"
     else:

@@ -65,7 +65,8 @@ MAX_JUMP = 0.25
 def _cascade():
     global _CASCADE
     if _CASCADE is None:
-        _CASCADE = cv2.CascadeClassifier(cv2.data.haarcascades + "haarcascade_frontalface_default.xml")
+        _CASCADE = cv2.CascadeClassifier(cv2.data.haarcascades  # type: ignore[attr-defined]
+                                         + "haarcascade_frontalface_default.xml")
     return _CASCADE
 
 
@@ -160,7 +161,7 @@ def eye_centre_by_gradients(grey: np.ndarray, width: int = GRADIENT_WIDTH,
     objective[cy, cx] = (dot * dot).mean(axis=1) * dark[cy, cx]
     if prior is not None:
         objective *= cv2.resize(prior.astype(np.float32), (width, hh), interpolation=cv2.INTER_AREA)
-    peaks = []
+    peaks: list[tuple[float, float, float]] = []
     reference = np.median(objective[cy, cx]) + 1e-9
     work = objective.copy()
     radius = max(2, int(round(0.12 * width)))
@@ -168,7 +169,8 @@ def eye_centre_by_gradients(grey: np.ndarray, width: int = GRADIENT_WIDTH,
         my, mx = np.unravel_index(int(np.argmax(work)), work.shape)
         if work[my, mx] <= 0 and peaks:
             break
-        peaks.append(((mx + 0.5) / scale - 0.5, (my + 0.5) / (hh / h) - 0.5, float(work[my, mx] / reference)))
+        peaks.append((float((mx + 0.5) / scale - 0.5), float((my + 0.5) / (hh / h) - 0.5),
+                      float(work[my, mx] / reference)))
         work[max(my - radius, 0):my + radius + 1, max(mx - radius, 0):mx + radius + 1] = 0   # the next peak
     return peaks[0] if candidates == 1 else peaks
 
@@ -232,7 +234,7 @@ def find_eye_pair(grey: np.ndarray, face: np.ndarray, eye_w: float, candidates: 
         peaks = eye_centre_by_gradients(roi, GRADIENT_WIDTH, _eye_prior(roi, pattern), candidates=candidates)
         found.append([(x0 + px, y0 + py, sc) for px, py, sc in peaks])
     fw = float(face[2])
-    best, pair = -1.0, None
+    best, pair = -1.0, ((0.0, 0.0), (0.0, 0.0))
     for lx, ly, ls in found[0]:
         for rx, ry, rs in found[1]:
             d = rx - lx
@@ -397,9 +399,9 @@ class PupilTracker:
             x0, y0 = int(max(0, x - pad)), int(max(0, y - pad))
             x1, y1 = int(min(grey.shape[1], x + w + pad)), int(min(grey.shape[0], y + h + pad))
             self.haar_local += 1
-            faces = detect_faces(grey[y0:y1, x0:x1], min_size=int(0.8 * w), max_size=int(1.25 * w) + 1)
-            if len(faces):
-                f = faces[0].astype(np.float64) + [x0, y0, 0, 0]
+            near = detect_faces(grey[y0:y1, x0:x1], min_size=int(0.8 * w), max_size=int(1.25 * w) + 1)
+            if len(near):
+                f = near[0].astype(np.float64) + [x0, y0, 0, 0]
                 self._box = 0.6 * self._box + 0.4 * f           # the box jitters by a pixel or two
                 self._misses = 0
                 self._box_eyes = None if self._last_eyes is None else self._last_eyes.mean(axis=0)
@@ -415,10 +417,11 @@ class PupilTracker:
             if self._misses <= MAX_MISSES:
                 return self._box
         self.haar_full += 1
-        faces = detect_faces(grey)
-        if not len(faces):
+        detected = detect_faces(grey)
+        if not len(detected):
             self._box = None
             return None
+        faces: list[np.ndarray] = list(detected)
         if self._box is not None:       # of several candidates, the one nearest the last face
             # A face does not shrink or grow by half between two looks: a box that does is something
             # in the background.
@@ -428,9 +431,9 @@ class PupilTracker:
                 self._box = None
                 return None
             centre = self._box[:2] + self._box[2:] / 2
-            faces = sorted(faces, key=lambda f: np.linalg.norm(f[:2] + f[2:] / 2 - centre))
+            faces.sort(key=lambda f: float(np.linalg.norm(f[:2] + f[2:] / 2 - centre)))
         elif len(faces) > 1:            # else the one whose eye band looks most like two eyes
-            faces = sorted(faces, key=lambda f: -_eyes_score(grey, f))
+            faces.sort(key=lambda f: -_eyes_score(grey, f))
         self._box = faces[0].astype(np.float64)
         self._misses = 0
         return self._box
@@ -442,24 +445,25 @@ class PupilTracker:
         where each was last seen open. Not moved with the face box: Haar's box on a turning head jumps
         by a sixth of its size between frames, the eyes do not."""
         eye_w = EYE_WIDTH_OF_FACE * (self._neutral_width or face[2])
-        following = (self._last_eyes is not None and not self.seed_method
-                     and self._eyes_age <= REACQUIRE_EYES_AFTER)
+        last = self._last_eyes
+        following = last is not None and not self.seed_method and self._eyes_age <= REACQUIRE_EYES_AFTER
         self._acquiring = not following and not self.seed_method
         if self._acquiring:
             return find_eye_pair(grey, face, eye_w)
-        if following:
+        regions: list[tuple[int, int, int, int]] | tuple[tuple[int, int, int, int], ...]
+        if last is not None and following:
             rw, rh = FOLLOW_WINDOW[0] * eye_w, FOLLOW_WINDOW[1] * eye_w
             regions = [(int(round(cx - rw / 2)), int(round(cy - rh / 2)), int(round(rw)), int(round(rh)))
-                       for cx, cy in self._last_eyes]
+                       for cx, cy in last]
         else:                           # the seed's own steps: each half of the eye band
             regions = eye_regions(face)
         boxes = [match_eye(grey, region, eye_w, "sad" if self.seed_method else "gradients",
                            width=int(round(GRADIENT_WIDTH * FOLLOW_WINDOW[0] / 1.3)) if following else GRADIENT_WIDTH)
                  for region in regions]
-        if following:
+        if last is not None and following:
             # An eye moves little between frames; an iris found far from where it was is something else
             # (a brow, a marker) while the lid is down: look where the eye was.
-            for i, ((cx, cy), (bx, by, bw, bh)) in enumerate(zip(self._last_eyes, boxes)):
+            for i, ((cx, cy), (bx, by, bw, bh)) in enumerate(zip(last, boxes)):
                 if np.hypot(bx + bw / 2 - cx, by + bh / 2 - cy) > MAX_JUMP * eye_w:
                     boxes[i] = (int(round(cx - bw / 2)), int(round(cy - bh / 2)), bw, bh)
         return boxes
@@ -498,7 +502,7 @@ class PupilTracker:
             closed.append(shut)
             conf.append(c)
             openness.append(o)
-        if self._open_ref is not None and not self.seed_method:
+        if self._open_ref is not None and self._conf_ref is not None and not self.seed_method:
             # Relative to this performer's own open eyes: a lid down leaves little of the dark iris.
             # And a lid leaves no round iris: the blob's confidence falls far below the open eye's.
             closed = [cl or o < BLINK_OPENNESS * ref or c < BLINK_CONFIDENCE * cref

@@ -379,7 +379,9 @@ class FiducialTracker:
         # Two plausible, well separated poses (mirror images about the line of sight): follow the one
         # continuous with the previous frame, keep a decaying sum of how much better the other one
         # reprojects, and switch only when that is clear (recovers from a wrong first choice).
-        near = int(min(range(len(quats)), key=lambda k: quat_angle_between(quats[k], self._previous)))
+        previous = self._previous
+        assert previous is not None, "a pose was chosen before"
+        near = int(min(range(len(quats)), key=lambda k: quat_angle_between(quats[k], previous)))
         other = 1 - near
         self._evidence = EVIDENCE_DECAY * self._evidence + float(errors[near] - errors[other])
         if self._evidence > SWITCH_EVIDENCE_PX:

@@ -138,7 +138,7 @@ class Correspondence:
             residual = 0.0
         else:
             predicted = self._last + self._velocity
-            best, residual = None, math.inf
+            best, residual = np.arange(3), math.inf
             for perm in itertools.permutations(range(3)):
                 cost = float(np.sum((points_px[list(perm)] - predicted) ** 2))
                 if cost < residual:
@@ -166,7 +166,7 @@ def pose_approx(points_px: np.ndarray, rig: HeadRig) -> np.ndarray:
     L, R, F = points_px
     baseline = R - L
     gamma = math.atan2(baseline[1], baseline[0])                       # eq. 3.6
-    mm_per_px = rig.a_m / max(np.linalg.norm(baseline), 1e-9)
+    mm_per_px = rig.a_m / max(float(np.linalg.norm(baseline)), 1e-9)
     offset = F - (L + R) / 2
     c, s = math.cos(-gamma), math.sin(-gamma)
     horizontal = (c * offset[0] - s * offset[1]) * mm_per_px            # roll removed
@@ -499,7 +499,8 @@ def _trial_ranges(frames, hsvs, mode: str, colour: str) -> list[MarkerRange]:
 
 def _refine_range(frames, hsvs, mode: str, rng: MarkerRange, chosen) -> MarkerClass:
     """The range from the chosen markers' own pixels (inside 0.8 of their radius)."""
-    px, areas = [], []
+    px: list[np.ndarray] = []
+    areas: list[float] = []
     for k, c in chosen:
         img = frames[k] if hsvs is None else hsvs[k]
         H, W = img.shape[:2]
@@ -510,21 +511,21 @@ def _refine_range(frames, hsvs, mode: str, rng: MarkerRange, chosen) -> MarkerCl
             patch = img[y0:y1, x0:x1][inside]
             px.append(patch if patch.ndim == 2 else cv2.cvtColor(patch.reshape(-1, 1, 3), cv2.COLOR_BGR2GRAY).ravel())
             areas.append(a)
-    areas = np.array(areas)
-    min_area, max_area = int(max(4, 0.2 * areas.min())), int(max(16, 5 * areas.max()))
+    min_area, max_area = int(max(4, 0.2 * min(areas))), int(max(16, 5 * max(areas)))
     if mode == "intensity":
         v = np.concatenate(px)
         level = int(max(rng.v_min * 0.6, 0.5 * np.percentile(v, 5), 20))
         return MarkerClass("head", 3, MarkerRange(v_min=min(level, rng.v_min)), min_area, max_area)
-    px = np.concatenate(px)
-    in_band = range_mask(None, rng, mode, hsv=np.ascontiguousarray(px.reshape(-1, 1, 3))).ravel() > 0
-    px = px[in_band] if in_band.sum() > 10 else px
-    hue = px[:, 0].astype(float)
+    pixels = np.concatenate(px)
+    hsv_px = np.ascontiguousarray(pixels.reshape(-1, 1, 3))          # already HSV
+    in_band = range_mask(hsv_px, rng, mode, hsv=hsv_px).ravel() > 0
+    pixels = pixels[in_band] if in_band.sum() > 10 else pixels
+    hue = pixels[:, 0].astype(float)
     centre = float(np.angle(np.mean(np.exp(1j * hue * np.pi / 90))) * 90 / np.pi) % 180
     spread = float(np.percentile(np.abs((hue - centre + 90) % 180 - 90), 98)) + 4
     half = int(np.clip(np.ceil(spread), 4, 15))
-    s_min = int(np.clip(0.7 * np.percentile(px[:, 1], 2), 50, rng.s_min))
-    v_min = int(np.clip(0.45 * np.percentile(px[:, 2], 2), 25, rng.v_min))
+    s_min = int(np.clip(0.7 * np.percentile(pixels[:, 1], 2), 50, rng.s_min))
+    v_min = int(np.clip(0.45 * np.percentile(pixels[:, 2], 2), 25, rng.v_min))
     out = MarkerRange(h_min=int(round(centre - half)) % 180, h_max=int(round(centre + half)) % 180,
                       s_min=s_min, v_min=v_min)
     return MarkerClass("head", 3, out, min_area, max_area)
@@ -624,8 +625,13 @@ class ThreePointTracker:
         self.acquire_all_three = found.strict
         return self.marker
 
+    def _marker_class(self) -> MarkerClass:
+        if self.marker is None:
+            raise InputError("the head-rig marker range is not set: give it or call warm_up() first")
+        return self.marker
+
     def _range(self) -> MarkerRange:
-        rng = self.marker.range
+        rng = self._marker_class().range
         if len(self._marker_v) >= 3:
             # Follow the light: the floor sits well below the markers' recent brightness, never above
             # the calibrated floor.
@@ -635,8 +641,7 @@ class ThreePointTracker:
         return rng
 
     def __call__(self, image: np.ndarray) -> ThreePointPose:
-        if self.marker is None:
-            raise InputError("the head-rig marker range is not set: give it or call warm_up() first")
+        self._marker_class()
         hyps, cands, how = self._search(image)
         self.rejected = max(len(cands) - 3, 0)
         if not hyps:
@@ -674,7 +679,7 @@ class ThreePointTracker:
           near where they were heading, or else a clear new acquisition.
         - Otherwise: a new acquisition, only when one triple is clearly the rig.
         """
-        cls, rng = self.marker, self._range()
+        cls, rng = self._marker_class(), self._range()
         since = self._since_seen
         if self._points is not None and since <= TRACK_FRAMES:
             predicted = self._points + self._velocity * since

@@ -251,20 +251,21 @@ def calibrate_ranges(frames: Iterable[np.ndarray], counts: dict[str, int], mode:
         want = sum(counts.values())
         greys = [cv2.cvtColor(f, cv2.COLOR_BGR2GRAY) if f.ndim == 3 else f for f in frames]
         levels = np.arange(250, 10, -4)
-        good = []
+        steady: list[bool] = []
         for level in levels:
-            per_frame = []
+            counted = []
             for g in greys:
                 mask = cv2.morphologyEx(cv2.inRange(g, int(level), 255), cv2.MORPH_OPEN, KERNEL)
                 n, _, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
                 area = stats[1:, cv2.CC_STAT_AREA]
-                per_frame.append(int(np.sum((area >= 4) & (area <= max_area_px))))
-            good.append(np.mean(np.array(per_frame) == want) >= 0.8)
-        good = np.array(good)
+                counted.append(int(np.sum((area >= 4) & (area <= max_area_px))))
+            steady.append(bool(np.mean(np.array(counted) == want) >= 0.8))
+        good = np.array(steady)
         if not good.any():
             raise InputError(f"marker calibration found no grey level with {want} bright blobs in most of the "
                              f"first {len(frames)} frames; set the range by hand")
-        runs, start = [], None
+        runs: list[tuple[int, int, int]] = []
+        start: int | None = None
         for i, g in enumerate(list(good) + [False]):
             if g and start is None:
                 start = i
@@ -280,10 +281,10 @@ def calibrate_ranges(frames: Iterable[np.ndarray], counts: dict[str, int], mode:
     # brightest blobs are the markers (fluorescent paint against dull clutter of the same hue).
     s_floor, v_floor = 90, (60 if mode == "colour" else 40)
     hsvs = [cv2.cvtColor(f, cv2.COLOR_BGR2HSV) for f in frames]
-    bands = []
+    bands: list[tuple[int, list[list[tuple[float, int, np.ndarray]]]]] = []
     for centre in range(0, 180, 2):
         rng = MarkerRange(h_min=(centre - 4) % 180, h_max=(centre + 4) % 180, s_min=s_floor, v_min=v_floor)
-        per_frame = []   # per frame: list of (vividness, area, pixels)
+        per_frame: list[list[tuple[float, int, np.ndarray]]] = []   # per frame: (vividness, area, pixels)
         for f, hsv in zip(frames, hsvs):
             mask = cv2.morphologyEx(range_mask(f, rng, mode, hsv), cv2.MORPH_OPEN, KERNEL)
             n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
@@ -296,7 +297,8 @@ def calibrate_ranges(frames: Iterable[np.ndarray], counts: dict[str, int], mode:
                     blobs.append((float(np.mean(px[:, 1]) * np.mean(px[:, 2])), int(area), px))
             per_frame.append(blobs)
         bands.append((centre, per_frame))
-    classes, taken = [], []
+    classes: list[MarkerClass] = []
+    taken: list[float] = []
     for name in names:
         want = counts[name]
         prior = COLOUR_HUES.get(name.lower())
@@ -329,7 +331,7 @@ def calibrate_ranges(frames: Iterable[np.ndarray], counts: dict[str, int], mode:
     return classes
 
 
-def _hue_diff(h: np.ndarray, centre: float) -> np.ndarray:
+def _hue_diff(h: np.ndarray | float, centre: float) -> np.ndarray:
     return (np.asarray(h, float) - centre + 90) % 180 - 90
 
 
