@@ -47,20 +47,20 @@ def main() -> None:
         long = render_face_markers(layout, "uv", 2 * args.frames, static=True, seed=99)
         write_video(tmp / "long.mp4", long.frames, fps=30, crf=14)
         for workers in (1, 2):
-            (tmp / "b.toml").write_text(f'[defaults]\noutput_dir = "out{workers}"\nface_markers = "{layout_path}"\n\n'
-                                        f'[[take]]\ninput = "take*.mp4"\n')
+            (tmp / "b.toml").write_text(f'[defaults]\noutput_dir = "out{workers}"\nface_markers = '
+                                        f'"{layout_path}"\n\n[[take]]\ninput = "take*.mp4"\n')
             start = time.perf_counter()
             results = run_batch(load_batch(tmp / "b.toml"), workers=workers, stream=Quiet())
             took = time.perf_counter() - start
             frames = sum(r["frames"] for r in results)
-            print(f"{workers} worker(s): {len(results)} takes in {took:.1f} s = {60 * len(results) / took:.1f} takes/min, "
-                  f"{frames / took:.1f} frames/s")
+            print(f"{workers} worker(s): {len(results)} takes in {took:.1f} s = "
+                  f"{60 * len(results) / took:.1f} takes/min, {frames / took:.1f} frames/s")
         base = None
         for chunks in (1, 2, 4):
             size = -(-2 * args.frames // chunks)
             extra = "" if chunks == 1 else f"chunk_frames = {size}\nchunk_overlap = 20\n"
-            (tmp / "c.toml").write_text(f'[defaults]\noutput_dir = "chunks{chunks}"\nface_markers = "{layout_path}"\n\n'
-                                        f'[[take]]\ninput = "long.mp4"\n{extra}')
+            (tmp / "c.toml").write_text(f'[defaults]\noutput_dir = "chunks{chunks}"\nface_markers = '
+                                        f'"{layout_path}"\n\n[[take]]\ninput = "long.mp4"\n{extra}')
             start = time.perf_counter()
             run_batch(load_batch(tmp / "c.toml"), workers=2, stream=Quiet())
             took = time.perf_counter() - start

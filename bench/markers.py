@@ -1,4 +1,5 @@
-"""Three-marker head tracking: frames per second of segmentation + pose at 640x480, and the ratio to decode-only.
+"""Three-marker head tracking: frames per second of segmentation + pose at 640x480, and the ratio to
+decode-only.
 
     python bench/markers.py [--frames 300] [--mode colour|intensity|uv]
     python bench/markers.py --scenes [--frames 120] [--seed 7]
@@ -36,7 +37,8 @@ def scenes(frames: int, seed: int) -> None:
 
     from mocap2anim.head.three_point import ThreePointTracker as Tracker
 
-    print(f"rig in real places: {frames} frames per condition, 720x576, H.264 (crf 20), head path seed {seed}")
+    print(f"rig in real places: {frames} frames per condition, 720x576, H.264 (crf 20), "
+          f"head path seed {seed}")
     with tempfile.TemporaryDirectory() as tmp:
         for condition in CONDITIONS:
             clip = render_rig_clip(condition, n=frames, seed=seed)

@@ -29,7 +29,8 @@ def main() -> None:
     with open_frames(video) as src:
         n = sum(1 for _ in src)
     decode = n / (time.perf_counter() - start)
-    options = TrackOptions(head=m["head"], camera=str(example / m["camera"]), fiducial_dict=m["fiducial_dict"],
+    options = TrackOptions(head=m["head"], camera=str(example / m["camera"]),
+                           fiducial_dict=m["fiducial_dict"],
                            marker_size_m=m["marker_size_m"], face_markers=str(example / m["layout"]),
                            pupils=m["pupils"])
     start = time.perf_counter()

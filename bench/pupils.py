@@ -28,7 +28,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=240)
     args = parser.parse_args()
-    frames = [cv2.resize(f, (320, 240), interpolation=cv2.INTER_AREA) for f in render_gaze_clip(args.frames)[0]]
+    frames = [cv2.resize(f, (320, 240), interpolation=cv2.INTER_AREA)
+              for f in render_gaze_clip(args.frames)[0]]
     haar = [0.0]
     detect = pupils.detect_faces
 
@@ -53,9 +54,10 @@ def main() -> None:
             results = [tracker(img) for img in decoded]
             took = time.perf_counter() - start
             name = "the seed's steps 3-4 (SAD, plain threshold)" if seed else "mocap2anim"
-            print(f"{name:44s} {len(decoded) / took:8.1f} fps excluding decode, Haar {haar[0] / took:.0%} of the "
-                  f"time ({tracker.haar_full} full-frame, {tracker.haar_local} near the face); "
-                  f"pupils found in {sum(r.left_px[0] == r.left_px[0] for r in results)}/{len(results)} frames")
+            print(f"{name:44s} {len(decoded) / took:8.1f} fps excluding decode, Haar {haar[0] / took:.0%} of "
+                  f"the time ({tracker.haar_full} full-frame, {tracker.haar_local} near the face); "
+                  f"pupils found in {sum(r.left_px[0] == r.left_px[0] for r in results)}/{len(results)} "
+                  f"frames")
     print(f"decode-only: {decode:.1f} fps; the seed: 4.75 fps at 320x240")
 
 

@@ -1,4 +1,5 @@
-"""Pupils on real group photographs: dlib's example faces with 68-point landmarks (``../shared/data/real_faces``).
+"""Pupils on real group photographs: dlib's example faces with 68-point landmarks
+(``../shared/data/real_faces``).
 
     python bench/pupils_real.py [--data ../shared/data/real_faces/dlib-examples]
 

@@ -60,7 +60,8 @@ def main() -> None:
     print(f"head rotation (quaternion):      {s_quat:.3f} s")
     print(f"blink flags:                     {s_flag:.3f} s")
     total = s_scalar + s_quat + s_flag
-    print(f"total: {total:.3f} s  (aim < 1 s: {'met' if total < 1 else 'NOT met'}, ratio to aim {total / 1.0:.2f})")
+    print(f"total: {total:.3f} s  (aim < 1 s: {'met' if total < 1 else 'NOT met'}, ratio to aim "
+          f"{total / 1.0:.2f})")
 
 
 if __name__ == "__main__":

@@ -52,7 +52,8 @@ def main() -> None:
         tmp = Path(tmp)
         probe = animation_from_take(take, 24, "fap")
         sources = [n for n in probe.faps.names]
-        entries = [{"source": sources[k % len(sources)], "target": f"key_{k:02d}", "gain": 0.002, "clamp": [-1, 1]}
+        entries = [{"source": sources[k % len(sources)], "target": f"key_{k:02d}", "gain": 0.002,
+                    "clamp": [-1, 1]}
                    for k in range(args.channels)]
         (tmp / "map.json").write_text(json.dumps({"map": entries}))
         mapping = load_mapping(tmp / "map.json")
@@ -79,7 +80,8 @@ def main() -> None:
             kb.slider_min = -1.0
         key_animation(anim, ob, None)
         start = time.perf_counter()
-        bpy.ops.wm.usd_export(filepath=str(tmp / "blender.usdc"), export_animation=True, selected_objects_only=False)
+        bpy.ops.wm.usd_export(filepath=str(tmp / "blender.usdc"), export_animation=True,
+                              selected_objects_only=False)
         blender = time.perf_counter() - start
         print(f"Blender usd_export of the same animation: {blender:.3f} s")
         print(f"ratio Blender / mocap2anim: {blender / ours:.1f}x (aim: whole export < 0.3 s and >= 10x)")

@@ -35,8 +35,8 @@ def _scene_fps(scene):
 
 
 def import_take(context, filepath: str, mesh_name: str = "", armature_name: str = "", mapping: str = "fap",
-                rate_policy: str = "TAKE", start_frame: int = 1, smoothing_hz: float = 0.0, sound: bool = True,
-                reference: bool = True):
+                rate_policy: str = "TAKE", start_frame: int = 1, smoothing_hz: float = 0.0,
+                sound: bool = True, reference: bool = True):
     """The operator's work, callable from scripts: returns (the keying report, notes for the user)."""
     animation, errors, take_mod, keying, media_strips = _lib()
     take = take_mod.load_take(filepath)
@@ -46,7 +46,8 @@ def import_take(context, filepath: str, mesh_name: str = "", armature_name: str 
             fps = take_mod.parse_fps(float(fps))
     else:
         fps = _scene_fps(context.scene)
-    anim = animation.animation_for(take, fps, mapping, smooth=repr(smoothing_hz) if smoothing_hz > 0 else None)
+    anim = animation.animation_for(take, fps, mapping,
+                                   smooth=repr(smoothing_hz) if smoothing_hz > 0 else None)
     mesh, armature = keying.find_rig(mesh_name or None, armature_name or None)
     report = keying.key_animation(anim, mesh, armature, start_frame=start_frame,
                                   strict=mapping not in ("fap", "arkit"), scene=context.scene)
@@ -81,7 +82,8 @@ class IMPORT_SCENE_OT_mocap2anim_take(bpy.types.Operator, ImportHelper):
 
     filename_ext = ".json"
     filter_glob: StringProperty(default="*.json", options={"HIDDEN"})
-    mesh: StringProperty(name="Mesh", description="Mesh with the shape keys (empty: the one with most shape keys)")
+    mesh: StringProperty(name="Mesh",
+                         description="Mesh with the shape keys (empty: the one with most shape keys)")
     armature: StringProperty(name="Armature", description="Armature with head / eye bones (empty: the first)")
     mapping: EnumProperty(name="Mapping", items=MAPPINGS, default="fap")
     mapping_file: StringProperty(name="Mapping file", subtype="FILE_PATH")
@@ -108,7 +110,8 @@ class IMPORT_SCENE_OT_mocap2anim_take(bpy.types.Operator, ImportHelper):
                 return {"CANCELLED"}
             mapping = bpy.path.abspath(self.mapping_file)
         try:
-            report, notes = import_take(context, self.filepath, self.mesh, self.armature, mapping, self.rate_policy,
+            report, notes = import_take(context, self.filepath, self.mesh, self.armature, mapping,
+                                        self.rate_policy,
                                         self.start_frame, self.smoothing_hz, self.sound, self.reference)
         except errors.Mocap2AnimError as exc:
             self.report({"ERROR"}, str(exc))

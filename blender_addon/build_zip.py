@@ -19,7 +19,8 @@ PACKAGE = ROOT / "mocap2anim"
 #: What the add-on imports from the library (``blender_addon/__init__.py``); the zip holds these and
 #: every package module they import, found by reading their imports, so a new module on the
 #: take-to-animation path is bundled without a list to keep.
-ROOTS = ["animation.py", "errors.py", "take.py", "timeline.py", "blender/keying.py", "blender/media_strips.py"]
+ROOTS = ["animation.py", "errors.py", "take.py", "timeline.py", "blender/keying.py",
+         "blender/media_strips.py"]
 
 
 def _imports(rel: str) -> set[str]:

@@ -23,7 +23,8 @@ from mocap2anim.frames import open_frames
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "docs" / "images" / "performance.jpg"
 #: Source frames to show (30 fps) and what happens in each.
-MOMENTS = [(5, "neutral"), (33, "jaw open, eyes right"), (60, "smile, eyes down-left"), (80, "brow up, eyes left")]
+MOMENTS = [(5, "neutral"), (33, "jaw open, eyes right"), (60, "smile, eyes down-left"),
+           (80, "brow up, eyes left")]
 CROP = (150, 40, 340, 400)          # x, y, w, h of the 640x480 frames around the face
 TILE_H = 300
 
@@ -45,7 +46,8 @@ def _crop(img: np.ndarray) -> np.ndarray:
     return cv2.resize(tile, (int(round(w * TILE_H / h)), TILE_H), interpolation=cv2.INTER_AREA)
 
 
-def _rig_renders(blend: Path, frames: list[int], fps_in: float, fps_out: float, folder: Path) -> list[np.ndarray]:
+def _rig_renders(blend: Path, frames: list[int], fps_in: float, fps_out: float,
+                 folder: Path) -> list[np.ndarray]:
     import bpy
 
     bpy.ops.wm.open_mainfile(filepath=str(blend))
@@ -85,12 +87,13 @@ def main() -> None:
     rows = []
     for (k, what), rig in zip(MOMENTS, rigs):
         row = np.hstack([_crop(source[k]), _crop(overlay[k]), rig])
-        cv2.putText(row, f"{k / 30:.2f} s: {what}", (8, TILE_H - 10), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255),
-                    1, cv2.LINE_AA)
+        cv2.putText(row, f"{k / 30:.2f} s: {what}", (8, TILE_H - 10), cv2.FONT_HERSHEY_SIMPLEX, 0.5,
+                    (255, 255, 255), 1, cv2.LINE_AA)
         rows.append(row)
     header = np.full((28, rows[0].shape[1], 3), 255, np.uint8)
     w = _crop(source[ks[0]]).shape[1]
-    for x, label in ((8, "filmed (rendered performer)"), (w + 8, "tracked"), (2 * w + 8, "the sample rig, keyed")):
+    for x, label in ((8, "filmed (rendered performer)"), (w + 8, "tracked"),
+                     (2 * w + 8, "the sample rig, keyed")):
         cv2.putText(header, label, (x, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.55, (40, 40, 40), 1, cv2.LINE_AA)
     # Two moments per line keeps the picture wide rather than tall.
     half = (len(rows) + 1) // 2

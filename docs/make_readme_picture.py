@@ -41,7 +41,8 @@ def pipeline(img, y):
         (tw, _), _ = cv2.getTextSize(n, FONT, 0.42, 1)
         text(img, n, (x0 + (bw - tw) // 2, y + 44), 0.42, MUTED)
         if i:
-            cv2.arrowedLine(img, (x0 - gap + 3, y + 27), (x0 - 3, y + 27), INK, 2, cv2.LINE_AA, tipLength=0.35)
+            cv2.arrowedLine(img, (x0 - gap + 3, y + 27), (x0 - 3, y + 27), INK, 2, cv2.LINE_AA,
+                            tipLength=0.35)
 
 
 def main() -> None:
@@ -74,7 +75,8 @@ def main() -> None:
         cv2.rectangle(img, (xa + 3, y_src - 16), (xb - 3, y_src + 16), WARN, 1, cv2.LINE_AA)
         text(img, f"gap: ~{g.missing_frames} frames missing in the source", (xa - 40, y_src + 34), 0.45, WARN)
     grid = np.arange(0, times[-1] - times[0] + 1e-9, 1 / 24)
-    text(img, f"animation: {len(grid)} keys on the 24 fps grid, every source frame counted", (x0, y_out - 20), 0.5)
+    text(img, f"animation: {len(grid)} keys on the 24 fps grid, every source frame counted", (x0, y_out - 20),
+         0.5)
     for t in grid:
         x = int(round(x0 + t * scale))
         cv2.line(img, (x, y_out - 8), (x, y_out + 8), INK, 1, cv2.LINE_AA)

@@ -74,12 +74,15 @@ def main() -> None:
         shutil.copyfile(clip.video, OUT / "demo.mp4")
     add_soundtrack(OUT / "demo.mp4", clip.truth)
     (OUT / "truth.json").write_text(json.dumps(_rounded(clip.truth)))
-    render3d.write_layout(OUT / "layout.json", "demo: 11 coloured markers on a rendered performer, static camera")
+    render3d.write_layout(OUT / "layout.json", "demo: 11 coloured markers on a rendered performer, static "
+                                               "camera")
     render3d.write_camera(OUT / "camera.json")
-    (OUT / "demo.json").write_text(json.dumps({"video": "demo.mp4", "camera": "camera.json", "layout": "layout.json",
+    (OUT / "demo.json").write_text(json.dumps({"video": "demo.mp4", "camera": "camera.json",
+                                               "layout": "layout.json",
                                                "truth": "truth.json", "head": "fiducial",
                                                "fiducial_dict": clip.truth["tag_dict"],
-                                               "marker_size_m": clip.truth["tag_m"], "pupils": True}, indent=1))
+                                               "marker_size_m": clip.truth["tag_m"], "pupils": True},
+                                              indent=1))
     print(f"wrote {OUT}: demo.mp4 ({FRAMES} frames), camera.json, layout.json, truth.json, demo.json")
 
 

@@ -14,8 +14,8 @@ from fractions import Fraction
 
 import numpy as np
 
-from .axes import (matrix_from_quat, quat_conjugate, quat_from_axis_angle, quat_from_rotvec, quat_make_continuous,
-                   quat_multiply, quat_normalize, rotvec_from_quat)
+from .axes import (matrix_from_quat, quat_conjugate, quat_from_axis_angle, quat_from_rotvec,
+                   quat_make_continuous, quat_multiply, quat_normalize, rotvec_from_quat)
 from .errors import InputError
 from .gaze import gaze_from_pose, plausible_gaze
 from .mpeg4 import (FapValues, fapus_from_neutral, faps_from_blink, faps_from_gaze, faps_from_head,
@@ -25,8 +25,8 @@ from .retarget import ShapeKeyMapping, apply_mapping, resolve_mapping
 from .timestamps import TimingWarning, analyse_timestamps
 from .timeline import GapReport, OutputGrid, ResampleOptions, parse_smoothing, resample_take
 
-__all__ = ["Animation", "animation_from_take", "animation_for", "warn_out_of_order", "DEFAULT_NEUTRAL_WINDOW_S",
-           "eye_rotations", "neutral_quat", "neutral_points", "relative_rotation"]
+__all__ = ["Animation", "animation_from_take", "animation_for", "warn_out_of_order",
+           "DEFAULT_NEUTRAL_WINDOW_S", "eye_rotations", "neutral_quat", "neutral_points", "relative_rotation"]
 
 #: Without a chosen neutral frame, the neutral pose is the median of the take's first half second.
 DEFAULT_NEUTRAL_WINDOW_S = 0.5
@@ -361,7 +361,8 @@ def animation_from_take(take, fps: Fraction | int | str = 24, mapping: str | Sha
         parts.append(faps_from_blink(r.blink, open_value=np.nan))   # a blink closes the eye, always
     faps = merge_faps(*parts) if parts else FapValues((), np.zeros((r.grid.frame_count, 0)))
     keys, weights, unmapped = apply_mapping(faps, mapping)
-    return Animation(r.grid, keys, weights, head_rel, eye_l, eye_r, faps, tuple(unmapped), r.gaps, take.source.uri)
+    return Animation(r.grid, keys, weights, head_rel, eye_l, eye_r, faps, tuple(unmapped), r.gaps,
+                     take.source.uri)
 
 
 def animation_for(take, fps, mapping="fap", smooth: str | None = None, head_smoothing_s: float | None = None):

@@ -16,7 +16,8 @@ DICTIONARIES = {
     "apriltag_36h11": cv2.aruco.DICT_APRILTAG_36h11,
     "aruco_original": cv2.aruco.DICT_ARUCO_ORIGINAL,
     "aruco_mip_36h12": cv2.aruco.DICT_ARUCO_MIP_36h12,
-    **{f"{n}x{n}_{k}": getattr(cv2.aruco, f"DICT_{n}X{n}_{k}") for n in (4, 5, 6, 7) for k in (50, 100, 250, 1000)},
+    **{f"{n}x{n}_{k}": getattr(cv2.aruco, f"DICT_{n}X{n}_{k}") for n in (4, 5, 6, 7)
+       for k in (50, 100, 250, 1000)},
 }
 
 

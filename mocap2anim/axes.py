@@ -115,7 +115,8 @@ def quat_from_matrix(R: np.ndarray) -> np.ndarray:
     pick = np.argmax(cand, axis=-1)
     q = np.empty(R.shape[:-2] + (4,))
     s = np.sqrt(np.maximum(1 + 2 * np.take_along_axis(cand, pick[..., None], -1)[..., 0] - trace, 1e-300)) * 2
-    r21, r12, r02, r20, r10, r01 = R[..., 2, 1], R[..., 1, 2], R[..., 0, 2], R[..., 2, 0], R[..., 1, 0], R[..., 0, 1]
+    r21, r12, r02, r20, r10, r01 = (R[..., 2, 1], R[..., 1, 2], R[..., 0, 2], R[..., 2, 0], R[..., 1, 0],
+                                    R[..., 0, 1])
     cases = [
         np.stack([s / 4, (r21 - r12) / s, (r02 - r20) / s, (r10 - r01) / s], -1),
         np.stack([(r21 - r12) / s, s / 4, (r01 + r10) / s, (r02 + r20) / s], -1),
@@ -138,7 +139,10 @@ def quat_from_axis_angle(axis: np.ndarray, angle_rad) -> np.ndarray:
 
 
 def rotvec_from_quat(q: np.ndarray) -> np.ndarray:
-    """Rotation vector (axis times angle, radians, angle in [0, pi]) of unit quaternions; (..., 4) -> (..., 3)."""
+    """Rotation vector (axis times angle, radians, angle in [0, pi]) of unit quaternions.
+
+    (..., 4) -> (..., 3).
+    """
     q = np.asarray(q, dtype=np.float64)
     q = np.where(q[..., :1] < 0, -q, q)
     s = np.linalg.norm(q[..., 1:], axis=-1)

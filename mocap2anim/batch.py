@@ -40,8 +40,8 @@ from .export.take_export import SPEC_KEYS as EXPORT_KEYS       # one list with t
 __all__ = ["Job", "load_batch", "run_job", "run_batch", "summary_table", "TRACK_KEYS", "EXPORT_KEYS"]
 
 TRACK_KEYS = ("head", "camera", "fiducial_dict", "marker_id", "marker_size_m", "face_markers", "marker_mode",
-              "pupils", "images_fps", "head_rig_m", "head_colour", "head_ranges", "face_labels", "autorotate", "deinterlace",
-              "field_rate")
+              "pupils", "images_fps", "head_rig_m", "head_colour", "head_ranges", "face_labels", "autorotate",
+              "deinterlace", "field_rate")
 PATH_KEYS = ("camera", "face_markers", "head_ranges", "face_labels")
 
 
@@ -117,8 +117,8 @@ def load_batch(path: str | os.PathLike, force: bool = False) -> list[Job]:
             for j, ex in enumerate(merged.get("export", [])):
                 bad = set(ex) - set(EXPORT_KEYS)
                 if bad or "output" not in ex:
-                    raise InputError(f"batch file {str(path)!r}: {where}.export[{j}] needs 'output' and takes only "
-                                     f"{', '.join(EXPORT_KEYS)} (found {sorted(ex)})")
+                    raise InputError(f"batch file {str(path)!r}: {where}.export[{j}] needs 'output' and "
+                                     f"takes only {', '.join(EXPORT_KEYS)} (found {sorted(ex)})")
                 spec = {**ex, "output": str(out_dir / ex["output"].format(name=name)),
                         "rig": _resolve(base, ex.get("rig"))}
                 _export_spec(spec, f"batch file {str(path)!r}: {where}.export[{j}]")       # checked now
@@ -224,7 +224,8 @@ def run_job(job: Job) -> dict:
     from .track import TrackOptions, track
 
     start = time.perf_counter()
-    result: dict[str, Any] = {"name": job.name, "frames": 0, "fps": 0.0, "outputs": [], "error": "", "skipped": False}
+    result: dict[str, Any] = {"name": job.name, "frames": 0, "fps": 0.0, "outputs": [], "error": "",
+                              "skipped": False}
     try:
         digest = job_hash(job)
         if _up_to_date(job, digest):
@@ -353,7 +354,8 @@ def _stitch(jobs: list[Job], members: list[int], results: dict[int, dict]) -> di
     from .take import Take, load_take, save_take
 
     whole = _whole(jobs[members[0]])
-    out: dict[str, Any] = {"name": whole.name, "frames": 0, "fps": 0.0, "outputs": [], "error": "", "skipped": False}
+    out: dict[str, Any] = {"name": whole.name, "frames": 0, "fps": 0.0, "outputs": [], "error": "",
+                           "skipped": False}
     errors = [results[i]["error"] for i in members if results.get(i, {}).get("error")]
     if errors:
         out["error"] = errors[0]

@@ -73,7 +73,8 @@ class Camera:
             if not (isinstance(v, (int, float)) and math.isfinite(v)):
                 raise InputError(f"camera {name} is {v!r}, expected a number of pixels")
         if len(self.distortion) not in (4, 5, 8, 12, 14):
-            raise InputError(f"camera distortion has {len(self.distortion)} coefficients, expected 4, 5, 8, 12 or 14")
+            raise InputError(f"camera distortion has {len(self.distortion)} coefficients, expected 4, 5, 8, "
+                             f"12 or 14")
 
     @property
     def matrix(self) -> np.ndarray:
@@ -112,7 +113,8 @@ class Camera:
 
     def to_json(self, rms_px: float | None = None) -> dict:
         doc = {"format": CAMERA_FORMAT, "version": 1, "width_px": self.width_px, "height_px": self.height_px,
-               "fx": self.fx, "fy": self.fy, "cx": self.cx, "cy": self.cy, "distortion": list(self.distortion)}
+               "fx": self.fx, "fy": self.fy, "cx": self.cx, "cy": self.cy,
+               "distortion": list(self.distortion)}
         if rms_px is not None:
             doc["rms_px"] = rms_px
         return doc
@@ -148,7 +150,8 @@ def load_camera(path: str | os.PathLike) -> Camera:
         raise InputError(f"camera file {str(path)!r}: {exc}") from None
 
 
-def save_camera(camera: Camera, path: str | os.PathLike, force: bool = False, rms_px: float | None = None) -> Path:
+def save_camera(camera: Camera, path: str | os.PathLike, force: bool = False,
+                rms_px: float | None = None) -> Path:
     """Write a camera file atomically."""
     with atomic_output(path, force) as tmp:
         tmp.write_text(json.dumps(camera.to_json(rms_px), indent=2) + "\n", encoding="utf-8")
@@ -210,7 +213,8 @@ def calibrate_chessboard(images: Sequence[str | os.PathLike], board: tuple[int, 
     if charuco_dict is not None:
         from .aruco import aruco_dictionary
 
-        charuco = cv2.aruco.CharucoBoard((cols, rows), square_m, square_m * 0.75, aruco_dictionary(charuco_dict))
+        charuco = cv2.aruco.CharucoBoard((cols, rows), square_m, square_m * 0.75,
+                                         aruco_dictionary(charuco_dict))
         detector = cv2.aruco.CharucoDetector(charuco)
     grid = np.zeros((cols * rows, 3), np.float32)
     grid[:, :2] = np.mgrid[0:cols, 0:rows].T.reshape(-1, 2) * square_m
@@ -221,11 +225,12 @@ def calibrate_chessboard(images: Sequence[str | os.PathLike], board: tuple[int, 
         if size is None:
             size = grey.shape[::-1]
         elif grey.shape[::-1] != size:
-            raise InputError(f"image {str(path)!r} is {grey.shape[1]}x{grey.shape[0]}, expected {size[0]}x{size[1]} "
-                             f"like the first image")
+            raise InputError(f"image {str(path)!r} is {grey.shape[1]}x{grey.shape[0]}, expected "
+                             f"{size[0]}x{size[1]} like the first image")
         if charuco_dict is None:
             found, corners = cv2.findChessboardCorners(grey, (cols, rows),
-                                                       cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE)
+                                                       cv2.CALIB_CB_ADAPTIVE_THRESH
+                                                       | cv2.CALIB_CB_NORMALIZE_IMAGE)
             if not found:
                 rejected.append(str(path))
                 continue

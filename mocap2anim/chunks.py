@@ -33,7 +33,8 @@ def chunk_ranges(frame_count: int, chunk_frames: int, overlap: int) -> list[tupl
     return out
 
 
-def _gaze_on_one_neutral(parts: list[Take], ranges: list[tuple[int, int, int]], side: str) -> list[np.ndarray]:
+def _gaze_on_one_neutral(parts: list[Take], ranges: list[tuple[int, int, int]],
+                         side: str) -> list[np.ndarray]:
     """Each chunk's own gaze (T_k, 2), shifted onto the first chunk's neutral.
 
     The pupil tracker measures gaze against a neutral it takes from its first frames, so every chunk
@@ -73,7 +74,8 @@ def stitch_takes(parts: list[Take], ranges: list[tuple[int, int, int]]) -> Take:
     for take, (track_from, start, stop) in zip(parts, ranges):
         keep = slice(start - track_from, stop - track_from)
         if take.frame_count != stop - track_from:
-            raise InputError(f"chunk {start}..{stop} has {take.frame_count} frames, expected {stop - track_from}")
+            raise InputError(f"chunk {start}..{stop} has {take.frame_count} frames, expected "
+                             f"{stop - track_from}")
         pieces.append((take, keep))
     first = parts[0]
     time_s = np.concatenate([t.time_s[k] for t, k in pieces])
@@ -83,7 +85,8 @@ def stitch_takes(parts: list[Take], ranges: list[tuple[int, int, int]]) -> Take:
         cat = lambda attr: (None if getattr(first.head, attr) is None else
                             np.concatenate([getattr(h, attr)[k] for h, k in heads]))
         head = HeadTrack(first.head.method, _cat_all(heads, "quat_wxyz"), _cat_all(heads, "euler_deg"),
-                         _cat_all(heads, "valid"), cat("translation_m"), cat("error_px"), first.head.camera_matrix)
+                         _cat_all(heads, "valid"), cat("translation_m"), cat("error_px"),
+                         first.head.camera_matrix)
     if first.markers is not None:
         marks = [(_part(t.markers), k) for t, k in pieces]
         xy = _cat_all(marks, "xy_px")
@@ -102,7 +105,8 @@ def stitch_takes(parts: list[Take], ranges: list[tuple[int, int, int]]) -> Take:
         markers = MarkerTracks(first.markers.names, xy, vis, face, camera=first.markers.camera)
     if first.pupils is not None:
         cat = lambda attr: np.concatenate([getattr(t.pupils, attr)[k] for t, k in pieces])
-        gaze = {side: np.concatenate([g[k] for g, (_, k) in zip(_gaze_on_one_neutral(parts, ranges, side), pieces)])
+        gaze = {side: np.concatenate([g[k] for g, (_, k) in zip(_gaze_on_one_neutral(parts, ranges, side),
+                                                                  pieces)])
                 for side in ("left", "right")}
         pupils = PupilTracks(cat("left_px"), cat("right_px"), gaze["left"], gaze["right"], cat("blink"))
     s = first.source

@@ -48,7 +48,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     parser = argparse.ArgumentParser(
         prog="mocap2anim",
-        description="Turn one camera's footage of a face into animation on a shape-key rig or a UsdSkel character.",
+        description="Turn one camera's footage of a face into animation on a shape-key rig or a UsdSkel "
+                    "character.",
     )
     parser.add_argument("--version", action="version", version=f"mocap2anim {__version__}")
     parser.add_argument("--debug", action="store_true", help="show the traceback of an error")
@@ -66,11 +67,13 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--force", action="store_true", help="replace an existing output")
     t.add_argument("--head", choices=HEAD_METHODS, default="none", help="head-pose tracker (default: none)")
     t.add_argument("--camera", metavar="CAMERA.json", help="camera intrinsics file")
-    t.add_argument("--fiducial-dict", default="apriltag_36h11", help="fiducial dictionary (default: apriltag_36h11)")
+    t.add_argument("--fiducial-dict", default="apriltag_36h11",
+                   help="fiducial dictionary (default: apriltag_36h11)")
     t.add_argument("--marker-id", type=int, metavar="N", help="fiducial marker id to follow")
     t.add_argument("--marker-size-m", type=_positive_float, metavar="M", help="fiducial side length, metres")
     t.add_argument("--head-rig", type=_two_lengths, default=(0.6, 0.3), metavar="A,B",
-                   help="3-marker rig: left-right distance A and front marker offset B, metres (default 0.6,0.3)")
+                   help="3-marker rig: left-right distance A and front marker offset B, metres (default "
+                        "0.6,0.3)")
     t.add_argument("--head-colour", default="orange", metavar="NAME",
                    help="colour of the 3 rig markers, a hint for automatic ranges (default orange)")
     t.add_argument("--head-ranges", metavar="RANGES.json", help="rig marker HSV ranges set by hand")
@@ -99,7 +102,8 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--map", default="fap", metavar="fap|arkit|MAP.json",
                    help="shape-key mapping: FAP names (the sample rig), ARKit-52 names, or a JSON/TOML file")
     e.add_argument("--smooth", metavar="HZ[,BETA]",
-                   help="zero-phase One-Euro smoothing: cut-off at rest in Hz (e.g. 1.5), optional speed coefficient")
+                   help="zero-phase One-Euro smoothing: cut-off at rest in Hz (e.g. 1.5), optional speed "
+                        "coefficient")
     e.add_argument("--head-smoothing", metavar="S", type=_seconds,
                    help="zero-phase smoothing of the keyed head rotation, Gaussian sigma in seconds (default "
                         "0.05 for --head fiducial takes, else 0; 0 turns it off)")
@@ -107,8 +111,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="leave the source's sound out (default: OUT.wav beside the output, in the .blend's "
                         "sequencer or the USD's SpatialAudio prim, on the keys' clock)")
     e.add_argument("--no-reference", dest="reference", action="store_false",
-                   help="leave the reference video out of a .blend (default: OUT.reference.mp4 beside it, one "
-                        "picture per key, as a movie strip and behind the camera)")
+                   help="leave the reference video out of a .blend (default: OUT.reference.mp4 beside it, "
+                        "one picture per key, as a movie strip and behind the camera)")
     e.add_argument("--force", action="store_true", help="replace an existing output")
     e.set_defaults(func=_cmd_export)
 
@@ -139,8 +143,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     b = sub.add_parser("batch", parents=[common], help="run many takes from a batch file")
     b.add_argument("batch", metavar="BATCH.toml")
-    b.add_argument("--jobs", type=int, metavar="N", help="local worker processes (default: the machine's cores)")
-    b.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run on an existing Dask distributed cluster")
+    b.add_argument("--jobs", type=int, metavar="N",
+                   help="local worker processes (default: the machine's cores)")
+    b.add_argument("--scheduler", metavar="tcp://HOST:PORT",
+                   help="run on an existing Dask distributed cluster")
     b.add_argument("--force", action="store_true", help="re-run takes that are up to date")
     b.set_defaults(func=_cmd_batch)
     return parser
@@ -153,7 +159,8 @@ def _cmd_track(args) -> int:
     options = TrackOptions(
         head=args.head, camera=args.camera, fiducial_dict=args.fiducial_dict, marker_id=args.marker_id,
         marker_size_m=args.marker_size_m, face_markers=args.face_markers, marker_mode=args.marker_mode,
-        pupils=args.pupils, images_fps=args.images_fps, head_rig_m=args.head_rig, head_colour=args.head_colour,
+        pupils=args.pupils, images_fps=args.images_fps, head_rig_m=args.head_rig,
+        head_colour=args.head_colour,
         head_ranges=args.head_ranges, face_labels=args.face_labels, autorotate=args.autorotate,
         deinterlace=args.deinterlace, field_rate=args.field_rate,
     )
@@ -203,7 +210,8 @@ def _two_lengths(text: str) -> tuple[float, float]:
     try:
         a, b = (float(v) for v in text.split(","))
     except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not A,B (two lengths in metres, e.g. 0.6,0.3)") from None
+        raise argparse.ArgumentTypeError(f"{text!r} is not A,B (two lengths in metres, e.g. 0.6,0.3)") \
+            from None
     if not (a > 0 and b > 0):
         raise argparse.ArgumentTypeError(f"{text!r}: both lengths must be positive")
     return a, b
@@ -305,7 +313,8 @@ def _run(args, debug: bool) -> int:
         if debug:
             traceback.print_exc()
         else:
-            print(f"mocap2anim: internal error: {type(exc).__name__}: {exc} (run with --debug for the traceback)",
+            print(f"mocap2anim: internal error: {type(exc).__name__}: {exc} (run with --debug for the "
+                  f"traceback)",
                   file=sys.stderr)
         return EXIT_INTERNAL
 

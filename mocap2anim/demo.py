@@ -20,8 +20,8 @@ from .errors import InputError, OutputError
 
 __all__ = ["run_demo", "find_repo_dir", "DemoResult", "OUTPUTS"]
 
-OUTPUTS = ("take.json", "demo.usda", "demo.blend", "demo.wav", "demo.reference.mp4", "overlay.mp4", "curves.png",
-           "summary.txt")
+OUTPUTS = ("take.json", "demo.usda", "demo.blend", "demo.wav", "demo.reference.mp4", "overlay.mp4",
+           "curves.png", "summary.txt")
 
 
 def find_repo_dir(relative: str) -> Path:
@@ -72,7 +72,8 @@ def _accuracy(take, anim, truth: dict) -> dict:
         open_ = np.array(truth.get("eyes_open", ~blink))
         left, right = np.array(truth["pupils_left_px"]), np.array(truth["pupils_right_px"])
         es = np.linalg.norm(left - right, axis=1)
-        e = np.maximum(np.linalg.norm(p.left_px - left, axis=1), np.linalg.norm(p.right_px - right, axis=1)) / es
+        e = np.maximum(np.linalg.norm(p.left_px - left, axis=1), np.linalg.norm(p.right_px
+                                                                                - right, axis=1)) / es
         acc["pupils_within_005"] = float(np.mean(e[open_] <= 0.05))
         acc["pupils_median_px"] = float(np.nanmedian(np.concatenate(
             [np.linalg.norm(getattr(p, f"{s}_px") - np.array(truth[f"pupils_{s}_px"]), axis=1)[open_]
@@ -140,14 +141,15 @@ def run_demo(out_dir: str | Path, force: bool = False, progress: bool | None = N
     anim = animation_for(take, 24)                   # what export_take keys, for the summary and the sound
     # The sound and reference video beside both writers' outputs (demo.wav, demo.reference.mp4).
     media = media_beside(out / "demo.usda", take.source, anim.grid.times_s, anim.grid.fps, force=force)
-    result.written += [p for p in (media.sound.path if media.sound else None, media.reference) if p is not None]
+    result.written += [p for p in (media.sound.path if media.sound else None, media.reference)
+                       if p is not None]
     if media.sound is not None:
-        result.notes.append(f"sound: {media.sound.path.name} from frame {1 + media.sound.frame_offset} in demo.blend "
-                            f"and demo.usda (a tone as each blink begins); reference video: "
+        result.notes.append(f"sound: {media.sound.path.name} from frame {1 + media.sound.frame_offset} in "
+                            f"demo.blend and demo.usda (a tone as each blink begins); reference video: "
                             f"{media.reference.name if media.reference else 'none'}")
     # Both outputs through the command line's export path, sharing one sound and reference video.
-    usd = export_take(take, ExportSpec(out / "demo.usda", Fraction(24), "fap", str(rigs / "head_rig.usda")), force=force,
-                      media=media)
+    usd = export_take(take, ExportSpec(out / "demo.usda", Fraction(24), "fap", str(rigs / "head_rig.usda")),
+                      force=force, media=media)
     result.written.append(usd.output)
     problems = validate_stage(out / "demo.usda")
     if problems:
@@ -156,16 +158,19 @@ def run_demo(out_dir: str | Path, force: bool = False, progress: bool | None = N
     try:
         import bpy  # noqa: F401  (the .blend writer needs it)
     except ImportError:
-        result.notes.append("demo.blend skipped: the bpy module is not installed (pip install 'mocap2anim[blender]')")
+        result.notes.append("demo.blend skipped: the bpy module is not installed (pip install "
+                            "'mocap2anim[blender]')")
     else:
         t0 = time.perf_counter()
-        blend = export_take(take, ExportSpec(out / "demo.blend", Fraction(24), "fap", str(rigs / "head_rig.blend")),
+        blend = export_take(take,
+                            ExportSpec(out / "demo.blend", Fraction(24), "fap", str(rigs / "head_rig.blend")),
                             force=force, media=media)
         result.written.append(blend.output)
         result.notes.append(f"demo.blend: {blend.text}")
         result.seconds["blend"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    result.written.append(write_overlay(take, video, out / "overlay.mp4", load_camera(example / manifest["camera"]),
+    result.written.append(write_overlay(take, video, out
+                                        / "overlay.mp4", load_camera(example / manifest["camera"]),
                                         force=force))
     result.written.append(plot_take(take, out / "curves.png", force=force))
     result.seconds["pictures"] = time.perf_counter() - t0
@@ -173,7 +178,8 @@ def run_demo(out_dir: str | Path, force: bool = False, progress: bool | None = N
     # At the example's own rate the exported channels line up frame for frame with the truth.
     result.accuracy = _accuracy(take, animation_from_take(take, truth.get("fps", 24), "fap"), truth)
     lines = [f"mocap2anim demo on {video.name}: {take.frame_count} frames ({take.duration_s:.2f} s)",
-             f"animation: {anim.frame_count} frames at 24 fps, {len(anim.shape_keys)} shape keys, head and eye joints",
+             f"animation: {anim.frame_count} frames at 24 fps, {len(anim.shape_keys)} shape keys, head and "
+             f"eye joints",
              "accuracy against the example's ground truth:"]
     a = result.accuracy
     if "head_median_deg" in a:
@@ -183,17 +189,19 @@ def run_demo(out_dir: str | Path, force: bool = False, progress: bool | None = N
         lines.append(f"  head rotation keyed on the rig (from neutral, smoothed): error median "
                      f"{a['head_keyed_median_deg']:.2f} deg, max {a['head_keyed_max_deg']:.2f} deg")
     if "markers_median_px" in a:
-        lines.append(f"  facial markers: visible {a['markers_visible']:.1%}, error median {a['markers_median_px']:.2f} px,"
-                     f" max {a['markers_max_px']:.2f} px")
+        lines.append(f"  facial markers: visible {a['markers_visible']:.1%}, error median "
+                     f"{a['markers_median_px']:.2f} px, max {a['markers_max_px']:.2f} px")
     if "pupils_median_px" in a:
         lines.append(f"  pupils: e <= 0.05 on {a['pupils_within_005']:.0%} of open-eye frames, error median "
                      f"{a['pupils_median_px']:.2f} px; blinks recall {a['blink_recall']:.0%}, precision "
                      f"{a['blink_precision']:.0%}")
     if "gaze_median_deg" in a:
-        lines.append(f"  gaze (exported, eyeballs carried by the head's pose): error median {a['gaze_median_deg']:.1f} deg")
+        lines.append(f"  gaze (exported, eyeballs carried by the head's pose): error median "
+                     f"{a['gaze_median_deg']:.1f} deg")
     if "fap_correlation" in a:
         c = a["fap_correlation"]
-        lines.append(f"  FAPs against the rendered face: correlation {min(c.values()):.2f}..{max(c.values()):.2f} over "
+        lines.append(f"  FAPs against the rendered face: correlation "
+                     f"{min(c.values()):.2f}..{max(c.values()):.2f} over "
                      f"{len(c)} driven FAPs (lowest: {min(c, key=c.get)})")
     lines += [f"time: {', '.join(f'{k} {v:.1f} s' for k, v in result.seconds.items())}"] + result.notes
     from .atomic import atomic_output

@@ -44,7 +44,8 @@ def _angles(look: np.ndarray) -> np.ndarray:
     return np.rad2deg(np.stack([yaw, pitch], axis=-1))
 
 
-def gaze_from_pose(pupils_px: np.ndarray, neutral_px: np.ndarray, rotation: np.ndarray, translation_m: np.ndarray,
+def gaze_from_pose(pupils_px: np.ndarray, neutral_px: np.ndarray, rotation: np.ndarray,
+                   translation_m: np.ndarray,
                    camera_matrix: np.ndarray, neutral_rotation: np.ndarray, neutral_translation_m: np.ndarray,
                    radius_m: float = EYEBALL_RADIUS_M) -> np.ndarray:
     """Each eye's yaw and pitch in the head's frame, relative to looking at the camera at neutral.
@@ -119,7 +120,8 @@ def plausible_gaze(left_deg: np.ndarray, right_deg: np.ndarray) -> tuple[np.ndar
     with np.errstate(invalid="ignore"):
         in_range = ((np.abs(L[:, 0]) <= MAX_YAW_DEG) & (np.abs(Rr[:, 0]) <= MAX_YAW_DEG)
                     & (np.abs(L[:, 1]) <= MAX_PITCH_DEG) & (np.abs(Rr[:, 1]) <= MAX_PITCH_DEG))
-        together = (np.abs(L[:, 0] - Rr[:, 0]) <= MAX_VERGENCE_DEG) & (np.abs(L[:, 1] - Rr[:, 1]) <= MAX_PITCH_DISPARITY_DEG)
+        together = ((np.abs(L[:, 0] - Rr[:, 0]) <= MAX_VERGENCE_DEG)
+                    & (np.abs(L[:, 1] - Rr[:, 1]) <= MAX_PITCH_DISPARITY_DEG))
     keep = seen & in_range & together
     nan = np.full_like(L, np.nan)
     return np.where(keep[:, None], L, nan), np.where(keep[:, None], Rr, nan), seen & ~keep

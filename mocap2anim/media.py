@@ -170,7 +170,8 @@ def extract_audio(source: str | os.PathLike, path: str | os.PathLike, start_s: f
     return SoundTrack(Path(path), int(offset), rate, int(samples.shape[1]), len(samples) / rate)
 
 
-def write_reference_video(source: str | os.PathLike, path: str | os.PathLike, times_s: np.ndarray, fps: Fraction,
+def write_reference_video(source: str | os.PathLike, path: str | os.PathLike, times_s: np.ndarray,
+                          fps: Fraction,
                           autorotate: bool = True, force: bool = False, max_width: int = 960) -> Path:
     """The source as a constant-rate movie: one picture per output frame, the one on screen at its time.
 
@@ -247,7 +248,8 @@ def media_beside(output: str | os.PathLike, source_info, times_s: np.ndarray, fp
         return MediaFiles()
     src = find_source(source_info.uri, take_path)
     if src is None:
-        warnings.warn(f"source video {source_info.uri!r} not found: the export has no sound and no reference video",
+        warnings.warn(f"source video {source_info.uri!r} not found: the export has no sound and no reference "
+                      f"video",
                       MediaWarning, stacklevel=2)
         return MediaFiles()
     out = Path(output)
@@ -263,5 +265,6 @@ def media_beside(output: str | os.PathLike, source_info, times_s: np.ndarray, fp
             warnings.warn(f"{src.name} has no audio: the export has no sound", MediaNote, stacklevel=2)
     if movie is not None:
         write_reference_video(src, movie, times_s, fps,
-                              autorotate=source_info.rotation_deg == source_info.display_rotation_deg, force=force)
+                              autorotate=source_info.rotation_deg == source_info.display_rotation_deg,
+                              force=force)
     return MediaFiles(track, movie)

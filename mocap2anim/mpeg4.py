@@ -82,12 +82,15 @@ def _table() -> tuple[Fap, ...]:
         (13, "raise_r_cornerlip", "MNS", B, "up", "2.5"), (14, "thrust_jaw", "MNS", U, "forward", "2.1"),
         (15, "shift_jaw", "MW", B, "right", "2.1"), (16, "push_b_lip", "MNS", B, "forward", "2.3"),
         (17, "push_t_lip", "MNS", B, "forward", "2.2"), (18, "depress_chin", "MNS", B, "up", "2.10"),
-        (19, "close_t_l_eyelid", "IRISD", B, "down", "3.1"), (20, "close_t_r_eyelid", "IRISD", B, "down", "3.2"),
+        (19, "close_t_l_eyelid", "IRISD", B, "down", "3.1"),
+        (20, "close_t_r_eyelid", "IRISD", B, "down", "3.2"),
         (21, "close_b_l_eyelid", "IRISD", B, "up", "3.3"), (22, "close_b_r_eyelid", "IRISD", B, "up", "3.4"),
         (23, "yaw_l_eyeball", "AU", B, "left", None), (24, "yaw_r_eyeball", "AU", B, "left", None),
         (25, "pitch_l_eyeball", "AU", B, "down", None), (26, "pitch_r_eyeball", "AU", B, "down", None),
-        (27, "thrust_l_eyeball", "ES", B, "forward", None), (28, "thrust_r_eyeball", "ES", B, "forward", None),
-        (29, "dilate_l_pupil", "IRISD", B, "growing", "3.5"), (30, "dilate_r_pupil", "IRISD", B, "growing", "3.6"),
+        (27, "thrust_l_eyeball", "ES", B, "forward", None),
+        (28, "thrust_r_eyeball", "ES", B, "forward", None),
+        (29, "dilate_l_pupil", "IRISD", B, "growing", "3.5"),
+        (30, "dilate_r_pupil", "IRISD", B, "growing", "3.6"),
         (31, "raise_l_i_eyebrow", "ENS", B, "up", "4.1"), (32, "raise_r_i_eyebrow", "ENS", B, "up", "4.2"),
         (33, "raise_l_m_eyebrow", "ENS", B, "up", "4.3"), (34, "raise_r_m_eyebrow", "ENS", B, "up", "4.4"),
         (35, "raise_l_o_eyebrow", "ENS", B, "up", "4.5"), (36, "raise_r_o_eyebrow", "ENS", B, "up", "4.6"),
@@ -100,10 +103,12 @@ def _table() -> tuple[Fap, ...]:
         (48, "head_pitch", "AU", B, "down", None), (49, "head_yaw", "AU", B, "left", None),
         (50, "head_roll", "AU", B, "right", None),
         (51, "lower_t_midlip_o", "MNS", B, "down", "8.1"), (52, "raise_b_midlip_o", "MNS", B, "up", "8.2"),
-        (53, "stretch_l_cornerlip_o", "MW", B, "left", "8.3"), (54, "stretch_r_cornerlip_o", "MW", B, "right", "8.4"),
+        (53, "stretch_l_cornerlip_o", "MW", B, "left", "8.3"),
+        (54, "stretch_r_cornerlip_o", "MW", B, "right", "8.4"),
         (55, "lower_t_lip_lm_o", "MNS", B, "down", "8.5"), (56, "lower_t_lip_rm_o", "MNS", B, "down", "8.6"),
         (57, "raise_b_lip_lm_o", "MNS", B, "up", "8.7"), (58, "raise_b_lip_rm_o", "MNS", B, "up", "8.8"),
-        (59, "raise_l_cornerlip_o", "MNS", B, "up", "8.3"), (60, "raise_r_cornerlip_o", "MNS", B, "up", "8.4"),
+        (59, "raise_l_cornerlip_o", "MNS", B, "up", "8.3"),
+        (60, "raise_r_cornerlip_o", "MNS", B, "up", "8.4"),
         (61, "stretch_l_nose", "ENS", B, "left", "9.1"), (62, "stretch_r_nose", "ENS", B, "right", "9.2"),
         (63, "raise_nose", "ENS", B, "up", "9.3"), (64, "bend_nose", "ENS", B, "right", "9.3"),
         (65, "raise_l_ear", "ENS", B, "up", "10.1"), (66, "raise_r_ear", "ENS", B, "up", "10.2"),
@@ -281,7 +286,8 @@ def stabilise_points(xy: np.ndarray, names: tuple[str, ...], neutral: np.ndarray
         ca = (w * za0).sum(axis=1) / n                                    # centroids
         cb = (w * zr0).sum(axis=1) / n
         da, db = w * (za0 - ca[:, None]), w * (zr0 - cb[:, None])
-        scale_rot = (np.conj(da) * db).sum(axis=1) / (np.abs(da) ** 2).sum(axis=1)   # least-squares similarity
+        scale_rot = (np.conj(da)
+                     * db).sum(axis=1) / (np.abs(da) ** 2).sum(axis=1)   # least-squares similarity
     ok = (n >= 2) & np.isfinite(scale_rot)
     # A frame with fewer than two rigid points seen keeps the last frame's head motion.
     last = np.where(ok, np.arange(len(ok)), -1)
@@ -403,7 +409,8 @@ def stabilise_points_with_pose(xy: np.ndarray, names: tuple[str, ...], neutral: 
     the face plane through that position (the head frame's x-y plane, carried by the measured pose),
     and the offset in that plane is its own motion. The depth is the one that explains the most of the
     point's image motion by the head's (least squares over the take, on a 2 mm grid within
-    ``depth_range_m`` of the head origin's depth, then 0.1 mm steps around the best; a depth at the end of the range costs as much as
+    ``depth_range_m`` of the head origin's depth, then 0.1 mm steps around the best; a depth at the end of the
+    range costs as much as
     ``depth_prior_m`` of rms motion, so a take whose head keeps still keeps its points at that depth).
     Last, the rigid points' mean offset from neutral (when there are any) is taken out of all points:
     what is left of the pose's noise (a fiducial's depth is its least certain coordinate).

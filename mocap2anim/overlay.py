@@ -26,8 +26,8 @@ def draw_frame(image: np.ndarray, take: Take, k: int, camera: Camera | None = No
         for name, (x, y), seen in zip(m.names, m.xy_px[k], m.visible[k]):
             if seen:
                 cv2.circle(out, (int(round(x)), int(round(y))), 6, (0, 255, 255), 1, cv2.LINE_AA)
-                cv2.putText(out, name, (int(x) + 7, int(y) - 5), cv2.FONT_HERSHEY_SIMPLEX, 0.35, (0, 255, 255), 1,
-                            cv2.LINE_AA)
+                cv2.putText(out, name, (int(x) + 7, int(y) - 5), cv2.FONT_HERSHEY_SIMPLEX, 0.35,
+                            (0, 255, 255), 1, cv2.LINE_AA)
     if take.head is not None and take.head.valid[k]:
         R = matrix_from_quat(take.head.quat_wxyz[k])
         if camera is not None and take.head.translation_m is not None:
@@ -42,8 +42,8 @@ def draw_frame(image: np.ndarray, take: Take, k: int, camera: Camera | None = No
         for p, colour in zip(pts[1:], ((0, 0, 255), (0, 200, 0), (255, 0, 0))):
             cv2.arrowedLine(out, o, tuple(int(v) for v in p), colour, 2, cv2.LINE_AA, tipLength=0.2)
         a, b, g = take.head.euler_deg[k]
-        cv2.putText(out, f"head a={a:+.1f} b={b:+.1f} g={g:+.1f} deg", (8, h - 12), cv2.FONT_HERSHEY_SIMPLEX, 0.45,
-                    (255, 255, 255), 1, cv2.LINE_AA)
+        cv2.putText(out, f"head a={a:+.1f} b={b:+.1f} g={g:+.1f} deg", (8, h - 12), cv2.FONT_HERSHEY_SIMPLEX,
+                    0.45, (255, 255, 255), 1, cv2.LINE_AA)
     if take.pupils is not None:
         p = take.pupils
         for xy in (p.left_px[k], p.right_px[k]):

@@ -13,8 +13,9 @@ from .take import Take
 
 __all__ = ["plot_take", "MAIN_FAPS"]
 
-MAIN_FAPS = ("open_jaw", "raise_l_cornerlip_o", "raise_r_cornerlip_o", "stretch_l_cornerlip_o", "raise_l_i_eyebrow",
-             "raise_r_i_eyebrow", "raise_l_o_eyebrow", "lower_t_midlip_o")      # blinks: grey in the gaze panel
+MAIN_FAPS = ("open_jaw", "raise_l_cornerlip_o", "raise_r_cornerlip_o", "stretch_l_cornerlip_o",
+             "raise_l_i_eyebrow",
+             "raise_r_i_eyebrow", "raise_l_o_eyebrow", "lower_t_midlip_o")  # blinks: grey in the gaze panel
 
 
 def plot_take(take: Take, out: str | os.PathLike, force: bool = False) -> Path:
@@ -57,7 +58,8 @@ def plot_take(take: Take, out: str | os.PathLike, force: bool = False) -> Path:
             p = take.pupils
             assert p is not None
             ta = anim.grid.times_s - take.time_s[0]
-            deg = lambda name: np.rad2deg(anim.faps[name] * AU_RAD) if name in anim.faps else np.full(len(ta), np.nan)
+            deg = lambda name: np.rad2deg(anim.faps[name] * AU_RAD) if name in anim.faps else np.full(len(ta),
+                                                                                                      np.nan)
             ax.plot(ta, deg("yaw_l_eyeball"), label="left yaw", lw=1.2)
             ax.plot(ta, deg("pitch_l_eyeball"), label="left pitch", lw=1.2)
             ax.plot(ta, deg("yaw_r_eyeball"), label="right yaw", lw=1, ls="--")

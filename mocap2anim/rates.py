@@ -33,7 +33,8 @@ def parse_fps(value: str | int | float | Fraction) -> Fraction:
         raise ValueError(f"frame rate {value!r} is not a number or a ratio such as 30000/1001") from None
     if rate <= 0:
         raise ValueError(f"frame rate {value!r} is not positive")
-    if rate.denominator != 1 and not (isinstance(value, str) and "/" in value) and not isinstance(value, Fraction):
+    if rate.denominator != 1 and not (isinstance(value, str) and "/" in value) and not isinstance(value,
+                                                                                                  Fraction):
         ntsc = Fraction(round(float(rate) * 1.001) * 1000, 1001)
         if abs(float(rate - ntsc)) < 0.002:
             return ntsc

@@ -54,8 +54,10 @@ FAP_FULL_SCALE = {
     "lower_t_lip_lm": 300.0, "lower_t_lip_rm": 300.0, "raise_b_lip_lm": 300.0, "raise_b_lip_rm": 300.0,
     "raise_l_cornerlip": 300.0, "raise_r_cornerlip": 300.0, "thrust_jaw": 300.0, "shift_jaw": 300.0,
     "push_b_lip": 300.0, "push_t_lip": 300.0, "depress_chin": 300.0,
-    "close_t_l_eyelid": 1024.0, "close_t_r_eyelid": 1024.0, "close_b_l_eyelid": 512.0, "close_b_r_eyelid": 512.0,
-    "yaw_l_eyeball": 52360.0, "yaw_r_eyeball": 52360.0, "pitch_l_eyeball": 52360.0, "pitch_r_eyeball": 52360.0,
+    "close_t_l_eyelid": 1024.0, "close_t_r_eyelid": 1024.0, "close_b_l_eyelid": 512.0,
+    "close_b_r_eyelid": 512.0,
+    "yaw_l_eyeball": 52360.0, "yaw_r_eyeball": 52360.0, "pitch_l_eyeball": 52360.0,
+    "pitch_r_eyeball": 52360.0,
     "raise_l_i_eyebrow": 300.0, "raise_r_i_eyebrow": 300.0, "raise_l_m_eyebrow": 300.0,
     "raise_r_m_eyebrow": 300.0, "raise_l_o_eyebrow": 300.0, "raise_r_o_eyebrow": 300.0,
     "squeeze_l_eyebrow": 200.0, "squeeze_r_eyebrow": 200.0, "puff_l_cheek": 300.0, "puff_r_cheek": 300.0,
@@ -66,7 +68,8 @@ FAP_FULL_SCALE = {
     "raise_b_lip_lm_o": 300.0, "raise_b_lip_rm_o": 300.0, "raise_l_cornerlip_o": 300.0,
     "raise_r_cornerlip_o": 300.0, "stretch_l_nose": 200.0, "stretch_r_nose": 200.0, "raise_nose": 200.0,
     "bend_nose": 200.0, "shift_tongue_tip": 300.0, "raise_tongue_tip": 300.0, "thrust_tongue_tip": 300.0,
-    "raise_tongue": 300.0, "raise_l_ear": 200.0, "raise_r_ear": 200.0, "pull_l_ear": 200.0, "pull_r_ear": 200.0,
+    "raise_tongue": 300.0, "raise_l_ear": 200.0, "raise_r_ear": 200.0, "pull_l_ear": 200.0,
+    "pull_r_ear": 200.0,
 }
 # (52360 AU = 0.5236 rad = 30 degrees.)
 
@@ -111,12 +114,14 @@ class MapEntry:
                 raise MappingError(f"{self.where}.{name}: is {v!r}, expected a finite number")
         lo, hi = self.clamp
         if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
-            raise MappingError(f"{self.where}.clamp: is {list(self.clamp)}, expected [low, high] with low <= high")
+            raise MappingError(f"{self.where}.clamp: is {list(self.clamp)}, expected [low, high] with low <= "
+                               f"high")
         if self.curve is not None:
             pts = np.asarray(self.curve, dtype=np.float64)
             if pts.ndim != 2 or pts.shape[1] != 2 or pts.shape[0] < 2 or not np.all(np.isfinite(pts)) \
                     or np.any(np.diff(pts[:, 0]) <= 0):
-                raise MappingError(f"{self.where}.curve: expected at least two [x, y] points with increasing x")
+                raise MappingError(f"{self.where}.curve: expected at least two [x, y] points with "
+                                   "increasing x")
 
     def apply(self, value: np.ndarray) -> np.ndarray:
         w = np.clip(self.gain * value + self.offset, *self.clamp)
@@ -192,7 +197,8 @@ _ARKIT: dict[str, list[tuple[str, float]]] = {
     "jawOpen": [("open_jaw", 1)], "jawForward": [("thrust_jaw", 1)],
     "jawLeft": [("shift_jaw", -1)], "jawRight": [("shift_jaw", 1)],
     "mouthClose": [("raise_b_midlip_o", 1)],
-    "mouthFunnel": [("push_t_lip", 1)], "mouthPucker": [("stretch_l_cornerlip_o", -1), ("stretch_r_cornerlip_o", -1)],
+    "mouthFunnel": [("push_t_lip", 1)],
+    "mouthPucker": [("stretch_l_cornerlip_o", -1), ("stretch_r_cornerlip_o", -1)],
     "mouthLeft": [("stretch_l_cornerlip_o", 1), ("stretch_r_cornerlip_o", -1)],
     "mouthRight": [("stretch_r_cornerlip_o", 1), ("stretch_l_cornerlip_o", -1)],
     "mouthSmileLeft": [("raise_l_cornerlip_o", 1)], "mouthSmileRight": [("raise_r_cornerlip_o", 1)],
@@ -269,7 +275,8 @@ def load_mapping(path: str | os.PathLike) -> ShapeKeyMapping:
             raise MappingError(f"{where}.curve: expected a list of [x, y] number pairs")
         entries.append(MapEntry(source, row["target"], row.get("gain", default_gain), row.get("offset", 0.0),
                                 (float(clamp[0]), float(clamp[1])),
-                                None if curve is None else tuple((float(x), float(y)) for x, y in curve), where))
+                                None if curve is None else tuple((float(x), float(y)) for x, y in curve),
+                                where))
     ranges: dict[str, tuple[float, float]] = {}
     for e in entries:
         lo, hi = ranges.get(e.target, (math.inf, -math.inf))
@@ -323,5 +330,6 @@ def apply_mapping(faps: FapValues, mapping: ShapeKeyMapping) -> tuple[tuple[str,
     if not targets:
         return (), np.zeros((F, 0)), unmapped
     weights = np.column_stack([
-        np.where(seen[t], np.clip(sums[t], *mapping.ranges.get(t, (-np.inf, np.inf))), np.nan) for t in targets])
+        np.where(seen[t], np.clip(sums[t], *mapping.ranges.get(t, (-np.inf, np.inf))), np.nan)
+        for t in targets])
     return targets, weights, unmapped

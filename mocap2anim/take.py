@@ -98,7 +98,8 @@ def _check_shape(name: str, a: np.ndarray, shape: tuple[int | None, ...]) -> Non
 
 
 def _shape_text(shape: tuple[int | None, ...]) -> str:
-    return "(" + ", ".join("any" if s is None else str(s) for s in shape) + ("," if len(shape) == 1 else "") + ")"
+    return "(" + ", ".join("any" if s is None else str(s) for s in shape) + ("," if len(shape) == 1
+                                                                             else "") + ")"
 
 
 def _first(mask: np.ndarray) -> str:
@@ -215,16 +216,21 @@ class SourceInfo:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v <= 0:
                 raise TakeFormatError(f"source.{name}", f"is {v!r}, expected a positive integer")
-        if self.fps_nominal is not None and (not isinstance(self.fps_nominal, Fraction) or self.fps_nominal <= 0):
-            raise TakeFormatError("source.fps_nominal", f"is {self.fps_nominal!r}, expected a positive Fraction")
+        if self.fps_nominal is not None and (not isinstance(self.fps_nominal, Fraction)
+                                             or self.fps_nominal <= 0):
+            raise TakeFormatError("source.fps_nominal",
+                                  f"is {self.fps_nominal!r}, expected a positive Fraction")
         for name in ("rotation_deg", "display_rotation_deg"):
             if getattr(self, name) not in (0, 90, 180, 270):
-                raise TakeFormatError(f"source.{name}", f"is {getattr(self, name)!r}, expected 0, 90, 180 or 270")
-        if isinstance(self.decode_errors, bool) or not isinstance(self.decode_errors, int) or self.decode_errors < 0:
+                raise TakeFormatError(f"source.{name}",
+                                      f"is {getattr(self, name)!r}, expected 0, 90, 180 or 270")
+        errors = self.decode_errors
+        if isinstance(errors, bool) or not isinstance(errors, int) or errors < 0:
             raise TakeFormatError("source.decode_errors", f"is {self.decode_errors!r}, expected a count >= 0")
         bad = [i for i in self.damaged if not 0 <= i < self.frame_count]
         if bad:
-            raise TakeFormatError("source.damaged", f"holds frame index {bad[0]}, expected 0..{self.frame_count - 1}")
+            raise TakeFormatError("source.damaged", f"holds frame index {bad[0]}, expected "
+                                                    f"0..{self.frame_count - 1}")
 
 
 @dataclass(frozen=True, slots=True)
@@ -284,7 +290,8 @@ class HeadTrack:
             _check_lost_rows("head.error_px", err, valid, "head.valid")
             object.__setattr__(self, "error_px", err)
         if self.camera_matrix is not None:
-            object.__setattr__(self, "camera_matrix", _float_array("head.camera_matrix", self.camera_matrix, (3, 3)))
+            object.__setattr__(self, "camera_matrix",
+                               _float_array("head.camera_matrix", self.camera_matrix, (3, 3)))
 
     @property
     def frame_count(self) -> int:
@@ -334,7 +341,8 @@ class MarkerTracks:
             _check_lost_rows("markers.xy_face_px", face, visible, "markers.visible")
             object.__setattr__(self, "xy_face_px", face)
         if self.camera not in (None, "static", "head-mounted"):
-            raise TakeFormatError("markers.camera", f"is {self.camera!r}, expected 'static', 'head-mounted' or null")
+            raise TakeFormatError("markers.camera",
+                                  f"is {self.camera!r}, expected 'static', 'head-mounted' or null")
         object.__setattr__(self, "names", names)
         object.__setattr__(self, "visible", visible)
         object.__setattr__(self, "xy_px", xy)
@@ -474,7 +482,8 @@ def take_to_dict(take: Take) -> dict:
             "decode_errors": src.decode_errors,
             "damaged": [int(i) for i in src.damaged],
             "audio": None if src.audio is None else {
-                "codec": src.audio.codec, "sample_rate": src.audio.sample_rate, "channels": src.audio.channels,
+                "codec": src.audio.codec, "sample_rate": src.audio.sample_rate,
+                "channels": src.audio.channels,
                 "start_s": src.audio.start_s, "duration_s": src.audio.duration_s},
         },
         "options": dict(take.options),
@@ -522,7 +531,8 @@ def _get(doc: Mapping, key: str, where: str, kind: type | tuple[type, ...] | Non
     value = doc[key]
     if value is None and optional:
         return None
-    if kind is not None and (not isinstance(value, kind) or (isinstance(value, bool) and bool not in _tuple(kind))):
+    if kind is not None and (not isinstance(value, kind)
+                             or (isinstance(value, bool) and bool not in _tuple(kind))):
         expected = " or ".join(k.__name__ for k in _tuple(kind))
         raise TakeFormatError(name, f"is {type(value).__name__} {value!r:.40}, expected {expected}")
     return value
@@ -537,7 +547,8 @@ def _audio_from_dict(a: Mapping | None) -> AudioInfo | None:
         return None
     where = "source.audio"
     return AudioInfo(codec=_get(a, "codec", where, str), sample_rate=_get(a, "sample_rate", where, int),
-                     channels=_get(a, "channels", where, int), start_s=float(_get(a, "start_s", where, (int, float))),
+                     channels=_get(a, "channels", where, int),
+                     start_s=float(_get(a, "start_s", where, (int, float))),
                      duration_s=_get(a, "duration_s", where, (int, float), optional=True))
 
 
@@ -694,7 +705,8 @@ def _reject_constant(name: str):
     raise json.JSONDecodeError(f"{name} is not allowed (use null for a lost value)", name, 0)
 
 
-_TIMESTAMP_WORDS = {"dts-reordered": "the container stores decode times only; given to the pictures in display order"}
+_TIMESTAMP_WORDS = {"dts-reordered": "the container stores decode times only; given to the pictures in "
+                                     "display order"}
 
 
 def damage_summary(src: SourceInfo) -> str:
@@ -713,9 +725,11 @@ def order_summary(timing: TimingFindings) -> str:
     """One line naming how many timestamps go backwards or repeat, and where ("" when none)."""
     parts = []
     if timing.backwards:
-        parts.append(f"{len(timing.backwards)} timestamp(s) go backwards (frames {_ranges(timing.backwards)})")
+        parts.append(f"{len(timing.backwards)} timestamp(s) go backwards "
+                     f"(frames {_ranges(timing.backwards)})")
     if timing.duplicates:
-        parts.append(f"{len(timing.duplicates)} duplicated timestamp(s) (frames {_ranges(timing.duplicates)})")
+        parts.append(f"{len(timing.duplicates)} duplicated timestamp(s) "
+                     f"(frames {_ranges(timing.duplicates)})")
     return "; ".join(parts)
 
 
@@ -757,7 +771,8 @@ def describe_take(take: Take, name: str = "take") -> str:
         f"source   {src.uri} ({src.kind}, {codec}{src.width_px}x{src.height_px}, nominal {fps} fps)",
         f"frames   {T} decoded, {take.time_s[0]:.3f} s to {take.time_s[-1]:.3f} s ({take.duration_s:.3f} s)",
         f"timing   {src.timing.summary()}" + ("" if src.timestamps in ("pts", "index/fps") else
-                                                 f" (timestamps: {_TIMESTAMP_WORDS.get(src.timestamps, src.timestamps)})"),
+                                                 f" (timestamps: "
+                                                 f"{_TIMESTAMP_WORDS.get(src.timestamps, src.timestamps)})"),
     ]
     for gap in src.timing.gaps[:5]:
         lines.append(f"           gap before frame {gap.index}: {gap.start_s:.3f} s -> {gap.end_s:.3f} s, "
@@ -770,7 +785,8 @@ def describe_take(take: Take, name: str = "take") -> str:
         when = ("with the first frame" if abs(lead) < 5e-4 else
                 f"{abs(lead):.3f} s {'after' if lead > 0 else 'before'} the first frame")
         length = f", {a.duration_s:.3f} s" if a.duration_s else ""
-        lines.append(f"audio    {a.codec}, {a.sample_rate} Hz, {a.channels} channel(s){length}, starts {when}")
+        lines.append(f"audio    {a.codec}, {a.sample_rate} Hz, {a.channels} channel(s){length}, "
+                     f"starts {when}")
     elif src.kind == "video":
         lines.append("audio    none")
     picture = []

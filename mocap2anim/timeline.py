@@ -100,7 +100,8 @@ class OutputGrid:
         start = float(t.min()) if start_s is None else float(start_s)
         span = float(t.max()) - start
         if span < 0:
-            raise InputError(f"start time {start:.6g} s is after the end of the source ({float(t.max()):.6g} s)")
+            raise InputError(f"start time {start:.6g} s is after the end of the source "
+                             f"({float(t.max()):.6g} s)")
         n = int(math.floor(span * float(fps) + 1e-9)) + 1
         return cls(fps=fps, start_s=start, frame_count=n)
 
@@ -129,7 +130,8 @@ class Smoothing:
     def __post_init__(self):
         for name in ("min_cutoff_hz", "d_cutoff_hz"):
             if not getattr(self, name) > 0:
-                raise InputError(f"smoothing {name} is {getattr(self, name)!r}, expected a positive frequency")
+                raise InputError(f"smoothing {name} is {getattr(self, name)!r}, expected a positive "
+                                 "frequency")
         if not self.beta >= 0:
             raise InputError(f"smoothing beta is {self.beta!r}, expected >= 0")
 
@@ -149,7 +151,8 @@ def parse_smoothing(text: str | None) -> Smoothing | None:
         if not 1 <= len(parts) <= 2:
             raise ValueError
     except ValueError:
-        raise InputError(f"--smooth is {text!r}, expected MIN_CUTOFF_HZ[,BETA], e.g. 1.5 or 1.5,0.01") from None
+        raise InputError(f"--smooth is {text!r}, expected MIN_CUTOFF_HZ[,BETA], e.g. 1.5 or "
+                         "1.5,0.01") from None
     return Smoothing(min_cutoff_hz=parts[0], beta=parts[1] if len(parts) > 1 else 0.0, zero_phase=True)
 
 
@@ -307,7 +310,8 @@ class _Samples:
         return g, cum_m[i] + ch * s
 
     def box(self, tq: np.ndarray, width: float, method: str) -> tuple[np.ndarray, np.ndarray]:
-        """Average of the interpolant over a window of ``width`` centred on each ``tq``: (F, C), measured (F,).
+        """Average of the interpolant over a window of ``width`` centred on each ``tq``: (F, C), measured
+        (F,).
 
         A window must stand for its key's own time: where it would reach past the end of the bridged
         run of samples that holds ``tq`` (the first and last keys of a take, the edges of a long gap),
@@ -427,7 +431,8 @@ def _gap_reports(name: str, samples: _Samples | None, time_s: np.ndarray, grid_t
     return reports
 
 
-def resample_scalars(time_s: np.ndarray, values: np.ndarray, grid: OutputGrid, valid: np.ndarray | None = None,
+def resample_scalars(time_s: np.ndarray, values: np.ndarray, grid: OutputGrid,
+                     valid: np.ndarray | None = None,
                      options: ResampleOptions | None = None, name: str = "channel"
                      ) -> tuple[np.ndarray, np.ndarray, list[GapReport]]:
     """Resample scalar channels onto ``grid``.
@@ -492,7 +497,8 @@ def resample_scalars(time_s: np.ndarray, values: np.ndarray, grid: OutputGrid, v
     return out, measured, gaps
 
 
-def resample_quats(time_s: np.ndarray, quat_wxyz: np.ndarray, grid: OutputGrid, valid: np.ndarray | None = None,
+def resample_quats(time_s: np.ndarray, quat_wxyz: np.ndarray, grid: OutputGrid,
+                   valid: np.ndarray | None = None,
                    options: ResampleOptions | None = None, name: str = "rotation"
                    ) -> tuple[np.ndarray, np.ndarray, list[GapReport]]:
     """Resample unit quaternions onto ``grid`` on the sphere.
@@ -522,7 +528,8 @@ def resample_quats(time_s: np.ndarray, quat_wxyz: np.ndarray, grid: OutputGrid, 
     grid_t = grid.times_s
     out = np.full((grid_t.size, 4), np.nan)
     if not ok.any():
-        return out, np.zeros(grid_t.size, bool), _gap_reports(name, None, t, grid_t, np.zeros(grid_t.size, bool))
+        return out, np.zeros(grid_t.size, bool), _gap_reports(name, None, t, grid_t,
+                                                              np.zeros(grid_t.size, bool))
     order = np.argsort(t[ok], kind="stable")
     qc = quat_make_continuous(q[ok][order])
     samples = _Samples(t[ok][order], qc, options.max_gap_s)
@@ -579,7 +586,8 @@ def resample_flags(time_s: np.ndarray, flags: np.ndarray, grid: OutputGrid, vali
     empty = b == a
     if empty.any():
         # No source frame in the interval (upsampling): the nearest one, if within half a max gap.
-        j = np.clip(np.searchsorted(t, grid_t[empty]), 1, t.size - 1) if t.size > 1 else np.zeros(empty.sum(), int)
+        j = np.clip(np.searchsorted(t, grid_t[empty]), 1, t.size - 1) if t.size > 1 else np.zeros(empty.sum(),
+                                                                                                  int)
         if t.size > 1:
             j = np.where(np.abs(t[j - 1] - grid_t[empty]) <= np.abs(t[j] - grid_t[empty]), j - 1, j)
         near = np.abs(t[j] - grid_t[empty]) <= max(options.max_gap_s / 2, half)
@@ -714,7 +722,8 @@ def resample_take(take, fps: Fraction | int | str, start_s: float | None = None,
         kw.update(head_quat_wxyz=q, head_measured=m)
         gaps += g
         if h.translation_m is not None:
-            tr, _, _ = resample_scalars(t, h.translation_m, grid, h.valid[:, None], options, name="head.translation")
+            tr, _, _ = resample_scalars(t, h.translation_m, grid, h.valid[:, None], options,
+                                        name="head.translation")
             kw["head_translation_m"] = tr
     if take.markers is not None:
         mk = take.markers
@@ -722,10 +731,12 @@ def resample_take(take, fps: Fraction | int | str, start_s: float | None = None,
         xy, m, g = resample_scalars(t, mk.xy_px.reshape(T, 2 * N), grid, np.repeat(mk.visible, 2, axis=1),
                                     options, name="markers")
         kw.update(markers_xy_px=xy.reshape(-1, N, 2), markers_measured=m[:, ::2], marker_names=mk.names)
-        gaps += [GapReport(_marker_label(r.channel, mk.names), r.start_s, r.end_s, r.output_frames) for r in g]
+        gaps += [GapReport(_marker_label(r.channel, mk.names), r.start_s, r.end_s, r.output_frames)
+                 for r in g]
     if take.pupils is not None:
         p = take.pupils
-        for attr, src, label in (("pupil_left_px", p.left_px, "pupils.left"), ("pupil_right_px", p.right_px, "pupils.right"),
+        for attr, src, label in (("pupil_left_px", p.left_px, "pupils.left"),
+                                 ("pupil_right_px", p.right_px, "pupils.right"),
                                  ("gaze_left_deg", p.gaze_left_deg, "gaze.left"),
                                  ("gaze_right_deg", p.gaze_right_deg, "gaze.right")):
             v, _, g = resample_scalars(t, src, grid, None, options, name=label)

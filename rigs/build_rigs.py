@@ -7,12 +7,14 @@ the ARKit alias set, and eye bones.
 Writes ``head_rig.usda`` (UsdSkel: a SkelRoot with the Skeleton ``Skel`` — joints head, head/eye_L,
 head/eye_R — a head mesh with BlendShape targets named by FAP, and two eye meshes bound to the eye
 joints) and ``head_rig.blend`` (the same mesh with the same shape keys, an armature with the same
-bones, eyes parented to their bones), both from one geometry, so they match. The ARKit-named shapes are combinations of the FAP shapes
+bones, eyes parented to their bones), both from one geometry, so they match. The ARKit-named shapes are
+combinations of the FAP shapes
 (see ``mocap2anim.retarget``'s ARKit preset), so the rig works with ``--map fap`` and ``--map arkit``.
 
 Geometry: metres, Y up (USD) / Z up (Blender), the face looking along +z (USD) / -y (Blender, the
 front view). Meshes hold world-space points; in Blender they are parented to their bones with the
-parent inverse that keeps them in place, so a bone's rotation turns them about the bone's head. A shape key moves the vertices around its feature point along the FAP's direction by
+parent inverse that keeps them in place, so a bone's rotation turns them about the bone's head. A shape key
+moves the vertices around its feature point along the FAP's direction by
 the FAP's full-scale value times the rig's own FAPU (so weight 1 = full scale, see
 ``mocap2anim.retarget.FAP_FULL_SCALE``); bidirectional FAPs get ``slider_min = -1`` in Blender.
 """
@@ -244,7 +246,8 @@ def write_usd_rig(path: Path) -> Path:
     joints = ["head", "head/eye_L", "head/eye_R"]
     skel.CreateJointsAttr(joints)
     eye_r = EYE_OFFSET * [-1, 1, 1]
-    local = [Gf.Matrix4d(1).SetTranslate(Gf.Vec3d(*HEAD_CENTRE)), Gf.Matrix4d(1).SetTranslate(Gf.Vec3d(*EYE_OFFSET)),
+    local = [Gf.Matrix4d(1).SetTranslate(Gf.Vec3d(*HEAD_CENTRE)),
+             Gf.Matrix4d(1).SetTranslate(Gf.Vec3d(*EYE_OFFSET)),
              Gf.Matrix4d(1).SetTranslate(Gf.Vec3d(*eye_r))]
     world = [local[0], local[1] * local[0], local[2] * local[0]]
     skel.CreateRestTransformsAttr(Vt.Matrix4dArray(local))
@@ -339,7 +342,8 @@ def write_blend_rig(path: Path) -> Path:
         arm_data.edit_bones[side].parent = arm_data.edit_bones["head"]
     bpy.ops.object.mode_set(mode="OBJECT")
 
-    head = make_mesh("Head", g["head_points"] + HEAD_CENTRE, g["counts"], g["indices"], g["head_parts"], HEAD_PARTS)
+    head = make_mesh("Head", g["head_points"] + HEAD_CENTRE, g["counts"], g["indices"], g["head_parts"],
+                     HEAD_PARTS)
     head.parent, head.parent_type, head.parent_bone = arm, "BONE", "head"
     head.matrix_parent_inverse = (arm.matrix_world @ arm.pose.bones["head"].matrix
                                   @ _translation(0, arm_data.bones["head"].length, 0)).inverted()

@@ -38,7 +38,8 @@ def render_eye(rng) -> np.ndarray:
     cv2.circle(pupil, (int(ix), int(cy)), int(r * 0.45), 255, -1, cv2.LINE_AA)
     pupil &= mask
     img = np.where(pupil > 0, rng.uniform(10, 35), img)
-    cv2.ellipse(img, (int(cx), int(cy)), (int(ax), int(ay)), 0, 180, 360, float(rng.uniform(20, 60)), 2, cv2.LINE_AA)
+    cv2.ellipse(img, (int(cx), int(cy)), (int(ax), int(ay)), 0, 180, 360, float(rng.uniform(20, 60)), 2,
+                cv2.LINE_AA)
     return cv2.GaussianBlur(img, (0, 0), 1.2)
 
 

@@ -40,7 +40,8 @@ class Lens:
         pts = np.stack([u.ravel(), v.ravel()], axis=1).astype(np.float64)
         if any(self.dist):
             xy = cv2.undistortPointsIter(pts.reshape(-1, 1, 2), self.matrix, np.array(self.dist), None, None,
-                                         (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 40, 1e-10)).reshape(-1, 2)
+                                         (cv2.TERM_CRITERIA_COUNT
+                                          | cv2.TERM_CRITERIA_EPS, 40, 1e-10)).reshape(-1, 2)
         else:
             xy = (pts - self.matrix[:2, 2]) / self.f
         d = np.concatenate([xy, np.ones((xy.shape[0], 1))], axis=1)

@@ -6,7 +6,8 @@ The performer is built here from its own numbers, not from the library's models:
 - a head (an ellipsoid with a nose) wearing a real portrait (scikit-image's astronaut) projected from
   the front, with two holes where the eyes are;
 - eyeballs (sclera, iris, pupil, on a sphere of :data:`EYEBALL_RADIUS_M`, glossy: the key light leaves a
-  small glint on the cornea) that turn in their sockets by a known gaze, and upper lids (a skin shell with a lash line) that close over them;
+  small glint on the cornea) that turn in their sockets by a known gaze, and upper lids (a skin shell with a
+  lash line) that close over them;
 - a face that deforms: shape keys (jaw open, smile left/right, brows up left/right, upper lip up) move
   the skin and the texture with it; coloured facial markers (small spheres) sit on the skin at their
   MPEG-4 feature points and move with it;
@@ -47,7 +48,8 @@ EYEBALL_RADIUS_M = 0.0118
 EYE_DEPTH_M = 0.0125                       # eyeball centre behind the skin surface
 IRIS_DEG, PUPIL_DEG = 31.0, 11.0           # angular radii on the eyeball
 HOLE = (0.0105, 0.0052)                    # eye opening half width, half height
-LID_OPEN_DEG, LID_CLOSED_DEG = 48.0, -27.0 # elevation of the upper lid's margin (shut: the lashes along the opening's lower edge)
+# Elevation of the upper lid's margin (shut: the lashes along the opening's lower edge).
+LID_OPEN_DEG, LID_CLOSED_DEG = 48.0, -27.0
 TAG_M = 0.030
 TAG_Z = 0.083
 MARKER_RADIUS_M = 0.0032
@@ -55,7 +57,8 @@ HEAD_DISTANCE_M = 0.55
 
 #: Feature points as (x, z) on the skin: measured on the portrait (image point -> metres).
 def _fdp_from_px(px: float, py: float) -> tuple[float, float]:
-    return ((px - TEXTURE_EYES_PX[0]) / TEXTURE_PX_PER_M, EYE_Z + (TEXTURE_EYES_PX[1] - py) / TEXTURE_PX_PER_M)
+    return ((px - TEXTURE_EYES_PX[0]) / TEXTURE_PX_PER_M,
+            EYE_Z + (TEXTURE_EYES_PX[1] - py) / TEXTURE_PX_PER_M)
 
 
 FDP_XZ = {
@@ -469,7 +472,8 @@ def _build_lid(bpy, name, centre, parent, skin_rgb):
 
 
 def _build_tag(bpy, parent):
-    tag = cv2.aruco.generateImageMarker(cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_APRILTAG_36h11), 3, 80)
+    tag = cv2.aruco.generateImageMarker(cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_APRILTAG_36h11), 3,
+                                        80)
     cell = 80 // 10          # 36h11 is 8 cells + a 1-cell border each side: 10 cells
     quiet = 2 * cell
     img = np.pad(tag, quiet, constant_values=255)

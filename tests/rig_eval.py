@@ -22,9 +22,10 @@ class RigScore:
     max_angle_deg: float     # largest rotation error of a posed frame
 
     def line(self) -> str:
-        return (f"{self.condition:12s} {self.method:16s} posed {100 * self.posed_rate:5.1f} % of {self.eligible:3d}, "
-                f"wrong {self.wrong:3d}, median {np.round(self.median_deg, 2)} p95 {np.round(self.p95_deg, 2)} "
-                f"deg, max {self.max_angle_deg:6.2f} deg")
+        return (f"{self.condition:12s} {self.method:16s} posed {100 * self.posed_rate:5.1f} % of "
+                f"{self.eligible:3d}, "
+                f"wrong {self.wrong:3d}, median {np.round(self.median_deg, 2)} p95 "
+                f"{np.round(self.p95_deg, 2)} deg, max {self.max_angle_deg:6.2f} deg")
 
 
 def angle_errors(est_deg, true_deg):
@@ -47,5 +48,6 @@ def score_rig(clip, frames, method: str = "markers3", tracker: ThreePointTracker
     ok = found & np.isfinite(err).all(axis=1)
     med = np.median(err[ok], axis=0) if ok.any() else np.full(3, np.nan)
     p95 = np.percentile(err[ok], 95, axis=0) if ok.any() else np.full(3, np.nan)
-    return RigScore(clip.condition, method, int(eligible.sum()), float(found[eligible].mean()) if eligible.any() else 1.0,
+    return RigScore(clip.condition, method, int(eligible.sum()),
+                    float(found[eligible].mean()) if eligible.any() else 1.0,
                     wrong, med, p95, float(np.nanmax(angle)) if found.any() else float("nan"))

@@ -75,7 +75,8 @@ def write_av_clip(path: str | Path, times_s: np.ndarray, flash_index: int, audio
     return path
 
 
-def tone_bursts(duration_s: float, onsets_s, rate: int = RATE, freq: float = 880.0, length_s: float = 0.08) -> np.ndarray:
+def tone_bursts(duration_s: float, onsets_s, rate: int = RATE, freq: float = 880.0,
+                length_s: float = 0.08) -> np.ndarray:
     """(N,) float32: silence with a short tone burst (raised-cosine edged) at each onset."""
     x = np.zeros(int(round(duration_s * rate)), np.float32)
     n = int(length_s * rate)
@@ -87,7 +88,8 @@ def tone_bursts(duration_s: float, onsets_s, rate: int = RATE, freq: float = 880
     return x
 
 
-def add_audio(video: str | Path, out: str | Path, samples: np.ndarray, start_s: float, rate: int = RATE) -> Path:
+def add_audio(video: str | Path, out: str | Path, samples: np.ndarray, start_s: float,
+              rate: int = RATE) -> Path:
     """``video``'s streams copied as they are (no re-encoding) into ``out`` with ``samples`` as an AAC track
     whose first sample plays at container time ``start_s``."""
     import av
@@ -106,7 +108,8 @@ def add_audio(video: str | Path, out: str | Path, samples: np.ndarray, start_s: 
             dst.mux(packet)
         first = int(round(start_s * rate))
         for i in range(0, len(samples), 1024):
-            frame = av.AudioFrame.from_ndarray(samples[None, i: i + 1024].astype(np.float32), format="fltp", layout="mono")
+            frame = av.AudioFrame.from_ndarray(samples[None, i: i + 1024].astype(np.float32), format="fltp",
+                                               layout="mono")
             frame.sample_rate, frame.pts, frame.time_base = rate, first + i, Fraction(1, rate)
             for p in a.encode(frame):
                 dst.mux(p)

@@ -48,8 +48,10 @@ def warp_frames(image, left, right, n, rng):
         M = cv2.getRotationMatrix2D((w / 2, h / 2), a, s)
         M[:, 2] += rng.uniform(-20, 20, 2)
         img = cv2.warpAffine(image, M, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
-        img = np.clip(img * rng.uniform(0.7, 1.2) + rng.uniform(-20, 20) + rng.normal(0, 3, img.shape), 0, 255)
-        ok, buf = cv2.imencode(".jpg", img.astype(np.uint8), [cv2.IMWRITE_JPEG_QUALITY, int(rng.uniform(60, 95))])
+        img = np.clip(img * rng.uniform(0.7, 1.2) + rng.uniform(-20, 20) + rng.normal(0, 3, img.shape), 0,
+                      255)
+        ok, buf = cv2.imencode(".jpg", img.astype(np.uint8),
+                               [cv2.IMWRITE_JPEG_QUALITY, int(rng.uniform(60, 95))])
         img = cv2.imdecode(buf, cv2.IMREAD_COLOR)
         warp = lambda p: M[:, :2] @ p + M[:, 2]
         frames.append((img, warp(left), warp(right)))

@@ -69,7 +69,8 @@ def render_face_markers(layout: MarkerLayout, mode: str, n: int = 1000, static: 
             a = np.deg2rad(8 * np.sin(2 * np.pi * 1.3 * u))
             s = 1 + 0.05 * np.sin(2 * np.pi * 0.7 * u)
             R = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]]) * s
-            p = (p - [320, 240]) @ R.T + [320, 240] + [30 * np.sin(2 * np.pi * 0.9 * u), 20 * np.sin(2 * np.pi * 1.1 * u)]
+            p = (p - [320, 240]) @ R.T + [320, 240] + [30 * np.sin(2 * np.pi * 0.9 * u),
+                                                       20 * np.sin(2 * np.pi * 1.1 * u)]
         truth.append(p)
         gain = 0.8 + 0.35 * u
         if mode == "intensity":
@@ -87,7 +88,8 @@ def render_face_markers(layout: MarkerLayout, mode: str, n: int = 1000, static: 
             if hidden[k, j]:
                 continue
             colour = (250, 250, 250) if mode == "intensity" else MARKER_BGR[mode][colours[j]]
-            cv2.circle(img, (int(round(x * 16)), int(round(y * 16))), 5 * 16, colour, -1, cv2.LINE_AA, shift=4)
+            cv2.circle(img, (int(round(x * 16)), int(round(y * 16))), 5 * 16, colour, -1, cv2.LINE_AA,
+                       shift=4)
         if mode == "intensity":
             for _ in range(6):      # glints on teeth and eyes: one or two pixels
                 gx, gy = int(rng.uniform(200, 440)), int(rng.uniform(150, 400))

@@ -88,14 +88,16 @@ def render_clip(n: int = 300, seed: int = 4, marker_size_m: float = 0.07, marker
         # Texture edge coordinates (pixel centres at integers, so edges at -0.5 and N-0.5) -> marker plane.
         N = tex.shape[0]
         tex_pts = np.array([[-0.5, -0.5], [N - 0.5, -0.5], [N - 0.5, N - 0.5], [-0.5, N - 0.5]])
-        plane = np.column_stack([(tex_pts[:, 0] + 0.5 - N / 2) * texel_m, -(tex_pts[:, 1] + 0.5 - N / 2) * texel_m,
+        plane = np.column_stack([(tex_pts[:, 0] + 0.5 - N / 2) * texel_m, -(tex_pts[:, 1] + 0.5 - N / 2)
+                                 * texel_m,
                                  np.zeros(4)])
         cam = plane @ R_marker.T + trans[k]
         img_pts = (cam @ K2.T)
         img_pts = img_pts[:, :2] / img_pts[:, 2:]
         H = cv2.getPerspectiveTransform(tex_pts.astype(np.float32), img_pts.astype(np.float32))
         warped = cv2.warpPerspective(tex, H, (WIDTH * 2, HEIGHT * 2), flags=cv2.INTER_LINEAR, borderValue=0)
-        mask = cv2.warpPerspective(np.full_like(tex, 255), H, (WIDTH * 2, HEIGHT * 2), flags=cv2.INTER_LINEAR) / 255.0
+        mask = cv2.warpPerspective(np.full_like(tex, 255), H, (WIDTH * 2, HEIGHT
+                                                               * 2), flags=cv2.INTER_LINEAR) / 255.0
         img = bg * (1 - mask[..., None]) + warped[..., None] * mask[..., None]
         img = cv2.resize(img.astype(np.float32), (WIDTH, HEIGHT), interpolation=cv2.INTER_AREA)
         # Square corners in the output image for the width measure and the blur direction.

@@ -72,7 +72,8 @@ def _scene(mode: str, rng) -> np.ndarray:
                 colour = np.array([40, 40, 220]) if rng.random() < 0.5 else np.array([40, 210, 230])
             centre = (int(rng.uniform(0, WIDTH)), int(rng.uniform(0, HEIGHT)))
             if rng.random() < 0.5:
-                cv2.rectangle(img, centre, (centre[0] + int(rng.uniform(10, 90)), centre[1] + int(rng.uniform(10, 90))),
+                cv2.rectangle(img, centre,
+                              (centre[0] + int(rng.uniform(10, 90)), centre[1] + int(rng.uniform(10, 90))),
                               colour.tolist(), -1)
             else:
                 cv2.circle(img, centre, int(rng.uniform(5, 40)), colour.tolist(), -1)
@@ -82,7 +83,8 @@ def _scene(mode: str, rng) -> np.ndarray:
         img = cv2.GaussianBlur(img, (0, 0), 1.0)
     elif mode == "intensity":
         img[:] = 18
-        img += cv2.GaussianBlur(rng.uniform(0, 30, (HEIGHT, WIDTH, 1)).astype(np.float32), (0, 0), 4)[..., None]
+        img += cv2.GaussianBlur(rng.uniform(0, 30, (HEIGHT, WIDTH, 1)).astype(np.float32), (0, 0), 4)[...,
+                                                                                                      None]
         for _ in range(30):             # glints on teeth, eyes, skin: 1-2 px
             x, y = int(rng.uniform(0, WIDTH - 2)), int(rng.uniform(0, HEIGHT - 2))
             img[y:y + int(rng.integers(1, 3)), x:x + 1] = 250

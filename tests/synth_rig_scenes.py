@@ -53,7 +53,8 @@ def _photo(name: str) -> np.ndarray:
 
 
 def _backgrounds(name: str, n: int, pan_px: int = 60) -> list[np.ndarray]:
-    """The photograph scaled to cover the frame, panning slowly (the scene moves, as with a hand-held camera)."""
+    """The photograph scaled to cover the frame, panning slowly (the scene moves, as with a hand-held
+    camera)."""
     photo = _photo(name)
     h, w = photo.shape[:2]
     s = max((WIDTH + pan_px) / w, (HEIGHT + pan_px) / h)
@@ -100,8 +101,8 @@ def render_rig_clip(condition: str, n: int = 120, seed: int = 7) -> RigClip:
     if condition == "distortion":
         lens = Lens(WIDTH, HEIGHT, F_PX, (-0.24, 0.08, 0.0, 0.0, 0.0))
         # A calibration that is close, not exact: 1 % focal length, k1 off by 0.02.
-        camera = Camera(WIDTH, HEIGHT, F_PX * 1.01, F_PX * 1.01, (WIDTH - 1) / 2 + 1.5, (HEIGHT - 1) / 2 - 1.0,
-                        distortion=np.array([-0.22, 0.07, 0.0, 0.0, 0.0]))
+        camera = Camera(WIDTH, HEIGHT, F_PX * 1.01, F_PX * 1.01, (WIDTH - 1) / 2 + 1.5,
+                        (HEIGHT - 1) / 2 - 1.0, distortion=np.array([-0.22, 0.07, 0.0, 0.0, 0.0]))
     if condition == "merge":
         q, t = _extreme_path(n)
     else:
@@ -118,7 +119,8 @@ def render_rig_clip(condition: str, n: int = 120, seed: int = 7) -> RigClip:
         subframes = []
         for j in range(blur_steps):
             # The shutter is open for half the frame interval (all of it in "blur").
-            du = 0.0 if blur_steps == 1 else (j / (blur_steps - 1) - 0.5) * (1.0 if condition == "blur" else 0.5) / n
+            du = 0.0 if blur_steps == 1 else (j / (blur_steps - 1) - 0.5) * (1.0 if condition == "blur"
+                                                                             else 0.5) / n
             kk = min(max(u + du, 0.0), 1.0) * (n - 1)
             i0 = int(np.floor(kk))
             i1 = min(i0 + 1, n - 1)
@@ -139,7 +141,8 @@ def render_rig_clip(condition: str, n: int = 120, seed: int = 7) -> RigClip:
         r_px = F_PX * RADIUS_M / centres[:, 2]
         gaps = [np.linalg.norm(pts[i] - pts[j]) - r_px[i] - r_px[j] for i, j in ((0, 1), (0, 2), (1, 2))]
         apart.append(min(gaps) > 3.0)
-    return RigClip(condition, frames, q, t, np.array(points), np.array(visible), np.array(apart), camera, lens)
+    return RigClip(condition, frames, q, t, np.array(points), np.array(visible), np.array(apart), camera,
+                   lens)
 
 
 def _distractors(condition: str, u: float, head_t: np.ndarray) -> list:

@@ -27,7 +27,8 @@ def test_euler_round_trip_on_random_rotations(rng):
 
 
 def test_euler_angles_come_back_as_given(rng):
-    e = np.column_stack([rng.uniform(-179, 179, 5000), rng.uniform(-179, 179, 5000), rng.uniform(-89, 89, 5000)])
+    e = np.column_stack([rng.uniform(-179, 179, 5000), rng.uniform(-179, 179, 5000),
+                         rng.uniform(-89, 89, 5000)])
     np.testing.assert_allclose(axes.euler_seed_from_matrix(axes.matrix_from_euler_seed(e)), e, atol=1e-9)
 
 

@@ -81,7 +81,8 @@ def test_dask_cluster_gives_the_local_results_and_survives_a_lost_worker(tmp_pat
     sched_file = tmp_path / "scheduler.json"
     procs = []
     try:
-        procs.append(subprocess.Popen(dask + ["scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
+        procs.append(subprocess.Popen(dask + ["scheduler", "--host", "127.0.0.1", "--port", "0",
+                                              "--no-dashboard",
                                               "--scheduler-file", str(sched_file)],
                                       stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
         deadline = time.time() + 60
@@ -108,7 +109,8 @@ def test_dask_cluster_gives_the_local_results_and_survives_a_lost_worker(tmp_pat
             def flush(self):
                 pass
 
-        cluster = {r["name"]: r for r in run_batch(load_batch(toml), scheduler=address, stream=KillOnFirstReport())}
+        cluster = {r["name"]: r
+                   for r in run_batch(load_batch(toml), scheduler=address, stream=KillOnFirstReport())}
         assert victim.poll() is not None                      # a worker really was lost
     finally:
         for p in procs:
@@ -149,7 +151,7 @@ def test_one_long_take_split_across_workers_matches_a_single_run(tmp_path):
     a, b = load_take(tmp_path / "single" / "long.json"), load_take(tmp_path / "chunked" / "long.json")
     np.testing.assert_array_equal(a.time_s, b.time_s)                  # every source frame exactly once
     assert b.frame_count == 400 and b.source.frame_count == 400
-    assert (a.markers.visible == b.markers.visible).mean() > 0.99      # the same frames seen (occlusions aside)
+    assert ((a.markers.visible == b.markers.visible).mean() > 0.99)  # the same frames seen (occlusions aside)
     both = a.markers.visible & b.markers.visible
     assert np.abs(a.markers.xy_px[both] - b.markers.xy_px[both]).max() < 0.5   # the trackers' tolerance
     assert not list((tmp_path / "chunked").glob(".*part*"))             # chunk takes cleaned up

@@ -62,10 +62,12 @@ def test_extension_registers_and_unregister_leaves_nothing(addon):
     import addon_utils
 
     assert hasattr(bpy.types, "IMPORT_SCENE_OT_mocap2anim_take")
-    assert any(getattr(f, "__name__", "") == "menu_import" for f in bpy.types.TOPBAR_MT_file_import._dyn_ui_initialize())
+    assert any(getattr(f, "__name__", "") == "menu_import"
+               for f in bpy.types.TOPBAR_MT_file_import._dyn_ui_initialize())
     # A take dropped on the viewport imports with the operator.
     handler = bpy.types.IO_FH_mocap2anim_take
-    assert handler.bl_import_operator == "import_scene.mocap2anim_take" and handler.bl_file_extensions == ".json"
+    assert (handler.bl_import_operator == "import_scene.mocap2anim_take"
+            and handler.bl_file_extensions == ".json")
     addon_utils.disable(MODULE)
     assert not hasattr(bpy.types, "IMPORT_SCENE_OT_mocap2anim_take")
     assert not hasattr(bpy.types, "IO_FH_mocap2anim_take")
@@ -92,7 +94,8 @@ def test_operator_keys_every_mapped_shape_key_once_per_frame(addon, take_file):
     scene = bpy.context.scene
     assert (scene.render.fps, scene.frame_start, scene.frame_end) == (24, 1, anim.frame_count)
     scene.frame_set(60)
-    assert key.key_blocks["open_jaw"].value == pytest.approx(anim.weights[59, anim.shape_keys.index("open_jaw")],
+    jaw = anim.shape_keys.index("open_jaw")
+    assert key.key_blocks["open_jaw"].value == pytest.approx(anim.weights[59, jaw],
                                                              abs=1e-6)
 
 
@@ -144,7 +147,8 @@ def test_operator_and_blend_writer_give_identical_keys(addon, take_file, tmp_pat
     assert len(written) > 10
     for n, co in written.items():
         np.testing.assert_array_equal(_fcurve_values(key, n), co)
-    np.testing.assert_array_equal(_fcurve_values(bpy.data.objects["FaceRig"], 'pose.bones["head"].rotation_quaternion'),
+    head_path = 'pose.bones["head"].rotation_quaternion'
+    np.testing.assert_array_equal(_fcurve_values(bpy.data.objects["FaceRig"], head_path),
                                   head_written)
 
 
@@ -179,7 +183,8 @@ def test_rigs_rebuild_identically(tmp_path):
                 try:
                     numeric = np.array(va, dtype=float)
                 except (TypeError, ValueError):
-                    assert list(va) == list(vb) if hasattr(va, "__len__") else va == vb, (path, attr.GetName())
+                    assert list(va) == list(vb) if hasattr(va, "__len__") else va == vb, (path,
+                                                                                          attr.GetName())
                 else:
                     np.testing.assert_allclose(numeric, np.array(vb, dtype=float), atol=1e-7)
     committed = None

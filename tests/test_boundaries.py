@@ -1,4 +1,5 @@
-"""Import boundaries (the design notes' ``../shared/DESIGN.md``, and the README's layout), checked by importing with the forbidden packages made unimportable."""
+"""Import boundaries (the design notes' ``../shared/DESIGN.md``, and the README's layout), checked by
+importing with the forbidden packages made unimportable."""
 
 from __future__ import annotations
 
@@ -16,7 +17,8 @@ NUMPY_ONLY = ["mocap2anim", "mocap2anim.take", "mocap2anim.timestamps", "mocap2a
               "mocap2anim.timeline", "mocap2anim.mpeg4", "mocap2anim.retarget", "mocap2anim.animation",
               "mocap2anim.gaze", "mocap2anim.fdp", "mocap2anim.export.take_export", "mocap2anim.rates"]
 # Everything else may use cv2/scipy/av, but never bpy or pxr.
-NO_DCC = ["mocap2anim.frames", "mocap2anim.track", "mocap2anim.cli", "mocap2anim.camera", "mocap2anim.head.fiducial",
+NO_DCC = ["mocap2anim.frames", "mocap2anim.track", "mocap2anim.cli", "mocap2anim.camera",
+          "mocap2anim.head.fiducial",
           "mocap2anim.head.three_point", "mocap2anim.markers.segment", "mocap2anim.markers.face_tracker",
           "mocap2anim.eyes.pupils", "mocap2anim.media", "mocap2anim.aruco"]
 
@@ -61,7 +63,8 @@ def test_the_addon_bundles_what_it_imports_and_only_numpy_only_modules():
     assert "gaze.py" in mods and "animation.py" in mods and "blender/keying.py" in mods
     names = ["mocap2anim." + m[:-3].replace("/", ".").removesuffix(".__init__") for m in mods]
     names = [n.removesuffix(".__init__") if n != "mocap2anim.__init__" else "mocap2anim" for n in names]
-    allowed = set(NUMPY_ONLY) | {"mocap2anim.blender", "mocap2anim.blender.keying", "mocap2anim.blender.media_strips"}
+    allowed = set(NUMPY_ONLY) | {"mocap2anim.blender", "mocap2anim.blender.keying",
+                                 "mocap2anim.blender.media_strips"}
     assert set(names) <= allowed, sorted(set(names) - allowed)
 
 
@@ -73,7 +76,9 @@ def test_the_blocker_blocks():
 def test_pxr_only_in_the_usd_writer_and_bpy_only_in_the_blender_package():
     r = _run(["bpy"], ["mocap2anim.export.usd"])
     assert r.returncode == 0, r.stderr
-    r = _run(["pxr"], ["mocap2anim.blender.keying", "mocap2anim.blender.blend_writer", "mocap2anim.blender.media_strips"])
+    r = _run(["pxr"],
+             ["mocap2anim.blender.keying", "mocap2anim.blender.blend_writer",
+              "mocap2anim.blender.media_strips"])
     if "No module named 'bpy'" in r.stderr:
         pytest.skip("bpy is not installed here")
     assert r.returncode == 0, r.stderr

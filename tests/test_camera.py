@@ -22,7 +22,8 @@ def render_views(folder, texture, texel_m, n=12, seed=5, name="board"):
     h, w = texture.shape
     paths = []
     for k in range(n):
-        R = matrix_from_euler_seed(np.array([rng.uniform(-30, 30), rng.uniform(-30, 30), rng.uniform(-20, 20)]))
+        R = matrix_from_euler_seed(np.array([rng.uniform(-30, 30), rng.uniform(-30, 30),
+                                             rng.uniform(-20, 20)]))
         t = np.array([rng.uniform(-0.03, 0.03), rng.uniform(-0.03, 0.03), rng.uniform(0.35, 0.5)])
         # texture edges (pixel centres at integers) -> plane (centred, metres) -> image
         N = np.array([[-0.5, -0.5], [w - 0.5, -0.5], [w - 0.5, h - 0.5], [-0.5, h - 0.5]])
@@ -31,7 +32,8 @@ def render_views(folder, texture, texel_m, n=12, seed=5, name="board"):
         img_pts = pts3 @ TRUE.matrix.T
         img_pts = img_pts[:, :2] / img_pts[:, 2:]
         H = cv2.getPerspectiveTransform(N.astype(np.float32), img_pts.astype(np.float32))
-        img = cv2.warpPerspective(texture, H, (TRUE.width_px, TRUE.height_px), flags=cv2.INTER_AREA, borderValue=90)
+        img = cv2.warpPerspective(texture, H, (TRUE.width_px, TRUE.height_px), flags=cv2.INTER_AREA,
+                                  borderValue=90)
         img = np.clip(img + rng.normal(0, 2, img.shape), 0, 255).astype(np.uint8)
         path = folder / f"{name}_{k:02d}.png"
         cv2.imwrite(str(path), img)

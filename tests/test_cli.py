@@ -79,7 +79,8 @@ def _bad_input(case: str, tmp_path: Path, video) -> tuple[list[str], Path]:
         (folder / "a.txt").write_text("x")
         return ["track", str(folder), "-o", str(out)], out
     if case == "unwritable_output":
-        return ["track", str(video[0]), "-o", "/proc/mocap2anim-test/take.json"], Path("/proc/mocap2anim-test/take.json")
+        return (["track", str(video[0]), "-o", "/proc/mocap2anim-test/take.json"],
+                Path("/proc/mocap2anim-test/take.json"))
     if case == "existing_output":
         out.write_text("keep me")
         return ["track", str(video[0]), "-o", str(out)], out

@@ -23,7 +23,8 @@ def demo(tmp_path_factory):
 
 def test_take_has_every_tracker_and_good_accuracy(demo):
     take = load_take(demo / "take.json")
-    assert take.frame_count == 120 and take.head is not None and take.markers is not None and take.pupils is not None
+    assert (take.frame_count == 120 and take.head is not None and take.markers is not None
+            and take.pupils is not None)
     assert take.head.valid.mean() > 0.95 and take.markers.visible.mean() > 0.99
     text = (demo / "summary.txt").read_text()
     for what in ("head rotation (fiducial)", "facial markers", "pupils", "gaze (exported", "FAPs against"):
@@ -84,7 +85,7 @@ def test_blend_plays_the_sound_in_step_and_shows_the_reference(demo):
     with wave.open(str(wav)) as w:
         rate, x = w.getframerate(), np.frombuffer(w.readframes(w.getnframes()), "<i2")
     loud = np.flatnonzero(np.abs(x) > 3000)
-    onsets = loud[np.concatenate([[True], np.diff(loud) > rate // 10])] / rate          # first loud sample of each
+    onsets = (loud[np.concatenate([[True], np.diff(loud) > rate // 10])] / rate)  # first loud sample of each
     tone_frames = strips["SOUND"].frame_start + onsets * 24
     truth = json.loads((Path(__file__).resolve().parents[1] / "examples/demo/truth.json").read_text())
     t, shut = np.array(truth["time_s"]), np.array(truth["blink"], bool)

@@ -85,7 +85,8 @@ export = [{{ output = "v.usda", map = "{mapping}", rig = "{RIG}" }}]
     take = tmp_path / "t.json"
     assert main(["track", str(video), "-o", str(take)]) == 0
     capsys.readouterr()
-    assert main(["export", str(take), "-o", str(tmp_path / "w.usda"), "--map", str(mapping), "--rig", str(RIG)]) == 2
+    assert main(["export", str(take), "-o", str(tmp_path
+                                                / "w.usda"), "--map", str(mapping), "--rig", str(RIG)]) == 2
     assert "no shape key 'jaw_opne'" in capsys.readouterr().err
 
 

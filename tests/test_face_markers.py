@@ -22,11 +22,12 @@ ROOT = Path(__file__).resolve().parents[1]
 LAYOUTS = ROOT / "examples" / "layouts"
 HIT_PX = 2.0
 
-CASES = [("seed_8_markers", "intensity", False), ("seed_11_markers", "uv", True), ("seed_11_markers", "colour", True),
-         ("seed_8_markers", "colour", False)]
+CASES = [("seed_8_markers", "intensity", False), ("seed_11_markers", "uv", True),
+         ("seed_11_markers", "colour", True), ("seed_8_markers", "colour", False)]
 
 
-@pytest.fixture(scope="module", params=CASES, ids=[f"{c[0]}-{c[1]}-{'static' if c[2] else 'head-mounted'}" for c in CASES])
+@pytest.fixture(scope="module", params=CASES,
+                ids=[f"{c[0]}-{c[1]}-{'static' if c[2] else 'head-mounted'}" for c in CASES])
 def tracked(request):
     name, mode, static = request.param
     layout = load_layout(LAYOUTS / f"{name}.json")
@@ -46,7 +47,8 @@ def test_hits_labels_and_no_identity_swaps(tracked):
     d = np.linalg.norm(xy - clip.truth_px, axis=2)
     shown = ~clip.hidden
     correct = np.where(shown, vis & (d < HIT_PX), ~vis)
-    print(f"\n{layout.name}: correct {correct.mean():.4f}, visible error median {np.nanmedian(d[vis]):.3f} px")
+    print(f"\n{layout.name}: correct {correct.mean():.4f}, "
+          f"visible error median {np.nanmedian(d[vis]):.3f} px")
     assert correct.mean() >= 0.999
     # Every FDP label right in the first frame, and no estimate ever sits on another marker.
     assert np.all(d[0][vis[0]] < HIT_PX)
@@ -92,11 +94,13 @@ def test_first_frame_labelling_survives_clutter_and_rotation():
 def test_layout_errors(tmp_path):
     bad = tmp_path / "bad.json"
     bad.write_text(json.dumps({"format": "mocap2anim.layout", "markers": [
-        {"fdp": "8.3", "colour": "blue", "neutral_xy": [0.2, 0.8]}, {"fdp": "12.1", "colour": "blue", "neutral_xy": [0, 0]}]}))
+        {"fdp": "8.3", "colour": "blue", "neutral_xy": [0.2, 0.8]},
+        {"fdp": "12.1", "colour": "blue", "neutral_xy": [0, 0]}]}))
     with pytest.raises(InputError, match=r"markers\[1\]\.fdp '12.1' is not an MPEG-4 feature point"):
         load_layout(bad)
     bad.write_text(json.dumps({"format": "mocap2anim.layout", "markers": [
-        {"fdp": "8.3", "colour": "blue", "neutral_xy": [0.2, 0.8]}, {"fdp": "8.3", "colour": "blue", "neutral_xy": [0, 0]}]}))
+        {"fdp": "8.3", "colour": "blue", "neutral_xy": [0.2, 0.8]},
+        {"fdp": "8.3", "colour": "blue", "neutral_xy": [0, 0]}]}))
     with pytest.raises(InputError, match="repeat"):
         load_layout(bad)
 
@@ -108,7 +112,8 @@ def test_track_command_fills_the_markers_block(tmp_path, capsys):
     clip.truth_px, clip.hidden = clip.truth_px[:n], clip.hidden[:n]
     video = write_video(tmp_path / "uv.mp4", clip.frames[:n], fps=30, crf=12)
     out = tmp_path / "take.json"
-    assert main(["track", str(video), "--face-markers", str(LAYOUTS / "seed_11_markers.json"), "-o", str(out)]) == 0
+    layout_path = str(LAYOUTS / "seed_11_markers.json")
+    assert main(["track", str(video), "--face-markers", layout_path, "-o", str(out)]) == 0
     assert "face markers 'green'" in capsys.readouterr().err
     m = load_take(out).markers
     assert m.names == layout.names
@@ -132,9 +137,10 @@ def test_rendered_face_gives_the_known_fap_values(tmp_path):
 
     faces = neutral_face()
     mid, es = (faces["3.5"] + faces["3.6"]) / 2, 120.0
-    colours = {"3.5": "green", "3.6": "green", "9.15": "magenta", "4.1": "green", "4.2": "green", "8.3": "blue",
-               "8.4": "blue", "8.1": "blue", "8.2": "blue", "2.1": "blue"}
-    layout = MarkerLayout("fap test", tuple(LayoutMarker(f, c, tuple((faces[f] - mid) / es)) for f, c in colours.items()),
+    colours = {"3.5": "green", "3.6": "green", "9.15": "magenta", "4.1": "green", "4.2": "green",
+               "8.3": "blue", "8.4": "blue", "8.1": "blue", "8.2": "blue", "2.1": "blue"}
+    layout = MarkerLayout("fap test",
+                          tuple(LayoutMarker(f, c, tuple((faces[f] - mid) / es)) for f, c in colours.items()),
                           camera="head-mounted")
     n = 200
     clip = render_face_markers(layout, "colour", n, static=False, seed=8)
@@ -151,6 +157,7 @@ def test_rendered_face_gives_the_known_fap_values(tmp_path):
         truth = np.array([expression_at(x)[name] for x in u])
         got = anim.faps[name][: n]
         err = np.abs(got - truth)[~clip.hidden.any(axis=1)]
-        print(f"{name}: peak {truth.max():.0f}, median error {np.nanmedian(err):.1f}, p95 {np.nanpercentile(err, 95):.1f} FAP units")
+        print(f"{name}: peak {truth.max():.0f}, median error {np.nanmedian(err):.1f}, p95 "
+              f"{np.nanpercentile(err, 95):.1f} FAP units")
         assert np.nanmedian(err) < 0.05 * truth.max() + 5, (name, np.nanmedian(err), truth.max())
         assert np.nanpercentile(err, 95) < 0.2 * truth.max() + 5, (name, np.nanpercentile(err, 95))

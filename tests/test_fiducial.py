@@ -99,7 +99,8 @@ def test_continuity_prevents_near_frontal_flips():
     naive_flips = ours_flips = 0
     for k in range(400):
         noisy = pts + rng.normal(0, 1.0, pts.shape)
-        _, rvecs, _, errs = cv2.solvePnPGeneric(obj, noisy, CAMERA.matrix, None, flags=cv2.SOLVEPNP_IPPE_SQUARE)
+        _, rvecs, _, errs = cv2.solvePnPGeneric(obj, noisy, CAMERA.matrix, None,
+                                                flags=cv2.SOLVEPNP_IPPE_SQUARE)
         sols = [quat_from_matrix(cv2.Rodrigues(r)[0] @ MARKER_TO_HEAD) for r in rvecs]
         to_truth = [np.rad2deg(quat_angle_between(q, truth)) for q in sols]
         mirror = lambda q: np.rad2deg(quat_angle_between(q, truth)) > min(to_truth) + 3
@@ -159,12 +160,14 @@ def test_small_tags_pattern_aligned_corners_beat_edges_and_plain_cv2(small_clip)
     """The hard case (#20): 40-60 px tags through frontal. Aligning the marker's pattern must beat both
     AprilTag 3's edge fit alone and plain cv2.aruco (sub-pixel corners) on the same frames."""
     clip = small_clip
-    errs = {r: _rotation_errors(clip, FiducialTracker(CAMERA, clip.marker_size_m, refine=r)) for r in REFINEMENTS}
+    errs = {r: _rotation_errors(clip, FiducialTracker(CAMERA, clip.marker_size_m, refine=r))
+            for r in REFINEMENTS}
     print("\nsmall tags: " + "; ".join(f"{r} median {np.median(e):.3f} p95 {np.percentile(e, 95):.3f} deg"
                                       for r, e in errs.items()))
     ours = errs["pattern"]
     assert np.isfinite(ours).mean() >= 0.99
     # Measured 0.18 / 0.48 deg (edges 0.28 / 1.2, plain cv2 0.63 / 2.2); the issue's aim 0.25 / 2.
     assert np.median(ours) <= 0.25 and np.percentile(ours, 95) <= 1.0
-    assert np.median(ours) < 0.8 * np.median(errs["edges"]) and np.percentile(ours, 95) < 0.6 * np.percentile(errs["edges"], 95)
+    assert np.median(ours) < 0.8 * np.median(errs["edges"])
+    assert np.percentile(ours, 95) < 0.6 * np.percentile(errs["edges"], 95)
     assert np.median(ours) < 0.5 * np.median(errs["subpixel"])

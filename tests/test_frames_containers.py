@@ -118,7 +118,8 @@ def _upright_scene(k: int, width: int = 64, height: int = 96) -> tuple[np.ndarra
     cv2.arrowedLine(image, (width // 2, height - 10), (width // 2, 10), (255, 255, 255), 4, tipLength=0.35)
     image[:10, :10] = (0, 0, 255)
     x, y = 14.0 + k * 1.5, 60.0 - k
-    cv2.circle(image, (int(round(x * 16)), int(round(y * 16))), 5 * 16, (0, 140, 255), -1, cv2.LINE_AA, shift=4)
+    cv2.circle(image, (int(round(x * 16)), int(round(y * 16))), 5 * 16, (0, 140, 255), -1, cv2.LINE_AA,
+               shift=4)
     return image, (x, y)
 
 
@@ -179,7 +180,8 @@ def test_rotation_agrees_with_ffmpeg(tmp_path, rotation):
     scenes = [_upright_scene(k) for k in range(3)]
     path = _encode(tmp_path / "phone.mp4", [cv2.rotate(img, _STORE[rotation]) for img, _ in scenes], 30,
                    options={"crf": "16"}, rotation=rotation)
-    subprocess.run(["ffmpeg", "-v", "error", "-y", "-i", str(path), "-frames:v", "1", str(tmp_path / "f.png")],
+    subprocess.run(["ffmpeg", "-v", "error", "-y", "-i", str(path), "-frames:v", "1", str(tmp_path
+                                                                                          / "f.png")],
                    check=True)
     _, frames = _read(path)
     np.testing.assert_array_equal(frames[0].image, cv2.imread(str(tmp_path / "f.png")))
@@ -310,10 +312,12 @@ def test_take_with_backwards_timestamps_warns_on_export(tmp_path, capsys):
     # (The clip is silent: the export also says so, as a note.)
     err = [line for line in capsys.readouterr().err.splitlines() if line.strip() and "note:" not in line]
     assert len(err) == 1 and "warning" in err[0]
-    assert "1 timestamp(s) go backwards (frames 11)" in err[0] and "duplicated timestamp(s) (frames 30)" in err[0]
+    assert ("1 timestamp(s) go backwards (frames 11)" in err[0]
+            and "duplicated timestamp(s) (frames 30)" in err[0])
     # A clean take exports without a warning (a silent source gets its one note).
     assert main(["export", str(take_path), "-o", str(tmp_path / "b.usda")]) == 0
-    assert capsys.readouterr().err.strip().splitlines() == ["mocap2anim: note: c.mp4 has no audio: the export has no sound"]
+    note = "mocap2anim: note: c.mp4 has no audio: the export has no sound"
+    assert capsys.readouterr().err.strip().splitlines() == [note]
 
 
 def test_source_info_round_trips(tmp_path):
@@ -343,7 +347,7 @@ def test_portrait_phone_take_tracks_pupils_upright(tmp_path):
     upright = cv2.resize(crop, (240, 320), interpolation=cv2.INTER_AREA)
     scale = np.array([240 / crop.shape[1], 320 / crop.shape[0]])
     left_px, right_px = (left - [x0, 0]) * scale, (right - [x0, 0]) * scale
-    stored = cv2.rotate(upright, _STORE[270])                                      # the phone's landscape sensor
+    stored = (cv2.rotate(upright, _STORE[270]))  # the phone's landscape sensor
     path = _encode(tmp_path / "portrait.mp4", [stored] * 8, 30, options={"crf": "14"}, rotation=270)
     take_path = tmp_path / "take.json"
     assert main(["track", str(path), "--pupils", "-o", str(take_path)]) == 0

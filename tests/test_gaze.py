@@ -97,7 +97,8 @@ def test_exported_gaze_of_the_demo_never_goes_cross_eyed(fps):
     m = json.loads((example / "demo.json").read_text())
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        take = track(str(example / m["video"]), TrackOptions(head=m["head"], camera=str(example / m["camera"]),
+        take = track(str(example / m["video"]),
+                     TrackOptions(head=m["head"], camera=str(example / m["camera"]),
                                                               marker_size_m=m["marker_size_m"], pupils=True),
                      progress=False)
     anim = animation_from_take(take, fps, "fap")

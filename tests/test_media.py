@@ -83,12 +83,14 @@ def test_blend_sound_and_reference_fall_on_the_flash_key(tmp_path, capsys, lead)
     assert movie.frame_start == 1 and ref == tmp_path / "anim.reference.mp4"
     with open_frames(ref) as frames:
         bright = [float(f.image.mean()) > 80 for f in frames]
-    shown = [k for k in range(len(bright)) if t_flash <= float(times[0]) + k / float(fps) < float(times[FLASH + 1])]
+    shown = [k for k in range(len(bright)) if t_flash <= float(times[0]) + k
+             / float(fps) < float(times[FLASH + 1])]
     assert [k for k, b in enumerate(bright) if b] == shown and shown, (shown, np.flatnonzero(bright))
     cam = scene.camera
     assert cam.data.show_background_images
     bg = cam.data.background_images[0]
-    assert bg.source == "MOVIE_CLIP" and bg.clip.filepath == "//anim.reference.mp4" and bg.clip.frame_start == 1
+    assert (bg.source == "MOVIE_CLIP" and bg.clip.filepath == "//anim.reference.mp4"
+            and bg.clip.frame_start == 1)
 
 
 def test_usd_sound_falls_on_the_flash_key_and_validates(tmp_path, capsys):
@@ -98,7 +100,8 @@ def test_usd_sound_falls_on_the_flash_key_and_validates(tmp_path, capsys):
 
     take, t_flash, _ = _clip(tmp_path, 0.3, codec="pcm_s16le", suffix=".mov", seed=5)
     out = tmp_path / "anim.usda"
-    assert main(["export", str(take), "-o", str(out), "--fps", "30000/1001", "--rig", str(RIGS / "head_rig.usda")]) == 0
+    assert main(["export", str(take), "-o", str(out), "--fps", "30000/1001",
+                 "--rig", str(RIGS / "head_rig.usda")]) == 0
     stage = Usd.Stage.Open(str(out))
     audio = UsdMedia.SpatialAudio(stage.GetPrimAtPath("/Face/Sound"))
     assert audio and audio.GetAuralModeAttr().Get() == "nonSpatial"
@@ -145,7 +148,8 @@ def test_no_sound_no_reference_and_a_missing_source(tmp_path, capsys):
     assert (tmp_path / "c.wav").read_bytes() == b"keep" and not (tmp_path / "c.usda").exists()
     # Nor is anything written beside a .blend when one of its side files is in the way.
     (tmp_path / "d.reference.mp4").write_bytes(b"keep")
-    assert main(["export", str(take), "-o", str(tmp_path / "d.blend"), "--rig", str(RIGS / "head_rig.blend")]) != 0
+    assert main(["export", str(take), "-o", str(tmp_path
+                                                / "d.blend"), "--rig", str(RIGS / "head_rig.blend")]) != 0
     assert not (tmp_path / "d.wav").exists() and not (tmp_path / "d.blend").exists()
 
 
@@ -166,7 +170,8 @@ def test_blender_mixes_the_click_onto_the_flash_key(tmp_path):
 
     take, t_flash, _ = _clip(tmp_path, 0.3)
     out = tmp_path / "anim.blend"
-    assert main(["export", str(take), "-o", str(out), "--rig", str(RIGS / "head_rig.blend"), "--no-reference"]) == 0
+    assert main(["export", str(take), "-o", str(out), "--rig", str(RIGS / "head_rig.blend"),
+                 "--no-reference"]) == 0
     bpy.ops.wm.open_mainfile(filepath=str(out))
     heard = _mixdown_click_frame(bpy.context.scene, tmp_path / "mix.wav")
     assert abs(heard - _key_of(t_flash, load_take(take).time_s, Fraction(24))) / 24 < 1.5e-3

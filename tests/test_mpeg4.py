@@ -11,14 +11,15 @@ from mocap2anim.axes import quat_from_euler_seed
 from mocap2anim.mpeg4 import (FAP_BY_NAME, FAP_BY_NUMBER, FAPS, FDP_IDS, fapus_from_neutral, faps_from_blink,
                               faps_from_gaze, faps_from_head, faps_from_points, merge_faps, stabilise_points,
                               stabilise_points_with_pose, stabilise_points_with_rotation)
-from mocap2anim.retarget import (ARKIT_52, MappingError, apply_mapping, arkit_preset, fap_preset, load_mapping)
+from mocap2anim.retarget import (ARKIT_52, MappingError, apply_mapping, arkit_preset, fap_preset,
+                                 load_mapping)
 from synth_face import POINTS, express, neutral_face, true_fapus
 
 EXPRESSION = {  # jaw open, smile, brows raised: in FAP units
     "open_jaw": 400.0, "raise_l_cornerlip_o": 120.0, "raise_r_cornerlip_o": 110.0,
     "stretch_l_cornerlip_o": 80.0, "stretch_r_cornerlip_o": 70.0,
-    "raise_l_i_eyebrow": 150.0, "raise_r_i_eyebrow": 140.0, "raise_l_o_eyebrow": 90.0, "raise_r_o_eyebrow": -40.0,
-    "close_t_l_eyelid": 300.0, "lower_t_midlip_o": -60.0,
+    "raise_l_i_eyebrow": 150.0, "raise_r_i_eyebrow": 140.0, "raise_l_o_eyebrow": 90.0,
+    "raise_r_o_eyebrow": -40.0, "close_t_l_eyelid": 300.0, "lower_t_midlip_o": -60.0,
 }
 
 
@@ -62,7 +63,9 @@ def test_same_performance_on_two_faces_gives_the_same_faps(rng):
     results = []
     for face in (dict(), dict(es=95.0, mw=120.0, mns=55.0, ens=60.0, irisd=14.0, centre=(300.0, 260.0))):
         neutral = neutral_face(**face)
-        xy = _tracks(neutral, true_fapus(**{k: v for k, v in face.items() if k != "centre"}), frames) + rng.normal(0, 0.05, (20, len(POINTS), 2))
+        xy = _tracks(neutral, true_fapus(**{k: v for k, v in face.items()
+                                            if k != "centre"}), frames) + rng.normal(0, 0.05,
+                                                                                     (20, len(POINTS), 2))
         results.append(faps_from_points(xy, POINTS, np.array([neutral[n] for n in POINTS]),
                                         fapus_from_neutral(neutral)))
     assert results[0].names == results[1].names
@@ -173,7 +176,8 @@ def _write(tmp_path, doc, suffix=".json"):
 
 def test_mapping_file_toml_and_errors_name_the_entry(tmp_path):
     p = _write(tmp_path, '[[map]]\nsource = "open_jaw"\ntarget = "JawDrop"\ngain = 0.002\nclamp = [0, 1]\n'
-                         'curve = [[0, 0], [0.5, 0.25], [1, 1]]\n\n[[map]]\nsource = "fap59"\ntarget = "Smile_L"\n',
+                         'curve = [[0, 0], [0.5, 0.25], [1, 1]]\n\n[[map]]\nsource = "fap59"\ntarget = '
+                         '"Smile_L"\n',
                ".toml")
     m = load_mapping(p)
     from mocap2anim.mpeg4 import FapValues
@@ -183,7 +187,8 @@ def test_mapping_file_toml_and_errors_name_the_entry(tmp_path):
     with pytest.raises(MappingError, match=r"map\[1\]\.target: the rig has no shape key 'Smile_L'"):
         m.check_targets(["JawDrop", "Smile_Left"])
     bad = [
-        ({"map": [{"source": "open_jaw", "target": "A"}, {"source": "opn_jaw", "target": "B"}]}, r"map\[1\]\.source"),
+        ({"map": [{"source": "open_jaw", "target": "A"}, {"source": "opn_jaw", "target": "B"}]},
+         r"map\[1\]\.source"),
         ({"map": [{"source": "open_jaw", "target": "A", "gain": "x"}]}, r"map\[0\]\.gain"),
         ({"map": [{"source": "open_jaw", "target": "A", "clamp": [1, 0]}]}, r"map\[0\]\.clamp"),
         ({"map": [{"source": "open_jaw", "target": "A", "curve": [[0, 0], [0, 1]]}]}, r"map\[0\]\.curve"),

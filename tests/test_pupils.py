@@ -1,4 +1,5 @@
-"""The pupil tracker on real portraits (hand-marked pupils) and on rendered eyes with known gaze and blinks."""
+"""The pupil tracker on real portraits (hand-marked pupils) and on rendered eyes with known gaze and
+blinks."""
 
 from __future__ import annotations
 
@@ -34,7 +35,8 @@ def test_real_faces_normalised_error(faces):
             ours.append(normalised_error(PupilTracker()(frame), l, r))
             seed.append(normalised_error(PupilTracker(seed_method=True)(frame), l, r))
     ours, seed = np.array(ours), np.array(seed)
-    print(f"\nreal faces: e <= 0.05 on {np.mean(ours <= 0.05):.0%} of frames (median e {np.median(ours):.3f}); "
+    print(f"\nreal faces: e <= 0.05 on {np.mean(ours <= 0.05):.0%} of frames (median e "
+          f"{np.median(ours):.3f}); "
           f"the seed's method {np.mean(seed <= 0.05):.0%} (median {np.median(seed):.3f})")
     assert np.all(ours[[0, 31]][: len(faces)] <= 0.05)      # the photos themselves
     assert np.mean(ours <= 0.05) >= 0.9
@@ -58,10 +60,12 @@ def test_rendered_gaze_and_blinks():
     measured = np.isfinite(err).all(axis=1).mean()
     err = err[np.isfinite(err).all(axis=1)]
     pl = np.array([r.left_px for r in res])
-    print(f"\nrendered: gaze error median {np.median(err, 0).round(2)} p95 {np.percentile(err, 95, 0).round(2)} deg "
-          f"(yaw, pitch); pupil error median {np.nanmedian(np.linalg.norm(pl[open_] - left[open_], axis=1)):.2f} px; "
-          f"gaze measured on {measured:.0%} of open-eye frames; blinks recall {recall:.2f} precision {precision:.2f}; Haar full frame {tracker.haar_full}, "
-          f"near the last face {tracker.haar_local}")
+    print(f"\nrendered: gaze error median {np.median(err, 0).round(2)} p95 "
+          f"{np.percentile(err, 95, 0).round(2)} deg "
+          f"(yaw, pitch); pupil error median "
+          f"{np.nanmedian(np.linalg.norm(pl[open_] - left[open_], axis=1)):.2f} px; "
+          f"gaze measured on {measured:.0%} of open-eye frames; blinks recall {recall:.2f} precision "
+          f"{precision:.2f}; Haar full frame {tracker.haar_full}, near the last face {tracker.haar_local}")
     assert np.all(np.isnan(pl[found_blink]))                 # no pupil reported during a blink
     assert recall >= 0.95 and precision >= 0.95
     assert measured >= 0.95

@@ -19,7 +19,8 @@ import render3d  # noqa: E402
 
 from mocap2anim import mpeg4  # noqa: E402
 from mocap2anim.animation import animation_from_take  # noqa: E402
-from mocap2anim.axes import (matrix_from_quat, quat_angle_between, quat_conjugate, quat_from_matrix,  # noqa: E402
+from mocap2anim.axes import (matrix_from_quat, quat_angle_between, quat_conjugate,
+                             quat_from_matrix,  # noqa: E402
                              quat_multiply, rotation_camera_to_blender)
 from mocap2anim.track import TrackOptions, track  # noqa: E402
 
@@ -153,7 +154,8 @@ def test_closed_loop_render_track_export_onto_the_rig(performer, tmp_path):
     for k in range(len(clip.truth["time_s"])):
         scene.frame_set(1 + k)
         keyed_R.append(np.array(arm.pose.bones["head"].matrix)[:3, :3] @ rest.T)
-    truth_R = rotation_camera_to_blender(np.array([matrix_from_quat(q) for q in _truth(clip, "head_quat_wxyz")]))
+    truth_R = rotation_camera_to_blender(np.array([matrix_from_quat(q)
+                                                   for q in _truth(clip, "head_quat_wxyz")]))
     truth_R = truth_R @ truth_R[0].T                            # from the neutral pose (frame 0)
     head_err = np.rad2deg(quat_angle_between(np.array([quat_from_matrix(m) for m in keyed_R]),
                                              np.array([quat_from_matrix(m) for m in truth_R])))
@@ -269,7 +271,8 @@ def test_fiducial_head_keys_are_smoothed_without_lag(performer):
 
 @pytest.fixture(scope="session")
 def swaying(request):
-    clip = render3d.cached_clip(request.config.cache.mkdir("render3d"), "sway", make=render3d.sway, markers=False)
+    clip = render3d.cached_clip(request.config.cache.mkdir("render3d"), "sway", make=render3d.sway,
+                                markers=False)
     camera = render3d.write_camera(clip.video.parent / "camera.json")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -278,9 +281,10 @@ def swaying(request):
     return clip, take
 
 
-@pytest.mark.xfail(strict=True, reason="the first frame faces the camera exactly, where the tag's tilt is least "
-                   "determined (0.8 deg off): keys measured from the first one are 0.7 deg off (median, max 1.0) "
-                   "where the aim is 0.3 (max 1.5 is met); README, where it breaks")
+@pytest.mark.xfail(strict=True, reason="the first frame faces the camera exactly, where the tag's tilt is "
+                                       "least "
+                   "determined (0.8 deg off): keys measured from the first one are 0.7 deg off (median, max "
+                   "1.0) where the aim is 0.3 (max 1.5 is met); README, where it breaks")
 def test_fiducial_export_of_a_vfr_sway_follows_the_head(swaying):
     """A tag swaying +-35 deg in yaw through frontal, filmed at a variable rate, exported at 24 fps: every
     key against the true rotation at the key's own time, relative to the first key (what an animator

@@ -100,8 +100,10 @@ def test_arrays_are_read_only(rng):
     (lambda d: d["markers"]["xy_px"][4].pop(), "markers.xy_px"),
     (lambda d: d["head"]["quat_wxyz"].pop(), "head"),
     (lambda d: d["frames"]["time_s"].__setitem__(3, None), "frames.time_s"),
-    (lambda d: d["head"]["quat_wxyz"].__setitem__(d["head"]["valid"].index(True), [None] * 4), "head.quat_wxyz"),
-    (lambda d: d["head"]["quat_wxyz"].__setitem__(d["head"]["valid"].index(True), [2, 0, 0, 0]), "head.quat_wxyz"),
+    (lambda d: d["head"]["quat_wxyz"].__setitem__(d["head"]["valid"].index(True), [None] * 4),
+     "head.quat_wxyz"),
+    (lambda d: d["head"]["quat_wxyz"].__setitem__(d["head"]["valid"].index(True), [2, 0, 0, 0]),
+     "head.quat_wxyz"),
     (lambda d: d["head"]["valid"].__setitem__(0, 1), "head.valid"),
     (lambda d: d["source"].update(frame_count=7), "source.frame_count"),
     (lambda d: d["source"].pop("uri"), "source.uri"),
@@ -141,4 +143,5 @@ def test_parse_fps():
 
 def test_describe_take(rng):
     text = describe_take(make_take(rng))
-    assert "fiducial" in text and "8.4" in text and "variable frame rate" in text and "gap before frame 7" in text
+    assert ("fiducial" in text and "8.4" in text and "variable frame rate" in text
+            and "gap before frame 7" in text)

@@ -52,8 +52,10 @@ def test_hits_and_pose_accuracy_on_1000_rendered_frames(clip):
     hit, err = results["markers3"]
     _, err_seed = results["markers3-approx"]
     print(f"\n{mode}: hits {hit.mean():.4f}, longest wrong run {longest_run(~hit)}; markers3 median "
-          f"{np.nanmedian(err, 0).round(3)} p95 {np.nanpercentile(err, 95, 0).round(3)} deg; seed approx median "
-          f"{np.nanmedian(err_seed, 0).round(2)} p95 {np.nanpercentile(err_seed, 95, 0).round(2)} deg (alpha, beta, gamma)")
+          f"{np.nanmedian(err, 0).round(3)} p95 {np.nanpercentile(err, 95, 0).round(3)} deg; seed approx "
+          f"median "
+          f"{np.nanmedian(err_seed, 0).round(2)} p95 {np.nanpercentile(err_seed, 95, 0).round(2)} deg "
+          f"(alpha, beta, gamma)")
     assert hit.mean() >= 0.999
     assert longest_run(~hit) <= 1
     assert np.all(np.nanmedian(err, axis=0) <= 1.0)
@@ -131,6 +133,7 @@ def test_track_command_with_markers3(tmp_path, capsys):
         err = angle_errors(head.euler_deg, c.euler_deg)[head.valid]
         if method == "markers3":
             assert np.all(np.median(err, axis=0) < 1.0) and err.max() < 5.0
-            assert np.median(np.linalg.norm(head.translation_m[head.valid] - c.translation_m[head.valid], axis=1)) < 0.02
+            assert np.median(np.linalg.norm(head.translation_m[head.valid]
+                                            - c.translation_m[head.valid], axis=1)) < 0.02
         else:
             assert head.translation_m is None

@@ -107,7 +107,8 @@ def test_short_gaps_are_bridged_and_long_gaps_held_or_left_and_reported():
     x_lost = np.where(lost, np.nan, x)
     grid = OutputGrid.covering(t, Fraction(24))
     gt = grid.times_s
-    out, measured, gaps = resample_scalars(t, x_lost, grid, options=ResampleOptions(filter="none"), name="jaw")
+    out, measured, gaps = resample_scalars(t, x_lost, grid, options=ResampleOptions(filter="none"),
+                                           name="jaw")
     short = (gt > 1.0) & (gt < 1.2)
     ok = ~lost
     # bridged: the interpolant through the samples on both sides of the gap
@@ -152,7 +153,8 @@ def test_smoothing_is_in_seconds_and_zero_phase_has_no_lag(rng):
         assert abs(lags[int(np.argmax(c))]) <= 1
     # The same settings mean the same at 30 and 120 fps.
     assert np.abs(results[0] - results[1]).mean() < 0.25
-    causal = one_euro(np.arange(0, 10, 1 / 30), (5 * np.sin(2 * np.pi * 0.4 * np.arange(0, 10, 1 / 30)))[:, None],
+    causal = one_euro(np.arange(0, 10, 1 / 30),
+                      (5 * np.sin(2 * np.pi * 0.4 * np.arange(0, 10, 1 / 30)))[:, None],
                       Smoothing(min_cutoff_hz=0.5))
     assert causal.shape == (300, 1)
 
@@ -197,12 +199,13 @@ fps_strategy = st.sampled_from([Fraction(24), Fraction(25), NTSC, Fraction(60), 
 
 
 @settings(max_examples=150, deadline=None)
-@given(times_strategy, fps_strategy, st.sampled_from(["linear", "cubic"]), st.sampled_from(["auto", "box", "none"]),
-       st.integers(0, 2**31 - 1))
+@given(times_strategy, fps_strategy, st.sampled_from(["linear", "cubic"]),
+       st.sampled_from(["auto", "box", "none"]), st.integers(0, 2**31 - 1))
 def test_output_stays_within_the_input_range(t, fps, method, filt, seed):
     x = np.random.default_rng(seed).normal(size=t.size)
     grid = OutputGrid.covering(t, fps)
-    out, _, _ = resample_scalars(t, x, grid, options=ResampleOptions(method=method, filter=filt, max_gap_s=1.0))
+    out, _, _ = resample_scalars(t, x, grid,
+                                 options=ResampleOptions(method=method, filter=filt, max_gap_s=1.0))
     assert np.all(out >= x.min() - 1e-9) and np.all(out <= x.max() + 1e-9)
 
 

@@ -57,7 +57,8 @@ def test_written_files_reopen_with_the_same_values_and_validate(tmp_path, anim, 
     assert validate_stage(path) == []
     if with_rig:   # the file plays on its own: the mesh and its blend shapes are in it
         head = stage.GetPrimAtPath("/Face/Head")
-        assert head.IsValid() and set(anim.shape_keys) <= set(UsdSkel.BindingAPI(head).GetBlendShapesAttr().Get())
+        assert (head.IsValid()
+                and set(anim.shape_keys) <= set(UsdSkel.BindingAPI(head).GetBlendShapesAttr().Get()))
         assert not stage.GetRootLayer().GetExternalReferences()
 
 
@@ -73,7 +74,8 @@ def test_blender_imports_the_shape_key_animation(tmp_path, anim):
     for frame in (1, 30, 60, anim.frame_count):
         scene.frame_set(frame)
         for name in ("open_jaw", "close_t_l_eyelid", "stretch_l_cornerlip_o"):
-            assert keys[name].value == pytest.approx(anim.weights[frame - 1, anim.shape_keys.index(name)], abs=1e-5)
+            assert keys[name].value == pytest.approx(anim.weights[frame - 1, anim.shape_keys.index(name)],
+                                                     abs=1e-5)
     # Blender 5.0's USD importer keeps the scene's own rate (it reads the time codes as frames);
     # the file's rate is in its metadata, checked above, and the .blend writer sets the scene's rate.
 

@@ -32,7 +32,8 @@ def _open(rig_path: str | os.PathLike) -> None:
     try:
         bpy.ops.wm.open_mainfile(filepath=str(p.absolute()), load_ui=False)
     except RuntimeError as exc:
-        raise InputError(f"rig {str(rig_path)!r} cannot be opened by Blender ({str(exc).strip().splitlines()[-1]})") from None
+        raise InputError(f"rig {str(rig_path)!r} cannot be opened by Blender "
+                         f"({str(exc).strip().splitlines()[-1]})") from None
 
 
 def rig_shape_keys(rig_path: str | os.PathLike) -> tuple[str, ...]:

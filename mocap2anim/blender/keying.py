@@ -52,8 +52,8 @@ class KeyReport:
     unmapped: list[str] = field(default_factory=list)
 
     def summary(self) -> str:
-        text = (f"keyed {len(self.shape_keys)} shape keys and {len(self.bones)} bones over {self.frames} frames "
-                f"({self.keys} keys)")
+        text = (f"keyed {len(self.shape_keys)} shape keys and {len(self.bones)} bones over {self.frames} "
+                f"frames ({self.keys} keys)")
         if self.not_on_rig:
             text += f"; not on the rig: {', '.join(self.not_on_rig)}"
         if self.unmapped:
@@ -152,8 +152,8 @@ def key_animation(anim: Animation, mesh, armature=None, start_frame: int = 1, se
     have = set(key.key_blocks.keys())
     missing = [k for k in anim.shape_keys if k not in have]
     if strict and missing:
-        raise InputError(f"the rig {mesh.name!r} has no shape keys {', '.join(missing)} (mapped by the take's "
-                         f"mapping); add them or change the mapping")
+        raise InputError(f"the rig {mesh.name!r} has no shape keys {', '.join(missing)} (mapped by the "
+                         f"take's mapping); add them or change the mapping")
     report = KeyReport(frames=anim.frame_count, not_on_rig=missing, unmapped=list(anim.unmapped))
     frames = start_frame + np.arange(anim.frame_count, dtype=np.float64)
     action = bpy.data.actions.new(action_name or f"mocap2anim {anim.source_uri.rsplit('/', 1)[-1]}")
@@ -181,7 +181,8 @@ def key_animation(anim: Animation, mesh, armature=None, start_frame: int = 1, se
             basis /= np.linalg.norm(basis, axis=0, keepdims=True)
             found = np.isfinite(q).all(axis=1)
             q_safe = np.where(found[:, None], q, [1.0, 0.0, 0.0, 0.0])      # lost rows get no key
-            local = quat_from_matrix(rotation_in_basis(rotation_camera_to_blender(matrix_from_quat(q_safe)), basis))
+            in_blender = rotation_camera_to_blender(matrix_from_quat(q_safe))
+            local = quat_from_matrix(rotation_in_basis(in_blender, basis))
             local[~found] = np.nan
             local = quat_make_continuous(local)
             path = f'pose.bones["{bone.name}"].rotation_quaternion'

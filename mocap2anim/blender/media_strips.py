@@ -55,7 +55,8 @@ def _reference_camera(scene, target):
     data = bpy.data.cameras.new(REFERENCE_CAMERA)
     cam = bpy.data.objects.new(REFERENCE_CAMERA, data)
     scene.collection.objects.link(cam)
-    corners = [target.matrix_world @ Vector(c) for c in target.bound_box] if target is not None else [Vector()]
+    corners = [target.matrix_world @ Vector(c)
+               for c in target.bound_box] if target is not None else [Vector()]
     centre = sum(corners, Vector()) / len(corners)
     size = max(max(c[i] for c in corners) - min(c[i] for c in corners) for i in range(3)) or 0.3
     cam.location = centre + Vector((0.0, -3.0 * size, 0.0))       # the rig faces -y (Blender's front view)
@@ -64,7 +65,8 @@ def _reference_camera(scene, target):
     return cam
 
 
-def add_reference_video(scene, movie: str | os.PathLike, frame_start: int, target=None, relative: bool = True):
+def add_reference_video(scene, movie: str | os.PathLike, frame_start: int, target=None,
+                        relative: bool = True):
     """``movie`` (one picture per scene frame) as a movie strip on the channel above the sound, and behind
     the scene's camera (a new reference camera in front of ``target`` when there is none), starting on
     ``frame_start``; renders keep showing the scene, not the strip. Returns (strip, camera)."""

@@ -81,14 +81,16 @@ class ExportSpec:
 
     @classmethod
     def from_mapping(cls, doc: Mapping[str, Any], where: str = "export") -> "ExportSpec":
-        """From a batch file's table (keys: output, fps, map, rig, smooth, head_smoothing, sound, reference)."""
+        """From a batch file's table (keys: output, fps, map, rig, smooth, head_smoothing, sound,
+        reference)."""
         unknown = sorted(set(doc) - set(SPEC_KEYS))
         if unknown:
             raise InputError(f"{where}: unknown key(s) {', '.join(unknown)}; expected {', '.join(SPEC_KEYS)}")
         if "output" not in doc:
             raise InputError(f"{where}: needs an output")
         try:
-            return cls(output=Path(str(doc["output"])), fps=doc.get("fps", "24"), mapping=str(doc.get("map", "fap")),
+            return cls(output=Path(str(doc["output"])), fps=doc.get("fps", "24"),
+                       mapping=str(doc.get("map", "fap")),
                        rig=None if doc.get("rig") is None else str(doc["rig"]), smooth=doc.get("smooth"),
                        head_smoothing_s=doc.get("head_smoothing"), sound=bool(doc.get("sound", True)),
                        reference=bool(doc.get("reference", True)))
@@ -150,7 +152,8 @@ def export_take(take, spec: ExportSpec, force: bool = False, take_path: str | os
         try:
             from ..blender.blend_writer import check_rig_path, write_blend
         except ImportError:
-            raise InputError("writing .blend needs the bpy module: pip install 'mocap2anim[blender]'") from None
+            raise InputError("writing .blend needs the bpy module: pip install 'mocap2anim[blender]'") \
+                from None
         assert rig is not None, "ExportSpec requires a rig for .blend"
         check_rig_path(rig)
     else:

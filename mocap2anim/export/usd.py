@@ -40,7 +40,8 @@ __all__ = ["write_usd", "build_stage", "validate_stage", "rig_blend_shapes", "JO
 JOINTS = ("head", "head/eye_L", "head/eye_R")
 USD_SUFFIXES = (".usda", ".usdc", ".usdz")
 #: Rest translations of the joints (parent space, metres, Y up, face along +z), used when no rig is given.
-DEFAULT_REST = {"head": (0.0, 1.6, 0.0), "head/eye_L": (0.032, 0.06, 0.075), "head/eye_R": (-0.032, 0.06, 0.075)}
+DEFAULT_REST = {"head": (0.0, 1.6, 0.0), "head/eye_L": (0.032, 0.06, 0.075),
+                "head/eye_R": (-0.032, 0.06, 0.075)}
 
 
 def _to_usd_quats(quat_wxyz: np.ndarray | None, frames: int) -> np.ndarray:
@@ -97,10 +98,12 @@ def _open_rig(rig_path) -> Usd.Stage:
     try:
         stage = Usd.Stage.Open(str(p))
     except Exception as exc:  # pxr raises Tf.ErrorException for unreadable files
-        raise InputError(f"rig {str(rig_path)!r} is not a readable USD file ({str(exc).splitlines()[-1]})") from None
+        raise InputError(f"rig {str(rig_path)!r} is not a readable USD file "
+                         f"({str(exc).splitlines()[-1]})") from None
     root = stage.GetDefaultPrim()
     if not root or not root.IsA(UsdSkel.Root) or not root.GetChild("Skel").IsA(UsdSkel.Skeleton):
-        raise InputError(f"rig {str(rig_path)!r} has no SkelRoot default prim with a Skeleton 'Skel' under it")
+        raise InputError(f"rig {str(rig_path)!r} has no SkelRoot default prim with a Skeleton 'Skel' "
+                         "under it")
     return stage
 
 
@@ -206,7 +209,8 @@ def write_usd(anim: Animation, path: str | os.PathLike, rig_path: str | os.PathL
     """
     suffix = Path(path).suffix.lower()
     if suffix not in USD_SUFFIXES:
-        raise OutputError(f"output {str(path)!r} ends in {suffix!r}, expected one of {', '.join(USD_SUFFIXES)}")
+        raise OutputError(f"output {str(path)!r} ends in {suffix!r}, expected one of "
+                          f"{', '.join(USD_SUFFIXES)}")
     stage = build_stage(anim, rig_path, start_frame, sound=None if suffix == ".usdz" else sound)
     with atomic_output(path, force) as tmp:
         if suffix == ".usdz":

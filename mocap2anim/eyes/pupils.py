@@ -8,7 +8,8 @@ The seed's hierarchy, each step a function of its own:
    (the subject's left eye).
 3. :func:`match_eye`: the eye within its half by minimum sum of absolute differences (eq. 3.15;
    ours centres it on the iris found by image gradients, :func:`eye_centre_by_gradients`; the pattern
-   match with zero-mean normalised correlation is kept as ``measure="ncc"``) against a generic low-resolution grey eye pattern (``data/eye_pattern.png``, made by
+   match with zero-mean normalised correlation is kept as ``measure="ncc"``) against a generic low-resolution
+   grey eye pattern (``data/eye_pattern.png``, made by
    ``scripts/make_eye_pattern.py``), which steers clear of the eyebrow.
 4. :func:`locate_pupil_seed`: threshold the eye so the pupil is "on", count "on" pixels per row and
    per column, and take the row and the column with the most (the seed's P).
@@ -28,7 +29,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-__all__ = ["detect_faces", "eye_regions", "match_eye", "eye_centre_by_gradients", "find_eye_pair", "locate_pupil_seed", "locate_pupil", "PupilResult",
+__all__ = ["detect_faces", "eye_regions", "match_eye", "eye_centre_by_gradients", "find_eye_pair",
+           "locate_pupil_seed", "locate_pupil", "PupilResult",
            "PupilTracker", "EYE_PATTERN", "EYEBALL_RADIUS_OF_FACE"]
 
 _CASCADE = None
@@ -219,7 +221,8 @@ def _eye_prior(roi: np.ndarray, pattern: np.ndarray) -> np.ndarray:
     return prior
 
 
-def find_eye_pair(grey: np.ndarray, face: np.ndarray, eye_w: float, candidates: int = 4) -> list[tuple[int, int, int, int]]:
+def find_eye_pair(grey: np.ndarray, face: np.ndarray, eye_w: float,
+                  candidates: int = 4) -> list[tuple[int, int, int, int]]:
     """Both eye boxes at once (image-left first): the best few iris candidates in each half of the eye
     band, then the pair that is most like two eyes of one face (level, about half a face apart) times
     their own evidence. One eye alone can lose to a brow or a shadow; the two together rarely do."""
@@ -458,7 +461,8 @@ class PupilTracker:
         else:                           # the seed's own steps: each half of the eye band
             regions = eye_regions(face)
         boxes = [match_eye(grey, region, eye_w, "sad" if self.seed_method else "gradients",
-                           width=int(round(GRADIENT_WIDTH * FOLLOW_WINDOW[0] / 1.3)) if following else GRADIENT_WIDTH)
+                           width=int(round(GRADIENT_WIDTH * FOLLOW_WINDOW[0] / 1.3)) if following
+                           else GRADIENT_WIDTH)
                  for region in regions]
         if last is not None and following:
             # An eye moves little between frames; an iris found far from where it was is something else
@@ -531,7 +535,8 @@ class PupilTracker:
         if blink:
             right_px = left_px = nan2
         gaze_l, gaze_r = self._gaze(anchor, face, left_px, right_px, openness, conf)
-        return PupilResult(left_px, right_px, gaze_l, gaze_r, blink, np.array([conf[1], conf[0]]), face.copy())
+        return PupilResult(left_px, right_px, gaze_l, gaze_r, blink, np.array([conf[1], conf[0]]),
+                           face.copy())
 
     def _anchor(self, grey: np.ndarray, face: np.ndarray) -> np.ndarray:
         """A point fixed on the face (not moved by the eyes): the centre of a patch of brows and nose
@@ -555,7 +560,8 @@ class PupilTracker:
         if best < ANCHOR_MIN_SCORE:
             # The patch no longer looks like itself (a turn, a roll, a hand): place the anchor by the
             # face box instead, where it sat relative to the box while the pose was neutral.
-            return face[:2] + self._anchor_rel * face[2] if self._anchor_rel is not None else np.array([cx, cy])
+            return (face[:2] + self._anchor_rel * face[2] if self._anchor_rel is not None
+                    else np.array([cx, cy]))
         dx = _parabola(score[my, max(mx - 1, 0):mx + 2]) if 0 < mx < score.shape[1] - 1 else 0.0
         dy = _parabola(score[max(my - 1, 0):my + 2, mx]) if 0 < my < score.shape[0] - 1 else 0.0
         anchor = np.array([max(x0, 0) + mx + dx + pw / 2, max(y0, 0) + my + dy + ph / 2])

@@ -1,1 +1,2 @@
-"""Head-pose trackers: a square fiducial (:mod:`.fiducial`) and three coloured markers (:mod:`.three_point`)."""
+"""Head-pose trackers: a square fiducial (:mod:`.fiducial`) and three coloured markers
+(:mod:`.three_point`)."""

@@ -34,8 +34,8 @@ from ..aruco import DICTIONARIES, aruco_dictionary
 from ..camera import Camera
 from ..errors import InputError
 
-__all__ = ["DICTIONARIES", "aruco_dictionary", "FiducialPose", "FiducialTracker", "choose_branches", "AMBIGUITY_RATIO",
-           "MARKER_TO_HEAD", "align_marker", "REFINEMENTS"]
+__all__ = ["DICTIONARIES", "aruco_dictionary", "FiducialPose", "FiducialTracker", "choose_branches",
+           "AMBIGUITY_RATIO", "MARKER_TO_HEAD", "align_marker", "REFINEMENTS"]
 
 #: The lower-error IPPE pose wins outright only when the other's error is this many times larger
 #: and at least :data:`AMBIGUITY_MARGIN_PX` larger (corner noise alone can swap two close errors).
@@ -121,13 +121,15 @@ def align_marker(grey: np.ndarray, corners: np.ndarray, dictionary: "cv2.aruco.D
     pad = edge / cells * (ALIGN_QUIET_CELLS + 2) + ALIGN_GAUSS
     h, w = grey.shape[:2]
     x0, y0 = (int(max(0, np.floor(v - pad))) for v in corners.min(axis=0))
-    x1, y1 = int(min(w, np.ceil(corners[:, 0].max() + pad) + 1)), int(min(h, np.ceil(corners[:, 1].max() + pad) + 1))
+    x1, y1 = int(min(w, np.ceil(corners[:, 0].max() + pad)
+                     + 1)), int(min(h, np.ceil(corners[:, 1].max() + pad) + 1))
     crop = np.ascontiguousarray(grey[y0:y1, x0:x1])
     local = (corners - [x0, y0]).astype(np.float32)
     H = cv2.getPerspectiveTransform(template_corners, local).astype(np.float32)
     criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, ALIGN_ITERATIONS, 1e-4)
     try:
-        correlation, H = cv2.findTransformECC(template, crop, H, cv2.MOTION_HOMOGRAPHY, criteria, None, ALIGN_GAUSS)
+        correlation, H = cv2.findTransformECC(template, crop, H, cv2.MOTION_HOMOGRAPHY, criteria, None,
+                                              ALIGN_GAUSS)
     except cv2.error:            # no convergence, or a degenerate warp
         return corners, False
     refined = cv2.perspectiveTransform(template_corners[None], H)[0].astype(np.float64) + [x0, y0]
@@ -361,8 +363,10 @@ class FiducialTracker:
         for slot, k in enumerate([best] + [k for k in range(min(n, 2)) if k != best]):
             qk = quats[k] if np.dot(quats[k], q) >= 0 else -quats[k]
             cq[slot], ct[slot], ce[slot] = qk, np.ravel(tvecs[k]), errors[k]
-        return FiducialPose(True, q, np.ravel(tvecs[best]).astype(np.float64), float(errors[best]), corners, mid,
-                            self._ambiguous, candidates_quat=cq, candidates_translation_m=ct, candidates_error_px=ce)
+        return FiducialPose(True, q, np.ravel(tvecs[best]).astype(np.float64), float(errors[best]), corners,
+                            mid,
+                            self._ambiguous, candidates_quat=cq, candidates_translation_m=ct,
+                            candidates_error_px=ce)
 
     def _choose(self, quats: list[np.ndarray], errors: np.ndarray) -> int:
         """Index of the pose to report (see the module docstring)."""
@@ -370,7 +374,8 @@ class FiducialTracker:
         best = int(order[0])
         self._ambiguous = len(quats) > 1 and (errors[order[1]] < AMBIGUITY_RATIO * errors[best]
                                               or errors[order[1]] - errors[best] < AMBIGUITY_MARGIN_PX)
-        separated = len(quats) > 1 and np.rad2deg(quat_angle_between(quats[0], quats[1])) >= MIN_SEPARATION_DEG
+        separated = (len(quats) > 1
+                     and np.rad2deg(quat_angle_between(quats[0], quats[1])) >= MIN_SEPARATION_DEG)
         if not (self._ambiguous and separated) or self._previous is None:
             # Clear winner, or two poses closer together than the noise (near frontal): no flip is
             # possible beyond the noise itself, and the error is the better judge.

@@ -38,8 +38,10 @@ from ..errors import InputError
 from ..markers.candidates import Candidates, find_candidates
 from ..markers.segment import COLOUR_HUES, MarkerClass, MarkerRange, range_mask
 
-__all__ = ["HeadRig", "ThreePointPose", "order_seed_rule", "Correspondence", "pose_approx", "pose_perspective",
-           "RigHypothesis", "rig_hypotheses", "RigCalibration", "calibrate_rig", "ThreePointTracker", "LABELS"]
+__all__ = ["HeadRig", "ThreePointPose", "order_seed_rule", "Correspondence", "pose_approx",
+           "pose_perspective",
+           "RigHypothesis", "rig_hypotheses", "RigCalibration", "calibrate_rig", "ThreePointTracker",
+           "LABELS"]
 
 LABELS = ("left", "right", "front")
 
@@ -188,8 +190,8 @@ def pose_perspective(points_px: np.ndarray, rig: HeadRig, camera: Camera,
     """The exact perspective pose of the rig from its three labelled image points (P3P).
 
     P3P has up to four solutions; those with every marker in front of the camera and the front marker
-    nearer the camera than the midpoint of the other two are kept, and the one closest to the previous rotation (or,
-    without one, to facing the camera) wins.
+    nearer the camera than the midpoint of the other two are kept, and the one closest to the previous
+    rotation (or, without one, to facing the camera) wins.
 
     Returns
     -------
@@ -268,8 +270,8 @@ def rig_hypotheses(cands: Candidates, rig: HeadRig, camera: Camera, previous: np
 
     A triple must have markers of similar size, a front marker no farther from the left-right
     midpoint than the rig allows at the depth the sizes give, and a P3P pose with every marker in
-    front of the camera, the front one nearer than the other two's midpoint, a head-like orientation (:data:`MAX_TURN_DEG`,
-    :data:`MAX_TILT_DEG`), and marker sizes that agree with the solved depths
+    front of the camera, the front one nearer than the other two's midpoint, a head-like orientation
+    (:data:`MAX_TURN_DEG`, :data:`MAX_TILT_DEG`), and marker sizes that agree with the solved depths
     (:data:`SIZE_RATIO`, :data:`SIZE_SPREAD`). With a ``previous`` rotation, a pose more than
     ``max_step_deg`` away is not a hypothesis; with ``predicted_px`` (3, 2) the distance of each
     label's candidate from its prediction adds to the cost (times ``position_weight``), and with
@@ -319,8 +321,8 @@ def rig_hypotheses(cands: Candidates, rig: HeadRig, camera: Camera, previous: np
                 index = np.array([left, right, front])
                 if allowed is not None and not allowed[[0, 1, 2], index].all():
                     continue
-                out.extend(_solve_triple(index, xy, radius, score, rig, camera, f, R_m, previous, predicted_px,
-                                         position_weight, max_step_deg))
+                out.extend(_solve_triple(index, xy, radius, score, rig, camera, f, R_m, previous,
+                                         predicted_px, position_weight, max_step_deg))
     out.sort(key=lambda h: h.cost)
     return out
 
@@ -328,7 +330,8 @@ def rig_hypotheses(cands: Candidates, rig: HeadRig, camera: Camera, previous: np
 def _solve_triple(index, xy, radius, score, rig, camera, f, R_m, previous, predicted_px,
                   position_weight, max_step_deg) -> list[RigHypothesis]:
     pts = np.ascontiguousarray(xy[index], dtype=np.float64)
-    n, rvecs, tvecs = cv2.solveP3P(rig.points_m, pts, camera.matrix, camera.dist_coeffs, flags=cv2.SOLVEPNP_P3P)
+    n, rvecs, tvecs = cv2.solveP3P(rig.points_m, pts, camera.matrix, camera.dist_coeffs,
+                                   flags=cv2.SOLVEPNP_P3P)
     found = []
     for rvec, tvec in zip(rvecs[:n], tvecs[:n]):
         R = cv2.Rodrigues(rvec)[0]
@@ -425,10 +428,11 @@ def calibrate_rig(frames: list[np.ndarray], rig: HeadRig, camera: Camera, mode: 
     best, strict = None, True
     for group, all_three in ((near, True), (near, False), (far, True), (far, False)):
         if group and (best is None or best[3] < enough):
-            best, strict = _best_range(frames, hsvs, mode, group, rig, camera, prior, all_three=all_three), all_three
+            best, strict = (_best_range(frames, hsvs, mode, group, rig, camera, prior, all_three=all_three),
+                            all_three)
     if best is None or best[3] < enough:
-        raise InputError(f"head-rig calibration found no {colour if mode != 'intensity' else 'bright'} range in "
-                         f"which three markers form the rig in most of the first {len(frames)} frames; "
+        raise InputError(f"head-rig calibration found no {colour if mode != 'intensity' else 'bright'} range "
+                         f"in which three markers form the rig in most of the first {len(frames)} frames; "
                          f"set it by hand (--head-ranges)")
     _, rng, chosen, _ = best
     cls = _refine_range(frames, hsvs, mode, rng, chosen)
@@ -484,7 +488,8 @@ def _trial_ranges(frames, hsvs, mode: str, colour: str) -> list[MarkerRange]:
     if prior is not None:
         near = np.abs((hues - prior + 90) % 180 - 90) <= 15
         smooth = np.where(near, smooth, 0.0)
-    peaks = [h for h in hues if smooth[h] > 0 and smooth[h] >= smooth[(h - 1) % 180] and smooth[h] >= smooth[(h + 1) % 180]]
+    peaks = [h for h in hues if smooth[h] > 0 and smooth[h] >= smooth[(h - 1) % 180]
+             and smooth[h] >= smooth[(h + 1) % 180]]
     peaks = sorted(peaks, key=lambda h: -smooth[h])[:4]
     if prior is not None and all(abs((p - prior + 90) % 180 - 90) > 3 for p in peaks):
         peaks.append(prior)
@@ -505,11 +510,13 @@ def _refine_range(frames, hsvs, mode: str, rng: MarkerRange, chosen) -> MarkerCl
         img = frames[k] if hsvs is None else hsvs[k]
         H, W = img.shape[:2]
         for (x, y), r, a in zip(c.xy_px, c.radius_px, c.area_px):
-            x0, y0, x1, y1 = (max(int(x - r), 0), max(int(y - r), 0), min(int(x + r) + 1, W), min(int(y + r) + 1, H))
+            x0, y0, x1, y1 = (max(int(x - r), 0), max(int(y - r), 0), min(int(x + r) + 1, W),
+                              min(int(y + r) + 1, H))
             gy, gx = np.mgrid[y0:y1, x0:x1]
             inside = (gx - x) ** 2 + (gy - y) ** 2 <= (0.8 * r) ** 2
             patch = img[y0:y1, x0:x1][inside]
-            px.append(patch if patch.ndim == 2 else cv2.cvtColor(patch.reshape(-1, 1, 3), cv2.COLOR_BGR2GRAY).ravel())
+            px.append(patch if patch.ndim == 2
+                      else cv2.cvtColor(patch.reshape(-1, 1, 3), cv2.COLOR_BGR2GRAY).ravel())
             areas.append(a)
     min_area, max_area = int(max(4, 0.2 * min(areas))), int(max(16, 5 * max(areas)))
     if mode == "intensity":
@@ -683,7 +690,8 @@ class ThreePointTracker:
         since = self._since_seen
         if self._points is not None and since <= TRACK_FRAMES:
             predicted = self._points + self._velocity * since
-            gate = max(2.5 * float(self._radii.mean()), 12.0) + 1.5 * float(np.abs(self._velocity).max()) * since
+            gate = (max(2.5 * float(self._radii.mean()), 12.0) + 1.5 * float(np.abs(self._velocity).max())
+                    * since)
             lo, hi = predicted.min(axis=0) - 2 * gate, predicted.max(axis=0) + 2 * gate
             cands = find_candidates(image, rng, self.mode, cls.min_area_px, cls.max_area_px,
                                     roi=(lo[0], lo[1], hi[0], hi[1]))
@@ -691,14 +699,16 @@ class ThreePointTracker:
                                   max_step_deg=MAX_STEP_DEG * since)
             # Each marker keeps its size from frame to frame: an orange ball or a sliver of a
             # half-hidden marker near the prediction is not it.
-            hyps = [h for h in hyps if np.all(np.abs(np.log(cands.radius_px[h.index] / self._radii)) < TRACK_SIZE_LOG)]
+            hyps = [h for h in hyps
+                    if np.all(np.abs(np.log(cands.radius_px[h.index] / self._radii)) < TRACK_SIZE_LOG)]
             return hyps, cands, "tracked"
         cands = find_candidates(image, rng, self.mode, cls.min_area_px, cls.max_area_px)
         # Only candidates that could pass an acquisition are combined (it keeps the search small).
         cands = cands.take(np.flatnonzero((cands.roundness >= ACQUIRE_ROUNDNESS) & (cands.contrast >= -0.1)))
         if self._points is not None and since <= REACQUIRE_FRAMES:
             predicted = self._points + self._velocity * since
-            gate = (max(4.0 * float(self._radii.mean()), 20.0) + float(np.abs(self._velocity).max())) * (1 + since)
+            gate = (max(4.0 * float(self._radii.mean()), 20.0)
+                    + float(np.abs(self._velocity).max())) * (1 + since)
             hyps = rig_hypotheses(cands, self.rig, self.camera, self._previous, predicted, gate,
                                   position_weight=1.0 / since, max_step_deg=MAX_STEP_DEG * since)
             hyps = _unambiguous(hyps, cands, self.acquire_contrast, all_three=self.acquire_all_three)

@@ -162,11 +162,13 @@ def find_candidates(image: np.ndarray, rng: MarkerRange, mode: str, min_area_px:
         ring = cv2.dilate(rim, KERNEL, iterations=max(2, r // 2)).astype(bool) & ~rim.astype(bool)
         # The surround's median: a vivid neighbour on one side (a red disc, a lamp) does not hide
         # a marker; a vivid surface all around (a cup it sits on, or clutter within one) does.
-        contrast[label] = vivid[label] - (float(np.median(vivid_map[ay0:ay1, ax0:ax1][ring])) if ring.any() else 0.0)
+        contrast[label] = vivid[label] - (float(np.median(vivid_map[ay0:ay1, ax0:ax1][ring])) if ring.any()
+                                          else 0.0)
     score = roundness * (vivid + np.clip(contrast, 0.0, None)) / 2.0
     order = first[np.argsort(-score[first], kind="stable")[:max_count]]
     return Candidates(np.stack([cx[order] + x0, cy[order] + y0], axis=1), count[order].astype(np.int64),
-                      np.sqrt(count[order] / np.pi), roundness[order], vivid[order], contrast[order], score[order])
+                      np.sqrt(count[order] / np.pi), roundness[order], vivid[order], contrast[order],
+                      score[order])
 
 
 def _cut_cores(labels: np.ndarray, n: int, stats: np.ndarray, plain: np.ndarray, vivid_map: np.ndarray,
@@ -176,7 +178,8 @@ def _cut_cores(labels: np.ndarray, n: int, stats: np.ndarray, plain: np.ndarray,
     A disc-like component is an isolated marker (its shaded side belongs to it: it stays whole); the
     cores of a large or ragged one are markers on a same-hue surface (a red cup, skin), cut out of it.
     """
-    w_, h_, a_ = (stats[:, k].astype(np.float64) for k in (cv2.CC_STAT_WIDTH, cv2.CC_STAT_HEIGHT, cv2.CC_STAT_AREA))
+    w_, h_, a_ = (stats[:, k].astype(np.float64)
+                  for k in (cv2.CC_STAT_WIDTH, cv2.CC_STAT_HEIGHT, cv2.CC_STAT_AREA))
     fill = a_ / np.maximum(np.pi / 4 * w_ * h_, 1.0)
     aspect = np.maximum(w_, 1.0) / np.maximum(h_, 1.0)
     whole = (a_ <= max_area_px) & (fill > 0.7) & (fill < 1.3) & (aspect > 0.6) & (aspect < 1.67)

@@ -82,7 +82,8 @@ def label_first_frame(layout_xy: np.ndarray, colours: list[str], detections: dic
     # Start: centroids and spreads matched, face upright.
     spread_l = np.sqrt(((layout_xy - layout_xy.mean(0)) ** 2).sum(1).mean())
     spread_d = np.sqrt(((all_det - np.median(all_det, 0)) ** 2).sum(1).mean())
-    scale, R, t = spread_d / spread_l, np.eye(2), np.median(all_det, 0) - spread_d / spread_l * layout_xy.mean(0)
+    scale, R, t = (spread_d / spread_l, np.eye(2),
+                   np.median(all_det, 0) - spread_d / spread_l * layout_xy.mean(0))
     assigned = np.full_like(layout_xy, np.nan)
     previous = None
     for _ in range(iterations):
@@ -172,11 +173,13 @@ class FaceMarkerTracker:
 
     warmup_frames = 10
 
-    def __init__(self, layout: MarkerLayout, mode: str = "colour", classes: dict[str, MarkerClass] | None = None,
+    def __init__(self, layout: MarkerLayout, mode: str = "colour",
+                 classes: dict[str, MarkerClass] | None = None,
                  override: dict[str, np.ndarray] | None = None):
         self.layout, self.mode = layout, mode
         # Without colour (intensity mode) all markers are one class.
-        self.colours = ["bright"] * len(layout.markers) if mode == "intensity" else [m.colour for m in layout.markers]
+        self.colours = ["bright"] * len(layout.markers) if mode == "intensity" else [m.colour
+                                                                                     for m in layout.markers]
         if classes is None and mode == "intensity" and "bright" in layout.ranges:
             n = len(layout.markers)
             classes = {"bright": MarkerClass("bright", n, layout.ranges["bright"], layout.min_area_px,
@@ -203,17 +206,20 @@ class FaceMarkerTracker:
         import cv2
 
         if self.classes is None:
-            raise InputError("facial marker ranges are not set: give them in the layout or call warm_up() first")
+            raise InputError("facial marker ranges are not set: give them in the layout or call warm_up() "
+                             "first")
         hsv = None if self.mode == "intensity" else cv2.cvtColor(image, cv2.COLOR_BGR2HSV)
         out = {}
         for colour, cls in self.classes.items():
-            wide = MarkerClass(cls.name, cls.count + EXTRA_CANDIDATES, cls.range, cls.min_area_px, cls.max_area_px)
+            wide = MarkerClass(cls.name, cls.count + EXTRA_CANDIDATES, cls.range, cls.min_area_px,
+                               cls.max_area_px)
             b = segment(image, wide, self.mode, hsv)
             out[colour] = b.xy_px[b.found]
         return out
 
     def _initialise(self, detections: dict[str, np.ndarray]) -> None:
-        fitted, projected = label_first_frame(self.layout.neutral, self.colours, detections, return_projection=True)
+        fitted, projected = label_first_frame(self.layout.neutral, self.colours, detections,
+                                              return_projection=True)
         if self.override:
             xy = np.full((len(self.layout.markers), 2), np.nan)
             for i, fdp in enumerate(self.layout.names):
@@ -253,7 +259,8 @@ class FaceMarkerTracker:
         S_inv = f.predict(dt, stop=self._missed >= COAST_FRAMES)
         matched = np.zeros(N, bool)
         for colour, det in detections.items():
-            idx = np.array([i for i, c in enumerate(self.colours) if c == colour and self._missed[i] < 10 ** 6])
+            idx = np.array([i for i, c in enumerate(self.colours) if c == colour
+                            and self._missed[i] < 10 ** 6])
             if not len(idx) or not len(det):
                 continue
             d = det[None] - f.positions[idx, None]                       # (n, m, 2) innovations

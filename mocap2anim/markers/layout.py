@@ -97,7 +97,8 @@ def load_layout(path: str | os.PathLike) -> MarkerLayout:
         raise InputError(f"marker layout {str(path)!r} is not valid JSON ({exc})") from None
     if not isinstance(doc, dict) or doc.get("format") != "mocap2anim.layout":
         raise InputError(f"marker layout {str(path)!r}: format is "
-                         f"{doc.get('format') if isinstance(doc, dict) else None!r}, expected 'mocap2anim.layout'")
+                         f"{doc.get('format') if isinstance(doc, dict) else None!r}, expected "
+                         f"'mocap2anim.layout'")
     rows = doc.get("markers")
     if not isinstance(rows, list) or len(rows) < 2:
         raise InputError(f"marker layout {str(path)!r}: 'markers' must list at least two markers")
@@ -108,12 +109,15 @@ def load_layout(path: str | os.PathLike) -> MarkerLayout:
             fdp, colour, (x, y) = str(row["fdp"]), str(row["colour"]), row["neutral_xy"]
             markers.append(LayoutMarker(fdp, colour, (float(x), float(y))))
         except (KeyError, TypeError, ValueError):
-            raise InputError(f"marker layout {str(path)!r}: {where} needs fdp, colour and neutral_xy [x, y]") from None
+            raise InputError(f"marker layout {str(path)!r}: {where} needs fdp, colour and "
+                             "neutral_xy [x, y]") from None
         if fdp not in FDP_IDS:
-            raise InputError(f"marker layout {str(path)!r}: {where}.fdp {fdp!r} is not an MPEG-4 feature point")
+            raise InputError(f"marker layout {str(path)!r}: {where}.fdp {fdp!r} is not an MPEG-4 feature "
+                             f"point")
     names = [m.fdp for m in markers]
     if len(set(names)) != len(names):
-        raise InputError(f"marker layout {str(path)!r}: feature points repeat: {sorted({n for n in names if names.count(n) > 1})}")
+        raise InputError(f"marker layout {str(path)!r}: feature points repeat: "
+                         f"{sorted({n for n in names if names.count(n) > 1})}")
     ranges = {}
     for colour, r in (doc.get("ranges") or {}).items():
         try:
@@ -125,7 +129,8 @@ def load_layout(path: str | os.PathLike) -> MarkerLayout:
         raise InputError(f"marker layout {str(path)!r}: mode {mode!r}, expected one of {', '.join(MODES)}")
     camera = doc.get("camera", "head-mounted")
     if camera not in ("head-mounted", "static"):
-        raise InputError(f"marker layout {str(path)!r}: camera {camera!r}, expected 'head-mounted' or 'static'")
+        raise InputError(f"marker layout {str(path)!r}: camera {camera!r}, expected 'head-mounted' or "
+                         f"'static'")
     return MarkerLayout(str(doc.get("name", p.stem)), tuple(markers), ranges, mode, camera,
                         int(doc.get("min_area_px", 4)), int(doc.get("max_area_px", 2000)))
 
@@ -140,6 +145,7 @@ def load_override(path: str | os.PathLike, layout: MarkerLayout) -> dict[str, np
     out = {}
     for fdp, xy in doc.items():
         if fdp not in layout.names:
-            raise InputError(f"label override {str(path)!r}: {fdp!r} is not a marker of layout {layout.name!r}")
+            raise InputError(f"label override {str(path)!r}: {fdp!r} is not a marker of layout "
+                             f"{layout.name!r}")
         out[fdp] = np.asarray(xy, dtype=np.float64)
     return out

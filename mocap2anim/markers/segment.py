@@ -86,8 +86,8 @@ class MarkerClass:
         if self.count < 1:
             raise InputError(f"marker class {self.name!r}: count is {self.count}, expected at least 1")
         if not 0 < self.min_area_px <= self.max_area_px:
-            raise InputError(f"marker class {self.name!r}: area bounds {self.min_area_px}..{self.max_area_px} "
-                             f"are not increasing positive numbers")
+            raise InputError(f"marker class {self.name!r}: area bounds "
+                             f"{self.min_area_px}..{self.max_area_px} are not increasing positive numbers")
 
 
 @dataclass(frozen=True, slots=True)
@@ -204,8 +204,10 @@ def load_marker_classes(path: str | os.PathLike) -> list[MarkerClass]:
     try:
         doc = json.loads(p.read_text(encoding="utf-8"))
         classes = doc["classes"]
-        return [MarkerClass(name=str(c["name"]), count=int(c["count"]), range=MarkerRange(**c.get("range", {})),
-                            min_area_px=int(c.get("min_area_px", 4)), max_area_px=int(c.get("max_area_px", 5000)))
+        return [MarkerClass(name=str(c["name"]), count=int(c["count"]),
+                            range=MarkerRange(**c.get("range", {})),
+                            min_area_px=int(c.get("min_area_px", 4)),
+                            max_area_px=int(c.get("max_area_px", 5000)))
                 for c in classes]
     except json.JSONDecodeError as exc:
         raise InputError(f"marker range file {str(path)!r} is not valid JSON ({exc})") from None
@@ -262,8 +264,8 @@ def calibrate_ranges(frames: Iterable[np.ndarray], counts: dict[str, int], mode:
             steady.append(bool(np.mean(np.array(counted) == want) >= 0.8))
         good = np.array(steady)
         if not good.any():
-            raise InputError(f"marker calibration found no grey level with {want} bright blobs in most of the "
-                             f"first {len(frames)} frames; set the range by hand")
+            raise InputError(f"marker calibration found no grey level with {want} bright blobs in most of "
+                             f"the first {len(frames)} frames; set the range by hand")
         runs: list[tuple[int, int, int]] = []
         start: int | None = None
         for i, g in enumerate(list(good) + [False]):
@@ -315,8 +317,8 @@ def calibrate_ranges(frames: Iterable[np.ndarray], counts: dict[str, int], mode:
             if best is None or (score, exact, vivid) > best[0]:
                 best = ((score, exact, vivid), centre, chosen)
         if best is None or best[0][0] < 0.5:
-            raise InputError(f"marker calibration found no colour with {want} round blobs in most of the first "
-                             f"{len(frames)} frames for class {name!r}; set the ranges by hand")
+            raise InputError(f"marker calibration found no colour with {want} round blobs in most of the "
+                             f"first {len(frames)} frames for class {name!r}; set the ranges by hand")
         taken.append(best[1])
         markers = [x for c in best[2] for x in c]
         px = np.concatenate([x[2] for x in markers])
