@@ -21,6 +21,12 @@ What a player shows is what the trackers see:
   field rate: each field its own frame and timestamp.
 - Frames the decoder flags as corrupt, and frames that follow a packet it could not decode until the
   next key frame, are marked: their pictures are concealed guesses.
+
+A part of a long take (a chunk) starts with :meth:`FrameSource.skip_to`: a video whose packets all
+carry presentation times is opened at the key frame before the part and decoded from there, every
+frame keeping the index and time it has in a run from the start (the index of a picture is the rank
+of its timestamp among all the stream's packets, read without decoding); other sources decode from
+the start and drop what comes before.
 """
 
 from __future__ import annotations
@@ -128,9 +134,17 @@ class FrameSource:
     interlaced: bool = False
     deinterlace_filter: str | None = None
     damaged: list[int]
+    _skip: int = 0
 
     def __iter__(self) -> Iterator[Frame]:
         raise NotImplementedError
+
+    def skip_to(self, index: int) -> bool:
+        """Start the iteration at frame ``index`` (call before iterating): the frames before it are not
+        yielded, and those after keep their indices. Returns True when the source gets there without
+        decoding everything before (a seek), False when it decodes and drops those frames."""
+        self._skip = max(int(index), 0)
+        return False
 
     def close(self) -> None:
         pass
@@ -179,11 +193,13 @@ class VideoSource(FrameSource):
     """
 
     kind = "video"
+    _seek: tuple[int, dict[int, int]] | None = None
 
     def __init__(self, path: str | os.PathLike, autorotate: bool = True, deinterlace: str = "auto",
                  field_rate: bool = False):
         if deinterlace not in DEINTERLACE_MODES:
-            raise InputError(f"deinterlace is {deinterlace!r}, expected one of {', '.join(DEINTERLACE_MODES)}")
+            raise InputError(f"deinterlace is {deinterlace!r}, expected one of "
+                             f"{', '.join(DEINTERLACE_MODES)}")
         self.uri = str(path)
         p = Path(path)
         _check_file(p)
@@ -240,7 +256,108 @@ class VideoSource(FrameSource):
             raise InputError(f"{self.uri!r} has no video stream (streams: {kinds})")
         return container
 
+    def skip_to(self, index: int) -> bool:
+        self._skip = max(int(index), 0)
+        self._seek = self._seek_plan(self._skip) if self._skip > 0 else None
+        return self._seek is not None
+
+    def _seek_plan(self, start: int) -> tuple[int, dict[int, int]] | None:
+        """Where to seek for frame ``start`` and each packet timestamp's frame index, or None when the
+        stream cannot promise exact indices that way (decode times only, a deinterlacer's look-ahead,
+        packets without a presentation time, drop-frame chunks, repeated timestamps)."""
+        import av
+
+        if self.timestamps != "pts" or self._method is not None:
+            return None
+        stamps: list[int] = []
+        keys: list[tuple[int, int]] = []              # (pts, where to seek for it) of key frames
+        try:
+            with av.open(self.uri, mode="r") as container:
+                stream = container.streams.video[0]
+                for packet in container.demux(stream):
+                    if packet.size == 0:
+                        if packet.pts is None and packet.dts is None:
+                            continue                  # the demuxer's flush packet
+                        return None
+                    if packet.pts is None:
+                        return None
+                    stamps.append(int(packet.pts))
+                    if packet.is_keyframe:
+                        pts = int(packet.pts)
+                        keys.append((pts, pts if packet.dts is None else min(pts, int(packet.dts))))
+        except av.error.FFmpegError:
+            return None
+        order = sorted(stamps)
+        if start >= len(order) or len(set(order)) != len(order):
+            return None
+        target = order[start]
+        before = [k for k in keys if k[0] <= target]
+        if not before:
+            return None
+        return max(before)[1], {pts: i for i, pts in enumerate(order)}
+
     def __iter__(self) -> Iterator[Frame]:
+        seek = self._seek
+        if seek is not None:
+            frames = self._iter_from(*seek)
+            first = next(frames, None)
+            if first is not None and first.index <= self._skip:
+                if first.index == self._skip:
+                    yield first
+                yield from frames
+                return
+            # The demuxer landed after the frame asked for (or on a timestamp it did not list): from
+            # the start, then, and drop what comes before.
+            self._container.seek(0, stream=self._stream, backward=True)
+            self.damaged.clear()
+        for frame in self._iter_all():
+            if frame.index >= self._skip:
+                yield frame
+
+    def _iter_from(self, seek_at: int, index_of: dict[int, int]) -> Iterator[Frame]:
+        """Decode from the key frame at ``seek_at``; the first frame yielded is the one at or before
+        ``self._skip`` that the seek reached (the caller checks), then every frame from ``self._skip``."""
+        import av
+
+        stream = self._stream
+        tb = stream.time_base
+        quarter = self.rotation_deg // 90
+        self._container.seek(seek_at, stream=stream, backward=True, any_frame=False)
+        damage, reached = False, False
+        for packet in self._container.demux(stream):
+            if packet.size == 0 and (packet.dts is not None or packet.pts is not None):
+                continue
+            try:
+                decoded = packet.decode()
+            except av.error.InvalidDataError:
+                self.decode_errors += 1
+                damage = True
+                continue
+            for frame in decoded:
+                index = index_of.get(frame.pts) if frame.pts is not None else None
+                if index is None and not reached:
+                    return                      # not a listed timestamp: the caller falls back
+                if index is None:
+                    raise InputError(f"{self.uri!r}: a picture at {frame.pts} ticks is not among the "
+                                     f"stream's packet times; track it without chunks")
+                if frame.key_frame and not frame.is_corrupt:
+                    damage = False
+                if index < self._skip:
+                    if not reached:
+                        reached = True
+                        yield Frame(index=index, time_s=float(frame.pts * tb),
+                                    image=np.empty((0, 0, 3), np.uint8))      # a mark, never handed on
+                    continue
+                reached = True
+                image = frame.to_ndarray(format="bgr24")
+                if quarter:
+                    image = np.ascontiguousarray(np.rot90(image, quarter))
+                corrupt = bool(frame.is_corrupt) or damage
+                if corrupt:
+                    self.damaged.append(index)
+                yield Frame(index=index, time_s=float(frame.pts * tb), image=image, corrupt=corrupt)
+
+    def _iter_all(self) -> Iterator[Frame]:
         import av
 
         stream = self._stream
@@ -351,8 +468,14 @@ class ImageSequenceSource(FrameSource):
         self.height_px, self.width_px = first.shape[:2]
         self._first: np.ndarray | None = first
 
+    def skip_to(self, index: int) -> bool:
+        self._skip = max(int(index), 0)
+        return True
+
     def __iter__(self) -> Iterator[Frame]:
         for index, path in enumerate(self._paths):
+            if index < self._skip:
+                continue
             image = self._first if index == 0 and self._first is not None else _read_image(path)
             if image.shape[:2] != (self.height_px, self.width_px):
                 raise InputError(f"image {str(path)!r} is {image.shape[1]}x{image.shape[0]}, expected "
@@ -399,7 +522,8 @@ def open_frames(uri: str | os.PathLike, images_fps: Fraction | int | None = None
         return ImageSequenceSource(text, images, fps)
     if not p.exists() and globlib.has_magic(text):
         matches = sorted((Path(m) for m in globlib.glob(os.path.expanduser(text))
-                          if Path(m).is_file() and Path(m).suffix.lower() in IMAGE_SUFFIXES), key=_natural_key)
+                          if Path(m).is_file() and Path(m).suffix.lower() in IMAGE_SUFFIXES),
+                         key=_natural_key)
         if not matches:
             raise InputError(f"pattern {text!r} matches no image files")
         return ImageSequenceSource(text, matches, fps)
@@ -410,7 +534,8 @@ def open_frames(uri: str | os.PathLike, images_fps: Fraction | int | None = None
 
 
 def write_video(path: str | os.PathLike, images: Iterable[np.ndarray], time_s: Sequence[float] | None = None,
-                fps: Fraction | int = 30, codec: str | None = None, crf: int = 18, force: bool = False) -> Path:
+                fps: Fraction | int = 30, codec: str
+                | None = None, crf: int = 18, force: bool = False) -> Path:
     """Write BGR images as a video with the given presentation timestamps, atomically.
 
     Parameters
@@ -483,7 +608,8 @@ def _probe_first_frame(p: Path):
     try:
         with av.open(str(p), mode="r") as container:
             for frame in container.decode(video=0):
-                return _Probe(rotation=int(frame.rotation or 0), interlaced_frame=bool(frame.interlaced_frame))
+                return _Probe(rotation=int(frame.rotation or 0),
+                              interlaced_frame=bool(frame.interlaced_frame))
     except av.error.FFmpegError:
         return None               # the main pass counts the damage
     return None
@@ -511,7 +637,8 @@ def _deinterlace_graph(frame, time_base, method: str, field_rate: bool):
     import av.filter
 
     graph = av.filter.Graph()
-    src = graph.add_buffer(width=frame.width, height=frame.height, format=frame.format.name, time_base=time_base)
+    src = graph.add_buffer(width=frame.width, height=frame.height, format=frame.format.name,
+                           time_base=time_base)
     mode = "send_field" if field_rate else "send_frame"
     deint = graph.add(method, f"mode={mode}:parity=auto:deint=all")
     sink = graph.add("buffersink")

@@ -19,7 +19,8 @@ from .media import probe_audio
 from .progress import Progress
 from .axes import euler_seed_from_quat
 from .camera import Camera, load_camera
-from .take import HeadTrack, MarkerTracks, PupilTracks, SourceInfo, Take, damage_summary, format_fps, parse_fps
+from .take import (HeadTrack, MarkerTracks, PupilTracks, SourceInfo, Take, damage_summary, format_fps,
+                   parse_fps)
 from .timestamps import TimingWarning, analyse_timestamps
 
 __all__ = ["TrackOptions", "track", "HEAD_METHODS", "MARKER_MODES", "TrackerInfo"]
@@ -119,17 +120,20 @@ class TrackOptions:
         if self.head not in HEAD_METHODS:
             raise InputError(f"--head is {self.head!r}, expected one of {', '.join(HEAD_METHODS)}")
         if self.marker_mode is not None and self.marker_mode not in MARKER_MODES:
-            raise InputError(f"--marker-mode is {self.marker_mode!r}, expected one of {', '.join(MARKER_MODES)}")
+            raise InputError(f"--marker-mode is {self.marker_mode!r}, expected one of "
+                             f"{', '.join(MARKER_MODES)}")
         if self.marker_size_m is not None and not self.marker_size_m > 0:
             raise InputError(f"--marker-size-m is {self.marker_size_m}, expected a positive size in metres")
         if self.deinterlace not in DEINTERLACE_MODES:
-            raise InputError(f"--deinterlace is {self.deinterlace!r}, expected one of {', '.join(DEINTERLACE_MODES)}")
+            raise InputError(f"--deinterlace is {self.deinterlace!r}, expected one of "
+                             f"{', '.join(DEINTERLACE_MODES)}")
         if self.field_rate and self.deinterlace == "off":
             raise InputError("--field-rate needs a deinterlacer: drop --deinterlace off")
         if self.images_fps <= 0:
             raise InputError(f"--images-fps is {self.images_fps}, expected a positive rate")
         if self.head == "fiducial" and self.marker_size_m is None:
-            raise InputError("--head fiducial needs --marker-size-m (the side of the marker's black square, metres)")
+            raise InputError("--head fiducial needs --marker-size-m (the side of the marker's black square, "
+                             "metres)")
         if len(self.head_rig_m) != 2 or not all(v > 0 for v in self.head_rig_m):
             raise InputError(f"--head-rig is {self.head_rig_m}, expected two positive lengths A,B in metres")
         if self.head not in _AVAILABLE_HEAD:
@@ -175,6 +179,8 @@ def track(uri: str, options: TrackOptions | None = None, progress: bool | None =
         head = _head_recorder(options, source.width_px, source.height_px)
         face = _face_recorder(options)
         pupils = _PupilRecorder() if options.pupils else None
+        if frames is not None and frames[0] > 0:
+            source.skip_to(frames[0])           # a chunk: seek there when the source can
         with Progress("track", source.frame_count_hint, enabled=progress) as bar:
             for frame in source:
                 if frames is not None:
@@ -194,7 +200,8 @@ def track(uri: str, options: TrackOptions | None = None, progress: bool | None =
                 bar.update()
         if not times:
             raise InputError(f"{uri!r} holds no decodable frame"
-                             + (f" ({source.decode_errors} packet(s) failed to decode)" if source.decode_errors else ""))
+                             + (f" ({source.decode_errors} packet(s) failed to decode)"
+                                if source.decode_errors else ""))
         time_s = np.asarray(times, dtype=np.float64)
         first = frames[0] if frames is not None else 0
         damaged = tuple(i - first for i in source.damaged if first <= i < first + len(times))
@@ -212,7 +219,8 @@ def track(uri: str, options: TrackOptions | None = None, progress: bool | None =
     if damage:
         warnings.warn(f"{uri}: {damage}; tracking on those frames may be wrong", TimingWarning, stacklevel=2)
     return Take(source=info, time_s=time_s, head=None if head is None else head.result(),
-                markers=None if face is None else face.result(), pupils=None if pupils is None else pupils.result(),
+                markers=None if face is None else face.result(),
+                pupils=None if pupils is None else pupils.result(),
                 options={"track": options.to_json(), "run": run})
 
 
@@ -230,7 +238,8 @@ class _PupilRecorder:
 
     def result(self) -> PupilTracks:
         r = self.rows
-        return PupilTracks(left_px=np.array([x.left_px for x in r]), right_px=np.array([x.right_px for x in r]),
+        return PupilTracks(left_px=np.array([x.left_px for x in r]),
+                           right_px=np.array([x.right_px for x in r]),
                            gaze_left_deg=np.array([x.gaze_left_deg for x in r]),
                            gaze_right_deg=np.array([x.gaze_right_deg for x in r]),
                            blink=np.array([x.blink for x in r], dtype=bool))
@@ -258,7 +267,8 @@ class _FaceRecorder:
         frames, self._warmup, self._warmer = self._warmup, [], None
         warmer.warm_up([f for f, _ in frames])
         for name, cls in self.tracker.classes.items():
-            warnings.warn(f"face markers '{name}': {cls.range.text()}, areas {cls.min_area_px}..{cls.max_area_px} px "
+            warnings.warn(f"face markers '{name}': {cls.range.text()}, areas "
+                          f"{cls.min_area_px}..{cls.max_area_px} px "
                           f"(calibrated from the first {len(frames)} frames)", TrackerInfo, stacklevel=2)
         for image, t in frames:
             self._record(self.tracker(image, t))
@@ -325,7 +335,8 @@ class _HeadRecorder:
     def _flush_warmup(self, warmer: WarmsUp) -> None:
         frames, self._warmup, self._warmer = self._warmup, [], None
         chosen = warmer.warm_up(frames)
-        warnings.warn(f"head markers: {chosen.range.text()}, areas {chosen.min_area_px}..{chosen.max_area_px} px "
+        warnings.warn(f"head markers: {chosen.range.text()}, areas "
+                      f"{chosen.min_area_px}..{chosen.max_area_px} px "
                       f"(calibrated from the first {len(frames)} frames)", TrackerInfo, stacklevel=2)
         for image in frames:
             self._record(self.tracker(image))
@@ -336,7 +347,8 @@ class _HeadRecorder:
         self.translation.append(pose.translation_m)
         self.error.append(pose.error_px)
         if hasattr(pose, "candidates_quat"):
-            self.candidates.append((pose.candidates_quat, pose.candidates_translation_m, pose.candidates_error_px))
+            self.candidates.append((pose.candidates_quat, pose.candidates_translation_m,
+                                    pose.candidates_error_px))
 
     def result(self) -> HeadTrack:
         if self._warmer is not None and self._warmup:
@@ -357,8 +369,10 @@ class _HeadRecorder:
         quat = np.array(self.quat, dtype=np.float64).reshape(-1, 4)
         valid = np.array(self.valid, dtype=bool)
         has_translation = any(t is not None for t in self.translation)
-        translation = (np.array(self.translation, dtype=np.float64).reshape(-1, 3) if has_translation else None)
-        return HeadTrack(method=self.method, quat_wxyz=quat, euler_deg=euler_seed_from_quat(quat), valid=valid,
+        translation = (np.array(self.translation, dtype=np.float64).reshape(-1, 3) if has_translation
+                       else None)
+        return HeadTrack(method=self.method, quat_wxyz=quat, euler_deg=euler_seed_from_quat(quat),
+                         valid=valid,
                          translation_m=translation, error_px=np.array(self.error, dtype=np.float64),
                          camera_matrix=None if self.camera is None else self.camera.matrix)
 

@@ -362,3 +362,77 @@ def test_portrait_phone_take_tracks_pupils_upright(tmp_path):
     side = load_take(tmp_path / "side.json")
     assert not np.isfinite(side.pupils.left_px).all(axis=1).any() or not (
         np.linalg.norm(side.pupils.left_px - left_px, axis=1) < 0.05 * d).any()
+
+
+# --------------------------------------------------------------------------------------------------
+# A chunk of a long take opens at the key frame before it (skip_to), with the indices, times and
+# pictures of a run from the start.
+
+def _vfr_times(n: int, rng) -> np.ndarray:
+    return np.cumsum(np.r_[0.0, rng.choice([1 / 60, 1 / 50, 1 / 40], n - 1)]) + 0.5
+
+
+@pytest.mark.parametrize("suffix,setup", [
+    (".mp4", {"max_b_frames": 3, "options": {"g": "24"}}),
+    (".mkv", {"max_b_frames": 2, "options": {"g": "30"}}),
+    (".mov", {"max_b_frames": 2, "options": {"g": "20", "x264-params": "open-gop=1"}}),
+])
+def test_skip_to_seeks_and_keeps_indices_times_and_pictures(tmp_path, suffix, setup):
+    n = 160
+    times = _vfr_times(n, np.random.default_rng(3))
+    path = _encode(tmp_path / f"long{suffix}", (code_image(k) for k in range(n)), 60, times=times, **setup)
+    _, whole = _read(path)
+    assert [read_code(f.image) for f in whole] == list(range(n))
+    for start in (1, 19, 20, 21, 24, 25, 97, n - 1):
+        with open_frames(path) as src:
+            assert src.skip_to(start)                     # seeks: does not decode the frames before
+            part = list(src)
+        assert [f.index for f in part] == list(range(start, n)), (suffix, start)
+        assert [f.time_s for f in part] == [f.time_s for f in whole[start:]]
+        assert all(np.array_equal(a.image, b.image) for a, b in zip(part, whole[start:])), (suffix, start)
+
+
+def test_skip_to_decodes_from_the_start_where_times_are_decode_times(tmp_path):
+    n = 60
+    path = _encode(tmp_path / "b.avi", (code_image(k) for k in range(n)), 25, codec="mpeg4", max_b_frames=2)
+    _, whole = _read(path)
+    with open_frames(path) as src:
+        assert not src.skip_to(33)                        # AVI: the pictures' times come from reordering
+        part = list(src)
+    assert [read_code(f.image) for f in part] == list(range(33, n))
+    assert [(f.index, f.time_s) for f in part] == [(f.index, f.time_s) for f in whole[33:]]
+
+
+def test_a_chunk_tracks_what_the_whole_take_tracks(tmp_path):
+    from pathlib import Path
+
+    from dataclasses import asdict
+
+    from synth_face_markers import render_face_markers
+
+    from mocap2anim.markers.face_tracker import FaceMarkerTracker
+    from mocap2anim.markers.layout import load_layout
+    from mocap2anim.track import TrackOptions, track
+
+    layout_path = Path(__file__).resolve().parents[1] / "examples" / "layouts" / "seed_11_markers.json"
+    n = 150
+    clip = render_face_markers(load_layout(layout_path), "uv", n, static=True, seed=5)
+    start = 70
+    times = _vfr_times(n, np.random.default_rng(4))
+    path = _encode(tmp_path / "face.mp4", clip.frames, 60, times=times, max_b_frames=3,
+                   options={"g": "30", "crf": "12"})
+    # The colours calibrated on the take's first frames, as a batch gives them to every chunk.
+    tracker = FaceMarkerTracker(load_layout(layout_path), "colour")
+    tracker.warm_up([f.image for f in _read(path)[1][:tracker.warmup_frames]])
+    doc = json.loads(layout_path.read_text())
+    doc["ranges"] = {name: asdict(c.range) for name, c in tracker.classes.items()}
+    (tmp_path / "layout.json").write_text(json.dumps(doc))
+    options = TrackOptions(face_markers=str(tmp_path / "layout.json"))
+    whole = track(path, options, progress=False)
+    part = track(path, options, progress=False, frames=(start, n))
+    assert part.frame_count == n - start
+    np.testing.assert_array_equal(part.time_s, whole.time_s[start:])
+    # The chunk's trackers start afresh (a batch gives them an overlap to settle): the same markers
+    # on the same pictures once they have.
+    d = np.linalg.norm(part.markers.xy_px[10:] - whole.markers.xy_px[start + 10:], axis=2)
+    assert np.nanmax(d) < 0.5
