@@ -155,12 +155,14 @@ def eye_centre_by_gradients(grey: np.ndarray, width: int = GRADIENT_WIDTH,
     dark = cv2.GaussianBlur(255.0 - g, (0, 0), 2.0)                  # dark centres: iris and pupil
     # Only the darker part of the region can hold the iris's centre: a third of the candidates.
     cy, cx = np.nonzero(dark >= np.percentile(dark, 65))
-    dx = xs[None, :] - cx[:, None].astype(np.float32)
-    dy = ys[None, :] - cy[:, None].astype(np.float32)
-    norm = np.sqrt(dx * dx + dy * dy) + 1e-6
-    dot = np.maximum((dx * ux + dy * uy) / norm, 0.0)
+    dx = xs.astype(np.float32)[None, :] - cx.astype(np.float32)[:, None]
+    dy = ys.astype(np.float32)[None, :] - cy.astype(np.float32)[:, None]
+    # The squared cosine between each displacement and each gradient, where it points away: the
+    # same as the normalised dot product squared, without a square root.
+    along = dx * ux + dy * uy
+    dot2 = np.where(along > 0, along * along / (dx * dx + dy * dy + 1e-6), 0.0)
     objective = np.zeros((hh, width), np.float32)
-    objective[cy, cx] = (dot * dot).mean(axis=1) * dark[cy, cx]
+    objective[cy, cx] = dot2.mean(axis=1) * dark[cy, cx]
     if prior is not None:
         objective *= cv2.resize(prior.astype(np.float32), (width, hh), interpolation=cv2.INTER_AREA)
     peaks: list[tuple[float, float, float]] = []

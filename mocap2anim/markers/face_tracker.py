@@ -33,6 +33,9 @@ MEASURE_PX = 0.7
 COAST_FRAMES = 3
 #: Extra candidates kept per class beyond the number of markers (clutter, glints).
 EXTRA_CANDIDATES = 4
+#: While the markers are followed, they are looked for in the box around them grown by this share of
+#: its size on each side, and at least SEARCH_MARGIN_PX (a face moves less than that between frames).
+SEARCH_MARGIN, SEARCH_MARGIN_PX = 0.5, 48
 
 
 @dataclass(frozen=True, slots=True)
@@ -208,14 +211,29 @@ class FaceMarkerTracker:
         if self.classes is None:
             raise InputError("facial marker ranges are not set: give them in the layout or call warm_up() "
                              "first")
-        hsv = None if self.mode == "intensity" else cv2.cvtColor(image, cv2.COLOR_BGR2HSV)
+        x0, y0, x1, y1 = self._search_box(image.shape[1], image.shape[0])
+        view = image[y0:y1, x0:x1]
+        hsv = None if self.mode == "intensity" else cv2.cvtColor(view, cv2.COLOR_BGR2HSV)
         out = {}
         for colour, cls in self.classes.items():
             wide = MarkerClass(cls.name, cls.count + EXTRA_CANDIDATES, cls.range, cls.min_area_px,
                                cls.max_area_px)
-            b = segment(image, wide, self.mode, hsv)
-            out[colour] = b.xy_px[b.found]
+            b = segment(view, wide, self.mode, hsv)
+            out[colour] = b.xy_px[b.found] + (x0, y0)
         return out
+
+    def _search_box(self, width: int, height: int) -> tuple[int, int, int, int]:
+        """(x0, y0, x1, y1): around the markers while most were seen in the last frame, else the whole
+        frame (labelling, or the face lost)."""
+        followed = self._missed < COAST_FRAMES
+        if not self._labelled or followed.sum() < max(2, len(followed) // 2):
+            return 0, 0, width, height
+        # Hidden markers too: each waits where it was last seen, near where it will show again.
+        p = self._filters.positions[self._missed < 10 ** 6]
+        lo, hi = p.min(axis=0), p.max(axis=0)
+        grow = np.maximum(SEARCH_MARGIN * (hi - lo), SEARCH_MARGIN_PX)
+        lo, hi = np.floor(lo - grow), np.ceil(hi + grow)
+        return (int(max(lo[0], 0)), int(max(lo[1], 0)), int(min(hi[0], width)), int(min(hi[1], height)))
 
     def _initialise(self, detections: dict[str, np.ndarray]) -> None:
         fitted, projected = label_first_frame(self.layout.neutral, self.colours, detections,

@@ -283,33 +283,42 @@ def calibrate_ranges(frames: Iterable[np.ndarray], counts: dict[str, int], mode:
     # brightest blobs are the markers (fluorescent paint against dull clutter of the same hue).
     s_floor, v_floor = 90, (60 if mode == "colour" else 40)
     hsvs = [cv2.cvtColor(f, cv2.COLOR_BGR2HSV) for f in frames]
-    bands: list[tuple[int, list[list[tuple[float, int, np.ndarray]]]]] = []
-    for centre in range(0, 180, 2):
-        rng = MarkerRange(h_min=(centre - 4) % 180, h_max=(centre + 4) % 180, s_min=s_floor, v_min=v_floor)
-        per_frame: list[list[tuple[float, int, np.ndarray]]] = []   # per frame: (vividness, area, pixels)
-        for f, hsv in zip(frames, hsvs):
-            mask = cv2.morphologyEx(range_mask(f, rng, mode, hsv), cv2.MORPH_OPEN, KERNEL)
-            n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
-            blobs = []
-            for label in range(1, n):
-                x0, y0, w, h, area = stats[label]
+    band_cache: dict[int, list[list[tuple[float, int, np.ndarray]]]] = {}
+
+    def band(centre: int) -> list[list[tuple[float, int, np.ndarray]]]:
+        """Per frame: the round blobs of the hue band around ``centre``, (vividness, area, pixels)."""
+        if centre not in band_cache:
+            rng = MarkerRange(h_min=(centre - 4) % 180, h_max=(centre + 4) % 180, s_min=s_floor,
+                              v_min=v_floor)
+            per_frame = []
+            for f, hsv in zip(frames, hsvs):
+                mask = cv2.morphologyEx(range_mask(f, rng, mode, hsv), cv2.MORPH_OPEN, KERNEL)
+                n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+                x0, y0, w, h, area = (stats[1:, k] for k in range(5))
                 fill = area / (np.pi / 4 * w * h)
-                if 4 <= area <= max_area_px and min(fill, 1 / fill) > 0.75:
-                    px = hsv[y0:y0 + h, x0:x0 + w][labels[y0:y0 + h, x0:x0 + w] == label]
-                    blobs.append((float(np.mean(px[:, 1]) * np.mean(px[:, 2])), int(area), px))
-            per_frame.append(blobs)
-        bands.append((centre, per_frame))
+                round_ = (area >= 4) & (area <= max_area_px) & (np.minimum(fill, 1 / fill) > 0.75)
+                blobs = []
+                for i in np.flatnonzero(round_):
+                    box = (slice(y0[i], y0[i] + h[i]), slice(x0[i], x0[i] + w[i]))
+                    px = hsv[box][labels[box] == i + 1]
+                    blobs.append((float(np.mean(px[:, 1]) * np.mean(px[:, 2])), int(area[i]), px))
+                per_frame.append(blobs)
+            band_cache[centre] = per_frame
+        return band_cache[centre]
+
     classes: list[MarkerClass] = []
     taken: list[float] = []
     for name in names:
         want = counts[name]
         prior = COLOUR_HUES.get(name.lower())
         best = None
-        for centre, per_frame in bands:
+        # A named colour is looked for near its hue only (the bands are scanned when first needed).
+        for centre in range(0, 180, 2):
             if any(abs(_hue_diff(centre, t)) <= 12 for t in taken):
                 continue
             if prior is not None and abs(_hue_diff(centre, prior)) > 8:
                 continue
+            per_frame = band(centre)
             chosen = [sorted(b, key=lambda x: -x[0])[:want] for b in per_frame]
             exact = float(np.mean([len(b) == want for b in per_frame]))
             score = float(np.mean([len(c) == want for c in chosen]))
