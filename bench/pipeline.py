@@ -1,52 +1,101 @@
-"""End-to-end speed of the demo pipeline: frames per second and the ratio to decode-only.
+"""Speed of the whole pipeline: each tracker alone and all together, at three frame sizes, against
+decode-only, then the export.
 
-    python bench/pipeline.py
+    python bench/pipeline.py [--sizes 320x240,640x480,1280x960]
 
-Runs what ``mocap2anim demo`` runs on the shipped example (fiducial head, 11 facial markers, pupils,
-then 24 fps animation, USD on the sample rig), timing tracking and export separately.
+The shipped demo (a performer rendered in 3D: head-band AprilTag, 11 coloured facial markers, pupils)
+is re-encoded at each size (H.264, crf 18; 4:3 like the demo, so 1280x960 stands for the 720p class),
+with the camera and the layout's largest marker area scaled to it. Every tracking figure includes
+decoding (``track`` decodes as it goes) and excludes the one-off start-up: the modules are imported
+and the colours calibrated before the clock starts (both are printed first).
 """
 
 from __future__ import annotations
 
+import argparse
 import json
 import tempfile
 import time
+import warnings
 from pathlib import Path
+
+import cv2
 
 from mocap2anim.animation import animation_from_take
 from mocap2anim.demo import find_repo_dir
 from mocap2anim.export.usd import write_usd
-from mocap2anim.frames import open_frames
+from mocap2anim.frames import open_frames, write_video
+from mocap2anim.markers.face_tracker import FaceMarkerTracker
+from mocap2anim.markers.layout import load_layout
 from mocap2anim.track import TrackOptions, track
 
 
-def main() -> None:
-    example = find_repo_dir("examples/demo")
-    rigs = find_repo_dir("rigs")
-    m = json.loads((example / "demo.json").read_text())
-    video = example / m["video"]
+def _decode_fps(path: Path) -> tuple[int, float]:
     start = time.perf_counter()
-    with open_frames(video) as src:
+    with open_frames(path) as src:
         n = sum(1 for _ in src)
-    decode = n / (time.perf_counter() - start)
-    options = TrackOptions(head=m["head"], camera=str(example / m["camera"]),
-                           fiducial_dict=m["fiducial_dict"],
-                           marker_size_m=m["marker_size_m"], face_markers=str(example / m["layout"]),
-                           pupils=m["pupils"])
+    return n, n / (time.perf_counter() - start)
+
+
+def _calibrated_layout(video: Path, layout_path: Path, scale: float, out: Path) -> tuple[Path, float]:
+    """The layout with its colour ranges calibrated on the first frames (as a batch gives chunks)."""
+    doc = json.loads(layout_path.read_text())
+    doc["max_area_px"] = int(doc.get("max_area_px", 600) * scale * scale)
+    out.write_text(json.dumps(doc))
+    tracker = FaceMarkerTracker(load_layout(out), doc.get("mode", "colour"))
+    with open_frames(video) as src:
+        frames = [f.image for _, f in zip(range(tracker.warmup_frames), src)]
     start = time.perf_counter()
-    take = track(str(video), options, progress=False)
-    tracked = time.perf_counter() - start
+    tracker.warm_up(frames)
+    took = time.perf_counter() - start
+    assert tracker.classes is not None
+    doc["ranges"] = {name: {k: getattr(c.range, k) for k in ("h_min", "h_max", "s_min", "s_max", "v_min",
+                                                              "v_max")}
+                     for name, c in tracker.classes.items()}
+    out.write_text(json.dumps(doc))
+    return out, took
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sizes", default="320x240,640x480,1280x960")
+    args = parser.parse_args()
+    warnings.simplefilter("ignore")
+    example, rigs = find_repo_dir("examples/demo"), find_repo_dir("rigs")
+    m = json.loads((example / "demo.json").read_text())
+    with open_frames(example / m["video"]) as src:
+        source = [(f.image, f.time_s) for f in src]
+    head = dict(head="fiducial", camera=str(example / m["camera"]), fiducial_dict=m["fiducial_dict"],
+                marker_size_m=m["marker_size_m"])
     with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        start = time.perf_counter()
+        track(example / m["video"], TrackOptions(**head, pupils=True), progress=False, frames=(0, 2))
+        print(f"start-up: imports and first frames {time.perf_counter() - start:.2f} s (once per process)")
+        for size in args.sizes.split(","):
+            w, h = (int(v) for v in size.split("x"))
+            video = tmp / f"demo_{w}x{h}.mp4"
+            write_video(video, (cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA) for img, _ in source),
+                        [t for _, t in source], fps=30, crf=18)
+            layout, calibration = _calibrated_layout(video, example / m["layout"], w / 640,
+                                                     tmp / f"layout_{w}.json")
+            n, decode = _decode_fps(video)
+            print(f"\n{w}x{h}, {n} frames: decode-only {decode:.0f} fps; colour calibration "
+                  f"{calibration:.2f} s (once per take)")
+            runs = {"fiducial head": TrackOptions(**head),
+                    "11 facial markers": TrackOptions(face_markers=str(layout)),
+                    "pupils": TrackOptions(pupils=True),
+                    "all together": TrackOptions(**head, face_markers=str(layout), pupils=True)}
+            for name, options in runs.items():
+                start = time.perf_counter()
+                take = track(video, options, progress=False)
+                fps = take.frame_count / (time.perf_counter() - start)
+                print(f"  {name:18s} {fps:7.1f} fps with decode, {fps / decode:.2f} of decode-only")
         start = time.perf_counter()
         anim = animation_from_take(take, 24, "fap")
-        write_usd(anim, Path(tmp) / "demo.usda", rigs / "head_rig.usda")
-        exported = time.perf_counter() - start
-    total = tracked + exported
-    print(f"demo take: {n} frames 640x480")
-    print(f"decode-only:                                   {decode:8.1f} fps")
-    print(f"track (fiducial + 11 markers + pupils), decode included: {n / tracked:8.1f} fps")
-    print(f"export (resample + FAPs + retarget + USD):     {exported:.3f} s")
-    print(f"end to end: {n / total:.1f} fps, ratio to decode-only {n / total / decode:.2f}")
+        write_usd(anim, tmp / "demo.usda", rigs / "head_rig.usda")
+        print(f"\nexport of the last take (resample + FAPs + retarget + USD): "
+              f"{time.perf_counter() - start:.3f} s")
 
 
 if __name__ == "__main__":

@@ -534,8 +534,8 @@ def open_frames(uri: str | os.PathLike, images_fps: Fraction | int | None = None
 
 
 def write_video(path: str | os.PathLike, images: Iterable[np.ndarray], time_s: Sequence[float] | None = None,
-                fps: Fraction | int = 30, codec: str
-                | None = None, crf: int = 18, force: bool = False) -> Path:
+                fps: Fraction | int = 30, codec: str | None = None, crf: int = 18,
+                force: bool = False) -> Path:
     """Write BGR images as a video with the given presentation timestamps, atomically.
 
     Parameters

@@ -39,9 +39,9 @@ class Lens:
         """Unit ray directions (N, 3) through image points (pixels, in the distorted image)."""
         pts = np.stack([u.ravel(), v.ravel()], axis=1).astype(np.float64)
         if any(self.dist):
+            until = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 40, 1e-10)
             xy = cv2.undistortPointsIter(pts.reshape(-1, 1, 2), self.matrix, np.array(self.dist), None, None,
-                                         (cv2.TERM_CRITERIA_COUNT
-                                          | cv2.TERM_CRITERIA_EPS, 40, 1e-10)).reshape(-1, 2)
+                                         until).reshape(-1, 2)
         else:
             xy = (pts - self.matrix[:2, 2]) / self.f
         d = np.concatenate([xy, np.ones((xy.shape[0], 1))], axis=1)
