@@ -81,7 +81,7 @@ class IMPORT_SCENE_OT_mocap2anim_take(bpy.types.Operator, ImportHelper):
     bl_options = {"REGISTER", "UNDO"}
 
     filename_ext = ".json"
-    filter_glob: StringProperty(default="*.json", options={"HIDDEN"})
+    filter_glob: StringProperty(default="*.json;*.npz", options={"HIDDEN"})
     mesh: StringProperty(name="Mesh",
                          description="Mesh with the shape keys (empty: the one with most shape keys)")
     armature: StringProperty(name="Armature", description="Armature with head / eye bones (empty: the first)")
@@ -125,12 +125,12 @@ class IMPORT_SCENE_OT_mocap2anim_take(bpy.types.Operator, ImportHelper):
 
 
 class IO_FH_mocap2anim_take(bpy.types.FileHandler):
-    """A take (.json) dropped on the 3D viewport imports with the operator above."""
+    """A take (.json, or the binary .npz) dropped on the 3D viewport imports with the operator above."""
 
     bl_idname = "IO_FH_mocap2anim_take"
     bl_label = "mocap2anim take"
     bl_import_operator = IMPORT_SCENE_OT_mocap2anim_take.bl_idname
-    bl_file_extensions = ".json"
+    bl_file_extensions = ".json;.npz"
 
     @classmethod
     def poll_drop(cls, context):
@@ -138,7 +138,7 @@ class IO_FH_mocap2anim_take(bpy.types.FileHandler):
 
 
 def menu_import(self, context):
-    self.layout.operator(IMPORT_SCENE_OT_mocap2anim_take.bl_idname, text="mocap2anim take (.json)")
+    self.layout.operator(IMPORT_SCENE_OT_mocap2anim_take.bl_idname, text="mocap2anim take (.json, .npz)")
 
 
 def register():

@@ -63,7 +63,8 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Track every decoded frame of INPUT (a video, an image, a folder of "
                                    "images or a glob) and write a take.")
     t.add_argument("input", metavar="INPUT")
-    t.add_argument("-o", "--output", required=True, metavar="TAKE.json")
+    t.add_argument("-o", "--output", required=True, metavar="TAKE.json",
+                   help="the take: JSON, or the binary form when it ends in .npz (long takes)")
     t.add_argument("--force", action="store_true", help="replace an existing output")
     t.add_argument("--head", choices=HEAD_METHODS, default="none", help="head-pose tracker (default: none)")
     t.add_argument("--camera", metavar="CAMERA.json", help="camera intrinsics file")

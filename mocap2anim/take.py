@@ -29,6 +29,7 @@ from .timestamps import Gap, TimingFindings
 __all__ = [
     "FORMAT",
     "VERSION",
+    "BINARY_SUFFIX",
     "SourceInfo",
     "AudioInfo",
     "find_source",
@@ -49,6 +50,9 @@ __all__ = [
 
 FORMAT = "mocap2anim.take"
 VERSION = 1
+#: A take written to a path ending in this is the binary form (the same document, arrays as .npy).
+BINARY_SUFFIX = ".npz"
+_HEADER = "take.json"
 
 #: Largest deviation from unit norm accepted for a stored quaternion.
 UNIT_QUAT_TOL = 1e-6
@@ -441,7 +445,7 @@ class Take:
 # --------------------------------------------------------------------------------------------------
 # JSON encoding.
 
-def _encode(a: np.ndarray) -> list:
+def _json_array(a: np.ndarray) -> list:
     """Nested lists of Python floats (exact under JSON's repr) with NaN as None."""
     if a.dtype == np.bool_:
         return a.tolist()
@@ -453,8 +457,20 @@ def _encode(a: np.ndarray) -> list:
     return obj.tolist()
 
 
-def take_to_dict(take: Take) -> dict:
-    """The JSON document of ``take`` (plain Python types)."""
+def take_to_dict(take: Take, arrays: dict[str, np.ndarray] | None = None) -> dict:
+    """The JSON document of ``take`` (plain Python types).
+
+    With ``arrays``, the per-frame arrays go there instead (keyed by their field, e.g.
+    ``"head.quat_wxyz"``), and the document holds ``{"array": key}`` in their place: the binary form.
+    """
+    def _encode(a: np.ndarray | None, key: str) -> list | dict | None:
+        if a is None:
+            return None
+        if arrays is None:
+            return _json_array(a)
+        arrays[key] = np.ascontiguousarray(a)
+        return {"array": key}
+
     src = take.source
     doc: dict[str, Any] = {
         "format": FORMAT,
@@ -487,7 +503,7 @@ def take_to_dict(take: Take) -> dict:
                 "start_s": src.audio.start_s, "duration_s": src.audio.duration_s},
         },
         "options": dict(take.options),
-        "frames": {"time_s": _encode(take.time_s)},
+        "frames": {"time_s": _encode(take.time_s, "frames.time_s")},
         "head": None,
         "markers": None,
         "pupils": None,
@@ -496,27 +512,33 @@ def take_to_dict(take: Take) -> dict:
         h = take.head
         doc["head"] = {
             "method": h.method,
-            "quat_wxyz": _encode(h.quat_wxyz),
-            "euler_deg": _encode(h.euler_deg),
-            "translation_m": None if h.translation_m is None else _encode(h.translation_m),
-            "error_px": None if h.error_px is None else _encode(h.error_px),
-            "valid": _encode(h.valid),
-            "camera_matrix": None if h.camera_matrix is None else _encode(h.camera_matrix),
+            "quat_wxyz": _encode(h.quat_wxyz, "head.quat_wxyz"),
+            "euler_deg": _encode(h.euler_deg, "head.euler_deg"),
+            "translation_m": _encode(h.translation_m, "head.translation_m"),
+            "error_px": _encode(h.error_px, "head.error_px"),
+            "valid": _encode(h.valid, "head.valid"),
+            "camera_matrix": None if h.camera_matrix is None else _json_array(h.camera_matrix),
         }
     if take.markers is not None:
         m = take.markers
-        doc["markers"] = {"names": list(m.names), "xy_px": _encode(m.xy_px), "visible": _encode(m.visible),
-                          "xy_face_px": None if m.xy_face_px is None else _encode(m.xy_face_px),
+        doc["markers"] = {"names": list(m.names), "xy_px": _encode(m.xy_px, "markers.xy_px"),
+                          "visible": _encode(m.visible, "markers.visible"),
+                          "xy_face_px": _encode(m.xy_face_px, "markers.xy_face_px"),
                           "camera": m.camera}
     if take.pupils is not None:
         p = take.pupils
         doc["pupils"] = {
-            "left_px": _encode(p.left_px),
-            "right_px": _encode(p.right_px),
-            "gaze_deg": {"left": _encode(p.gaze_left_deg), "right": _encode(p.gaze_right_deg)},
-            "blink": _encode(p.blink),
+            "left_px": _encode(p.left_px, "pupils.left_px"),
+            "right_px": _encode(p.right_px, "pupils.right_px"),
+            "gaze_deg": {"left": _encode(p.gaze_left_deg, "pupils.gaze_deg.left"),
+                         "right": _encode(p.gaze_right_deg, "pupils.gaze_deg.right")},
+            "blink": _encode(p.blink, "pupils.blink"),
         }
     return doc
+
+
+#: A per-frame array: nested lists in JSON, an ndarray from the binary form.
+_ARRAY = (list, np.ndarray)
 
 
 def _get(doc: Mapping, key: str, where: str, kind: type | tuple[type, ...] | None = None,
@@ -611,37 +633,37 @@ def take_from_dict(doc: Any) -> Take:
         audio=_audio_from_dict(_get(s, "audio", "source", dict, optional=True)),
     )
     frames = _get(doc, "frames", "", dict)
-    time_s = _get(frames, "time_s", "frames", list)
+    time_s = _get(frames, "time_s", "frames", _ARRAY)
 
     head = None
     h = _get(doc, "head", "", dict, optional=True)
     if h is not None:
         head = HeadTrack(
             method=_get(h, "method", "head", str),
-            quat_wxyz=_get(h, "quat_wxyz", "head", list),
-            euler_deg=_get(h, "euler_deg", "head", list),
-            valid=_get(h, "valid", "head", list),
-            translation_m=_get(h, "translation_m", "head", list, optional=True),
-            error_px=_get(h, "error_px", "head", list, optional=True),
+            quat_wxyz=_get(h, "quat_wxyz", "head", _ARRAY),
+            euler_deg=_get(h, "euler_deg", "head", _ARRAY),
+            valid=_get(h, "valid", "head", _ARRAY),
+            translation_m=_get(h, "translation_m", "head", _ARRAY, optional=True),
+            error_px=_get(h, "error_px", "head", _ARRAY, optional=True),
             camera_matrix=_get(h, "camera_matrix", "head", list, optional=True),
         )
     markers = None
     m = _get(doc, "markers", "", dict, optional=True)
     if m is not None:
         markers = MarkerTracks(names=tuple(_get(m, "names", "markers", list)),
-                               xy_px=_get(m, "xy_px", "markers", list),
-                               visible=_get(m, "visible", "markers", list),
-                               xy_face_px=_get(m, "xy_face_px", "markers", list, optional=True),
+                               xy_px=_get(m, "xy_px", "markers", _ARRAY),
+                               visible=_get(m, "visible", "markers", _ARRAY),
+                               xy_face_px=_get(m, "xy_face_px", "markers", _ARRAY, optional=True),
                                camera=_get(m, "camera", "markers", str, optional=True))
     pupils = None
     p = _get(doc, "pupils", "", dict, optional=True)
     if p is not None:
         gaze = _get(p, "gaze_deg", "pupils", dict)
-        pupils = PupilTracks(left_px=_get(p, "left_px", "pupils", list),
-                             right_px=_get(p, "right_px", "pupils", list),
-                             gaze_left_deg=_get(gaze, "left", "pupils.gaze_deg", list),
-                             gaze_right_deg=_get(gaze, "right", "pupils.gaze_deg", list),
-                             blink=_get(p, "blink", "pupils", list))
+        pupils = PupilTracks(left_px=_get(p, "left_px", "pupils", _ARRAY),
+                             right_px=_get(p, "right_px", "pupils", _ARRAY),
+                             gaze_left_deg=_get(gaze, "left", "pupils.gaze_deg", _ARRAY),
+                             gaze_right_deg=_get(gaze, "right", "pupils.gaze_deg", _ARRAY),
+                             blink=_get(p, "blink", "pupils", _ARRAY))
     return Take(source=source, time_s=time_s, head=head, markers=markers, pupils=pupils,
                 options=_get(doc, "options", "", dict, optional=True) or {},
                 created_by=_get(doc, "created_by", "", str, optional=True) or "unknown")
@@ -656,17 +678,57 @@ def _int_list(s: Mapping, key: str) -> list[int]:
 
 
 def save_take(take: Take, path: str | os.PathLike, force: bool = False) -> Path:
-    """Write ``take`` as JSON, atomically (temporary file, then rename).
+    """Write ``take`` atomically (temporary file, then rename): JSON, or the binary form when
+    ``path`` ends in ``.npz`` (the same document, its per-frame arrays stored as ``.npy`` entries of
+    an uncompressed zip; ``docs/take-format.md``).
 
     Raises
     ------
     OutputError
         ``path`` exists and ``force`` is false, or its folder is missing or not writable.
     """
+    if str(path).lower().endswith(BINARY_SUFFIX):
+        arrays: dict[str, np.ndarray] = {}
+        doc = take_to_dict(take, arrays)
+        header = json.dumps(doc, separators=(",", ":"), allow_nan=False).encode("utf-8")
+        with atomic_output(path, force) as tmp:
+            with open(tmp, "wb") as f:
+                np.savez(f, **{_HEADER: np.frombuffer(header, np.uint8)}, **arrays)
+        return Path(path)
     text = json.dumps(take_to_dict(take), separators=(",", ":"), allow_nan=False)
     with atomic_output(path, force) as tmp:
         tmp.write_text(text + "\n", encoding="utf-8")
     return Path(path)
+
+
+def _load_binary(p: Path) -> dict:
+    """The document of a binary take, its array references replaced by the arrays."""
+    import zipfile
+
+    try:
+        with open(p, "rb") as f, np.load(f, allow_pickle=False) as npz:
+            if _HEADER not in npz.files:
+                raise InputError(f"take file {str(p)!r} is a zip without a mocap2anim take in it")
+            doc = json.loads(bytes(npz[_HEADER]).decode("utf-8"), parse_constant=_reject_constant)
+            entries = {name: npz[name] for name in npz.files if name != _HEADER}
+    except (zipfile.BadZipFile, ValueError, OSError, EOFError) as exc:
+        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise InputError(f"take file {str(p)!r} is not a readable binary take (truncated?): {reason}") \
+            from None
+
+    def resolve(value, where: str):
+        if isinstance(value, dict):
+            if set(value) == {"array"}:
+                key = value["array"]
+                if key not in entries:
+                    raise TakeFormatError(where, f"names the array {key!r}, which the file does not hold")
+                return entries[key]
+            return {k: resolve(v, f"{where}.{k}" if where else k) for k, v in value.items()}
+        return value
+
+    if not isinstance(doc, dict):
+        raise TakeFormatError("", "the document is not a JSON object")
+    return {k: (v if k in ("source", "options") else resolve(v, k)) for k, v in doc.items()}
 
 
 def load_take(path: str | os.PathLike) -> Take:
@@ -684,8 +746,12 @@ def load_take(path: str | os.PathLike) -> Take:
     if not p.exists():
         raise InputError(f"take file {str(path)!r} does not exist")
     if p.is_dir():
-        raise InputError(f"take file {str(path)!r} is a folder, expected a .json file")
+        raise InputError(f"take file {str(path)!r} is a folder, expected a .json or .npz take")
     try:
+        with open(p, "rb") as f:
+            binary = f.read(4) == b"PK\x03\x04"          # a zip: the binary form
+        if binary:
+            return take_from_dict(_load_binary(p))
         text = p.read_text(encoding="utf-8")
     except UnicodeDecodeError:
         raise InputError(f"take file {str(path)!r} is not a text (JSON) file") from None

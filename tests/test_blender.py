@@ -67,7 +67,7 @@ def test_extension_registers_and_unregister_leaves_nothing(addon):
     # A take dropped on the viewport imports with the operator.
     handler = bpy.types.IO_FH_mocap2anim_take
     assert (handler.bl_import_operator == "import_scene.mocap2anim_take"
-            and handler.bl_file_extensions == ".json")
+            and handler.bl_file_extensions == ".json;.npz")
     addon_utils.disable(MODULE)
     assert not hasattr(bpy.types, "IMPORT_SCENE_OT_mocap2anim_take")
     assert not hasattr(bpy.types, "IO_FH_mocap2anim_take")
@@ -150,6 +150,21 @@ def test_operator_and_blend_writer_give_identical_keys(addon, take_file, tmp_pat
     head_path = 'pose.bones["head"].rotation_quaternion'
     np.testing.assert_array_equal(_fcurve_values(bpy.data.objects["FaceRig"], head_path),
                                   head_written)
+
+
+def test_operator_imports_the_binary_take_like_the_json_one(addon, take_file, tmp_path):
+    path, take = take_file
+    binary = save_take(take, tmp_path / "take.npz")
+    keys = []
+    for p in (path, binary):
+        bpy.ops.wm.open_mainfile(filepath=str(RIG))
+        assert bpy.ops.import_scene.mocap2anim_take(filepath=str(p)) == {"FINISHED"}
+        key = bpy.data.objects["Head"].data.shape_keys
+        bag = key.animation_data.action.layers[0].strips[0].channelbag(key.animation_data.action_slot)
+        keys.append({fc.data_path: _fcurve_values(key, fc.data_path) for fc in bag.fcurves})
+    assert len(keys[0]) > 10 and keys[0].keys() == keys[1].keys()
+    for name in keys[0]:
+        np.testing.assert_array_equal(keys[0][name], keys[1][name])
 
 
 def test_blend_writer_refuses_bad_rig_and_keeps_no_output(take_file, tmp_path, capsys):

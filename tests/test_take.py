@@ -145,3 +145,54 @@ def test_describe_take(rng):
     text = describe_take(make_take(rng))
     assert ("fiducial" in text and "8.4" in text and "variable frame rate" in text
             and "gap before frame 7" in text)
+
+
+# --------------------------------------------------------------------------------------------------
+# The binary form (.npz): the same document, the per-frame arrays stored as .npy entries.
+
+def test_binary_take_round_trips_exactly_like_json(rng, tmp_path):
+    take = make_take(rng, T=400, N=3)
+    as_json = load_take(save_take(take, tmp_path / "t.json"))
+    as_npz = load_take(save_take(take, tmp_path / "t.npz"))
+    assert take_to_dict(as_npz) == take_to_dict(as_json) == take_to_dict(take)
+    for a, b in ((as_npz.markers.xy_px, take.markers.xy_px), (as_npz.head.quat_wxyz, take.head.quat_wxyz),
+                 (as_npz.pupils.blink, take.pupils.blink), (as_npz.time_s, take.time_s)):
+        np.testing.assert_array_equal(a, b)
+    assert (tmp_path / "t.npz").stat().st_size < (tmp_path / "t.json").stat().st_size
+    with pytest.raises(OutputError):
+        save_take(take, tmp_path / "t.npz")                      # never overwritten without force
+
+
+def test_broken_binary_takes_say_what_is_wrong(rng, tmp_path, capsys):
+    import zipfile
+
+    from mocap2anim.cli import main
+
+    take = make_take(rng)
+    good = save_take(take, tmp_path / "good.npz")
+    cut = tmp_path / "cut.npz"
+    cut.write_bytes(good.read_bytes()[: good.stat().st_size // 2])
+    assert main(["info", str(cut)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "not a readable binary take" in err[0]
+    # An entry the document names is missing: the field is named.
+    lost = tmp_path / "lost.npz"
+    with zipfile.ZipFile(good) as src, zipfile.ZipFile(lost, "w") as dst:
+        for item in src.infolist():
+            if item.filename != "markers.xy_px.npy":
+                dst.writestr(item, src.read(item.filename))
+    with pytest.raises(TakeFormatError, match=r"markers.xy_px.*does not hold"):
+        load_take(lost)
+    # Arrays of the wrong shape are caught as in JSON.
+    short = tmp_path / "short.npz"
+    with zipfile.ZipFile(good) as src, zipfile.ZipFile(short, "w") as dst:
+        for item in src.infolist():
+            data = src.read(item.filename)
+            if item.filename == "frames.time_s.npy":
+                import io
+                buf = io.BytesIO()
+                np.save(buf, take.time_s[:-1])
+                data = buf.getvalue()
+            dst.writestr(item, data)
+    with pytest.raises(TakeFormatError):
+        load_take(short)
