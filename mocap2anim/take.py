@@ -16,7 +16,7 @@ import os
 from dataclasses import dataclass, field
 from fractions import Fraction
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Iterator, Mapping
 
 import numpy as np
 
@@ -695,10 +695,47 @@ def save_take(take: Take, path: str | os.PathLike, force: bool = False) -> Path:
             with open(tmp, "wb") as f:
                 np.savez(f, **{_HEADER: np.frombuffer(header, np.uint8)}, **arrays)
         return Path(path)
-    text = json.dumps(take_to_dict(take), separators=(",", ":"), allow_nan=False)
     with atomic_output(path, force) as tmp:
-        tmp.write_text(text + "\n", encoding="utf-8")
+        with open(tmp, "w", encoding="utf-8") as f:
+            for piece in _json_pieces(take):
+                f.write(piece)
     return Path(path)
+
+
+#: Rows of a per-frame array encoded at a time when a take is written as JSON.
+_JSON_ROWS = 2048
+
+
+def _json_pieces(take: Take) -> Iterator[str]:
+    """The take's JSON text (exactly ``json.dumps(take_to_dict(take), separators=(",", ":"))`` and a
+    newline) in pieces: the document without its arrays, and each array a few thousand rows at a
+    time, so that writing a long take does not hold its whole text or a Python float per value."""
+    arrays: dict[str, np.ndarray] = {}
+    doc = take_to_dict(take, arrays)
+    marks = {key: f"\x00{key}\x00" for key in arrays}
+
+    def mark(value):
+        if isinstance(value, dict):
+            if set(value) == {"array"}:
+                return marks[value["array"]]
+            return {k: mark(v) for k, v in value.items()}
+        return value
+
+    skeleton = json.dumps({k: (v if k in ("source", "options") else mark(v)) for k, v in doc.items()},
+                          separators=(",", ":"), allow_nan=False)
+    at = 0
+    for where, key in sorted((skeleton.index(json.dumps(ph)), key) for key, ph in marks.items()):
+        yield skeleton[at:where]
+        at = where + len(json.dumps(marks[key]))
+        a = arrays[key]
+        yield "["
+        for start in range(0, len(a), _JSON_ROWS):
+            if start:
+                yield ","
+            yield json.dumps(_json_array(a[start:start + _JSON_ROWS]), separators=(",", ":"),
+                             allow_nan=False)[1:-1]
+        yield "]"
+    yield skeleton[at:] + "\n"
 
 
 def _load_binary(p: Path) -> dict:

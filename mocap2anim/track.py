@@ -173,7 +173,7 @@ def track(uri: str, options: TrackOptions | None = None, progress: bool | None =
     """
     options = options or TrackOptions()
     options.check()
-    times: list[float] = []
+    times = _Columns()
     with open_frames(uri, options.images_fps, autorotate=options.autorotate, deinterlace=options.deinterlace,
                      field_rate=options.field_rate) as source:
         head = _head_recorder(options, source.width_px, source.height_px)
@@ -188,7 +188,7 @@ def track(uri: str, options: TrackOptions | None = None, progress: bool | None =
                         continue
                     if frame.index >= frames[1]:
                         break
-                times.append(frame.time_s)
+                times.add(t=float(frame.time_s))
                 if head is not None:
                     head.add(frame.image)
                 if face is not None:
@@ -198,11 +198,11 @@ def track(uri: str, options: TrackOptions | None = None, progress: bool | None =
                 if on_frame is not None:
                     on_frame(frame.index)
                 bar.update()
-        if not times:
+        if not len(times):
             raise InputError(f"{uri!r} holds no decodable frame"
                              + (f" ({source.decode_errors} packet(s) failed to decode)"
                                 if source.decode_errors else ""))
-        time_s = np.asarray(times, dtype=np.float64)
+        time_s = times.column("t")
         first = frames[0] if frames is not None else 0
         damaged = tuple(i - first for i in source.damaged if first <= i < first + len(times))
         info = SourceInfo(
@@ -224,6 +224,38 @@ def track(uri: str, options: TrackOptions | None = None, progress: bool | None =
                 options={"track": options.to_json(), "run": run})
 
 
+class _Columns:
+    """Per-frame values kept in arrays of :data:`BLOCK` rows: a long take costs its numbers, not a
+    Python object per frame and value (an hour at 60 fps is 216,000 rows)."""
+
+    BLOCK = 4096
+
+    def __init__(self) -> None:
+        self._blocks: dict[str, list[np.ndarray]] = {}
+        self.n = 0
+
+    def add(self, **row: Any) -> None:
+        k = self.n % self.BLOCK
+        for key, value in row.items():
+            v = np.asarray(value)
+            blocks = self._blocks.setdefault(key, [])
+            if k == 0:
+                blocks.append(np.empty((self.BLOCK, *v.shape), v.dtype))
+            blocks[-1][k] = v
+        self.n += 1
+
+    def column(self, key: str, shape: tuple[int, ...] = (), dtype: Any = np.float64) -> np.ndarray:
+        """(n, *shape) array of one column (empty when no row was added)."""
+        blocks = self._blocks.get(key)
+        if not blocks:
+            return np.zeros((0, *shape), dtype)
+        return np.concatenate(blocks)[:self.n].astype(dtype, copy=False)
+
+    def __len__(self) -> int:
+        return self.n
+
+
+
 class _PupilRecorder:
     """Runs the pupil tracker on every frame."""
 
@@ -231,18 +263,19 @@ class _PupilRecorder:
         from .eyes.pupils import PupilTracker
 
         self.tracker = PupilTracker()
-        self.rows: list = []
+        self.rows = _Columns()
 
     def add(self, image: np.ndarray) -> None:
-        self.rows.append(self.tracker(image))
+        r = self.tracker(image)
+        self.rows.add(left=np.asarray(r.left_px, np.float64), right=np.asarray(r.right_px, np.float64),
+                      gaze_left=np.asarray(r.gaze_left_deg, np.float64),
+                      gaze_right=np.asarray(r.gaze_right_deg, np.float64), blink=bool(r.blink))
 
     def result(self) -> PupilTracks:
         r = self.rows
-        return PupilTracks(left_px=np.array([x.left_px for x in r]),
-                           right_px=np.array([x.right_px for x in r]),
-                           gaze_left_deg=np.array([x.gaze_left_deg for x in r]),
-                           gaze_right_deg=np.array([x.gaze_right_deg for x in r]),
-                           blink=np.array([x.blink for x in r], dtype=bool))
+        return PupilTracks(left_px=r.column("left", (2,)), right_px=r.column("right", (2,)),
+                           gaze_left_deg=r.column("gaze_left", (2,)),
+                           gaze_right_deg=r.column("gaze_right", (2,)), blink=r.column("blink", (), bool))
 
 
 class _FaceRecorder:
@@ -250,8 +283,7 @@ class _FaceRecorder:
 
     def __init__(self, tracker, layout):
         self.tracker, self.layout = tracker, layout
-        self.xy: list[np.ndarray] = []
-        self.visible: list[np.ndarray] = []
+        self.rows = _Columns()
         self._warmer = _warm_up_first(tracker)
         self._warmup: list[tuple[np.ndarray, float]] = []
 
@@ -274,16 +306,15 @@ class _FaceRecorder:
             self._record(self.tracker(image, t))
 
     def _record(self, result) -> None:
-        self.xy.append(result.xy_px)
-        self.visible.append(result.visible)
+        self.rows.add(xy=np.asarray(result.xy_px, np.float64), visible=np.asarray(result.visible, bool))
 
     def result(self) -> MarkerTracks:
         from .mpeg4 import stabilise_points
 
         if self._warmer is not None and self._warmup:
             self._flush_warmup(self._warmer)
-        xy = np.array(self.xy, dtype=np.float64)
-        visible = np.array(self.visible, dtype=bool)
+        N = len(self.layout.markers)
+        xy, visible = self.rows.column("xy", (N, 2)), self.rows.column("visible", (N,), bool)
         face = None
         if len(self.layout.rigid) >= 2:
             first = min(len(xy), 10)
@@ -314,11 +345,11 @@ class _HeadRecorder:
         self.method = method
         self.tracker = tracker
         self.camera = camera
-        self.quat: list[np.ndarray] = []
-        self.translation: list[np.ndarray] = []
-        self.error: list[float] = []
-        self.valid: list[bool] = []
-        self.candidates: list = []      # (quats (2, 4), translations (2, 3), errors (2,)) for the fiducial
+        # valid, quat (4,), translation (3,) (NaN without one), error; for the fiducial also both IPPE
+        # candidates: quats (2, 4), translations (2, 3), errors (2,).
+        self.rows = _Columns()
+        self._has_translation = False
+        self._all_candidates = True
 
         # Trackers that calibrate from the first frames see them first; every frame is still tracked.
         self._warmer = _warm_up_first(tracker)
@@ -342,38 +373,42 @@ class _HeadRecorder:
             self._record(self.tracker(image))
 
     def _record(self, pose) -> None:
-        self.valid.append(bool(pose.found))
-        self.quat.append(pose.quat_wxyz)
-        self.translation.append(pose.translation_m)
-        self.error.append(pose.error_px)
+        row: dict[str, Any] = {
+            "valid": bool(pose.found), "quat": np.asarray(pose.quat_wxyz, np.float64).reshape(4),
+            "translation": (np.full(3, np.nan) if pose.translation_m is None
+                            else np.asarray(pose.translation_m, np.float64).reshape(3)),
+            "error": np.nan if pose.error_px is None else float(pose.error_px)}
+        self._has_translation |= pose.translation_m is not None
         if hasattr(pose, "candidates_quat"):
-            self.candidates.append((pose.candidates_quat, pose.candidates_translation_m,
-                                    pose.candidates_error_px))
+            row.update(cand_quat=np.asarray(pose.candidates_quat, np.float64).reshape(2, 4),
+                       cand_translation=np.asarray(pose.candidates_translation_m, np.float64).reshape(2, 3),
+                       cand_error=np.asarray(pose.candidates_error_px, np.float64).reshape(2))
+        else:
+            self._all_candidates = False
+            row.update(cand_quat=np.full((2, 4), np.nan), cand_translation=np.full((2, 3), np.nan),
+                       cand_error=np.full(2, np.nan))
+        self.rows.add(**row)
 
     def result(self) -> HeadTrack:
         if self._warmer is not None and self._warmup:
             self._flush_warmup(self._warmer)
-        if self.candidates and len(self.candidates) == len(self.quat):
+        r = self.rows
+        quat, valid, error = r.column("quat", (4,)), r.column("valid", (), bool), r.column("error")
+        translation = r.column("translation", (3,)) if self._has_translation else None
+        if len(r) and self._all_candidates and self.method == "fiducial":
             # The square's two poses per frame, decided over the whole take.
             from .head.fiducial import choose_branches
 
-            cq = np.array([c[0] for c in self.candidates])
-            ct = np.array([c[1] for c in self.candidates])
-            ce = np.array([c[2] for c in self.candidates])
+            cq, ct = r.column("cand_quat", (2, 4)), r.column("cand_translation", (2, 3))
+            ce = r.column("cand_error", (2,))
             pick = choose_branches(cq, ce)
             rows = np.arange(len(pick))
-            found = np.array(self.valid)
-            self.quat = list(np.where(found[:, None], cq[rows, pick], np.nan))
-            self.translation = list(np.where(found[:, None], ct[rows, pick], np.nan))
-            self.error = list(np.where(found, ce[rows, pick], np.nan))
-        quat = np.array(self.quat, dtype=np.float64).reshape(-1, 4)
-        valid = np.array(self.valid, dtype=bool)
-        has_translation = any(t is not None for t in self.translation)
-        translation = (np.array(self.translation, dtype=np.float64).reshape(-1, 3) if has_translation
-                       else None)
+            quat = np.where(valid[:, None], cq[rows, pick], np.nan)
+            translation = np.where(valid[:, None], ct[rows, pick], np.nan)
+            error = np.where(valid, ce[rows, pick], np.nan)
         return HeadTrack(method=self.method, quat_wxyz=quat, euler_deg=euler_seed_from_quat(quat),
                          valid=valid,
-                         translation_m=translation, error_px=np.array(self.error, dtype=np.float64),
+                         translation_m=translation, error_px=error,
                          camera_matrix=None if self.camera is None else self.camera.matrix)
 
 

@@ -196,3 +196,14 @@ def test_broken_binary_takes_say_what_is_wrong(rng, tmp_path, capsys):
             dst.writestr(item, data)
     with pytest.raises(TakeFormatError):
         load_take(short)
+
+
+def test_json_is_written_in_pieces_with_the_same_bytes(rng, tmp_path, monkeypatch):
+    import mocap2anim.take as take_module
+
+    monkeypatch.setattr(take_module, "_JSON_ROWS", 7)          # many pieces per array
+    take = make_take(rng, T=100, N=3)
+    path = save_take(take, tmp_path / "t.json")
+    whole = json.dumps(take_to_dict(take), separators=(",", ":"), allow_nan=False) + "\n"
+    assert path.read_text(encoding="utf-8") == whole
+    assert take_to_dict(load_take(path)) == take_to_dict(take)
