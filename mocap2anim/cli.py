@@ -16,7 +16,7 @@ from fractions import Fraction
 
 from . import __version__
 from .atomic import check_output_path
-from .errors import Mocap2AnimError
+from .errors import InputError, Mocap2AnimError
 
 __all__ = ["main", "build_parser"]
 
@@ -85,6 +85,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="marker segmentation mode (default: the layout's, else colour)")
     t.add_argument("--pupils", action="store_true", help="track pupils, gaze and blinks")
     t.add_argument("--overlay", metavar="OUT.mp4", help="write a tracking overlay video")
+    t.add_argument("--debug-overlay", metavar="OUT.mp4",
+                   help="with --head markers3: a video of the rig search on every frame (candidates, "
+                        "search window, the chosen triple and why a frame is lost)")
     t.add_argument("--images-fps", type=_fps, default=Fraction(30), metavar="N",
                    help="frame rate of image sequences (default 30; ratios such as 30000/1001 welcome)")
     t.add_argument("--no-autorotate", dest="autorotate", action="store_false",
@@ -169,8 +172,18 @@ def _cmd_track(args) -> int:
     check_output_path(args.output, args.force)  # fail before decoding a long video
     if args.overlay:
         check_output_path(args.overlay, args.force)
+    if args.debug_overlay:
+        if options.head not in ("markers3", "markers3-approx"):
+            raise InputError("--debug-overlay shows the head rig's search: it needs --head markers3 or "
+                             "markers3-approx")
+        check_output_path(args.debug_overlay, args.force)
     take = track(args.input, options)
     save_take(take, args.output, force=args.force)
+    if args.debug_overlay:
+        from .overlay import write_rig_debug_overlay
+
+        write_rig_debug_overlay(args.input, options, args.debug_overlay, force=args.force)
+        print(f"wrote {args.debug_overlay}")
     if args.overlay:
         from .camera import load_camera
         from .overlay import write_overlay

@@ -6,10 +6,11 @@ which a tracker finds nothing is a lost row (NaN, not valid), never a missing on
 
 from __future__ import annotations
 
+import os
 import warnings
 from dataclasses import asdict, dataclass
 from fractions import Fraction
-from typing import Any, Callable, Protocol, runtime_checkable
+from typing import Any, Callable, Iterator, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -222,6 +223,38 @@ def track(uri: str, options: TrackOptions | None = None, progress: bool | None =
                 markers=None if face is None else face.result(),
                 pupils=None if pupils is None else pupils.result(),
                 options={"track": options.to_json(), "run": run})
+
+
+def head_rig_search(uri: str | os.PathLike, options: TrackOptions) -> Iterator[tuple[Any, Any, Any]]:
+    """Every frame with the head-rig tracker's pose and what its search saw, as :func:`track` runs it
+    (the same calibration from the first frames): ``(frame, pose, search)`` with a
+    :class:`~mocap2anim.head.three_point.RigSearch`, for a debug overlay (``--head markers3`` only).
+    """
+    if options.head not in ("markers3", "markers3-approx"):
+        raise InputError(f"the debug overlay shows the head rig's search: it needs --head markers3 or "
+                         f"markers3-approx, not {options.head!r}")
+    options.check()
+    with open_frames(uri, options.images_fps, autorotate=options.autorotate, deinterlace=options.deinterlace,
+                     field_rate=options.field_rate) as source:
+        recorder = _head_recorder(options, source.width_px, source.height_px)
+        assert recorder is not None
+        tracker = recorder.tracker
+        warmer = _warm_up_first(tracker)
+        pending: list = []
+        for frame in source:
+            pending.append(frame)
+            if warmer is not None:
+                if len(pending) < warmer.warmup_frames:
+                    continue
+                warmer.warm_up([f.image for f in pending])
+                warmer = None
+            for f in pending:
+                yield f, tracker(f.image), getattr(tracker, "last_search", None)
+            pending = []
+        if warmer is not None and pending:
+            warmer.warm_up([f.image for f in pending])
+            for f in pending:
+                yield f, tracker(f.image), getattr(tracker, "last_search", None)
 
 
 class _Columns:

@@ -137,3 +137,39 @@ def test_track_command_with_markers3(tmp_path, capsys):
                                             - c.translation_m[head.valid], axis=1)) < 0.02
         else:
             assert head.translation_m is None
+
+
+def test_debug_overlay_shows_what_the_tracker_chose(tmp_path, capsys):
+    from synth_rig_scenes import render_rig_clip
+
+    from mocap2anim.frames import open_frames
+    from mocap2anim.track import TrackOptions, head_rig_search
+
+    clip = render_rig_clip("orange_ball", n=40, seed=11)        # an orange ball and cat fur in the range
+    video = tmp_path / "frames"                                  # lossless, so every run sees the same
+    video.mkdir()
+    for k, image in enumerate(clip.frames):
+        cv2.imwrite(str(video / f"f{k:03d}.png"), image)
+    cam = save_camera(clip.camera, tmp_path / "cam.json")
+    take_path, debug = tmp_path / "t.json", tmp_path / "debug.mp4"
+    assert main(["track", str(video), "--head", "markers3", "--camera", str(cam), "-o", str(take_path),
+                 "--debug-overlay", str(debug)]) == 0
+    head = load_take(take_path).head
+    with open_frames(debug) as src:
+        assert sum(1 for _ in src) == len(clip.frames)
+    # The overlay's search is the tracker's: the same poses, and the chosen triple on the true markers.
+    rows = list(head_rig_search(video, TrackOptions(head="markers3", camera=str(cam))))
+    posed = np.array([pose.found for _, pose, _ in rows])
+    np.testing.assert_array_equal(posed, head.valid)
+    assert posed.mean() >= 0.85                                  # the ball hides a marker at times
+    for (frame, pose, search), truth in zip(rows, clip.points_px):
+        if pose.found:
+            c = search.candidates
+            np.testing.assert_array_equal(c.xy_px[search.chosen], pose.points_px)   # what was posed
+            # ... and on the markers (a blob merged with the ball may pull a centroid off by a few px).
+            assert np.all(np.linalg.norm(pose.points_px - truth, axis=1) < c.radius_px[search.chosen])
+            assert len(search.candidates) > 3                    # clutter was there to be rejected
+    assert main(["track", str(video), "-o", str(tmp_path / "u.json"), "--debug-overlay",
+                 str(tmp_path / "x.mp4")]) == 2
+    assert "needs --head markers3" in capsys.readouterr().err
+    assert not (tmp_path / "u.json").exists()

@@ -39,9 +39,8 @@ from ..markers.candidates import Candidates, find_candidates
 from ..markers.segment import COLOUR_HUES, MarkerClass, MarkerRange, range_mask
 
 __all__ = ["HeadRig", "ThreePointPose", "order_seed_rule", "Correspondence", "pose_approx",
-           "pose_perspective",
-           "RigHypothesis", "rig_hypotheses", "RigCalibration", "calibrate_rig", "ThreePointTracker",
-           "LABELS"]
+           "pose_perspective", "RigHypothesis", "RigSearch", "rig_hypotheses", "RigCalibration",
+           "calibrate_rig", "ThreePointTracker", "LABELS"]
 
 LABELS = ("left", "right", "front")
 
@@ -573,6 +572,33 @@ def _unambiguous(hyps: list[RigHypothesis], cands: Candidates, min_contrast: flo
     return [best]
 
 
+@dataclass(frozen=True)
+class RigSearch:
+    """What the tracker looked at in one frame, for a debug overlay (``track --debug-overlay``).
+
+    Attributes
+    ----------
+    candidates : Candidates
+        Every blob in the range that was considered.
+    roi : (x0, y0, x1, y1) or None
+        The search window around the predicted markers while tracking; None for the whole frame.
+    how : {"tracked", "reacquired", "acquired"}
+    chosen : (3,) int array or None
+        Candidate indices of the left, right and front marker, when a triple was chosen.
+    hypotheses : int
+        Plausible triples left after the geometry, continuity and ambiguity tests.
+    range : MarkerRange
+        The range used (its value floor follows the light).
+    """
+
+    candidates: Candidates
+    roi: tuple[float, float, float, float] | None
+    how: str
+    chosen: np.ndarray | None
+    hypotheses: int
+    range: MarkerRange
+
+
 def _lost(reason: str, approx: bool) -> ThreePointPose:
     return ThreePointPose(False, np.full(4, np.nan), None if approx else np.full(3, np.nan), float("nan"),
                           np.full((3, 2), np.nan), reason=reason)
@@ -619,6 +645,8 @@ class ThreePointTracker:
         self.acquire_contrast = DEFAULT_ACQUIRE_CONTRAST
         self.acquire_all_three = True
         self.rejected = 0                               # candidates seen but not chosen, last frame
+        self.last_search: RigSearch | None = None       # what the last frame's search saw
+        self._roi: tuple[float, float, float, float] | None = None
 
     @property
     def needs_warmup(self) -> bool:
@@ -649,8 +677,11 @@ class ThreePointTracker:
 
     def __call__(self, image: np.ndarray) -> ThreePointPose:
         self._marker_class()
+        self._roi = None
         hyps, cands, how = self._search(image)
         self.rejected = max(len(cands) - 3, 0)
+        self.last_search = RigSearch(cands, self._roi, how, hyps[0].index if hyps else None, len(hyps),
+                                     self._range())
         if not hyps:
             self._since_seen += 1
             return _lost(f"no triple of the {len(cands)} candidate(s) is a plausible rig pose", self.approx)
@@ -693,8 +724,9 @@ class ThreePointTracker:
             gate = (max(2.5 * float(self._radii.mean()), 12.0) + 1.5 * float(np.abs(self._velocity).max())
                     * since)
             lo, hi = predicted.min(axis=0) - 2 * gate, predicted.max(axis=0) + 2 * gate
+            self._roi = (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
             cands = find_candidates(image, rng, self.mode, cls.min_area_px, cls.max_area_px,
-                                    roi=(lo[0], lo[1], hi[0], hi[1]))
+                                    roi=self._roi)
             hyps = rig_hypotheses(cands, self.rig, self.camera, self._previous, predicted, gate,
                                   max_step_deg=MAX_STEP_DEG * since)
             # Each marker keeps its size from frame to frame: an orange ball or a sliver of a

@@ -67,7 +67,7 @@ class Candidates:
 
 def find_candidates(image: np.ndarray, rng: MarkerRange, mode: str, min_area_px: int = 4,
                     max_area_px: int = 5000, hsv: np.ndarray | None = None,
-                    roi: tuple[int, int, int, int] | None = None, max_count: int = 24,
+                    roi: tuple[float, float, float, float] | None = None, max_count: int = 24,
                     relative: float = 0.8) -> Candidates:
     """All plausible blobs of one range in ``image`` (or in ``roi``), scored.
 
