@@ -47,6 +47,7 @@ from .atomic import atomic_output
 from .errors import InputError
 
 __all__ = [
+    "prefetched",
     "Frame",
     "FrameSource",
     "VideoSource",
@@ -482,6 +483,60 @@ class ImageSequenceSource(FrameSource):
                                  f"{self.width_px}x{self.height_px} like the first image of {self.uri!r}")
             yield Frame(index=index, time_s=float(Fraction(index) / self._fps), image=image)
         self._first = None
+
+
+class _Raised:
+    def __init__(self, exc: BaseException):
+        self.exc = exc
+
+
+def prefetched(frames: Iterable[Frame], depth: int = 4) -> Iterator[Frame]:
+    """``frames`` decoded on a thread of their own, up to ``depth`` ahead of the caller.
+
+    PyAV decodes and converts pictures without holding the GIL, as OpenCV works on them, so the next
+    frames are decoded while the trackers work on this one. The frames come in the same order; an
+    error while decoding is raised to the caller; leaving the loop early stops the thread before the
+    caller closes the source.
+    """
+    import queue
+    import threading
+
+    q: queue.Queue = queue.Queue(maxsize=max(1, depth))
+    stop = threading.Event()
+    done = object()
+
+    def put(item) -> bool:
+        while not stop.is_set():
+            try:
+                q.put(item, timeout=0.05)
+                return True
+            except queue.Full:
+                continue
+        return False
+
+    def run() -> None:
+        try:
+            for frame in frames:
+                if not put(frame):
+                    return
+        except BaseException as exc:  # handed to the caller's thread, raised there
+            put(_Raised(exc))
+            return
+        put(done)
+
+    worker = threading.Thread(target=run, name="mocap2anim-decode", daemon=True)
+    worker.start()
+    try:
+        while True:
+            item = q.get()
+            if item is done:
+                return
+            if isinstance(item, _Raised):
+                raise item.exc
+            yield item
+    finally:
+        stop.set()
+        worker.join()
 
 
 def open_frames(uri: str | os.PathLike, images_fps: Fraction | int | None = None, autorotate: bool = True,

@@ -150,3 +150,26 @@ def test_bad_inputs_raise_input_error(tmp_path, case):
     with pytest.raises(InputError) as info:
         _read(target)
     assert str(tmp_path) in str(info.value) or "pattern" in str(info.value)
+
+
+def test_prefetched_frames_keep_their_order_errors_and_an_early_stop():
+    import threading
+
+    from mocap2anim.frames import Frame, prefetched
+
+    def frames(n, fail_at=None):
+        for k in range(n):
+            if k == fail_at:
+                raise InputError(f"frame {k} cannot be decoded")
+            yield Frame(index=k, time_s=k / 30, image=np.full((4, 4, 3), k % 256, np.uint8))
+
+    assert [f.index for f in prefetched(frames(500), depth=3)] == list(range(500))
+    got = []
+    with pytest.raises(InputError, match="frame 37"):
+        for f in prefetched(frames(100, fail_at=37)):
+            got.append(f.index)
+    assert got == list(range(37))                                 # every frame before the error
+    it = prefetched(frames(10 ** 6))
+    assert next(it).index == 0
+    it.close()                                                    # the caller stops early
+    assert not any(t.name == "mocap2anim-decode" and t.is_alive() for t in threading.enumerate())
