@@ -7,7 +7,8 @@ The shipped demo (a performer rendered in 3D: head-band AprilTag, 11 coloured fa
 is re-encoded at each size (H.264, crf 18; 4:3 like the demo, so 1280x960 stands for the 720p class),
 with the camera and the layout's largest marker area scaled to it. Every tracking figure includes
 decoding (``track`` decodes as it goes) and excludes the one-off start-up: the modules are imported
-and the colours calibrated before the clock starts (both are printed first).
+and the colours calibrated before the clock starts (both are printed first). Each figure is the best
+of ``--repeat`` runs (this machine's timings vary by a quarter from run to run).
 """
 
 from __future__ import annotations
@@ -30,11 +31,14 @@ from mocap2anim.markers.layout import load_layout
 from mocap2anim.track import TrackOptions, track
 
 
-def _decode_fps(path: Path) -> tuple[int, float]:
-    start = time.perf_counter()
-    with open_frames(path) as src:
-        n = sum(1 for _ in src)
-    return n, n / (time.perf_counter() - start)
+def _decode_fps(path: Path, repeat: int) -> tuple[int, float]:
+    best = 0.0
+    for _ in range(repeat):
+        start = time.perf_counter()
+        with open_frames(path) as src:
+            n = sum(1 for _ in src)
+        best = max(best, n / (time.perf_counter() - start))
+    return n, best
 
 
 def _calibrated_layout(video: Path, layout_path: Path, scale: float, out: Path) -> tuple[Path, float]:
@@ -59,6 +63,7 @@ def _calibrated_layout(video: Path, layout_path: Path, scale: float, out: Path) 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", default="320x240,640x480,1280x960")
+    parser.add_argument("--repeat", type=int, default=3, help="best of this many runs (default 3)")
     args = parser.parse_args()
     warnings.simplefilter("ignore")
     example, rigs = find_repo_dir("examples/demo"), find_repo_dir("rigs")
@@ -79,7 +84,7 @@ def main() -> None:
                         [t for _, t in source], fps=30, crf=18)
             layout, calibration = _calibrated_layout(video, example / m["layout"], w / 640,
                                                      tmp / f"layout_{w}.json")
-            n, decode = _decode_fps(video)
+            n, decode = _decode_fps(video, args.repeat)
             print(f"\n{w}x{h}, {n} frames: decode-only {decode:.0f} fps; colour calibration "
                   f"{calibration:.2f} s (once per take)")
             runs = {"fiducial head": TrackOptions(**head),
@@ -87,10 +92,12 @@ def main() -> None:
                     "pupils": TrackOptions(pupils=True),
                     "all together": TrackOptions(**head, face_markers=str(layout), pupils=True)}
             for name, options in runs.items():
-                start = time.perf_counter()
-                take = track(video, options, progress=False)
-                fps = take.frame_count / (time.perf_counter() - start)
-                print(f"  {name:18s} {fps:7.1f} fps with decode, {fps / decode:.2f} of decode-only")
+                best = 0.0
+                for _ in range(args.repeat):
+                    start = time.perf_counter()
+                    take = track(video, options, progress=False)
+                    best = max(best, take.frame_count / (time.perf_counter() - start))
+                print(f"  {name:18s} {best:7.1f} fps with decode, {best / decode:.2f} of decode-only")
         start = time.perf_counter()
         anim = animation_from_take(take, 24, "fap")
         write_usd(anim, tmp / "demo.usda", rigs / "head_rig.usda")

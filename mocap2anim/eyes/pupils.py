@@ -62,6 +62,8 @@ MAX_BLOB_SHIFT = 0.15
 REACQUIRE_EYES_AFTER = 15
 #: The farthest an eye's box may move between two frames (eye widths) before it is held where it was.
 MAX_JUMP = 0.25
+#: While the eyes are followed, Haar looks for the face near its box every this many frames.
+HAAR_EVERY = 2
 
 
 def _cascade():
@@ -394,10 +396,18 @@ class PupilTracker:
         self._acquiring = True                           # this frame's eye boxes come from find_eye_pair
         self._box_eyes: np.ndarray | None = None         # the eyes' mean when the face box was last moved
         self._misses = 0
+        self._frame = -1
         self.haar_full = 0
         self.haar_local = 0
 
     def _face(self, grey: np.ndarray) -> np.ndarray | None:
+        self._frame += 1
+        if (self._box is not None and self._frame % HAAR_EVERY and self._last_eyes is not None
+                and self._eyes_age == 0 and self._box_eyes is not None):
+            # Between two looks the box moves with the followed eyes (Haar costs ~2 ms a look).
+            self._box = self._box + np.r_[self._last_eyes.mean(axis=0) - self._box_eyes, 0, 0]
+            self._box_eyes = self._last_eyes.mean(axis=0)
+            return self._box
         if self._box is not None:
             x, y, w, h = self._box
             pad = 0.35 * w
