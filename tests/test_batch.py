@@ -52,6 +52,9 @@ def test_batch_file_errors_name_the_entry(tmp_path, capsys):
     bad.write_text('[[take]]\ninput = "x.mp4"\nhaed = "fiducial"\n')
     assert main(["batch", str(bad)]) == 2
     assert "take[0] has unknown key(s) ['haed']" in capsys.readouterr().err
+    bad.write_text('[[take]]\ninput = ""\n')                  # was a TypeError from glob
+    assert main(["batch", str(bad)]) == 2
+    assert "take[0].input is empty" in capsys.readouterr().err
 
 
 def test_dask_cluster_gives_the_local_results_and_survives_a_lost_worker(tmp_path):
