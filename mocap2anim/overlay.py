@@ -102,17 +102,21 @@ def draw_rig_search(image: np.ndarray, pose, search) -> np.ndarray:
                 cv2.circle(out, (x, y), int(round(c.radius_px[i])) + 5, colour, 2, cv2.LINE_AA)
                 cv2.putText(out, label, (x - 4, y - int(c.radius_px[i]) - 9), font, 0.5, colour, 2,
                             cv2.LINE_AA)
-        cv2.putText(out, f"{search.how}: {len(c)} candidate(s), {search.hypotheses} plausible triple(s); "
-                         f"range {search.range.text()}", (8, h - 30), font, 0.4, (255, 255, 255), 1,
-                    cv2.LINE_AA)
+        _outlined(out, f"{search.how}: {len(c)} candidate(s), {search.hypotheses} plausible triple(s); "
+                       f"range {search.range.text()}", (8, h - 30), 0.4, (255, 255, 255))
     if pose.found:
         text = "posed" + ("" if pose.translation_m is None else
                           f", {float(np.linalg.norm(pose.translation_m)):.2f} m away")
     else:
         text = f"lost: {pose.reason}"
-    cv2.putText(out, text, (8, h - 12), font, 0.45, (255, 255, 255) if pose.found else (80, 80, 255), 1,
-                cv2.LINE_AA)
+    _outlined(out, text, (8, h - 12), 0.45, (255, 255, 255) if pose.found else (80, 80, 255))
     return out
+
+
+def _outlined(image: np.ndarray, text: str, org: tuple[int, int], scale: float, colour) -> None:
+    """Text with a dark outline, readable on any background."""
+    cv2.putText(image, text, org, cv2.FONT_HERSHEY_SIMPLEX, scale, (0, 0, 0), 3, cv2.LINE_AA)
+    cv2.putText(image, text, org, cv2.FONT_HERSHEY_SIMPLEX, scale, colour, 1, cv2.LINE_AA)
 
 
 def write_rig_debug_overlay(uri: str | os.PathLike, options, out: str | os.PathLike,
