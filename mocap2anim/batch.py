@@ -153,7 +153,7 @@ def _chunk_jobs(whole: Job, chunk: int, overlap: int, where: str, path) -> list[
     track = dict(whole.track)
     if track.get("face_markers"):
         track["face_markers"] = _calibrated_layout(whole, out.with_name(f".{out.stem}.layout.json"))
-    return [Job(f"{whole.name}[{start}:{stop}]", whole.input, str(out.with_name(f".{out.stem}.part{k}.json")),
+    return [Job(f"{whole.name}[{start}:{stop}]", whole.input, str(out.with_name(f".{out.stem}.part{k}.npz")),
                 track, (), whole.force, (track_from, stop), whole.name, ranges, whole)
             for k, (track_from, start, stop) in enumerate(ranges)]
 
@@ -208,13 +208,12 @@ def job_hash(job: Job) -> str:
 
 
 def _up_to_date(job: Job, digest: str) -> bool:
+    from .take import recorded_options
+
     take = Path(job.take_path)
     if job.force or not take.is_file():
         return False
-    try:
-        recorded = json.loads(take.read_text()).get("options", {}).get("batch", {}).get("hash")
-    except (OSError, json.JSONDecodeError):
-        return False
+    recorded = (recorded_options(take) or {}).get("batch", {}).get("hash")
     return recorded == digest and all(Path(e["output"]).is_file() for e in job.exports)
 
 

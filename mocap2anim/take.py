@@ -804,6 +804,26 @@ def load_take(path: str | os.PathLike) -> Take:
     return take_from_dict(doc)
 
 
+def recorded_options(path: str | os.PathLike) -> dict | None:
+    """The ``options`` a take file records, read without checking (or, for the binary form, reading)
+    its arrays; None when the file cannot be read as a take."""
+    import zipfile
+
+    p = Path(path)
+    try:
+        with open(p, "rb") as f:
+            binary = f.read(4) == b"PK\x03\x04"
+        if binary:
+            with open(p, "rb") as f, np.load(f, allow_pickle=False) as npz:
+                doc = json.loads(bytes(npz[_HEADER]).decode("utf-8"))
+        else:
+            doc = json.loads(p.read_text(encoding="utf-8"))
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
+        return None
+    options = doc.get("options") if isinstance(doc, dict) else None
+    return options if isinstance(options, dict) else None
+
+
 def _reject_constant(name: str):
     raise json.JSONDecodeError(f"{name} is not allowed (use null for a lost value)", name, 0)
 
