@@ -43,7 +43,8 @@ def main() -> None:
     for k in (posed, lost):
         frame, pose, search = rows[k]
         tile = draw_rig_search(frame.image, pose, search)
-        cv2.putText(tile, f"frame {k}", (8, 22), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (255, 255, 255), 2, cv2.LINE_AA)
+        cv2.putText(tile, f"frame {k}", (8, 22), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (255, 255, 255), 2,
+                    cv2.LINE_AA)
         tiles.append(cv2.resize(tile, (tile.shape[1] * 2 // 3, tile.shape[0] * 2 // 3),
                                 interpolation=cv2.INTER_AREA))
     picture = np.hstack([tiles[0], np.full((tiles[0].shape[0], 8, 3), 255, np.uint8), tiles[1]])
