@@ -16,7 +16,7 @@ import os
 from dataclasses import dataclass, field
 from fractions import Fraction
 from pathlib import Path
-from typing import Any, Iterator, Mapping
+from typing import Any, Callable, Iterator, Mapping
 
 import numpy as np
 
@@ -713,16 +713,8 @@ def _json_pieces(take: Take) -> Iterator[str]:
     arrays: dict[str, np.ndarray] = {}
     doc = take_to_dict(take, arrays)
     marks = {key: f"\x00{key}\x00" for key in arrays}
-
-    def mark(value):
-        if isinstance(value, dict):
-            if set(value) == {"array"}:
-                return marks[value["array"]]
-            return {k: mark(v) for k, v in value.items()}
-        return value
-
-    skeleton = json.dumps({k: (v if k in ("source", "options") else mark(v)) for k, v in doc.items()},
-                          separators=(",", ":"), allow_nan=False)
+    skeleton = json.dumps(_map_arrays(doc, lambda key, _: marks[key]), separators=(",", ":"),
+                          allow_nan=False)
     at = 0
     for where, key in sorted((skeleton.index(json.dumps(ph)), key) for key, ph in marks.items()):
         yield skeleton[at:where]
@@ -736,6 +728,25 @@ def _json_pieces(take: Take) -> Iterator[str]:
                              allow_nan=False)[1:-1]
         yield "]"
     yield skeleton[at:] + "\n"
+
+
+def _map_arrays(doc: dict, replace: Callable[[str, str], Any]) -> dict:
+    """``doc`` with every array reference ``{"array": key}`` replaced by ``replace(key, field)``
+    (``source`` and ``options`` are free-form and hold none)."""
+    def walk(value, where: str):
+        if isinstance(value, dict):
+            if set(value) == {"array"}:
+                return replace(value["array"], where)
+            return {k: walk(v, f"{where}.{k}") for k, v in value.items()}
+        return value
+
+    return {k: (v if k in ("source", "options") else walk(v, k)) for k, v in doc.items()}
+
+
+def _is_binary(p: Path) -> bool:
+    """The file starts like a zip: the binary form."""
+    with open(p, "rb") as f:
+        return f.read(4) == b"PK\x03\x04"
 
 
 def _load_binary(p: Path) -> dict:
@@ -753,19 +764,14 @@ def _load_binary(p: Path) -> dict:
         raise InputError(f"take file {str(p)!r} is not a readable binary take (truncated?): {reason}") \
             from None
 
-    def resolve(value, where: str):
-        if isinstance(value, dict):
-            if set(value) == {"array"}:
-                key = value["array"]
-                if key not in entries:
-                    raise TakeFormatError(where, f"names the array {key!r}, which the file does not hold")
-                return entries[key]
-            return {k: resolve(v, f"{where}.{k}" if where else k) for k, v in value.items()}
-        return value
+    def entry(key: str, where: str) -> np.ndarray:
+        if key not in entries:
+            raise TakeFormatError(where, f"names the array {key!r}, which the file does not hold")
+        return entries[key]
 
     if not isinstance(doc, dict):
         raise TakeFormatError("", "the document is not a JSON object")
-    return {k: (v if k in ("source", "options") else resolve(v, k)) for k, v in doc.items()}
+    return _map_arrays(doc, entry)
 
 
 def load_take(path: str | os.PathLike) -> Take:
@@ -785,9 +791,7 @@ def load_take(path: str | os.PathLike) -> Take:
     if p.is_dir():
         raise InputError(f"take file {str(path)!r} is a folder, expected a .json or .npz take")
     try:
-        with open(p, "rb") as f:
-            binary = f.read(4) == b"PK\x03\x04"          # a zip: the binary form
-        if binary:
+        if _is_binary(p):
             return take_from_dict(_load_binary(p))
         text = p.read_text(encoding="utf-8")
     except UnicodeDecodeError:
@@ -811,9 +815,7 @@ def recorded_options(path: str | os.PathLike) -> dict | None:
 
     p = Path(path)
     try:
-        with open(p, "rb") as f:
-            binary = f.read(4) == b"PK\x03\x04"
-        if binary:
+        if _is_binary(p):
             with open(p, "rb") as f, np.load(f, allow_pickle=False) as npz:
                 doc = json.loads(bytes(npz[_HEADER]).decode("utf-8"))
         else:
