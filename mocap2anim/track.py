@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import os
 import warnings
+from collections import deque
 from dataclasses import asdict, dataclass
 from fractions import Fraction
 from typing import Any, Callable, Iterator, Protocol, runtime_checkable
@@ -238,23 +239,20 @@ def head_rig_search(uri: str | os.PathLike, options: TrackOptions) -> Iterator[t
                      field_rate=options.field_rate) as source:
         recorder = _head_recorder(options, source.width_px, source.height_px)
         assert recorder is not None
-        tracker = recorder.tracker
-        warmer = _warm_up_first(tracker)
-        pending: list = []
+        recorder.report_calibration = False      # track() has said it already
+        # The recorder calibrates and tracks as in track(); each pose it records is that of the oldest
+        # frame not yet handed on (it holds the first frames back while it calibrates).
+        waiting: deque = deque()
+        posed: deque = deque()
+        recorder.on_pose = lambda pose: posed.append((pose, getattr(recorder.tracker, "last_search", None)))
         for frame in source:
-            pending.append(frame)
-            if warmer is not None:
-                if len(pending) < warmer.warmup_frames:
-                    continue
-                warmer.warm_up([f.image for f in pending])
-                warmer = None
-            for f in pending:
-                yield f, tracker(f.image), getattr(tracker, "last_search", None)
-            pending = []
-        if warmer is not None and pending:
-            warmer.warm_up([f.image for f in pending])
-            for f in pending:
-                yield f, tracker(f.image), getattr(tracker, "last_search", None)
+            waiting.append(frame)
+            recorder.add(frame.image)
+            while posed:
+                yield (waiting.popleft(), *posed.popleft())
+        recorder.result()                        # a take shorter than the calibration: track it now
+        while posed:
+            yield (waiting.popleft(), *posed.popleft())
 
 
 class _Columns:
@@ -381,6 +379,8 @@ class _HeadRecorder:
         # valid, quat (4,), translation (3,) (NaN without one), error; for the fiducial also both IPPE
         # candidates: quats (2, 4), translations (2, 3), errors (2,).
         self.rows = _Columns()
+        self.on_pose: Callable[[Any], None] | None = None    # told of every pose as it is recorded
+        self.report_calibration = True
         self._has_translation = False
         self._all_candidates = True
 
@@ -399,9 +399,10 @@ class _HeadRecorder:
     def _flush_warmup(self, warmer: WarmsUp) -> None:
         frames, self._warmup, self._warmer = self._warmup, [], None
         chosen = warmer.warm_up(frames)
-        warnings.warn(f"head markers: {chosen.range.text()}, areas "
-                      f"{chosen.min_area_px}..{chosen.max_area_px} px "
-                      f"(calibrated from the first {len(frames)} frames)", TrackerInfo, stacklevel=2)
+        if self.report_calibration:
+            warnings.warn(f"head markers: {chosen.range.text()}, areas "
+                          f"{chosen.min_area_px}..{chosen.max_area_px} px "
+                          f"(calibrated from the first {len(frames)} frames)", TrackerInfo, stacklevel=2)
         for image in frames:
             self._record(self.tracker(image))
 
@@ -421,6 +422,8 @@ class _HeadRecorder:
             row.update(cand_quat=np.full((2, 4), np.nan), cand_translation=np.full((2, 3), np.nan),
                        cand_error=np.full(2, np.nan))
         self.rows.add(**row)
+        if self.on_pose is not None:
+            self.on_pose(pose)
 
     def result(self) -> HeadTrack:
         if self._warmer is not None and self._warmup:
