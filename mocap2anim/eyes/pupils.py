@@ -400,14 +400,18 @@ class PupilTracker:
         self.haar_full = 0
         self.haar_local = 0
 
+    def _box_follows_eyes(self) -> bool:
+        """Move the face box with the eyes while they are followed; False when they are not."""
+        if self._box is None or self._last_eyes is None or self._eyes_age != 0 or self._box_eyes is None:
+            return False
+        self._box = self._box + np.r_[self._last_eyes.mean(axis=0) - self._box_eyes, 0, 0]
+        self._box_eyes = self._last_eyes.mean(axis=0)
+        return True
+
     def _face(self, grey: np.ndarray) -> np.ndarray | None:
         self._frame += 1
-        if (self._box is not None and self._frame % HAAR_EVERY and self._last_eyes is not None
-                and self._eyes_age == 0 and self._box_eyes is not None):
-            # Between two looks the box moves with the followed eyes (Haar costs ~2 ms a look).
-            self._box = self._box + np.r_[self._last_eyes.mean(axis=0) - self._box_eyes, 0, 0]
-            self._box_eyes = self._last_eyes.mean(axis=0)
-            return self._box
+        if self._box is not None and self._frame % HAAR_EVERY and self._box_follows_eyes():
+            return self._box            # between two looks (Haar costs ~2 ms a look)
         if self._box is not None:
             x, y, w, h = self._box
             pad = 0.35 * w
@@ -424,9 +428,7 @@ class PupilTracker:
             # A face is not gone because one detection failed (a hand, a marker, a turn, closed eyes):
             # while the eyes are still followed, the box moves with them; else it waits a few frames
             # before the whole frame is searched again.
-            if self._last_eyes is not None and self._eyes_age == 0 and self._box_eyes is not None:
-                self._box = self._box + np.r_[self._last_eyes.mean(axis=0) - self._box_eyes, 0, 0]
-                self._box_eyes = self._last_eyes.mean(axis=0)
+            if self._box_follows_eyes():
                 return self._box
             self._misses += 1
             if self._misses <= MAX_MISSES:
