@@ -84,6 +84,10 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--marker-mode", choices=MARKER_MODES, default=None,
                    help="marker segmentation mode (default: the layout's, else colour)")
     t.add_argument("--pupils", action="store_true", help="track pupils, gaze and blinks")
+    t.add_argument("--landmarks", action="store_true",
+                   help="markerless: a face-landmark model's points as the FDP markers, and the head pose "
+                        "and eyes from them unless --head or --pupils name another tracker (needs "
+                        "pip install 'mocap2anim[landmarks]')")
     t.add_argument("--overlay", metavar="OUT.mp4", help="write a tracking overlay video")
     t.add_argument("--debug-overlay", metavar="OUT.mp4",
                    help="with --head markers3: a video of the rig search on every frame (candidates, "
@@ -163,7 +167,7 @@ def _cmd_track(args) -> int:
     options = TrackOptions(
         head=args.head, camera=args.camera, fiducial_dict=args.fiducial_dict, marker_id=args.marker_id,
         marker_size_m=args.marker_size_m, face_markers=args.face_markers, marker_mode=args.marker_mode,
-        pupils=args.pupils, images_fps=args.images_fps, head_rig_m=args.head_rig,
+        pupils=args.pupils, landmarks=args.landmarks, images_fps=args.images_fps, head_rig_m=args.head_rig,
         head_colour=args.head_colour,
         head_ranges=args.head_ranges, face_labels=args.face_labels, autorotate=args.autorotate,
         deinterlace=args.deinterlace, field_rate=args.field_rate,

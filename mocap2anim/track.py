@@ -75,6 +75,7 @@ class TrackOptions:
     face_markers: str | None = None
     marker_mode: str | None = None      # None: the layout's mode for face markers, else colour
     pupils: bool = False
+    landmarks: bool = False
     images_fps: Fraction = DEFAULT_IMAGES_FPS
     head_rig_m: tuple[float, float] = (0.6, 0.3)
     head_colour: str = "orange"
@@ -138,6 +139,12 @@ class TrackOptions:
                              "metres)")
         if len(self.head_rig_m) != 2 or not all(v > 0 for v in self.head_rig_m):
             raise InputError(f"--head-rig is {self.head_rig_m}, expected two positive lengths A,B in metres")
+        if self.landmarks and self.face_markers is not None:
+            raise InputError("--landmarks and --face-markers both give the facial feature points: choose one")
+        if self.landmarks:
+            from .landmarks.facemesh import check_installed
+
+            check_installed()
         if self.head not in _AVAILABLE_HEAD:
             raise NotAvailableError(f"--head {self.head} is not yet available in this version of mocap2anim")
 
@@ -181,6 +188,7 @@ def track(uri: str, options: TrackOptions | None = None, progress: bool | None =
         head = _head_recorder(options, source.width_px, source.height_px)
         face = _face_recorder(options)
         pupils = _PupilRecorder() if options.pupils else None
+        marks = _landmark_recorder(options, source.width_px, source.height_px)
         if frames is not None and frames[0] > 0:
             source.skip_to(frames[0])           # a chunk: seek there when the source can
         with Progress("track", source.frame_count_hint, enabled=progress) as bar:
@@ -197,6 +205,8 @@ def track(uri: str, options: TrackOptions | None = None, progress: bool | None =
                     face.add(frame.image, frame.time_s)
                 if pupils is not None:
                     pupils.add(frame.image)
+                if marks is not None:
+                    marks.add(frame.image, float(frame.time_s))
                 if on_frame is not None:
                     on_frame(frame.index)
                 bar.update()
@@ -220,9 +230,15 @@ def track(uri: str, options: TrackOptions | None = None, progress: bool | None =
     damage = damage_summary(info)
     if damage:
         warnings.warn(f"{uri}: {damage}; tracking on those frames may be wrong", TimingWarning, stacklevel=2)
-    return Take(source=info, time_s=time_s, head=None if head is None else head.result(),
-                markers=None if face is None else face.result(),
-                pupils=None if pupils is None else pupils.result(),
+    head_track = head.result() if head is not None else None
+    marker_tracks = face.result() if face is not None else None
+    pupil_tracks = pupils.result() if pupils is not None else None
+    if marks is not None:
+        # The landmarks give the feature points, and the head and eyes where no other tracker does.
+        marker_tracks = marks.markers()
+        head_track = head_track or marks.head()
+        pupil_tracks = pupil_tracks or marks.pupils()
+    return Take(source=info, time_s=time_s, head=head_track, markers=marker_tracks, pupils=pupil_tracks,
                 options={"track": options.to_json(), "run": run})
 
 
@@ -367,6 +383,53 @@ def _face_recorder(options: TrackOptions) -> _FaceRecorder | None:
     override = load_override(options.face_labels, layout) if options.face_labels else None
     mode = options.marker_mode or layout.mode or "colour"
     return _FaceRecorder(FaceMarkerTracker(layout, mode, override=override), layout)
+
+
+class _LandmarkRecorder:
+    """Runs the face-landmark tracker on every frame: feature points, head pose and eyes."""
+
+    def __init__(self, camera: Camera):
+        from .landmarks.tracker import LandmarkTracker
+
+        self.tracker = LandmarkTracker(camera)
+        self.camera = camera
+        self.rows = _Columns()
+
+    def add(self, image: np.ndarray, time_s: float) -> None:
+        r = self.tracker(image)
+        self.rows.add(t=time_s, xy=r.points_px, visible=r.visible, quat=r.quat_wxyz,
+                      translation=r.translation_m, error=r.error_px, pupils=r.pupils_px, openness=r.openness,
+                      iris=r.iris_offset)
+
+    def markers(self) -> MarkerTracks:
+        names = self.tracker.names
+        N = len(names)
+        return MarkerTracks(names, self.rows.column("xy", (N, 2)), self.rows.column("visible", (N,), bool),
+                            camera="static")
+
+    def head(self) -> HeadTrack:
+        quat = self.rows.column("quat", (4,))
+        valid = np.isfinite(quat).all(axis=1)
+        return HeadTrack(method="landmarks", quat_wxyz=quat, euler_deg=euler_seed_from_quat(quat),
+                         valid=valid, translation_m=self.rows.column("translation", (3,)),
+                         error_px=self.rows.column("error"), camera_matrix=self.camera.matrix)
+
+    def pupils(self) -> PupilTracks:
+        from .landmarks.tracker import blinks_from_openness, gaze_from_iris_offsets
+
+        blink = blinks_from_openness(self.rows.column("openness", (2,)), self.rows.column("t"))
+        pupils = self.rows.column("pupils", (2, 2))
+        seen = np.isfinite(pupils).all(axis=(1, 2)) & ~blink
+        pupils = np.where(seen[:, None, None], pupils, np.nan)
+        gaze = gaze_from_iris_offsets(self.rows.column("iris", (2, 2)), seen)
+        return PupilTracks(left_px=pupils[:, 0], right_px=pupils[:, 1], gaze_left_deg=gaze[:, 0],
+                           gaze_right_deg=gaze[:, 1], blink=blink)
+
+
+def _landmark_recorder(options: TrackOptions, width_px: int, height_px: int) -> _LandmarkRecorder | None:
+    if not options.landmarks:
+        return None
+    return _LandmarkRecorder(_camera_for(options, width_px, height_px))
 
 
 class _HeadRecorder:
