@@ -20,7 +20,8 @@ NUMPY_ONLY = ["mocap2anim", "mocap2anim.take", "mocap2anim.timestamps", "mocap2a
 NO_DCC = ["mocap2anim.frames", "mocap2anim.track", "mocap2anim.cli", "mocap2anim.camera",
           "mocap2anim.head.fiducial",
           "mocap2anim.head.three_point", "mocap2anim.markers.segment", "mocap2anim.markers.face_tracker",
-          "mocap2anim.eyes.pupils", "mocap2anim.media", "mocap2anim.aruco"]
+          "mocap2anim.eyes.pupils", "mocap2anim.media", "mocap2anim.aruco", "mocap2anim.landmarks.tracker",
+          "mocap2anim.landmarks.facemesh", "mocap2anim.landmarks.table"]
 
 BLOCKER = """
 import sys, importlib.abc

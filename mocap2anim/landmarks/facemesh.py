@@ -25,6 +25,10 @@ def check_installed() -> None:
 
 
 def _solutions():
+    import os
+
+    # The model's C++ logs its set-up on stderr (glog): keep warnings and errors only.
+    os.environ.setdefault("GLOG_minloglevel", "2")
     try:
         from mediapipe.python.solutions import face_mesh
     except ImportError:

@@ -143,7 +143,8 @@ class LandmarkTracker:
         self.model = model
         self.camera = camera
         self.head_model: np.ndarray | None = None
-        self._normals: np.ndarray | None = None
+        self._fdp_model: np.ndarray | None = None       # (N, 3) the feature points on the model
+        self._fdp_normals: np.ndarray | None = None
         self._K = camera.matrix
         self._index = [np.array(v) for v in FDP_FROM_MESH.values()]
 
@@ -156,7 +157,9 @@ class LandmarkTracker:
             self.head_model = head_model_from_landmarks(lm)
             centre = np.array([0.0, 0.0, HEAD_CENTRE_DEPTH_M])
             n = self.head_model - centre
-            self._normals = n / np.linalg.norm(n, axis=1, keepdims=True)
+            n /= np.linalg.norm(n, axis=1, keepdims=True)
+            self._fdp_model = np.array([self.head_model[i].mean(axis=0) for i in self._index])
+            self._fdp_normals = np.array([n[i].mean(axis=0) for i in self._index])
         points = np.array([lm[i, :2].mean(axis=0) for i in self._index])
         R, t, err = self._pose(lm)
         if R is None:
@@ -182,9 +185,9 @@ class LandmarkTracker:
         obj = self.head_model[_RIGID]
         seen = lm[_RIGID]
         R, scale = _similarity_rotation(obj, seen)
+        centroid = seen[:, :2].mean(axis=0)
         f = 0.5 * (self._K[0, 0] + self._K[1, 1])
         z = f / scale
-        centroid = seen[:, :2].mean(axis=0)
         t = np.array([(centroid[0] - self._K[0, 2]) * z / self._K[0, 0],
                       (centroid[1] - self._K[1, 2]) * z / self._K[1, 1], z]) - R @ obj.mean(axis=0)
         t, err = _refine_translation(obj @ R.T, seen[:, :2], t, self._K)
@@ -196,14 +199,11 @@ class LandmarkTracker:
 
     def _facing(self, R: np.ndarray, t: np.ndarray) -> np.ndarray:
         """Which feature points' side of the head faces the camera, (N,) bool."""
-        assert self.head_model is not None and self._normals is not None
-        facing = np.empty(len(self._index), dtype=bool)
-        cos_max = np.cos(np.deg2rad(MAX_VIEW_DEG))
-        for k, idx in enumerate(self._index):
-            p = self.head_model[idx].mean(axis=0) @ R.T + t
-            n = self._normals[idx].mean(axis=0) @ R.T
-            facing[k] = -(n @ p) / (np.linalg.norm(n) * np.linalg.norm(p)) > cos_max
-        return facing
+        assert self._fdp_model is not None and self._fdp_normals is not None
+        p = self._fdp_model @ R.T + t
+        n = self._fdp_normals @ R.T
+        cos = -(n * p).sum(axis=1) / (np.linalg.norm(n, axis=1) * np.linalg.norm(p, axis=1))
+        return cos > np.cos(np.deg2rad(MAX_VIEW_DEG))
 
     def _lost(self) -> LandmarkResult:
         n = len(self._index)
