@@ -5,11 +5,11 @@ relative depth. From them:
 
 - the feature points of :data:`~mocap2anim.landmarks.table.FDP_FROM_MESH`, in pixels, as virtual
   markers (visible while the face is found and the point's side of the head faces the camera);
-- the head pose: the first frame with a face fixes this performer's own head model (the landmarks'
-  3D shape on that frame's camera axes, metres from an assumed outer eye-corner span of
-  :data:`EYE_SPAN_M`); every frame's rotation is the one that aligns the model's rigid landmarks with
-  its own in 3D, its translation from the alignment's scale (weak perspective), in the OpenCV camera
-  frame;
+- the head pose: the first frame with a face fixes this performer's own head model (its landmarks
+  lifted into 3D through the camera, :func:`lift_landmarks`, at the distance where the outer eye
+  corners are :data:`EYE_SPAN_M` apart, on that frame's camera axes); every frame's landmarks are lifted
+  the same way, at the distance where they have the model's size, and its rotation and translation are
+  those that align the model's rigid landmarks with them in 3D, in the OpenCV camera frame;
 - the pupils (the iris centres), each eye's opening (lid to lid over corner to corner) and the iris
   offset from the middle of the eye, from which :func:`blinks_from_openness` and
   :func:`gaze_from_iris_offsets` make blinks and gaze once the take is whole (both need its neutral).
@@ -90,20 +90,22 @@ class LandmarkResult:
         return bool(np.isfinite(self.quat_wxyz).all())
 
 
-def head_model_from_landmarks(landmarks: np.ndarray) -> np.ndarray:
+def head_model_from_landmarks(landmarks: np.ndarray, camera_matrix: np.ndarray) -> np.ndarray:
     """A performer's head model from one frame's landmarks.
 
     Parameters
     ----------
     landmarks : (478, 3) float array
         Pixels and the model's relative depth (:class:`~mocap2anim.landmarks.facemesh.FaceMesh`).
+    camera_matrix : (3, 3) float array
 
     Returns
     -------
     (478, 3) float array
-        The landmarks in metres, origin at the rigid landmarks' centroid, on the axes of the frame they
-        came from (x right, y down, z away from the camera, as OpenCV's camera): the head frame is the
-        camera's frame at that moment, so a take that starts at the neutral pose (the performer facing
+        The landmarks lifted into 3D (:func:`lift_landmarks`) at the distance where the outer eye
+        corners are :data:`EYE_SPAN_M` apart, in metres, origin at the rigid landmarks' centroid, on
+        the axes of the frame they came from (x right, y down, z away from the camera, as OpenCV's
+        camera): the head frame is the camera's frame at that moment, so a take that starts at the neutral pose (the performer facing
         the camera, as every tracker's neutral assumes) has the identity there, and the rotation
         relative to neutral is measured on the axes :func:`mocap2anim.mpeg4.faps_from_head` expects.
         A frame set by the face's own features (the eye line, the plane of the forehead) was tried: on
@@ -111,8 +113,12 @@ def head_model_from_landmarks(landmarks: np.ndarray) -> np.ndarray:
     """
     lm = np.asarray(landmarks, dtype=np.float64)
     (left_outer, _), (right_outer, _) = EYE_CORNERS
-    scale = EYE_SPAN_M / np.linalg.norm(lm[left_outer] - lm[right_outer])
-    return (lm - lm[_RIGID].mean(axis=0)) * scale
+    f = camera_matrix[0, 0]
+    corners_m = f * EYE_SPAN_M / np.linalg.norm(lm[left_outer, :2] - lm[right_outer, :2])
+    # ... is the corners' distance; the depth channel's zero lies their relief behind them.
+    depth = corners_m / (1.0 + 0.5 * (lm[left_outer, 2] + lm[right_outer, 2]) / f)
+    X = lift_landmarks(lm, camera_matrix, depth)
+    return X - X[_RIGID].mean(axis=0)
 
 
 class LandmarkTracker:
@@ -154,7 +160,7 @@ class LandmarkTracker:
         if lm is None:
             return self._lost()
         if self.head_model is None:
-            self.head_model = head_model_from_landmarks(lm)
+            self.head_model = head_model_from_landmarks(lm, self._K)
             centre = np.array([0.0, 0.0, HEAD_CENTRE_DEPTH_M])
             n = self.head_model - centre
             n /= np.linalg.norm(n, axis=1, keepdims=True)
@@ -175,22 +181,30 @@ class LandmarkTracker:
     def _pose(self, lm: np.ndarray) -> tuple[np.ndarray | None, np.ndarray, float]:
         """Rotation, translation and rms reprojection error of the head model seen as ``lm``.
 
-        The rotation is the one that best aligns the model's rigid landmarks with this frame's, in the
-        model's 3D (image x, y and its depth: its own reconstruction of the face, consistent from frame
-        to frame); a perspective fit of the 2D points alone to a model with the depths of one frame was
-        worse by several degrees on the rendered performer. The translation starts from the alignment's
-        scale and the rigid points' centroid (weak perspective) and is then fitted in full perspective.
+        The frame's landmarks are lifted into 3D through the camera (:func:`lift_landmarks`) at the
+        depth where they have the model's size, and the rotation and translation are those that best
+        align the model's rigid landmarks with them (least squares in 3D). The model's depths are its
+        own reconstruction of the face, consistent from frame to frame; a perspective fit of the 2D
+        points alone to a model with the depths of one frame was worse by several degrees on the
+        rendered performer.
         """
         assert self.head_model is not None
         obj = self.head_model[_RIGID]
-        seen = lm[_RIGID]
-        R, scale = _similarity_rotation(obj, seen)
-        centroid = seen[:, :2].mean(axis=0)
-        f = 0.5 * (self._K[0, 0] + self._K[1, 1])
-        z = f / scale
-        t = np.array([(centroid[0] - self._K[0, 2]) * z / self._K[0, 0],
-                      (centroid[1] - self._K[1, 2]) * z / self._K[1, 1], z]) - R @ obj.mean(axis=0)
-        t, err = _refine_translation(obj @ R.T, seen[:, :2], t, self._K)
+        f = self._K[0, 0]
+        _, scale = _similarity_rotation(obj, lm[_RIGID])          # pixels per metre, weak perspective
+        depth = f / scale
+        for _ in range(2):
+            seen = lift_landmarks(lm[_RIGID], self._K, depth)
+            R, s = _similarity_rotation(obj, seen)
+            depth /= s                                            # where the lifted face has the model's size
+        seen = lift_landmarks(lm[_RIGID], self._K, depth)
+        R, _ = _similarity_rotation(obj, seen)
+        t = seen.mean(axis=0) - R @ obj.mean(axis=0)
+        cam = obj @ R.T + t
+        if not (cam[:, 2] > 0).all():
+            return None, np.full(3, np.nan), float("nan")
+        proj = cam[:, :2] / cam[:, 2:] * (self._K[0, 0], self._K[1, 1]) + self._K[:2, 2]
+        err = float(np.sqrt(((proj - lm[_RIGID, :2]) ** 2).sum(axis=1).mean()))
         (left_outer, _), (right_outer, _) = EYE_CORNERS
         span = np.linalg.norm(lm[left_outer, :2] - lm[right_outer, :2])
         if not err <= MAX_POSE_ERROR_SPAN * span:
@@ -212,24 +226,28 @@ class LandmarkTracker:
                               np.full((2, 2), np.nan))
 
 
-def _refine_translation(points: np.ndarray, image_px: np.ndarray, t: np.ndarray, K: np.ndarray,
-                        iterations: int = 5) -> tuple[np.ndarray, float]:
-    """The translation that best reprojects the rotated model ``points`` (M, 3) onto ``image_px``
-    (M, 2) (Gauss-Newton from ``t``), and the rms reprojection error in pixels."""
-    fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
-    for _ in range(iterations + 1):
-        P = points + t
-        z = P[:, 2]
-        if not (z > 0).all():
-            return t, float("inf")
-        r = np.concatenate([fx * P[:, 0] / z + cx - image_px[:, 0], fy * P[:, 1] / z + cy - image_px[:, 1]])
-        if _ == iterations:
-            break
-        zero = np.zeros_like(z)
-        J = np.concatenate([np.column_stack([fx / z, zero, -fx * P[:, 0] / z ** 2]),
-                            np.column_stack([zero, fy / z, -fy * P[:, 1] / z ** 2])])
-        t = t - np.linalg.lstsq(J, r, rcond=None)[0]
-    return t, float(np.sqrt((r ** 2).sum() / len(points)))
+def lift_landmarks(landmarks: np.ndarray, camera_matrix: np.ndarray, depth_m: float) -> np.ndarray:
+    """Landmarks in 3D, metres in the camera frame, taking their depth channel's zero at ``depth_m``.
+
+    The model's depth is in pixels of the picture's scale at the face (weak perspective: a relief of
+    ``z`` pixels is ``z * depth / f`` metres); each landmark then lies on its own pixel's ray.
+
+    Parameters
+    ----------
+    landmarks : (M, 3) float array
+        x, y pixels and the depth channel.
+    camera_matrix : (3, 3) float array
+    depth_m : float
+
+    Returns
+    -------
+    (M, 3) float array
+    """
+    K = camera_matrix
+    z = depth_m * (1.0 + landmarks[:, 2] / K[0, 0])
+    x = (landmarks[:, 0] - K[0, 2]) * z / K[0, 0]
+    y = (landmarks[:, 1] - K[1, 2]) * z / K[1, 1]
+    return np.column_stack([x, y, z])
 
 
 def _similarity_rotation(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, float]:
