@@ -107,9 +107,10 @@ def head_model_from_landmarks(landmarks: np.ndarray, camera_matrix: np.ndarray) 
         the axes of the frame they came from (x right, y down, z away from the camera, as OpenCV's
         camera): the head frame is the camera's frame at that moment, so a take that starts at the
         neutral pose (the performer facing the camera, as every tracker's neutral assumes) has the
-        identity there, and the rotation relative to neutral is measured on the axes :func:`mocap2anim.mpeg4.faps_from_head` expects.
-        A frame set by the face's own features (the eye line, the plane of the forehead) was tried: on
-        the rendered performer it tilted the axes by several degrees and so mixed yaw into roll.
+        identity there, and the rotation relative to neutral is measured on the axes
+        :func:`mocap2anim.mpeg4.faps_from_head` expects. A frame set by the face's own features (the
+        eye line, the plane of the forehead) was tried: on the rendered performer it tilted the axes by
+        several degrees and so mixed yaw into roll.
     """
     lm = np.asarray(landmarks, dtype=np.float64)
     (left_outer, _), (right_outer, _) = EYE_CORNERS
