@@ -5,6 +5,11 @@ wheel: nothing is downloaded at run time. The only module that imports ``mediapi
 
 from __future__ import annotations
 
+import os
+import sys
+import time
+from contextlib import contextmanager
+
 import numpy as np
 
 from ..errors import NotAvailableError
@@ -24,13 +29,27 @@ def check_installed() -> None:
         raise NotAvailableError(INSTALL_HINT)
 
 
-def _solutions():
-    import os
-
-    # The model's C++ logs its set-up on stderr (glog): keep warnings and errors only.
-    os.environ.setdefault("GLOG_minloglevel", "2")
+@contextmanager
+def _quiet_stderr():
+    """Point the process's stderr (file descriptor 2) at /dev/null meanwhile: the library's C++ logs
+    its set-up there (TensorFlow Lite, absl: a dozen lines a run, of no use to a user) when it is
+    loaded, when the graph is made and when it first finds a face; its errors reach Python as
+    exceptions."""
+    sys.stderr.flush()
+    saved = os.dup(2)
     try:
-        from mediapipe.python.solutions import face_mesh
+        with open(os.devnull, "wb") as null:
+            os.dup2(null.fileno(), 2)
+        yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+
+
+def _solutions():
+    try:
+        with _quiet_stderr():
+            from mediapipe.python.solutions import face_mesh
     except ImportError:
         raise NotAvailableError(INSTALL_HINT) from None
     return face_mesh
@@ -55,9 +74,13 @@ class FaceMesh:
 
     def __init__(self, video: bool = True, min_confidence: float = 0.5):
         face_mesh = _solutions()
-        self._model = face_mesh.FaceMesh(static_image_mode=not video, max_num_faces=1, refine_landmarks=True,
-                                         min_detection_confidence=min_confidence,
-                                         min_tracking_confidence=min_confidence)
+        with _quiet_stderr():
+            self._model = face_mesh.FaceMesh(static_image_mode=not video, max_num_faces=1,
+                                             refine_landmarks=True, min_detection_confidence=min_confidence,
+                                             min_tracking_confidence=min_confidence)
+            self._model.process(np.zeros((64, 64, 3), np.uint8))     # starts the graph's threads
+            time.sleep(0.1)
+        self._started = False
 
     def __call__(self, rgb: np.ndarray) -> np.ndarray | None:
         """Landmarks of the most prominent face.
@@ -75,7 +98,16 @@ class FaceMesh:
             head's centre); None when no face is found.
         """
         h, w = rgb.shape[:2]
-        result = self._model.process(np.ascontiguousarray(rgb))
+        if self._started:
+            result = self._model.process(np.ascontiguousarray(rgb))
+        else:
+            # The graph sets itself up (and says so, from its own threads, a moment after it answers)
+            # on the first picture with a face.
+            with _quiet_stderr():
+                result = self._model.process(np.ascontiguousarray(rgb))
+                self._started = result.multi_face_landmarks is not None
+                if self._started:
+                    time.sleep(0.2)
         faces = result.multi_face_landmarks
         if not faces:
             return None
