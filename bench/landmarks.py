@@ -1,14 +1,26 @@
-"""Markerless tracking speed: frames a second at 640x480, excluding decode, for the face-landmark
-tracker (``track --landmarks``: model, feature points, head pose, eyes) beside the model alone and the
-marker trackers' figures of ``bench/pipeline.py``. Needs the landmarks extra.
+"""Markerless tracking: speed, and whether a held expression holds still without softening a snap.
+
+1. Frames a second at 640x480, excluding decode, for the face-landmark tracker (``track --landmarks``:
+   model, feature points, head pose, eyes) beside the model alone (compare the marker trackers'
+   figures of ``bench/pipeline.py``).
+2. The rendered performer of ``tests/render3d.py`` (no markers, no tag, head still) holds a smile for
+   0.8 s and then snaps its jaw open within one frame: the spread of the FAPs over the hold (in mm on
+   this face) and the jaw's 10-90 % rise time, raw and with the timeline's zero-phase One-Euro
+   smoothing (``export --smooth``). Needs ``bpy`` (the render, cached in the temp folder).
+
+Needs the landmarks extra.
 
     python bench/landmarks.py
 """
 
 from __future__ import annotations
 
+import os
 import sys
+import tempfile
 import time
+import warnings
+from contextlib import contextmanager
 from pathlib import Path
 
 import cv2
@@ -44,6 +56,82 @@ def main() -> None:
     print(f"{n} frames of examples/demo/demo.mp4 at 640x480, best of 3, decode excluded")
     print(f"  FaceMesh alone            {n / best_model:7.1f} fps")
     print(f"  landmark tracker (all)    {n / best_tracker:7.1f} fps   (target >= 100)")
+    hold_and_snap_figures()
+
+
+@contextmanager
+def _quiet(fd: int):
+    sys.stdout.flush()
+    saved = os.dup(fd)
+    null = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(null, fd)
+    os.close(null)
+    try:
+        yield
+    finally:
+        os.dup2(saved, fd)
+        os.close(saved)
+
+
+def hold_and_snap(n: int = 66):
+    """Neutral for 0.5 s, a smile rising to 0.8 by 0.8 s and held, the jaw open 0.9 from 1.6 s on (one
+    frame half way); head, eyes and brows still."""
+    from render3d import FPS, HEAD_DISTANCE_M, Performance
+
+    t = np.arange(n) / FPS
+    smile = np.clip((t - 0.5) / 0.3, 0, 1) * 0.8
+    jaw = np.where(t >= 1.6, 0.9, 0.0)
+    jaw[np.argmax(t >= 1.6)] = 0.45
+    zeros = np.zeros(n)
+    return Performance(t, np.zeros((n, 3)), np.tile([0.0, HEAD_DISTANCE_M, 0.0], (n, 1)),
+                       {"jaw_open": jaw, "smile_L": smile, "smile_R": smile, "brow_up_L": zeros,
+                        "brow_up_R": zeros, "upper_lip_up": zeros}, np.zeros((n, 2)), zeros)
+
+
+def hold_and_snap_figures() -> None:
+    try:
+        import bpy  # noqa: F401
+    except ImportError:
+        print("(no bpy: the held-expression render is skipped)")
+        return
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+    import render3d
+    from mocap2anim.animation import animation_for
+    from mocap2anim.mpeg4 import FAP_BY_NAME
+    from mocap2anim.track import TrackOptions, track
+
+    print("rendering the held expression (once; cached in the temp folder) ...", flush=True)
+    with _quiet(1):                        # Blender reports every frame it saves
+        clip = render3d.cached_clip(Path(tempfile.gettempdir()) / "mocap2anim-bench", "hold", markers=False,
+                                    tag=False, make=hold_and_snap)
+    camera = render3d.write_camera(clip.video.parent / "camera.json")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        take = track(str(clip.video), TrackOptions(landmarks=True, camera=str(camera)), progress=False)
+    fapus_m = clip.truth["fapus_m"]
+    t_truth = np.array(clip.truth["time_s"])
+    jaw_truth = np.array(clip.truth["faps"]["open_jaw"])
+    print("\nheld smile 0.9-1.55 s, jaw snap at 1.6 s (rendered, head still; FAP spread in mm on this face)")
+    print(f"  {'smoothing':<12}{'corner stretch':>15}{'corner raise':>13}{'jaw':>7}{'inner brow':>11}"
+          f"{'jaw step':>10}{'rise 10-90%':>13}")
+    for smooth in (None, "3", "1.5", "0.5,0.2"):
+        anim = animation_for(take, 30, smooth=smooth)
+        ts, f = anim.grid.times_s, anim.faps
+        hold = (ts >= 0.9) & (ts < 1.55)
+        row = []
+        for name in ("stretch_l_cornerlip_o", "raise_l_cornerlip_o", "open_jaw", "raise_l_i_eyebrow"):
+            unit = fapus_m[FAP_BY_NAME[name].unit]           # metres per FAP unit
+            row.append(np.std(f.values[hold, f.names.index(name)]) * unit * 1000)
+        jaw = f.values[:, f.names.index("open_jaw")]
+        before, after = np.median(jaw[(ts > 1.2) & (ts < 1.55)]), np.median(jaw[ts > 1.75])
+        u = (jaw - before) / (after - before)
+        late = ts > 1.3
+        rise = ts[np.argmax((u > 0.9) & late)] - ts[np.argmax((u > 0.1) & late)]
+        step = (after - before) / (np.median(jaw_truth[t_truth > 1.75])
+                                   - np.median(jaw_truth[(t_truth > 1.2) & (t_truth < 1.55)]))
+        print(f"  {smooth or 'none':<12}" + "".join(f"{v:>{w}.2f}" for v, w in zip(row, (15, 13, 7, 11)))
+              + f"{step:>9.0%} {rise * 1000:>9.0f} ms")
+    print("  (truth: the jaw's rise 10-90 % is one frame, 33 ms)")
 
 
 if __name__ == "__main__":
