@@ -1,6 +1,6 @@
 """Make the demo take in ``examples/demo/``: a performer rendered in 3D with Blender, with its ground truth.
 
-    python examples/make_demo.py [--force] [--sound-only]
+    python examples/make_demo.py [--force] [--sound-only] [--markerless]
 
 The performer is ``tests/render3d.py``'s: a head wearing a real portrait (scikit-image's astronaut),
 eyeballs that turn in their sockets and lids that blink, a face that opens its jaw, smiles and raises
@@ -10,7 +10,8 @@ band and a real photograph behind; the head turns +-16 deg, the eyes +-22 deg. W
 gaze, blinks, FAPs: what the renderer was told to do) and ``demo.json``. The video carries a sound
 track: a short tone as each blink begins (the truth's own onsets), so sync can be heard. Needs ``bpy``
 (``pip install -e '.[blender]'``); about a minute. ``--sound-only`` puts the sound track on the existing
-``demo.mp4`` (its pictures copied as they are).
+``demo.mp4`` (its pictures copied as they are). ``--markerless`` makes ``examples/markerless/`` instead:
+the same performer without markers or tag (3 s, ``mocap2anim demo --markerless``).
 """
 
 from __future__ import annotations
@@ -30,6 +31,8 @@ from synth_av import add_audio, tone_bursts  # noqa: E402
 
 OUT = ROOT / "examples" / "demo"
 FRAMES = 120
+MARKERLESS = ROOT / "examples" / "markerless"
+MARKERLESS_FRAMES = 90
 
 
 def _rounded(value, digits: int = 5):
@@ -59,7 +62,12 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--force", action="store_true", help="replace an existing example")
     parser.add_argument("--sound-only", action="store_true", help="only put the sound track on demo.mp4")
+    parser.add_argument("--markerless", action="store_true",
+                        help="make examples/markerless/ (no markers, no tag) instead")
     args = parser.parse_args()
+    if args.markerless:
+        make_markerless(args.force)
+        return
     if args.sound_only:
         add_soundtrack(OUT / "demo.mp4", json.loads((OUT / "truth.json").read_text()))
         print(f"wrote {OUT / 'demo.mp4'} with its sound track")
@@ -84,6 +92,23 @@ def main() -> None:
                                                "marker_size_m": clip.truth["tag_m"], "pupils": True},
                                               indent=1))
     print(f"wrote {OUT}: demo.mp4 ({FRAMES} frames), camera.json, layout.json, truth.json, demo.json")
+
+
+def make_markerless(force: bool) -> None:
+    """The markerless example: the performer without markers or tag, with its truth."""
+    if (MARKERLESS / "clip.mp4").exists() and not force:
+        sys.exit(f"error: {MARKERLESS / 'clip.mp4'} exists (use --force to replace it)")
+    perf = render3d.performance(MARKERLESS_FRAMES)
+    with tempfile.TemporaryDirectory() as tmp:
+        clip = render3d.render_clip(tmp, perf, markers=False, tag=False, progress=True)
+        print()
+        MARKERLESS.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(clip.video, MARKERLESS / "clip.mp4")
+    (MARKERLESS / "truth.json").write_text(json.dumps(_rounded(clip.truth)))
+    render3d.write_camera(MARKERLESS / "camera.json")
+    (MARKERLESS / "demo.json").write_text(json.dumps({"video": "clip.mp4", "camera": "camera.json",
+                                                      "truth": "truth.json", "landmarks": True}, indent=1))
+    print(f"wrote {MARKERLESS}: clip.mp4 ({MARKERLESS_FRAMES} frames), camera.json, truth.json, demo.json")
 
 
 if __name__ == "__main__":

@@ -147,6 +147,9 @@ def build_parser() -> argparse.ArgumentParser:
     d = sub.add_parser("demo", parents=[common], help="run the whole pipeline on the shipped example")
     d.add_argument("-o", "--output", default="mocap2anim-demo", metavar="DIR")
     d.add_argument("--force", action="store_true", help="replace existing outputs in DIR")
+    d.add_argument("--markerless", action="store_true",
+                   help="the markerless example (examples/markerless: face landmarks only; needs "
+                        "pip install 'mocap2anim[landmarks]')")
     d.set_defaults(func=_cmd_demo)
 
     b = sub.add_parser("batch", parents=[common], help="run many takes from a batch file")
@@ -272,7 +275,7 @@ def _cmd_batch(args) -> int:
 def _cmd_demo(args) -> int:
     from .demo import run_demo
 
-    result = run_demo(args.output, force=args.force)
+    result = run_demo(args.output, force=args.force, example="markerless" if args.markerless else "demo")
     print((result.folder / "summary.txt").read_text().rstrip())
     print("outputs: " + ", ".join(str(p) for p in result.written))
     return EXIT_OK

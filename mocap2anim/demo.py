@@ -1,8 +1,8 @@
 """``mocap2anim demo``: the whole pipeline on the shipped example, with pictures and an accuracy summary.
 
-track (head fiducial, 11 facial markers, pupils) -> take.json -> 24 fps -> demo.usda (on the sample
-rig) and demo.blend (when bpy is installed) -> overlay.mp4, curves.png, summary.txt (accuracy against
-the example's ground truth).
+track (head fiducial, 11 facial markers, pupils; or, with ``--markerless``, the face landmarks alone on
+``examples/markerless``) -> take.json -> 24 fps -> demo.usda (on the sample rig) and demo.blend (when
+bpy is installed) -> overlay.mp4, curves.png, summary.txt (accuracy against the example's ground truth).
 """
 
 from __future__ import annotations
@@ -50,21 +50,33 @@ def _accuracy(take, anim, truth: dict) -> dict:
     h = take.head
     if h is not None:
         q = np.array(truth["head_quat_wxyz"])
-        e = np.rad2deg(quat_angle_between(h.quat_wxyz[h.valid], q[h.valid]))
+        measured = h.quat_wxyz
+        if h.method == "landmarks":
+            # Its head frame is the camera's at the first frame with a face: compare rotations from there.
+            from .axes import quat_conjugate, quat_multiply
+
+            first = int(np.flatnonzero(h.valid)[0]) if h.valid.any() else 0
+            measured = quat_multiply(quat_conjugate(measured[first]), measured)
+            q = quat_multiply(quat_conjugate(q[first]), q)
+        e = np.rad2deg(quat_angle_between(measured[h.valid], q[h.valid]))
+        acc["head_method"] = h.method
         acc["head_found"] = float(h.valid.mean())
         acc["head_median_deg"], acc["head_p95_deg"] = float(np.median(e)), float(np.percentile(e, 95))
         if anim.head_quat_wxyz is not None and len(anim.grid.times_s) == len(q):
             # What the rig gets: rotation from the neutral pose (the truth's first frames are neutral).
             from .axes import quat_conjugate, quat_multiply
 
-            rel_truth = quat_multiply(quat_conjugate(q[:1]), q)
+            rel_truth = quat_multiply(quat_conjugate(np.array(truth["head_quat_wxyz"])[:1]),
+                                      np.array(truth["head_quat_wxyz"]))
             ok = np.isfinite(anim.head_quat_wxyz).all(axis=1)
             e = np.rad2deg(quat_angle_between(anim.head_quat_wxyz[ok], rel_truth[ok]))
             acc["head_keyed_median_deg"], acc["head_keyed_max_deg"] = float(np.median(e)), float(e.max())
     m = take.markers
     if m is not None:
-        d = np.linalg.norm(m.xy_px - np.array(truth["markers_px"]), axis=2)
-        acc["markers_visible"] = float(m.visible.mean())
+        # The truth's feature points, as the take names them (a landmark take tracks more).
+        cols = [m.names.index(n) for n in truth["marker_fdps"]]
+        d = np.linalg.norm(m.xy_px[:, cols] - np.array(truth["markers_px"]), axis=2)
+        acc["markers_visible"] = float(m.visible[:, cols].mean())
         acc["markers_median_px"], acc["markers_max_px"] = float(np.nanmedian(d)), float(np.nanmax(d))
     p = take.pupils
     if p is not None:
@@ -101,13 +113,22 @@ def _accuracy(take, anim, truth: dict) -> dict:
     return acc
 
 
-def run_demo(out_dir: str | Path, force: bool = False, progress: bool | None = None) -> DemoResult:
+def run_demo(out_dir: str | Path, force: bool = False, progress: bool | None = None,
+             example: str = "demo") -> DemoResult:
     """Run the demo into ``out_dir`` (created if missing).
+
+    Parameters
+    ----------
+    example : {"demo", "markerless"}
+        ``examples/demo`` (fiducial, 11 facial markers, pupils) or ``examples/markerless`` (the face
+        landmarks alone; needs the landmarks extra).
 
     Raises
     ------
     OutputError
         An output exists and ``force`` is false (checked before any work).
+    NotAvailableError
+        The markerless example without the landmarks extra.
     """
     from .animation import animation_from_take
     from .camera import load_camera
@@ -119,9 +140,15 @@ def run_demo(out_dir: str | Path, force: bool = False, progress: bool | None = N
     from .take import save_take
     from .track import TrackOptions, track
 
-    example = find_repo_dir("examples/demo")
+    folder = find_repo_dir(f"examples/{example}")
     rigs = find_repo_dir("rigs")
-    manifest = json.loads((example / "demo.json").read_text())
+    manifest = json.loads((folder / "demo.json").read_text())
+    options = TrackOptions(head=manifest.get("head", "none"), camera=str(folder / manifest["camera"]),
+                           fiducial_dict=manifest.get("fiducial_dict", "apriltag_36h11"),
+                           marker_size_m=manifest.get("marker_size_m"),
+                           face_markers=str(folder / manifest["layout"]) if "layout" in manifest else None,
+                           pupils=manifest.get("pupils", False), landmarks=manifest.get("landmarks", False))
+    options.check()
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise OutputError(f"demo output {str(out)!r} is a file, expected a folder")
@@ -130,10 +157,7 @@ def run_demo(out_dir: str | Path, force: bool = False, progress: bool | None = N
         check_output_path(out / name, force)
     result = DemoResult(out)
     start = time.perf_counter()
-    options = TrackOptions(head=manifest["head"], camera=str(example / manifest["camera"]),
-                           fiducial_dict=manifest["fiducial_dict"], marker_size_m=manifest["marker_size_m"],
-                           face_markers=str(example / manifest["layout"]), pupils=manifest["pupils"])
-    video = example / manifest["video"]
+    video = folder / manifest["video"]
     take = track(str(video), options, progress=progress)
     result.seconds["track"] = time.perf_counter() - start
     result.written.append(save_take(take, out / "take.json", force=force))
@@ -170,11 +194,11 @@ def run_demo(out_dir: str | Path, force: bool = False, progress: bool | None = N
         result.seconds["blend"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     result.written.append(write_overlay(take, video, out
-                                        / "overlay.mp4", load_camera(example / manifest["camera"]),
+                                        / "overlay.mp4", load_camera(folder / manifest["camera"]),
                                         force=force))
     result.written.append(plot_take(take, out / "curves.png", force=force))
     result.seconds["pictures"] = time.perf_counter() - t0
-    truth = json.loads((example / manifest["truth"]).read_text())
+    truth = json.loads((folder / manifest["truth"]).read_text())
     # At the example's own rate the exported channels line up frame for frame with the truth.
     result.accuracy = _accuracy(take, animation_from_take(take, truth.get("fps", 24), "fap"), truth)
     lines = [f"mocap2anim demo on {video.name}: {take.frame_count} frames ({take.duration_s:.2f} s)",
@@ -183,13 +207,16 @@ def run_demo(out_dir: str | Path, force: bool = False, progress: bool | None = N
              "accuracy against the example's ground truth:"]
     a = result.accuracy
     if "head_median_deg" in a:
-        lines.append(f"  head rotation (fiducial): found in {a['head_found']:.0%} of frames, error median "
-                     f"{a['head_median_deg']:.2f} deg, 95th percentile {a['head_p95_deg']:.2f} deg")
+        how = " from the first frame" if a["head_method"] == "landmarks" else ""
+        lines.append(f"  head rotation ({a['head_method']}{how}): found in {a['head_found']:.0%} of "
+                     f"frames, error median {a['head_median_deg']:.2f} deg, 95th percentile "
+                     f"{a['head_p95_deg']:.2f} deg")
     if "head_keyed_median_deg" in a:
         lines.append(f"  head rotation keyed on the rig (from neutral, smoothed): error median "
                      f"{a['head_keyed_median_deg']:.2f} deg, max {a['head_keyed_max_deg']:.2f} deg")
     if "markers_median_px" in a:
-        lines.append(f"  facial markers: visible {a['markers_visible']:.1%}, error median "
+        what = "feature points (landmarks)" if take.options["track"].get("landmarks") else "facial markers"
+        lines.append(f"  {what}: visible {a['markers_visible']:.1%}, error median "
                      f"{a['markers_median_px']:.2f} px, max {a['markers_max_px']:.2f} px")
     if "pupils_median_px" in a:
         lines.append(f"  pupils: e <= 0.05 on {a['pupils_within_005']:.0%} of open-eye frames, error median "

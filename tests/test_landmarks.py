@@ -186,21 +186,21 @@ def test_feature_points_on_real_faces_against_hand_marks():
 
 
 # --------------------------------------------------------------------------------------------------
-# The rendered performer without markers or tag: every truth is known in 3D.
+# The rendered performer without markers or tag (examples/markerless, made by examples/make_demo.py
+# --markerless with tests/render3d.py): every truth is known in 3D.
+
+MARKERLESS = Path(__file__).parents[1] / "examples" / "markerless"
+
 
 @pytest.fixture(scope="module")
-def bare_take(request):
+def bare_take():
     if not HAVE_MEDIAPIPE:
         pytest.skip("the landmarks extra is not installed")
-    pytest.importorskip("bpy")
-    sys.path.insert(0, str(Path(__file__).parent))
-    import render3d
     from mocap2anim.track import track
 
-    clip = render3d.cached_clip(request.config.cache.mkdir("render3d"), "bare", markers=False, tag=False)
-    camera = render3d.write_camera(clip.video.parent / "camera.json")
-    take = track(str(clip.video), TrackOptions(landmarks=True, camera=str(camera)), progress=False)
-    return take, clip.truth
+    take = track(str(MARKERLESS / "clip.mp4"),
+                 TrackOptions(landmarks=True, camera=str(MARKERLESS / "camera.json")), progress=False)
+    return take, json.loads((MARKERLESS / "truth.json").read_text())
 
 
 def _relative(q: np.ndarray, frames: int = 15) -> np.ndarray:
@@ -269,3 +269,18 @@ def test_rendered_performer_jaw_lip_and_brow_faps_reach_the_target(bare_take):
     names = ["open_jaw", "stretch_l_cornerlip_o", "stretch_r_cornerlip_o", "raise_l_i_eyebrow",
              "raise_r_i_eyebrow", "raise_l_o_eyebrow", "raise_r_o_eyebrow"]
     assert all(r[n] >= 0.9 for n in names), r
+
+
+@needs_model
+def test_markerless_demo_reports_its_accuracy(tmp_path):
+    from mocap2anim.demo import run_demo
+
+    result = run_demo(tmp_path / "out", example="markerless", progress=False)
+    a = result.accuracy
+    assert a["head_method"] == "landmarks" and a["head_found"] == 1.0 and a["head_median_deg"] <= 2.4
+    # The feature points lie where the model puts them, a few pixels from where the render's FDPs were
+    # marked (the chin's bottom, a brow's end): measured 8 px median.
+    assert a["markers_median_px"] < 10 and a["pupils_median_px"] < 3.5 and a["blink_recall"] > 0
+    summary = (tmp_path / "out" / "summary.txt").read_text()
+    assert "head rotation (landmarks from the first frame)" in summary
+    assert "feature points (landmarks)" in summary and "FAPs against" in summary
