@@ -284,3 +284,13 @@ def test_markerless_demo_reports_its_accuracy(tmp_path):
     summary = (tmp_path / "out" / "summary.txt").read_text()
     assert "head rotation (landmarks from the first frame)" in summary
     assert "feature points (landmarks)" in summary and "FAPs against" in summary
+
+
+@pytest.mark.skipif(HAVE_MEDIAPIPE, reason="the landmarks extra is installed")
+def test_markerless_demo_without_the_extra_says_so_before_any_work(tmp_path):
+    from mocap2anim.demo import run_demo
+    from mocap2anim.errors import NotAvailableError
+
+    with pytest.raises(NotAvailableError, match="pip install"):
+        run_demo(tmp_path / "out", example="markerless", progress=False)
+    assert not (tmp_path / "out").exists()
