@@ -6,7 +6,12 @@
 2. The rendered performer of ``tests/render3d.py`` (no markers, no tag, head still) holds a smile for
    0.8 s and then snaps its jaw open within one frame: the spread of the FAPs over the hold (in mm on
    this face) and the jaw's 10-90 % rise time, raw and with the timeline's zero-phase One-Euro
-   smoothing (``export --smooth``). Needs ``bpy`` (the render, cached in the temp folder).
+   smoothing (``export --smooth``).
+3. The same performer turning its head up to 42 deg in yaw: head rotation error (from the first frame)
+   and pupils (e <= 0.05, the share of open-eye frames) by how far the head is turned, for the landmarks
+   and for the pupil tracker (``--pupils``) side by side.
+
+2 and 3 need ``bpy`` (the renders, cached in the temp folder).
 
 Needs the landmarks extra.
 
@@ -57,6 +62,7 @@ def main() -> None:
     print(f"  FaceMesh alone            {n / best_model:7.1f} fps")
     print(f"  landmark tracker (all)    {n / best_tracker:7.1f} fps   (target >= 100)")
     hold_and_snap_figures()
+    turned_head_figures()
 
 
 @contextmanager
@@ -132,6 +138,52 @@ def hold_and_snap_figures() -> None:
         print(f"  {smooth or 'none':<12}" + "".join(f"{v:>{w}.2f}" for v, w in zip(row, (15, 13, 7, 11)))
               + f"{step:>9.0%} {rise * 1000:>9.0f} ms")
     print("  (truth: the jaw's rise 10-90 % is one frame, 33 ms)")
+
+
+
+def turned_head_figures() -> None:
+    try:
+        import bpy  # noqa: F401
+    except ImportError:
+        print("(no bpy: the turned-head render is skipped)")
+        return
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+    import render3d
+    from mocap2anim.axes import quat_angle_between, quat_conjugate, quat_multiply
+    from mocap2anim.track import TrackOptions, track
+
+    print("\nrendering the turning head (once; cached in the temp folder) ...", flush=True)
+    with _quiet(1):
+        clip = render3d.cached_clip(Path(tempfile.gettempdir()) / "mocap2anim-bench", "turn", markers=False,
+                                    tag=False, perf_kwargs={"head_deg": 2.6})
+    camera = render3d.write_camera(clip.video.parent / "camera.json")
+    truth = clip.truth
+    yaw = np.abs(np.array(truth["head_rot_deg"])[:, 0])
+    left, right = np.array(truth["pupils_left_px"]), np.array(truth["pupils_right_px"])
+    eyes = np.linalg.norm(left - right, axis=1)
+    open_eyes = np.array(truth["eyes_open"])
+    bands = ((0, 15), (15, 25), (25, 35), (35, 50))
+    print(f"head turning up to {yaw.max():.0f} deg in yaw (rendered; e: the worse eye's error over the eye "
+          f"distance)")
+    print(f"  {'|yaw|, deg':<12}" + "".join(f"{f'{lo}-{hi}':>12}" for lo, hi in bands))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        marks = track(str(clip.video), TrackOptions(landmarks=True, camera=str(camera)), progress=False)
+        seed = track(str(clip.video), TrackOptions(pupils=True), progress=False)
+    q, qt = marks.head.quat_wxyz, np.array(truth["head_quat_wxyz"])
+    err = np.degrees(quat_angle_between(quat_multiply(quat_conjugate(q[0]), q),
+                                        quat_multiply(quat_conjugate(qt[0]), qt)))
+    print(f"  {'head, median':<12}" + "".join(f"{np.nanmedian(err[(yaw >= lo) & (yaw < hi)]):>10.1f} °"
+                                              for lo, hi in bands) + "   (landmarks)")
+    for name, take in (("landmarks", marks), ("--pupils", seed)):
+        p = take.pupils
+        e = np.maximum(np.linalg.norm(p.left_px - left, axis=1), np.linalg.norm(p.right_px - right, axis=1))
+        e = e / eyes
+        cells = []
+        for lo, hi in bands:
+            m = open_eyes & (yaw >= lo) & (yaw < hi)
+            cells.append(f"{np.mean(e[m] <= 0.05):>11.0%}" if m.any() else f"{'-':>11}")
+        print(f"  {'pupils':<12}" + " ".join(cells) + f"   ({name})")
 
 
 if __name__ == "__main__":
