@@ -56,6 +56,29 @@ def _gaze_on_one_neutral(parts: list[Take], ranges: list[tuple[int, int, int]],
     return out
 
 
+def _head_in_one_frame(parts: list[Take], ranges: list[tuple[int, int, int]]) -> list[np.ndarray]:
+    """Each chunk's head rotations (T_k, 4), in the first chunk's head frame.
+
+    The landmark tracker's head frame is the camera's at the first frame it sees a face, so every chunk
+    has its own: a constant rotation on the right, ``q_k = q_0 c_k``. On the overlap both chunks saw
+    the same frames, and the mean of ``conj(q_k) q_0`` there is ``c_k``'s inverse."""
+    from .axes import quat_conjugate, quat_multiply, quat_normalize
+
+    out: list[np.ndarray] = []
+    for k, (take, (track_from, start, stop)) in enumerate(zip(parts, ranges)):
+        q = np.array(_part(take.head).quat_wxyz, dtype=np.float64)
+        if k:
+            prev, (prev_from, _, _) = out[-1], ranges[k - 1]
+            rows = np.arange(track_from, start)
+            d = quat_multiply(quat_conjugate(q[rows - track_from]), prev[rows - prev_from])
+            d = d[np.isfinite(d).all(axis=1)]
+            if len(d):
+                d = d * np.where(d[:, :1] < 0, -1.0, 1.0)             # one hemisphere before averaging
+                q = quat_multiply(q, quat_normalize(d.mean(axis=0))[None])
+        out.append(q)
+    return out
+
+
 def _part(track: T | None) -> T:
     if track is None:
         raise InputError("the chunks of a take do not all track the same things")
@@ -84,9 +107,15 @@ def stitch_takes(parts: list[Take], ranges: list[tuple[int, int, int]]) -> Take:
         heads = [(_part(t.head), k) for t, k in pieces]
         cat = lambda attr: (None if getattr(first.head, attr) is None else
                             np.concatenate([getattr(h, attr)[k] for h, k in heads]))
-        head = HeadTrack(first.head.method, _cat_all(heads, "quat_wxyz"), _cat_all(heads, "euler_deg"),
-                         _cat_all(heads, "valid"), cat("translation_m"), cat("error_px"),
-                         first.head.camera_matrix)
+        if first.head.method == "landmarks":
+            from .axes import euler_seed_from_quat
+
+            quat = np.concatenate([q[k] for q, (_, k) in zip(_head_in_one_frame(parts, ranges), pieces)])
+            euler = euler_seed_from_quat(quat)
+        else:
+            quat, euler = _cat_all(heads, "quat_wxyz"), _cat_all(heads, "euler_deg")
+        head = HeadTrack(first.head.method, quat, euler, _cat_all(heads, "valid"), cat("translation_m"),
+                         cat("error_px"), first.head.camera_matrix)
     if first.markers is not None:
         marks = [(_part(t.markers), k) for t, k in pieces]
         xy = _cat_all(marks, "xy_px")

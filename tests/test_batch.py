@@ -188,3 +188,33 @@ def test_stitched_gaze_has_one_neutral_across_chunks():
         assert np.nanmax(np.abs(err)) < 1.2, np.nanmax(np.abs(err))           # was 3-6 deg off past a border
         steps = np.abs(np.diff(g, axis=0))
         assert np.nanmax(steps[[98, 99, 100, 198, 199, 200]]) < 1.5             # no jump at the borders
+
+
+def test_stitched_landmark_head_has_one_frame_across_chunks():
+    """The landmark tracker's head frame is the camera's at the first face it sees: every chunk has its
+    own (a constant rotation on the right). The overlap puts every chunk into the first one's frame."""
+    from fractions import Fraction
+
+    from mocap2anim.axes import (euler_seed_from_quat, quat_angle_between, quat_from_euler_seed,
+                                 quat_multiply)
+    from mocap2anim.chunks import stitch_takes
+    from mocap2anim.take import HeadTrack, SourceInfo, Take
+
+    T, ranges = 300, [(0, 0, 100), (80, 100, 200), (180, 200, 300)]
+    t = np.arange(T) / 30.0
+    truth = quat_from_euler_seed(np.stack([10 * np.sin(t), 25 * np.sin(0.7 * t), 5 * np.cos(t)], axis=1))
+    rng = np.random.default_rng(3)
+    parts = []
+    for k, (a, _, b) in enumerate(ranges):
+        n = b - a
+        frame = quat_from_euler_seed(np.array([[4.0 * k, -7.0 * k, 3.0 * k]]))       # its own head frame
+        q = quat_multiply(truth[a:b], frame)
+        q = quat_multiply(q, quat_from_euler_seed(rng.normal(0, 0.2, (n, 3))))     # noise
+        valid = np.ones(n, bool)
+        valid[7] = False                                                         # a lost frame
+        q[~valid] = np.nan
+        src = SourceInfo("x.mp4", "video", 64, 64, n, Fraction(30))
+        parts.append(Take(src, t[a:b], head=HeadTrack("landmarks", q, euler_seed_from_quat(q), valid)))
+    take = stitch_takes(parts, ranges)
+    err = np.degrees(quat_angle_between(take.head.quat_wxyz, truth))
+    assert np.nanmax(err) < 1.5, np.nanmax(err)                                   # was up to 18 deg past a border

@@ -123,8 +123,8 @@ def head_model_from_landmarks(landmarks: np.ndarray, camera_matrix: np.ndarray) 
 
 
 class LandmarkTracker:
-    """Landmarks -> feature points, head pose and eyes, frame after frame (state: the head model and
-    the last pose).
+    """Landmarks -> feature points, head pose and eyes, frame after frame (state: the head model, from
+    the first frame with a face).
 
     Parameters
     ----------
