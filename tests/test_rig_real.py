@@ -84,3 +84,23 @@ def test_accuracy_against_3d_truth(scores):
     # The seed's approximation picks the same triples; its error is its own model's (yaw worst).
     approx = scores["easy"]["markers3-approx"]
     assert approx.median_deg[1] > 5 * scores["easy"]["markers3"].median_deg[1]
+
+
+@pytest.mark.slow
+def test_a_fast_turn_through_merged_markers_is_never_posed_wrong(request, tmp_path_factory):
+    """The yaw sweep to +-80 deg in 60 frames, up to 8.4 deg a frame (a quick look over the shoulder):
+    the front marker passes a side one at speed. Found again after the merge, the markers keep the
+    motion they had (was: no velocity, so the next frame's search window fitted the triple with front
+    and side swapped, and 19 frames were posed 20-100 deg wrong)."""
+    cache = (Path(str(request.config.cache.mkdir("rig_scenes"))) if getattr(request.config, "cache", None)
+             else tmp_path_factory.mktemp("rig_scenes"))
+    path = cache / f"merge_{SEED}_60.pkl"
+    if path.exists():
+        clip = pickle.loads(path.read_bytes())
+    else:
+        clip = render_rig_clip("merge", n=60, seed=SEED)
+        path.write_bytes(pickle.dumps(clip))
+    frames = [cv2.imdecode(cv2.imencode(".jpg", f, [cv2.IMWRITE_JPEG_QUALITY, 80])[1], cv2.IMREAD_COLOR)
+              for f in clip.frames]
+    s = score_rig(clip, frames, "markers3")
+    assert s.wrong == 0 and s.posed_rate >= 0.75, s.line()             # measured 81 %: lost while merging

@@ -234,6 +234,10 @@ REACQUIRE_FRAMES = 15
 TRACK_FRAMES = 3
 #: While tracking, a marker's radius changes by less than this log-ratio from one sighting to the next.
 TRACK_SIZE_LOG = 0.4
+#: A re-acquisition this many frames after the last sighting or fewer carries the markers' velocity.
+VELOCITY_GAP_FRAMES = 4
+#: Two markers predicted closer than this many radii, edge to edge, are merging: the frame is lost.
+MERGE_GAP = 0.5
 
 
 @dataclass(frozen=True, slots=True)
@@ -599,6 +603,11 @@ class RigSearch:
     range: MarkerRange
 
 
+def _around(points: np.ndarray, margin: float) -> tuple[float, float, float, float]:
+    lo, hi = points.min(axis=0) - margin, points.max(axis=0) + margin
+    return (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
+
+
 def _lost(reason: str, approx: bool) -> ThreePointPose:
     return ThreePointPose(False, np.full(4, np.nan), None if approx else np.full(3, np.nan), float("nan"),
                           np.full((3, 2), np.nan), reason=reason)
@@ -692,6 +701,10 @@ class ThreePointTracker:
             predicted = self._points + self._velocity * self._since_seen
             residual = float(np.sqrt(np.mean(np.sum((points - predicted) ** 2, axis=1))))
             self._velocity = (points - self._points) / self._since_seen
+        elif self._points is not None and how == "reacquired" and self._since_seen <= VELOCITY_GAP_FRAMES:
+            # Found again soon, near where they were heading: the same markers, so their motion since
+            # is the velocity (a head turning fast when the markers merged keeps turning).
+            self._velocity = (points - self._points) / self._since_seen
         else:
             self._velocity = np.zeros((3, 2))
         self._points, self._since_seen = points, 1
@@ -721,6 +734,13 @@ class ThreePointTracker:
         since = self._since_seen
         if self._points is not None and since <= TRACK_FRAMES:
             predicted = self._points + self._velocity * since
+            gaps = [np.linalg.norm(predicted[i] - predicted[j]) - self._radii[i] - self._radii[j]
+                    for i, j in ((0, 1), (0, 2), (1, 2))]
+            if min(gaps) < MERGE_GAP * float(self._radii.mean()):
+                # Two markers about to overlap: one blob, or two whose labels cannot be told apart.
+                # Lost until they part (the prediction carries on), never a guess.
+                return [], find_candidates(image, rng, self.mode, cls.min_area_px, cls.max_area_px,
+                                           roi=_around(predicted, 3 * float(self._radii.mean()))), "merging"
             gate = (max(2.5 * float(self._radii.mean()), 12.0) + 1.5 * float(np.abs(self._velocity).max())
                     * since)
             lo, hi = predicted.min(axis=0) - 2 * gate, predicted.max(axis=0) + 2 * gate
@@ -730,10 +750,20 @@ class ThreePointTracker:
             hyps = rig_hypotheses(cands, self.rig, self.camera, self._previous, predicted, gate,
                                   max_step_deg=MAX_STEP_DEG * since)
             # Each marker keeps its size from frame to frame: an orange ball or a sliver of a
-            # half-hidden marker near the prediction is not it.
-            hyps = [h for h in hyps
-                    if np.all(np.abs(np.log(cands.radius_px[h.index] / self._radii)) < TRACK_SIZE_LOG)]
-            return hyps, cands, "tracked"
+            # half-hidden marker near the prediction is not it. When the triple that fits best
+            # fails that, the frame is lost: the next best is then often clutter standing in for it.
+            keeps = [bool(np.all(np.abs(np.log(cands.radius_px[h.index] / self._radii)) < TRACK_SIZE_LOG))
+                     for h in hyps]
+            kept = [h for h, k in zip(hyps, keeps) if k]
+            if hyps and not keeps[0] and kept:
+                # The triple that fits best has a marker of the wrong size. A part of the same blob
+                # (a marker split by a finger) may stand for it; a blob elsewhere is clutter
+                # standing in for it: then the frame is lost.
+                best, other = hyps[0], kept[0]
+                moved = np.linalg.norm(cands.xy_px[other.index] - cands.xy_px[best.index], axis=1)
+                if np.any(moved > self._radii):
+                    return [], cands, "tracked"
+            return kept, cands, "tracked"
         cands = find_candidates(image, rng, self.mode, cls.min_area_px, cls.max_area_px)
         # Only candidates that could pass an acquisition are combined (it keeps the search small).
         cands = cands.take(np.flatnonzero((cands.roundness >= ACQUIRE_ROUNDNESS) & (cands.contrast >= -0.1)))
