@@ -217,4 +217,4 @@ def test_stitched_landmark_head_has_one_frame_across_chunks():
         parts.append(Take(src, t[a:b], head=HeadTrack("landmarks", q, euler_seed_from_quat(q), valid)))
     take = stitch_takes(parts, ranges)
     err = np.degrees(quat_angle_between(take.head.quat_wxyz, truth))
-    assert np.nanmax(err) < 1.5, np.nanmax(err)                                   # was up to 18 deg past a border
+    assert np.nanmax(err) < 1.5, np.nanmax(err)                  # was up to 18 deg past a border
