@@ -2,9 +2,9 @@
 
     python bench/blender_keys.py [--frames 10000] [--channels 80] [--loop-frames N]
 
-Ours: load the take file, resample, FAPs, map (80 entries), key in bulk through the slotted action's
-channelbag (the add-on's code path). The loop: ``key_block.value = w; key_block.keyframe_insert(...)``
-per key on the same weights (``--loop-frames`` times it on fewer frames and scales per key, if the
+Ours: load the take file (JSON, and the same take in its binary ``.npz`` form), resample, FAPs, map
+(80 entries), key in bulk through the slotted action's channelbag (the add-on's code path). The loop:
+``key_block.value = w; key_block.keyframe_insert(...)`` per key on the same weights (``--loop-frames`` times it on fewer frames and scales per key, if the
 full loop is too slow to wait for; by default the full loop runs).
 """
 
@@ -54,12 +54,19 @@ def main() -> None:
                     "gain": 0.002, "clamp": [-1, 1]} for k in range(args.channels)]
         (tmp / "map.json").write_text(json.dumps({"map": entries}))
         names = [e["target"] for e in entries]
-        ob = scene_with_keys(names)
-        start = time.perf_counter()
-        anim = animation_from_take(load_take(take_path), 24, load_mapping(tmp / "map.json"))
-        report = key_animation(anim, ob, None)
-        ours = time.perf_counter() - start
-        print(f"whole import (load + resample + FAPs + map + bulk keys): {ours:.3f} s, {report.keys} keys")
+        binary_path = save_take(load_take(take_path), tmp / "take.npz")
+        for label, path in (("JSON take", take_path), ("binary take (.npz)", binary_path)):
+            ob = scene_with_keys(names)
+            start = time.perf_counter()
+            take = load_take(path)
+            loaded = time.perf_counter()
+            anim = animation_from_take(take, 24, load_mapping(tmp / "map.json"))
+            made = time.perf_counter()
+            report = key_animation(anim, ob, None)
+            ours = time.perf_counter() - start
+            print(f"whole import, {label} (load {loaded - start:.3f} + resample, FAPs, map "
+                  f"{made - loaded:.3f} + bulk keys {ours - (made - start):.3f}): {ours:.3f} s, "
+                  f"{report.keys} keys")
         ob = scene_with_keys(names)
         blocks = ob.data.shape_keys.key_blocks
         frames = args.loop_frames or anim.frame_count
@@ -73,7 +80,8 @@ def main() -> None:
         per_key = loop / (anim.frame_count * len(anim.shape_keys)) * 1e6
         note = "" if frames == anim.frame_count else f" (timed on {frames} frames, scaled)"
         print(f"keyframe_insert loop on the same data: {loop:.2f} s{note}, {per_key:.1f} us a key")
-        print(f"ratio loop / ours: {loop / ours:.0f}x (aim: < 0.5 s and >= 30x)")
+        print(f"ratio loop / ours (binary take): {loop / ours:.0f}x (aim: < 0.5 s and >= 30x; issue #23: "
+              f"<= 0.3 s)")
 
 
 if __name__ == "__main__":
