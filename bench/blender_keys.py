@@ -4,8 +4,9 @@
 
 Ours: load the take file (JSON, and the same take in its binary ``.npz`` form), resample, FAPs, map
 (80 entries), key in bulk through the slotted action's channelbag (the add-on's code path). The loop:
-``key_block.value = w; key_block.keyframe_insert(...)`` per key on the same weights (``--loop-frames`` times it on fewer frames and scales per key, if the
-full loop is too slow to wait for; by default the full loop runs).
+``key_block.value = w; key_block.keyframe_insert(...)`` per key on the same weights (``--loop-frames``
+times it on fewer frames and scales per key, if the full loop is too slow to wait for; by default the
+full loop runs).
 """
 
 from __future__ import annotations
