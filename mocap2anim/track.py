@@ -404,8 +404,11 @@ class _LandmarkRecorder:
     def markers(self) -> MarkerTracks:
         names = self.tracker.names
         N = len(names)
-        return MarkerTracks(names, self.rows.column("xy", (N, 2)), self.rows.column("visible", (N,), bool),
-                            camera="static")
+        visible = self.rows.column("visible", (N,), bool)
+        if not visible.any():
+            warnings.warn(f"landmarks: no face found in any of the {len(visible)} frames", TrackerInfo,
+                          stacklevel=2)
+        return MarkerTracks(names, self.rows.column("xy", (N, 2)), visible, camera="static")
 
     def head(self) -> HeadTrack:
         quat = self.rows.column("quat", (4,))

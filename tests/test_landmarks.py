@@ -294,3 +294,14 @@ def test_markerless_demo_without_the_extra_says_so_before_any_work(tmp_path):
     with pytest.raises(NotAvailableError, match="pip install"):
         run_demo(tmp_path / "out", example="markerless", progress=False)
     assert not (tmp_path / "out").exists()
+
+
+@needs_model
+def test_a_video_without_a_face_is_lost_data_and_says_so():
+    from mocap2anim.track import TrackerInfo, track
+
+    with pytest.warns(TrackerInfo, match="no face found in any of the 90 frames"):
+        take = track(str(Path(__file__).parents[1] / "examples" / "sample_vfr.mp4"),
+                     TrackOptions(landmarks=True), progress=False)
+    assert not take.markers.visible.any() and not take.head.valid.any() and not take.pupils.blink.any()
+    assert np.isnan(take.pupils.left_px).all()
