@@ -20,12 +20,10 @@ Needs the landmarks extra.
 
 from __future__ import annotations
 
-import os
 import sys
 import tempfile
 import time
 import warnings
-from contextlib import contextmanager
 from pathlib import Path
 
 import cv2
@@ -35,7 +33,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from mocap2anim.camera import Camera  # noqa: E402
 from mocap2anim.frames import open_frames  # noqa: E402
-from mocap2anim.landmarks.facemesh import FaceMesh, check_installed  # noqa: E402
+from mocap2anim.landmarks.facemesh import FaceMesh, check_installed, quiet_descriptor  # noqa: E402
 from mocap2anim.landmarks.tracker import LandmarkTracker  # noqa: E402
 
 
@@ -65,18 +63,22 @@ def main() -> None:
     turned_head_figures()
 
 
-@contextmanager
-def _quiet(fd: int):
-    sys.stdout.flush()
-    saved = os.dup(fd)
-    null = os.open(os.devnull, os.O_WRONLY)
-    os.dup2(null, fd)
-    os.close(null)
+def _bare_render(what: str, name: str, **kwargs):
+    """(clip, camera file) of the performer without markers or tag (``tests/render3d.py``, cached in the
+    temp folder), or None without ``bpy``."""
     try:
-        yield
-    finally:
-        os.dup2(saved, fd)
-        os.close(saved)
+        import bpy  # noqa: F401
+    except ImportError:
+        print(f"(no bpy: the {what} render is skipped)")
+        return None
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+    import render3d
+
+    print(f"\nrendering the {what} (once; cached in the temp folder) ...", flush=True)
+    with quiet_descriptor(1):                 # Blender reports every frame it saves
+        clip = render3d.cached_clip(Path(tempfile.gettempdir()) / "mocap2anim-bench", name, markers=False,
+                                    tag=False, **kwargs)
+    return clip, render3d.write_camera(clip.video.parent / "camera.json")
 
 
 def hold_and_snap(n: int = 66):
@@ -95,22 +97,14 @@ def hold_and_snap(n: int = 66):
 
 
 def hold_and_snap_figures() -> None:
-    try:
-        import bpy  # noqa: F401
-    except ImportError:
-        print("(no bpy: the held-expression render is skipped)")
-        return
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-    import render3d
     from mocap2anim.animation import animation_for
     from mocap2anim.mpeg4 import FAP_BY_NAME
     from mocap2anim.track import TrackOptions, track
 
-    print("rendering the held expression (once; cached in the temp folder) ...", flush=True)
-    with _quiet(1):                        # Blender reports every frame it saves
-        clip = render3d.cached_clip(Path(tempfile.gettempdir()) / "mocap2anim-bench", "hold", markers=False,
-                                    tag=False, make=hold_and_snap)
-    camera = render3d.write_camera(clip.video.parent / "camera.json")
+    rendered = _bare_render("held expression", "hold", make=hold_and_snap)
+    if rendered is None:
+        return
+    clip, camera = rendered
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         take = track(str(clip.video), TrackOptions(landmarks=True, camera=str(camera)), progress=False)
@@ -142,21 +136,13 @@ def hold_and_snap_figures() -> None:
 
 
 def turned_head_figures() -> None:
-    try:
-        import bpy  # noqa: F401
-    except ImportError:
-        print("(no bpy: the turned-head render is skipped)")
-        return
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-    import render3d
     from mocap2anim.axes import quat_angle_between, quat_conjugate, quat_multiply
     from mocap2anim.track import TrackOptions, track
 
-    print("\nrendering the turning head (once; cached in the temp folder) ...", flush=True)
-    with _quiet(1):
-        clip = render3d.cached_clip(Path(tempfile.gettempdir()) / "mocap2anim-bench", "turn", markers=False,
-                                    tag=False, perf_kwargs={"head_deg": 2.6})
-    camera = render3d.write_camera(clip.video.parent / "camera.json")
+    rendered = _bare_render("turning head", "turn", perf_kwargs={"head_deg": 2.6})
+    if rendered is None:
+        return
+    clip, camera = rendered
     truth = clip.truth
     yaw = np.abs(np.array(truth["head_rot_deg"])[:, 0])
     left, right = np.array(truth["pupils_left_px"]), np.array(truth["pupils_right_px"])

@@ -15,7 +15,7 @@ import numpy as np
 from ..errors import NotAvailableError
 from .table import MESH_POINTS
 
-__all__ = ["FaceMesh", "INSTALL_HINT", "check_installed"]
+__all__ = ["FaceMesh", "INSTALL_HINT", "check_installed", "quiet_descriptor"]
 
 INSTALL_HINT = "markerless tracking needs the landmarks extra: pip install 'mocap2anim[landmarks]'"
 
@@ -30,25 +30,26 @@ def check_installed() -> None:
 
 
 @contextmanager
-def _quiet_stderr():
-    """Point the process's stderr (file descriptor 2) at /dev/null meanwhile: the library's C++ logs
-    its set-up there (TensorFlow Lite, absl: a dozen lines a run, of no use to a user) when it is
-    loaded, when the graph is made and when it first finds a face; its errors reach Python as
-    exceptions."""
+def quiet_descriptor(fd: int = 2):
+    """Point the process's file descriptor ``fd`` (default stderr) at /dev/null meanwhile, so that what
+    native code writes there is dropped. The library's C++ logs its set-up on stderr (TensorFlow Lite,
+    absl: a dozen lines a run, of no use to a user) when it is loaded, when the graph is made and when
+    it first finds a face; its errors reach Python as exceptions."""
+    sys.stdout.flush()
     sys.stderr.flush()
-    saved = os.dup(2)
+    saved = os.dup(fd)
     try:
         with open(os.devnull, "wb") as null:
-            os.dup2(null.fileno(), 2)
+            os.dup2(null.fileno(), fd)
         yield
     finally:
-        os.dup2(saved, 2)
+        os.dup2(saved, fd)
         os.close(saved)
 
 
 def _solutions():
     try:
-        with _quiet_stderr():
+        with quiet_descriptor():
             from mediapipe.python.solutions import face_mesh
     except ImportError:
         raise NotAvailableError(INSTALL_HINT) from None
@@ -74,7 +75,7 @@ class FaceMesh:
 
     def __init__(self, video: bool = True, min_confidence: float = 0.5):
         face_mesh = _solutions()
-        with _quiet_stderr():
+        with quiet_descriptor():
             self._model = face_mesh.FaceMesh(static_image_mode=not video, max_num_faces=1,
                                              refine_landmarks=True, min_detection_confidence=min_confidence,
                                              min_tracking_confidence=min_confidence)
@@ -103,7 +104,7 @@ class FaceMesh:
         else:
             # The graph sets itself up (and says so, from its own threads, a moment after it answers)
             # on the first picture with a face.
-            with _quiet_stderr():
+            with quiet_descriptor():
                 result = self._model.process(np.ascontiguousarray(rgb))
                 self._started = result.multi_face_landmarks is not None
                 if self._started:
