@@ -33,6 +33,15 @@ def chunk_ranges(frame_count: int, chunk_frames: int, overlap: int) -> list[tupl
     return out
 
 
+def _on_overlap(values: np.ndarray, previous: np.ndarray, ranges: list[tuple[int, int, int]],
+                k: int) -> tuple[np.ndarray, np.ndarray]:
+    """Chunk ``k``'s ``values`` and the chunk before's ``previous`` (both per tracked frame) on the
+    frames both tracked: chunk ``k``'s overlap, before its own start."""
+    track_from, start, _ = ranges[k]
+    rows = np.arange(track_from, start)
+    return values[rows - track_from], previous[rows - ranges[k - 1][0]]
+
+
 def _gaze_on_one_neutral(parts: list[Take], ranges: list[tuple[int, int, int]],
                          side: str) -> list[np.ndarray]:
     """Each chunk's own gaze (T_k, 2), shifted onto the first chunk's neutral.
@@ -42,15 +51,13 @@ def _gaze_on_one_neutral(parts: list[Take], ranges: list[tuple[int, int, int]],
     chunk before, and the median difference there is what moves it onto the same neutral.
     """
     out: list[np.ndarray] = []
-    for k, (take, (track_from, start, stop)) in enumerate(zip(parts, ranges)):
+    for k, take in enumerate(parts):
         g = np.array(getattr(take.pupils, f"gaze_{side}_deg"), dtype=np.float64)
         if k:
-            prev, (prev_from, _, _) = out[-1], ranges[k - 1]
-            rows = np.arange(track_from, start)
-            ours, theirs = g[rows - track_from], prev[rows - prev_from]
+            ours, theirs = _on_overlap(g, out[-1], ranges, k)
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", RuntimeWarning)       # an overlap with the eyes lost
-                shift = np.nanmedian(ours - theirs, axis=0) if rows.size else np.zeros(2)
+                shift = np.nanmedian(ours - theirs, axis=0) if len(ours) else np.zeros(2)
             g = g - np.nan_to_num(shift)
         out.append(g)
     return out
@@ -65,12 +72,11 @@ def _head_in_one_frame(parts: list[Take], ranges: list[tuple[int, int, int]]) ->
     from .axes import quat_conjugate, quat_multiply, quat_normalize
 
     out: list[np.ndarray] = []
-    for k, (take, (track_from, start, stop)) in enumerate(zip(parts, ranges)):
+    for k, take in enumerate(parts):
         q = np.array(_part(take.head).quat_wxyz, dtype=np.float64)
         if k:
-            prev, (prev_from, _, _) = out[-1], ranges[k - 1]
-            rows = np.arange(track_from, start)
-            d = quat_multiply(quat_conjugate(q[rows - track_from]), prev[rows - prev_from])
+            ours, theirs = _on_overlap(q, out[-1], ranges, k)
+            d = quat_multiply(quat_conjugate(ours), theirs)
             d = d[np.isfinite(d).all(axis=1)]
             if len(d):
                 d = d * np.where(d[:, :1] < 0, -1.0, 1.0)             # one hemisphere before averaging
