@@ -27,23 +27,32 @@ MIN_POSED = {"easy": 0.99, "clutter": 0.55, "skin": 0.8, "orange_ball": 0.85, "d
 MEDIAN_DEG, P95_DEG = 0.5, 1.5
 
 
+def _cache(request, tmp_path_factory) -> Path:
+    return (Path(str(request.config.cache.mkdir("rig_scenes"))) if getattr(request.config, "cache", None)
+            else tmp_path_factory.mktemp("rig_scenes"))
+
+
+def _clip_and_frames(cache: Path, condition: str, frames: int):
+    """One condition rendered (cached across runs in pytest's cache) and its frames compressed."""
+    path = cache / f"{condition}_{SEED}_{frames}.pkl"
+    if path.exists():
+        clip = pickle.loads(path.read_bytes())
+    else:
+        clip = render_rig_clip(condition, n=frames, seed=SEED)
+        path.write_bytes(pickle.dumps(clip))
+    # Compression artefacts, deterministically: JPEG per frame (x264's output differs from run to
+    # run by a few levels, and the tracker's margins must not depend on that luck).
+    return clip, [cv2.imdecode(cv2.imencode(".jpg", f, [cv2.IMWRITE_JPEG_QUALITY, 80])[1], cv2.IMREAD_COLOR)
+                  for f in clip.frames]
+
+
 @pytest.fixture(scope="module")
 def scores(request, tmp_path_factory):
-    """Render each condition (cached across runs in pytest's cache), compress it, track it."""
-    cache = (Path(str(request.config.cache.mkdir("rig_scenes"))) if getattr(request.config, "cache", None)
-             else tmp_path_factory.mktemp("rig_scenes"))
+    """Render each condition, compress it, track it."""
+    cache = _cache(request, tmp_path_factory)
     out = {}
     for condition in CONDITIONS:
-        path = cache / f"{condition}_{SEED}_{FRAMES}.pkl"
-        if path.exists():
-            clip = pickle.loads(path.read_bytes())
-        else:
-            clip = render_rig_clip(condition, n=FRAMES, seed=SEED)
-            path.write_bytes(pickle.dumps(clip))
-        # Compression artefacts, deterministically: JPEG per frame (x264's output differs from run to
-        # run by a few levels, and the tracker's margins must not depend on that luck).
-        frames = [cv2.imdecode(cv2.imencode(".jpg", f, [cv2.IMWRITE_JPEG_QUALITY, 80])[1], cv2.IMREAD_COLOR)
-                  for f in clip.frames]
+        clip, frames = _clip_and_frames(cache, condition, FRAMES)
         out[condition] = {m: score_rig(clip, frames, m) for m in ("markers3", "markers3-approx")}
     print()
     for condition in CONDITIONS:
@@ -92,15 +101,6 @@ def test_a_fast_turn_through_merged_markers_is_never_posed_wrong(request, tmp_pa
     the front marker passes a side one at speed. Found again after the merge, the markers keep the
     motion they had (was: no velocity, so the next frame's search window fitted the triple with front
     and side swapped, and 19 frames were posed 20-100 deg wrong)."""
-    cache = (Path(str(request.config.cache.mkdir("rig_scenes"))) if getattr(request.config, "cache", None)
-             else tmp_path_factory.mktemp("rig_scenes"))
-    path = cache / f"merge_{SEED}_60.pkl"
-    if path.exists():
-        clip = pickle.loads(path.read_bytes())
-    else:
-        clip = render_rig_clip("merge", n=60, seed=SEED)
-        path.write_bytes(pickle.dumps(clip))
-    frames = [cv2.imdecode(cv2.imencode(".jpg", f, [cv2.IMWRITE_JPEG_QUALITY, 80])[1], cv2.IMREAD_COLOR)
-              for f in clip.frames]
+    clip, frames = _clip_and_frames(_cache(request, tmp_path_factory), "merge", 60)
     s = score_rig(clip, frames, "markers3")
     assert s.wrong == 0 and s.posed_rate >= 0.75, s.line()             # measured 81 %: lost while merging

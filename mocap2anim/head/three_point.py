@@ -743,8 +743,7 @@ class ThreePointTracker:
                                            roi=_around(predicted, 3 * float(self._radii.mean()))), "merging"
             gate = (max(2.5 * float(self._radii.mean()), 12.0) + 1.5 * float(np.abs(self._velocity).max())
                     * since)
-            lo, hi = predicted.min(axis=0) - 2 * gate, predicted.max(axis=0) + 2 * gate
-            self._roi = (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
+            self._roi = _around(predicted, 2 * gate)
             cands = find_candidates(image, rng, self.mode, cls.min_area_px, cls.max_area_px,
                                     roi=self._roi)
             hyps = rig_hypotheses(cands, self.rig, self.camera, self._previous, predicted, gate,
