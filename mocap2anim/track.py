@@ -257,14 +257,21 @@ def head_rig_search(uri: str | os.PathLike, options: TrackOptions) -> Iterator[t
         assert recorder is not None
         recorder.report_calibration = False      # track() has said it already
         # The recorder calibrates and tracks as in track(); each pose it records is that of the oldest
-        # frame not yet handed on (it holds the first frames back while it calibrates).
+        # frame not yet handed on (it holds the first frames back while it calibrates). The last pose is
+        # held back one frame: the next may confirm an acquisition it reported lost (as the take has it).
         waiting: deque = deque()
         posed: deque = deque()
-        recorder.on_pose = lambda pose: posed.append((pose, getattr(recorder.tracker, "last_search", None)))
+
+        def on_pose(pose) -> None:
+            if getattr(pose, "confirms", None) is not None and posed:
+                posed[-1] = (pose.confirms, getattr(recorder.tracker, "confirmed_search", None))
+            posed.append((pose, getattr(recorder.tracker, "last_search", None)))
+
+        recorder.on_pose = on_pose
         for frame in source:
             waiting.append(frame)
             recorder.add(frame.image)
-            while posed:
+            while len(posed) > 1:
                 yield (waiting.popleft(), *posed.popleft())
         recorder.result()                        # a take shorter than the calibration: track it now
         while posed:
@@ -290,6 +297,13 @@ class _Columns:
                 blocks.append(np.empty((self.BLOCK, *v.shape), v.dtype))
             blocks[-1][k] = v
         self.n += 1
+
+    def replace_last(self, **row: Any) -> None:
+        """Overwrite the last row added (same keys, shapes and types)."""
+        assert self.n > 0, "a row to replace"
+        k = (self.n - 1) % self.BLOCK
+        for key, value in row.items():
+            self._blocks[key][-1][k] = np.asarray(value)
 
     def column(self, key: str, shape: tuple[int, ...] = (), dtype: Any = np.float64) -> np.ndarray:
         """(n, *shape) array of one column (empty when no row was added)."""
@@ -473,6 +487,16 @@ class _HeadRecorder:
             self._record(self.tracker(image))
 
     def _record(self, pose) -> None:
+        confirms = getattr(pose, "confirms", None)
+        if confirms is not None:
+            # The three-point rig's acquisition of the frame before, confirmed by this one: that frame,
+            # recorded lost while it waited, is posed after all.
+            self.rows.replace_last(**self._row(confirms))
+        self.rows.add(**self._row(pose))
+        if self.on_pose is not None:
+            self.on_pose(pose)
+
+    def _row(self, pose) -> dict[str, Any]:
         row: dict[str, Any] = {
             "valid": bool(pose.found), "quat": np.asarray(pose.quat_wxyz, np.float64).reshape(4),
             "translation": (np.full(3, np.nan) if pose.translation_m is None
@@ -487,9 +511,7 @@ class _HeadRecorder:
             self._all_candidates = False
             row.update(cand_quat=np.full((2, 4), np.nan), cand_translation=np.full((2, 3), np.nan),
                        cand_error=np.full(2, np.nan))
-        self.rows.add(**row)
-        if self.on_pose is not None:
-            self.on_pose(pose)
+        return row
 
     def result(self) -> HeadTrack:
         if self._warmer is not None and self._warmup:

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mocap2anim.axes import euler_seed_from_quat, quat_angle_between
-from mocap2anim.head.three_point import ThreePointTracker
+from mocap2anim.head.three_point import ThreePointTracker, follow
 
 
 @dataclass
@@ -36,7 +36,7 @@ def score_rig(clip, frames, method: str = "markers3", tracker: ThreePointTracker
     tracker = tracker or ThreePointTracker(clip.camera, approx=method == "markers3-approx")
     if tracker.needs_warmup:
         tracker.warm_up(frames[:tracker.warmup_frames])
-    poses = [tracker(f) for f in frames]
+    poses = follow(tracker, frames)
     found = np.array([p.found for p in poses])
     q = np.array([p.quat_wxyz for p in poses])
     eligible = clip.visible.all(axis=1) & clip.apart

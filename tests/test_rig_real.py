@@ -32,7 +32,7 @@ def _cache(request, tmp_path_factory) -> Path:
             else tmp_path_factory.mktemp("rig_scenes"))
 
 
-def _clip_and_frames(cache: Path, condition: str, frames: int):
+def _clip_and_frames(cache: Path, condition: str, frames: int, quality: int = 80):
     """One condition rendered (cached across runs in pytest's cache) and its frames compressed."""
     path = cache / f"{condition}_{SEED}_{frames}.pkl"
     if path.exists():
@@ -42,8 +42,8 @@ def _clip_and_frames(cache: Path, condition: str, frames: int):
         path.write_bytes(pickle.dumps(clip))
     # Compression artefacts, deterministically: JPEG per frame (x264's output differs from run to
     # run by a few levels, and the tracker's margins must not depend on that luck).
-    return clip, [cv2.imdecode(cv2.imencode(".jpg", f, [cv2.IMWRITE_JPEG_QUALITY, 80])[1], cv2.IMREAD_COLOR)
-                  for f in clip.frames]
+    return clip, [cv2.imdecode(cv2.imencode(".jpg", f, [cv2.IMWRITE_JPEG_QUALITY, quality])[1],
+                               cv2.IMREAD_COLOR) for f in clip.frames]
 
 
 @pytest.fixture(scope="module")
@@ -69,8 +69,22 @@ def test_no_frame_is_posed_wrong(scores, condition):
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("condition", ["blur", "clutter", "orange_ball"])
+def test_no_frame_is_posed_wrong_under_heavy_compression(request, tmp_path_factory, condition):
+    """JPEG at quality 40 (blocky blobs, bleeding colour): 14 frames of these three were posed 25-85 deg
+    wrong (labels swapped on a blurred acquisition or re-acquisition, an orange ball or a dull blob of
+    clutter taken for a marker far from its prediction); none may be."""
+    clip, frames = _clip_and_frames(_cache(request, tmp_path_factory), condition, FRAMES, quality=40)
+    s = score_rig(clip, frames, "markers3")
+    print(s.line())
+    assert s.wrong == 0, s.line()
+    assert s.posed_rate >= 0.25, s.line()
+
+
+@pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason="heavy motion blur over a same-hue background (espresso crema): a "
-                                       "front marker re-acquired as a side one; see README, where it breaks")
+                                       "front marker acquired as a side one while its blob still looks "
+                                       "round; see README, where it breaks")
 def test_no_frame_is_posed_wrong_under_heavy_blur(scores):
     assert scores["blur"]["markers3"].wrong == 0
 

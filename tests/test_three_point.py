@@ -10,7 +10,7 @@ from mocap2anim.axes import euler_seed_from_quat, matrix_from_quat, quat_from_ax
 from mocap2anim.camera import save_camera
 from mocap2anim.cli import main
 from mocap2anim.frames import write_video
-from mocap2anim.head.three_point import (Correspondence, ThreePointTracker, order_seed_rule,
+from mocap2anim.head.three_point import (Correspondence, ThreePointTracker, follow, order_seed_rule,
                                          pose_approx, pose_perspective)
 from mocap2anim.markers.segment import MarkerClass, MarkerRange, segment
 from mocap2anim.take import load_take
@@ -43,7 +43,7 @@ def test_hits_and_pose_accuracy_on_1000_rendered_frames(clip):
     for method in ("markers3", "markers3-approx"):
         tracker = ThreePointTracker(CAMERA, RIG, None, mode, approx=method == "markers3-approx")
         tracker.warm_up(c.frames[:10])
-        poses = [tracker(f) for f in c.frames]
+        poses = follow(tracker, c.frames)
         found = np.array([p.found for p in poses])
         pts = np.array([p.points_px for p in poses])
         hit = found & (np.linalg.norm(pts - c.points_px, axis=2).max(axis=1) < HIT_PX)

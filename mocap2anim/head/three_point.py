@@ -25,6 +25,7 @@ neither.
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 from dataclasses import dataclass
@@ -85,6 +86,10 @@ class ThreePointPose:
     seed_rule_violated : bool
         The seed's leftmost/rightmost rule would have labelled this frame differently.
     reason : str
+    confirms : ThreePointPose or None
+        The pose of the frame before, which was reported lost while its acquisition waited for this
+        frame to agree (:data:`CONFIRM_ROUNDNESS`); whoever keeps the poses replaces that frame's with
+        it (:func:`follow` does).
     """
 
     found: bool
@@ -94,6 +99,7 @@ class ThreePointPose:
     points_px: np.ndarray
     seed_rule_violated: bool = False
     reason: str = ""
+    confirms: "ThreePointPose | None" = None
 
     @property
     def euler_deg(self) -> np.ndarray:
@@ -238,6 +244,14 @@ TRACK_SIZE_LOG = 0.4
 VELOCITY_GAP_FRAMES = 4
 #: Two markers predicted closer than this many radii, edge to edge, are merging: the frame is lost.
 MERGE_GAP = 0.5
+#: A new acquisition (no recent pose to follow) of markers that are not all round (the least round below
+#: :data:`CONFIRM_ROUNDNESS`: motion blur, a marker partly hidden) waits for the next frame: when that
+#: one, searched on its own, finds a rig pose within :data:`CONFIRM_DEG` of it, both are posed (the
+#: first afterwards, :attr:`ThreePointPose.confirms`); otherwise the first stays lost. The sizes of such
+#: blobs say little about their depths, and the sizes decide which marker is the front one: a blurred
+#: frame alone now and then swaps the labels (a pose 30-70 deg off), never twice in a row the same way.
+CONFIRM_ROUNDNESS = 0.75
+CONFIRM_DEG = 12.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -608,6 +622,28 @@ def _around(points: np.ndarray, margin: float) -> tuple[float, float, float, flo
     return (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
 
 
+_PERMUTATIONS = np.array(list(itertools.permutations(range(3))))
+
+
+def _labels_follow(points: np.ndarray, predicted: np.ndarray) -> bool:
+    """Whether labelling ``points`` (3, 2) as they are puts them nearest the ``predicted`` (3, 2) points
+    of the same labels, of all six ways of labelling them."""
+    cost = np.linalg.norm(points[_PERMUTATIONS] - predicted[None], axis=2).sum(axis=1)
+    return bool(cost[0] <= cost.min() + 1e-9)
+
+
+def follow(tracker: "ThreePointTracker", frames) -> list[ThreePointPose]:
+    """The tracker's pose for every frame, each acquisition that a later frame confirmed put in place of
+    the lost frame it was reported as (:attr:`ThreePointPose.confirms`)."""
+    poses: list[ThreePointPose] = []
+    for image in frames:
+        pose = tracker(image)
+        if pose.confirms is not None:
+            poses[-1] = pose.confirms
+        poses.append(pose)
+    return poses
+
+
 def _lost(reason: str, approx: bool) -> ThreePointPose:
     return ThreePointPose(False, np.full(4, np.nan), None if approx else np.full(3, np.nan), float("nan"),
                           np.full((3, 2), np.nan), reason=reason)
@@ -655,6 +691,11 @@ class ThreePointTracker:
         self.acquire_all_three = True
         self.rejected = 0                               # candidates seen but not chosen, last frame
         self.last_search: RigSearch | None = None       # what the last frame's search saw
+        self._frame = -1                                # frames seen
+        self._pending: tuple[int, RigHypothesis] | None = None     # an acquisition waiting for the next frame
+        self._pending_search: RigSearch | None = None
+        self._confirming: RigHypothesis | None = None   # this frame confirms that acquisition
+        self.confirmed_search: RigSearch | None = None  # the search of the frame the last pose confirms
         self._roi: tuple[float, float, float, float] | None = None
 
     @property
@@ -687,13 +728,29 @@ class ThreePointTracker:
     def __call__(self, image: np.ndarray) -> ThreePointPose:
         self._marker_class()
         self._roi = None
+        self._frame += 1
+        self._confirming = None
+        waiting_search = self._pending_search
         hyps, cands, how = self._search(image)
         self.rejected = max(len(cands) - 3, 0)
         self.last_search = RigSearch(cands, self._roi, how, hyps[0].index if hyps else None, len(hyps),
                                      self._range())
+        self.confirmed_search = None
         if not hyps:
             self._since_seen += 1
+            if how == "acquiring":
+                self._pending_search = self.last_search
+                return _lost("a rig found in this frame alone: the next frame must agree", self.approx)
             return _lost(f"no triple of the {len(cands)} candidate(s) is a plausible rig pose", self.approx)
+        confirms = None
+        if self._confirming is not None:
+            # This frame agrees with the acquisition of the one before: that one is posed after all.
+            hyp = self._confirming
+            confirms = self._posed(hyp, 0.0, "acquired (confirmed by the next frame)")
+            assert waiting_search is not None, "a waiting acquisition keeps its search"
+            self.confirmed_search = dataclasses.replace(waiting_search, how="acquired", chosen=hyp.index,
+                                                        hypotheses=1)
+            self._points, self._previous = hyp.points_px, hyp.quat_wxyz
         best = hyps[0]
         points = best.points_px
         residual = 0.0
@@ -707,11 +764,18 @@ class ThreePointTracker:
             self._velocity = (points - self._points) / self._since_seen
         else:
             self._velocity = np.zeros((3, 2))
+        if confirms is not None:
+            self._velocity = points - confirms.points_px
         self._points, self._since_seen = points, 1
         self._radii = cands.radius_px[best.index].astype(np.float64)
         self._remember_brightness(image, points)
+        pose = self._posed(best, residual, how)
+        return dataclasses.replace(pose, confirms=confirms) if confirms is not None else pose
+
+    def _posed(self, hyp: RigHypothesis, residual: float, how: str) -> ThreePointPose:
+        points = hyp.points_px
         violated = not np.array_equal(np.arange(3), order_seed_rule(points))
-        q, t = best.quat_wxyz, best.translation_m
+        q, t = hyp.quat_wxyz, hyp.translation_m
         if self._previous is not None and np.dot(q, self._previous) < 0:
             q = -q
         self._previous = q
@@ -741,13 +805,20 @@ class ThreePointTracker:
                 # Lost until they part (the prediction carries on), never a guess.
                 return [], find_candidates(image, rng, self.mode, cls.min_area_px, cls.max_area_px,
                                            roi=_around(predicted, 3 * float(self._radii.mean()))), "merging"
-            gate = (max(2.5 * float(self._radii.mean()), 12.0) + 1.5 * float(np.abs(self._velocity).max())
-                    * since)
+            near = max(2.5 * float(self._radii.mean()), 12.0)
+            gate = near + 1.5 * float(np.abs(self._velocity).max()) * since
             self._roi = _around(predicted, 2 * gate)
             cands = find_candidates(image, rng, self.mode, cls.min_area_px, cls.max_area_px,
                                     roi=self._roi)
             hyps = rig_hypotheses(cands, self.rig, self.camera, self._previous, predicted, gate,
                                   max_step_deg=MAX_STEP_DEG * since)
+            # The gate widens with the markers' speed (a fast head is predicted less well); what is
+            # found out there, beyond a marker's own reach, must look like a marker (stand out from its
+            # surround as the calibrated ones do), not a dull blob of clutter in the markers' hue.
+            hyps = [h for h in hyps
+                    if np.all((np.linalg.norm(h.points_px - predicted, axis=1) <= near)
+                              | ((cands.contrast[h.index] >= self.acquire_contrast)
+                                 & (cands.roundness[h.index] >= CONFIRM_ROUNDNESS)))]
             # Each marker keeps its size from frame to frame: an orange ball or a sliver of a
             # half-hidden marker near the prediction is not it. When the triple that fits best
             # fails that, the frame is lost: the next best is then often clutter standing in for it.
@@ -772,13 +843,37 @@ class ThreePointTracker:
                     + float(np.abs(self._velocity).max())) * (1 + since)
             hyps = rig_hypotheses(cands, self.rig, self.camera, self._previous, predicted, gate,
                                   position_weight=1.0 / since, max_step_deg=MAX_STEP_DEG * since)
+            # Markers found again keep their labels: each lies nearer its own prediction than the
+            # others' do (a front marker re-found where a side one was heading is a label swap, a pose
+            # 40-90 deg off that the wide gate and turn bound of a re-acquisition let through).
+            hyps = [h for h in hyps if _labels_follow(h.points_px, predicted)]
             hyps = _unambiguous(hyps, cands, self.acquire_contrast, all_three=self.acquire_all_three)
             if hyps:
-                return hyps, cands, "reacquired"
-        # A new acquisition; after a loss it may also correct a last pose that was wrong.
+                return (hyps, cands, "reacquired") if self._confirmed(hyps[0], cands) else ([], cands,
+                                                                                             "acquiring")
+        # A new acquisition; after a loss it may also correct a last pose that was wrong. Markers that
+        # are not all round wait for the next frame to agree (:data:`CONFIRM_ROUNDNESS`).
         hyps = _unambiguous(rig_hypotheses(cands, self.rig, self.camera), cands, self.acquire_contrast,
                             all_three=self.acquire_all_three)
-        return hyps, cands, "acquired"
+        if not hyps:
+            self._pending = None
+            return hyps, cands, "acquired"
+        if self._confirmed(hyps[0], cands):
+            return hyps, cands, "acquired"
+        return [], cands, "acquiring"
+
+    def _confirmed(self, hyp: RigHypothesis, cands: Candidates) -> bool:
+        """Whether a new acquisition may be taken (:data:`CONFIRM_ROUNDNESS`); if not, it waits for
+        the next frame to agree."""
+        pending, self._pending = self._pending, None
+        if pending is not None and pending[0] == self._frame - 1:
+            if math.degrees(float(quat_angle_between(hyp.quat_wxyz, pending[1].quat_wxyz))) <= CONFIRM_DEG:
+                self._confirming = pending[1]           # __call__ poses that frame too
+                return True
+        if cands.roundness[hyp.index].min() >= CONFIRM_ROUNDNESS:
+            return True
+        self._pending = (self._frame, hyp)
+        return False
 
     def _remember_brightness(self, image: np.ndarray, points: np.ndarray) -> None:
         H, W = image.shape[:2]
