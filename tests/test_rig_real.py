@@ -15,6 +15,7 @@ import cv2
 import numpy as np
 import pytest
 
+from mocap2anim.axes import quat_angle_between
 from rig_eval import score_rig
 from synth_rig_scenes import CONDITIONS, render_rig_clip
 
@@ -118,3 +119,40 @@ def test_a_fast_turn_through_merged_markers_is_never_posed_wrong(request, tmp_pa
     clip, frames = _clip_and_frames(_cache(request, tmp_path_factory), "merge", 60)
     s = score_rig(clip, frames, "markers3")
     assert s.wrong == 0 and s.posed_rate >= 0.75, s.line()             # measured 81 %: lost while merging
+
+
+@pytest.mark.slow
+def test_an_acquisition_confirmed_by_the_next_frame_is_posed_in_the_take_and_the_overlay(
+        request, tmp_path_factory, tmp_path):
+    """The distorted scene's first frame shows markers that are not all round: its acquisition waits for
+    the second frame to agree, and then the first is posed too, in the take as in the debug overlay."""
+    from mocap2anim.camera import save_camera
+    from mocap2anim.cli import main
+    from mocap2anim.head.three_point import ThreePointTracker, follow
+    from mocap2anim.take import load_take
+    from mocap2anim.track import TrackOptions, head_rig_search
+
+    clip, frames = _clip_and_frames(_cache(request, tmp_path_factory), "distortion", FRAMES)
+    tracker = ThreePointTracker(clip.camera)
+    tracker.warm_up(frames[:tracker.warmup_frames])
+    live = [tracker(f) for f in frames[:2]]
+    assert not live[0].found and live[1].confirms is not None       # the case this test is about
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    for k, image in enumerate(frames):
+        cv2.imwrite(str(folder / f"f{k:03d}.png"), image)
+    cam = save_camera(clip.camera, tmp_path / "cam.json")
+    assert main(["track", str(folder), "--head", "markers3", "--camera", str(cam), "-o",
+                 str(tmp_path / "t.json")]) == 0
+    head = load_take(tmp_path / "t.json").head
+    again = ThreePointTracker(clip.camera)
+    again.warm_up(frames[:again.warmup_frames])
+    expected = follow(again, frames)
+    np.testing.assert_array_equal(head.valid, [p.found for p in expected])
+    assert head.valid[0]
+    angle = np.rad2deg(quat_angle_between(head.quat_wxyz[0], clip.quat_wxyz[0]))
+    assert angle < 1.0, angle
+    rows = list(head_rig_search(folder, TrackOptions(head="markers3", camera=str(cam))))
+    np.testing.assert_array_equal([pose.found for _, pose, _ in rows], head.valid)
+    _, pose, search = rows[0]
+    np.testing.assert_array_equal(search.candidates.xy_px[search.chosen], pose.points_px)
