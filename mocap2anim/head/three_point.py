@@ -252,6 +252,9 @@ MERGE_GAP = 0.5
 #: frame alone now and then swaps the labels (a pose 30-70 deg off), never twice in a row the same way.
 CONFIRM_ROUNDNESS = 0.75
 CONFIRM_DEG = 12.0
+#: The frame after an acquisition, the markers' speed is not known yet: the search gate grows by this
+#: many marker radii (a head turning 15 deg a frame moves its markers 3-4 radii).
+UNKNOWN_SPEED_RADII = 3.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -807,6 +810,9 @@ class ThreePointTracker:
                                            roi=_around(predicted, 3 * float(self._radii.mean()))), "merging"
             near = max(2.5 * float(self._radii.mean()), 12.0)
             gate = near + 1.5 * float(np.abs(self._velocity).max()) * since
+            if not self._velocity.any():
+                # Just acquired, the markers' speed not yet known: a fast head moves several radii a frame.
+                gate += UNKNOWN_SPEED_RADII * float(self._radii.mean()) * since
             self._roi = _around(predicted, 2 * gate)
             cands = find_candidates(image, rng, self.mode, cls.min_area_px, cls.max_area_px,
                                     roi=self._roi)
