@@ -83,6 +83,19 @@ def test_no_frame_is_posed_wrong_under_heavy_compression(request, tmp_path_facto
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("condition", ["hand", "merge", "skin"])
+def test_a_fast_head_is_never_posed_wrong(request, tmp_path_factory, condition):
+    """The same head path in 30 frames instead of 72 (10-16 deg and 20-45 px a frame): a hand over a
+    marker, markers merging and skin near them gave 2 + 2 + 0 frames posed 20-60 deg wrong; none may
+    be, and the rig must still be followed (posed as measured, with a margin)."""
+    clip, frames = _clip_and_frames(_cache(request, tmp_path_factory), condition, 30)
+    s = score_rig(clip, frames, "markers3")
+    print(s.line())
+    assert s.wrong == 0, s.line()
+    assert s.posed_rate >= {"hand": 0.3, "merge": 0.7, "skin": 0.7}[condition], s.line()
+
+
+@pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason="heavy motion blur over a same-hue background (espresso crema): a "
                                        "front marker acquired as a side one while its blob still looks "
                                        "round; see README, where it breaks")
