@@ -753,7 +753,6 @@ class ThreePointTracker:
             assert waiting_search is not None, "a waiting acquisition keeps its search"
             self.confirmed_search = dataclasses.replace(waiting_search, how="acquired", chosen=hyp.index,
                                                         hypotheses=1)
-            self._points, self._previous = hyp.points_px, hyp.quat_wxyz
         best = hyps[0]
         points = best.points_px
         residual = 0.0
