@@ -694,9 +694,8 @@ class ThreePointTracker:
         self.acquire_all_three = True
         self.rejected = 0                               # candidates seen but not chosen, last frame
         self.last_search: RigSearch | None = None       # what the last frame's search saw
-        self._frame = -1                                # frames seen
-        self._pending: tuple[int, RigHypothesis] | None = None     # an acquisition waiting for the next frame
-        self._pending_search: RigSearch | None = None
+        self._pending: RigHypothesis | None = None      # this frame's acquisition, waiting for the next
+        self._waiting: RigHypothesis | None = None      # the frame before's, waiting for this one
         self._confirming: RigHypothesis | None = None   # this frame confirms that acquisition
         self.confirmed_search: RigSearch | None = None  # the search of the frame the last pose confirms
         self._roi: tuple[float, float, float, float] | None = None
@@ -731,9 +730,9 @@ class ThreePointTracker:
     def __call__(self, image: np.ndarray) -> ThreePointPose:
         self._marker_class()
         self._roi = None
-        self._frame += 1
         self._confirming = None
-        waiting_search = self._pending_search
+        waiting_search = self.last_search              # the frame before's search
+        self._waiting, self._pending = self._pending, None
         hyps, cands, how = self._search(image)
         self.rejected = max(len(cands) - 3, 0)
         self.last_search = RigSearch(cands, self._roi, how, hyps[0].index if hyps else None, len(hyps),
@@ -742,7 +741,6 @@ class ThreePointTracker:
         if not hyps:
             self._since_seen += 1
             if how == "acquiring":
-                self._pending_search = self.last_search
                 return _lost("a rig found in this frame alone: the next frame must agree", self.approx)
             return _lost(f"no triple of the {len(cands)} candidate(s) is a plausible rig pose", self.approx)
         confirms = None
@@ -861,7 +859,6 @@ class ThreePointTracker:
         hyps = _unambiguous(rig_hypotheses(cands, self.rig, self.camera), cands, self.acquire_contrast,
                             all_three=self.acquire_all_three)
         if not hyps:
-            self._pending = None
             return hyps, cands, "acquired"
         if self._confirmed(hyps[0], cands):
             return hyps, cands, "acquired"
@@ -870,14 +867,14 @@ class ThreePointTracker:
     def _confirmed(self, hyp: RigHypothesis, cands: Candidates) -> bool:
         """Whether a new acquisition may be taken (:data:`CONFIRM_ROUNDNESS`); if not, it waits for
         the next frame to agree."""
-        pending, self._pending = self._pending, None
-        if pending is not None and pending[0] == self._frame - 1:
-            if math.degrees(float(quat_angle_between(hyp.quat_wxyz, pending[1].quat_wxyz))) <= CONFIRM_DEG:
-                self._confirming = pending[1]           # __call__ poses that frame too
+        waiting = self._waiting
+        if waiting is not None:
+            if math.degrees(float(quat_angle_between(hyp.quat_wxyz, waiting.quat_wxyz))) <= CONFIRM_DEG:
+                self._confirming = waiting              # __call__ poses that frame too
                 return True
         if cands.roundness[hyp.index].min() >= CONFIRM_ROUNDNESS:
             return True
-        self._pending = (self._frame, hyp)
+        self._pending = hyp
         return False
 
     def _remember_brightness(self, image: np.ndarray, points: np.ndarray) -> None:
