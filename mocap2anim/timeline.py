@@ -53,6 +53,8 @@ __all__ = [
 
 DEFAULT_MAX_GAP_S = 0.25
 _EPS = 1e-12
+#: A query this close outside the samples' range is at its end (rounding of the output grid's times).
+_END_TOL_S = 1e-9
 
 
 # --------------------------------------------------------------------------------------------------
@@ -281,7 +283,9 @@ class _Samples:
         h00, h10 = 2 * s2**3 - 3 * s2**2 + 1, s2**3 - 2 * s2**2 + s2
         h01, h11 = -2 * s2**3 + 3 * s2**2, s2**3 - s2**2
         values = h00 * self.x[i] + h10 * h * ms[i] + h01 * self.x[i + 1] + h11 * h * me[i]
-        inside = (tq >= self.t[0]) & (tq <= self.t[-1])
+        # OutputGrid.covering keeps a last frame that rounding puts a hair past the last sample (1e-9
+        # of a frame): it is the last sample's time, and measured like it.
+        inside = (tq >= self.t[0] - _END_TOL_S) & (tq <= self.t[-1] + _END_TOL_S)
         measured = inside & self.covered[i]
         hit, j = self._exact_hits(tq)
         values[hit] = self.x[j[hit]]

@@ -209,6 +209,16 @@ def test_output_stays_within_the_input_range(t, fps, method, filt, seed):
     assert np.all(out >= x.min() - 1e-9) and np.all(out <= x.max() + 1e-9)
 
 
+def test_a_last_frame_a_rounding_error_past_the_last_sample_is_measured():
+    # Hypothesis found it: the last source time a hair under 0.4 s; the 25 fps grid keeps its frame at 0.4.
+    t = np.array([0.0, 0.2, np.nextafter(0.4, 0)])
+    grid = OutputGrid.covering(t, Fraction(25))
+    options = ResampleOptions(method="linear", filter="none", max_gap_s=1.0)
+    out, measured, _ = resample_scalars(t, 2 * t, grid, options=options)
+    assert grid.frame_count == 11 and measured.all()
+    np.testing.assert_allclose(out, 2 * grid.times_s, atol=1e-9)
+
+
 @settings(max_examples=150, deadline=None)
 @given(times_strategy, fps_strategy, st.sampled_from(["linear", "cubic"]), st.floats(-5, 5), st.floats(-5, 5))
 def test_linear_motion_is_reproduced_exactly_by_point_sampling(t, fps, method, a, b):
