@@ -27,6 +27,7 @@ each clip once.
 
 from __future__ import annotations
 
+import fcntl
 import hashlib
 import json
 import os
@@ -204,6 +205,22 @@ def sway(n: int = 80, seed: int = 9) -> Performance:
     rot = np.column_stack([yaw, np.zeros(n), np.zeros(n)])
     pos = np.tile([0.0, HEAD_DISTANCE_M, 0.0], (n, 1))
     return Performance(t, rot, pos, {s: np.zeros(n) for s in SHAPES}, np.zeros((n, 2)), np.zeros(n))
+
+
+def turn(n: int = 42, yaw_deg: float = 40.0) -> Performance:
+    """A head that turns fast to ``yaw_deg`` (40) to one side, blinks there, and swings to 0.9 of it the
+    other way (up to 4.5 deg a frame at 40), eyes moving: the pupil tracker's turned-head test.
+    Neutral for the first 10 frames."""
+    t = np.arange(n) / FPS
+    k = np.arange(n, dtype=float)
+    ramp = lambda a, b: np.clip((k - a) / (b - a), 0, 1) ** 2 * (3 - 2 * np.clip((k - a) / (b - a), 0, 1))
+    yaw = yaw_deg * (ramp(10, 19) - 1.9 * ramp(27, 41))
+    rot = np.column_stack([yaw, 6.0 * np.sin(k / 7.0) * ramp(8, 14), 4.0 * ramp(12, 30)])
+    pos = np.column_stack([0.01 * ramp(10, 30), np.full(n, HEAD_DISTANCE_M), np.zeros(n)])
+    gaze = np.column_stack([12.0 * np.sin(k / 5.0), 6.0 * np.cos(k / 6.0) - 6.0]) * ramp(10, 14)[:, None]
+    closure = np.zeros(n)
+    closure[20:27] = [0.5, 0.85, 1, 1, 1, 0.85, 0.5]
+    return Performance(t, rot, pos, {s: np.zeros(n) for s in SHAPES}, gaze, closure)
 
 
 def sway_rotation(t: np.ndarray) -> np.ndarray:
@@ -471,6 +488,100 @@ def _build_lid(bpy, name, centre, parent, skin_rgb):
     return ob
 
 
+def _build_socket(bpy, name, centre, parent, skin_rgb):
+    """The eye's socket: a skin-coloured tube from the opening's rim in the skin back to the eyeball,
+    so that a turned head shows flesh past the eyeball, not the head's hollow inside."""
+    n = 64
+    theta = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    x = centre[0] + 1.03 * HOLE[0] * np.cos(theta)
+    z = centre[2] + 1.03 * HOLE[1] * np.sin(theta)
+    outer = np.column_stack([x, surface_y(x, z) + 0.0005, z])                # just behind the skin
+    # Straight back (along the face's forward axis) to the eyeball: seen edge-on from the front.
+    dx, dz = x - centre[0], z - centre[2]
+    back = np.sqrt((EYEBALL_RADIUS_M + 0.0001) ** 2 - dx ** 2 - dz ** 2)
+    inner = np.column_stack([x, centre[1] - back, z])
+    verts = np.vstack([outer, inner]) - centre
+    # Wound so that the normals face the opening's axis: the inside of the tube is what is seen.
+    faces = [(i, n + i, n + (i + 1) % n, (i + 1) % n) for i in range(n)]
+    ob = _mesh(bpy, name, verts, faces, np.full((2 * n, 2), 0.5))
+    ob.data.materials.append(_flat(bpy, name + "Mat", tuple(0.8 * np.asarray(skin_rgb))))
+    ob.parent = parent
+    ob.location = centre
+    return ob
+
+
+def _tube(path: np.ndarray, radius: float, closed: bool, sides: int = 8):
+    """Vertices and quads of a tube of ``radius`` along the points ``path`` (N, 3)."""
+    n = len(path)
+    verts, faces = [], []
+    for i in range(n):
+        ahead = path[(i + 1) % n] if closed or i < n - 1 else path[i]
+        behind = path[i - 1] if closed or i > 0 else path[i]
+        t = ahead - behind
+        t = t / np.linalg.norm(t)
+        a = np.cross(t, [0.0, 1.0, 0.0] if abs(t[1]) < 0.9 else [1.0, 0.0, 0.0])
+        a /= np.linalg.norm(a)
+        b = np.cross(t, a)
+        for j in range(sides):
+            phi = 2 * np.pi * j / sides
+            verts.append(path[i] + radius * (np.cos(phi) * a + np.sin(phi) * b))
+    for i in range(n if closed else n - 1):
+        i2 = (i + 1) % n
+        for j in range(sides):
+            j2 = (j + 1) % sides
+            faces.append((i * sides + j, i * sides + j2, i2 * sides + j2, i2 * sides + j))
+    return np.array(verts), faces
+
+
+#: Glasses: lens half width and height, how far the frame stands in front of the skin at the eyes,
+#: and the frame's (tube) radius, metres.
+LENS = (0.025, 0.0175)
+GLASSES_FRONT_M, FRAME_RADIUS_M = 0.013, 0.0016
+
+
+def _build_glasses(bpy, parent):
+    """A dark frame (two rims, a bridge, temples going back to the ears) and, on each lens, two small
+    bright reflections of a window; the lenses themselves are clear (not modelled)."""
+    centres = eye_centres()
+    y0 = float(surface_y(centres[0][0], centres[0][2])) - GLASSES_FRONT_M
+    theta = np.linspace(0, 2 * np.pi, 72, endpoint=False)
+    parts = []
+    for e in centres:
+        cx, cz = e[0] + np.sign(e[0]) * 0.003, e[2] - 0.002
+        rim = np.column_stack([cx + LENS[0] * np.cos(theta), np.full(72, y0),
+                               cz + LENS[1] * np.sin(theta) * (1 - 0.15 * (np.sin(theta) < 0))])
+        parts.append(_tube(rim, FRAME_RADIUS_M, closed=True))
+        outer = cx + np.sign(e[0]) * LENS[0]
+        temple = np.array([[outer, y0, cz + 0.006], [np.sign(e[0]) * 0.074, y0 + 0.02, cz + 0.006],
+                           [np.sign(e[0]) * 0.079, 0.0, cz + 0.004]])
+        parts.append(_tube(temple, FRAME_RADIUS_M, closed=False))
+    inner = centres[0][0] + 0.003 - LENS[0]
+    bridge = np.array([[inner, y0, centres[0][2] + 0.004], [0.0, y0 - 0.003, centres[0][2] + 0.007],
+                       [-inner, y0, centres[0][2] + 0.004]])
+    parts.append(_tube(bridge, FRAME_RADIUS_M, closed=False))
+    verts, faces, base = [], [], 0
+    for v, f in parts:
+        verts.append(v)
+        faces += [tuple(i + base for i in q) for q in f]
+        base += len(v)
+    v = np.vstack(verts)
+    frame = _mesh(bpy, "Glasses", v, faces, np.full((len(v), 2), 0.5))
+    frame.data.materials.append(_flat(bpy, "GlassesMat", (0.04, 0.035, 0.03)))
+    frame.parent = parent
+    # Reflections: flat bright ellipses just in front of each lens, upper outer and lower inner.
+    disc = np.column_stack([np.cos(theta), np.zeros(72), np.sin(theta)])
+    for i, e in enumerate(centres):
+        cx, cz = e[0] + np.sign(e[0]) * 0.003, e[2] - 0.002
+        for j, (dx, dz, a, b) in enumerate(((0.55, 0.45, 0.006, 0.0025), (-0.35, -0.5, 0.004, 0.0018))):
+            centre = np.array([cx + np.sign(e[0]) * dx * LENS[0], y0 - 0.001, cz + dz * LENS[1]])
+            pts = centre + disc * [a, 0, b]
+            ob = _mesh(bpy, f"Glint_{i}{j}", np.vstack([centre, pts]),
+                       [(0, 1 + k, 1 + (k + 1) % 72) for k in range(72)], np.full((73, 2), 0.5))
+            ob.data.materials.append(_flat(bpy, f"GlintMat{i}{j}", (1.0, 1.0, 1.0)))
+            ob.parent = parent
+    return frame
+
+
 def _build_tag(bpy, parent):
     tag = cv2.aruco.generateImageMarker(cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_APRILTAG_36h11), 3,
                                         80)
@@ -504,7 +615,7 @@ def _build_background(bpy):
     return ob
 
 
-def build_scene(bpy, markers: bool = True, tag: bool = True):
+def build_scene(bpy, markers: bool = True, tag: bool = True, glasses: bool = False):
     """The whole scene; returns the objects the animation drives."""
     bpy.ops.wm.read_factory_settings(use_empty=True)
     sc = bpy.context.scene
@@ -535,8 +646,11 @@ def build_scene(bpy, markers: bool = True, tag: bool = True):
         side = "L" if i == 0 else "R"
         objs["eyes"].append(_build_eye(bpy, f"Eye_{side}", c, head))
         objs["lids"].append(_build_lid(bpy, f"Lid_{side}", c, head, skin))
+        _build_socket(bpy, f"Socket_{side}", c, head, skin)
     if tag:
         objs["tag"] = _build_tag(bpy, head)
+    if glasses:
+        _build_glasses(bpy, head)
     if markers:
         unit, faces = _grid_sphere(10, 14)
         for fdp, colour in MARKER_COLOURS.items():
@@ -584,7 +698,8 @@ class Clip:
 
 
 def render_clip(folder: str | os.PathLike, perf: Performance | None = None, markers: bool = True,
-                tag: bool = True, noise: float = 2.0, seed: int = 5, progress: bool = False) -> Clip:
+                tag: bool = True, noise: float = 2.0, seed: int = 5, progress: bool = False,
+                glasses: bool = False) -> Clip:
     """Render ``perf`` into ``folder/clip.mp4`` with ``folder/truth.json``; returns the clip."""
     import bpy
 
@@ -594,7 +709,7 @@ def render_clip(folder: str | os.PathLike, perf: Performance | None = None, mark
     perf = perf or performance()
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    objs = build_scene(bpy, markers=markers, tag=tag)
+    objs = build_scene(bpy, markers=markers, tag=tag, glasses=glasses)
     rng = np.random.default_rng(seed)
     still = folder / "frame.png"
     bpy.context.scene.render.filepath = str(still)
@@ -646,9 +761,13 @@ def cached_clip(cache_root: str | os.PathLike, name: str, **kwargs) -> Clip:
     key = hashlib.sha1(Path(__file__).read_bytes() + repr(sorted(kwargs.items())).encode()
                        + repr(sorted(perf_kwargs.items())).encode() + make.__name__.encode()).hexdigest()[:12]
     folder = Path(cache_root) / f"{name}-{key}"
-    if (folder / "truth.json").exists() and (folder / "clip.mp4").exists():
-        return Clip(folder / "clip.mp4", json.loads((folder / "truth.json").read_text()))
-    return render_clip(folder, make(**perf_kwargs), **kwargs)
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    # Test processes running side by side (pytest -n) render each clip once: the others wait for it.
+    with open(folder.parent / f"{folder.name}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if (folder / "truth.json").exists() and (folder / "clip.mp4").exists():
+            return Clip(folder / "clip.mp4", json.loads((folder / "truth.json").read_text()))
+        return render_clip(folder, make(**perf_kwargs), **kwargs)
 
 
 def write_layout(path: str | os.PathLike, name: str = "render3d: 11 coloured markers") -> Path:

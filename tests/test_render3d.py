@@ -214,6 +214,35 @@ def test_blinks_against_3d_truth(performer):
     assert np.isnan(take.pupils.left_px[found]).all()
 
 
+@pytest.fixture(scope="session")
+def turning(request):
+    """The bare performer turning fast to 40 deg, blinking there, and swinging to 36 deg the other way."""
+    clip = render3d.cached_clip(request.config.cache.mkdir("render3d"), "turn", make=render3d.turn,
+                                markers=False, tag=False)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        take = track(str(clip.video), TrackOptions(pupils=True), progress=False)
+    return clip, take
+
+
+def test_pupils_follow_a_fast_turn_to_40_degrees_and_a_blink_there(turning):
+    """Up to 4.5 deg a frame, the irises foreshortened and shaded, a blink with the head turned: the eyes
+    are followed (the band around them carries them through the blink), the blink is found, and no eye
+    is reported far from its pupil (a foreshortened iris read as a closed eye had made false blinks
+    and lost the eyes for good: 60 % within e <= 0.05, 11 false blinks)."""
+    clip, take = turning
+    e = _pupil_errors(clip, take)
+    yaw = np.abs(_truth(clip, "head_rot_deg")[:, 0])[np.array(clip.truth["eyes_open"])]
+    assert yaw.max() > 38
+    # README: 100 % within e <= 0.05 at every yaw; margins 10 and 20 points.
+    assert np.mean(e <= 0.05) >= 0.9, np.mean(e <= 0.05)
+    assert np.mean(e[yaw >= 25] <= 0.05) >= 0.8, e[yaw >= 25]
+    assert not np.any(e > 0.1), e                   # lost (NaN) is allowed; far off is not
+    shut, open_ = np.array(clip.truth["blink"]), np.array(clip.truth["eyes_open"])
+    found = take.pupils.blink
+    assert np.sum(found & shut) == shut.sum() and not np.any(found & open_), (found, shut)
+
+
 def _exported_gaze(take):
     anim = animation_from_take(take, 30, "fap")
     deg = lambda name: np.rad2deg(anim.faps[name] * mpeg4.AU_RAD)
@@ -229,12 +258,13 @@ def test_exported_gaze_against_3d_truth(performer):
     for gaze in _exported_gaze(take):
         err = np.abs(gaze - truth)[open_]
         assert np.isfinite(err).all()
-        # README: yaw 0.5-0.8, pitch 1.9-2.7 deg median per eye; the bound is the issue's target.
+        # README: yaw 0.6-0.8, pitch 1.6-2.7 deg median per eye; the bound is the issue's target.
         assert np.all(np.median(err, axis=0) <= 3.0), np.median(err, axis=0)
     # The tracker's own 2D gaze (pupils against a point on the face) is what a take without a head
-    # pose gets: a turning head reads as eye motion.
+    # pose gets: a turning head reads as eye motion, twice the error of the pose-carried gaze or more.
     own = np.abs(take.pupils.gaze_left_deg - truth)[open_]
-    assert np.nanmedian(own) > 4.0
+    carried = np.abs(_exported_gaze(take)[0] - truth)[open_]
+    assert np.nanmedian(own) > 2 * np.median(carried), (np.nanmedian(own), np.median(carried))
 
 
 def test_a_wrong_eyeball_radius_fails_the_gaze_check(performer, monkeypatch):

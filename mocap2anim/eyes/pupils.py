@@ -15,7 +15,9 @@ The seed's hierarchy, each step a function of its own:
    per column, and take the row and the column with the most (the seed's P).
 
 Beyond the seed: :class:`PupilTracker` tracks the face box and runs Haar only near it (the full frame
-only to (re)acquire); :func:`locate_pupil` thresholds at a percentile of each eye's own intensities,
+only to (re)acquire), follows each eye where it was last seen at the speed it moved, and carries both
+through blinks and turns that hide them with the band of face around them (found again by masked
+correlation); :func:`locate_pupil` thresholds at a percentile of each eye's own intensities,
 takes sub-pixel peaks of the projections and gives a confidence; a closed eye (no dark, compact
 pupil blob) is a blink and reports no pupil; gaze (yaw, pitch) per eye comes from the pupil's offset
 with an eyeball model and a neutral (look-at-camera) calibration.
@@ -23,6 +25,7 @@ with an eyeball model and a neutral (look-at-camera) calibration.
 
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -47,21 +50,40 @@ MAX_MISSES = 10
 #: An eye is closed when its dark blob's contrast falls below this share of the performer's open eye.
 BLINK_OPENNESS = 0.6
 BLINK_CONFIDENCE = 0.6
+#: Below this confidence an eye is reported lost (on the rendered turning performer every eye under it
+#: was more than 0.1 eye distances off, and none above 0.2 and below 0.3 was).
+LOST_CONFIDENCE = 0.2
 #: Both eyes together show less than this share of their open whites: a blink (when the open eyes
 #: show at least SCLERA_MIN of their boxes as white).
 BLINK_SCLERA = 0.35
 SCLERA_MIN = 0.05
+#: ... or less than this share of the whites over the last RECENT_WHITES frames the eyes were followed.
+BLINK_SCLERA_RECENT, RECENT_WHITES = 0.5, 6
+#: Both eyes' blobs looking shut make a blink when their whites are under this share of the recent ones.
+BLINK_SCLERA_WITH_LIDS = 0.8
 #: The window an eye is searched in once seen, in eye widths (across, down), and the confidence an
 #: eye needs to move it.
 FOLLOW_WINDOW = (1.3, 0.8)
 FOLLOW_MIN_CONFIDENCE = 0.3
 FOLLOW_MIN_OPENNESS = 0.8
+#: ... or, when the irises' blobs look less open than that (a turn foreshortens them), the whites' share
+#: of the performer's open whites they need.
+FOLLOW_MIN_SCLERA = 0.6
 #: How far (eye-box widths) the pupil blob may lie from the box's centre, the iris found by gradients.
 MAX_BLOB_SHIFT = 0.15
 #: Frames without a clearly open pair of eyes after which they are searched in the face box again.
 REACQUIRE_EYES_AFTER = 15
 #: The farthest an eye's box may move between two frames (eye widths) before it is held where it was.
 MAX_JUMP = 0.25
+#: The eyes' speed (pixels a frame) is smoothed with this gain and carried on for at most this many
+#: frames while they are not seen.
+VELOCITY_GAIN, PREDICT_FRAMES = 0.7, 3
+#: The band around both eyes kept while they are seen (eye widths beside, above and below them), how
+#: far it is looked for (eye widths, beyond the eyes' own motion) and the correlation it needs.
+BAND_SIZE = (0.7, 0.6, 0.4)
+BAND_SEARCH, BAND_MIN_SCORE = 0.4, 0.6
+#: The part of the band left out around each eye (half width, half height, eye widths).
+BAND_EYE_MASK = (0.55, 0.3)
 #: While the eyes are followed, Haar looks for the face near its box every this many frames.
 HAAR_EVERY = 2
 
@@ -393,6 +415,14 @@ class PupilTracker:
         self._anchor_rel: np.ndarray | None = None
         self._last_eyes: np.ndarray | None = None       # (2, 2) image-left, image-right eye last seen open
         self._eyes_age = 0                               # frames since the eyes were last followed
+        self._eye_velocity = np.zeros((2, 2))            # pixels a frame, while followed
+        self._band: np.ndarray | None = None              # both eyes' surroundings when last followed
+        self._band_origin: np.ndarray | None = None
+        self._band_mask: np.ndarray | None = None
+        self._expected: np.ndarray | None = None          # (2, 2) this frame's predicted eyes, following
+        self._band_found = False                          # the band was found again in this frame
+        self._carried: np.ndarray | None = None           # (2, 2) the eyes in the last frame, if known
+        self._recent_whites: deque[float] = deque(maxlen=RECENT_WHITES)   # the last open frames' whites
         self._acquiring = True                           # this frame's eye boxes come from find_eye_pair
         self._box_eyes: np.ndarray | None = None         # the eyes' mean when the face box was last moved
         self._misses = 0
@@ -401,11 +431,12 @@ class PupilTracker:
         self.haar_local = 0
 
     def _box_follows_eyes(self) -> bool:
-        """Move the face box with the eyes while they are followed; False when they are not."""
-        if self._box is None or self._last_eyes is None or self._eyes_age != 0 or self._box_eyes is None:
+        """Move the face box with the eyes while they are followed (or carried by the band around them);
+        False when they are not."""
+        if self._box is None or self._carried is None or self._box_eyes is None:
             return False
-        self._box = self._box + np.r_[self._last_eyes.mean(axis=0) - self._box_eyes, 0, 0]
-        self._box_eyes = self._last_eyes.mean(axis=0)
+        self._box = self._box + np.r_[self._carried.mean(axis=0) - self._box_eyes, 0, 0]
+        self._box_eyes = self._carried.mean(axis=0)
         return True
 
     def _face(self, grey: np.ndarray) -> np.ndarray | None:
@@ -423,7 +454,7 @@ class PupilTracker:
                 f = near[0].astype(np.float64) + [x0, y0, 0, 0]
                 self._box = 0.6 * self._box + 0.4 * f           # the box jitters by a pixel or two
                 self._misses = 0
-                self._box_eyes = None if self._last_eyes is None else self._last_eyes.mean(axis=0)
+                self._box_eyes = None if self._carried is None else self._carried.mean(axis=0)
                 return self._box
             # A face is not gone because one detection failed (a hand, a marker, a turn, closed eyes):
             # while the eyes are still followed, the box moves with them; else it waits a few frames
@@ -462,9 +493,10 @@ class PupilTracker:
         where each was last seen open. Not moved with the face box: Haar's box on a turning head jumps
         by a sixth of its size between frames, the eyes do not."""
         eye_w = EYE_WIDTH_OF_FACE * (self._neutral_width or face[2])
-        last = self._last_eyes
+        last = self._predicted_eyes(grey, eye_w)
         following = last is not None and not self.seed_method and self._eyes_age <= REACQUIRE_EYES_AFTER
         self._acquiring = not following and not self.seed_method
+        self._expected = last if following else None
         if self._acquiring:
             return find_eye_pair(grey, face, eye_w)
         regions: list[tuple[int, int, int, int]] | tuple[tuple[int, int, int, int], ...]
@@ -486,6 +518,51 @@ class PupilTracker:
                     boxes[i] = (int(round(cx - bw / 2)), int(round(cy - bh / 2)), bw, bh)
         return boxes
 
+    def _predicted_eyes(self, grey: np.ndarray, eye_w: float) -> np.ndarray | None:
+        """(2, 2) where the eyes should be in this frame, or None: where last seen open, moved by the
+        face around them while they are not seen (a blink, a squint, a turn that hides an iris: the
+        band of brows, lids and nose bridge around both eyes, as it looked when they were last seen,
+        found again by correlation), else moved on at the speed they were moving (for at most
+        :data:`PREDICT_FRAMES` frames)."""
+        self._band_found = False
+        if self._last_eyes is None:
+            return None
+        if self._band is None or self._band_origin is None:
+            return self._last_eyes + self._eye_velocity * min(self._eyes_age + 1, PREDICT_FRAMES)
+        ph, pw = self._band.shape
+        shift = self._eye_velocity.mean(axis=0) * min(self._eyes_age + 1, PREDICT_FRAMES)
+        m = int(round(BAND_SEARCH * eye_w + np.abs(shift).max()))
+        x0, y0 = (int(round(v)) for v in self._band_origin + shift)
+        win = grey[max(y0 - m, 0):y0 + ph + m, max(x0 - m, 0):x0 + pw + m]
+        if win.shape[0] > ph and win.shape[1] > pw:
+            score = cv2.matchTemplate(win.astype(np.float32), self._band, cv2.TM_CCOEFF_NORMED,
+                                      mask=self._band_mask)
+            score[~np.isfinite(score)] = -1.0
+            _, best, _, (mx, my) = cv2.minMaxLoc(score)
+            if best >= BAND_MIN_SCORE:
+                moved = np.array([max(x0 - m, 0) + mx, max(y0 - m, 0) + my]) - self._band_origin
+                self._band_found = True
+                return self._last_eyes + moved
+        return self._last_eyes + shift
+
+    def _keep_band(self, grey: np.ndarray, eyes: np.ndarray, eye_w: float) -> None:
+        """Keep the band around both eyes (image-left, image-right (2, 2)) that :meth:`_predicted_eyes`
+        finds again while they are not seen."""
+        x0 = int(round(eyes[:, 0].min() - BAND_SIZE[0] * eye_w))
+        x1 = int(round(eyes[:, 0].max() + BAND_SIZE[0] * eye_w))
+        y0 = int(round(eyes[:, 1].min() - BAND_SIZE[1] * eye_w))
+        y1 = int(round(eyes[:, 1].max() + BAND_SIZE[2] * eye_w))
+        if x0 < 0 or y0 < 0 or x1 > grey.shape[1] or y1 > grey.shape[0]:
+            self._band = None
+            return
+        self._band = grey[y0:y1, x0:x1].astype(np.float32)
+        self._band_origin = np.array([x0, y0], float)
+        # Not the eyes themselves: a blink or a look aside changes them, the face around them not.
+        self._band_mask = np.ones_like(self._band)
+        for cx, cy in eyes - self._band_origin:
+            ax, ay = BAND_EYE_MASK[0] * eye_w, BAND_EYE_MASK[1] * eye_w
+            self._band_mask[max(int(cy - ay), 0):int(cy + ay) + 1, max(int(cx - ax), 0):int(cx + ax) + 1] = 0
+
     def __call__(self, image: np.ndarray) -> PupilResult:
         grey = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
         colour = image if image.ndim == 3 else None
@@ -496,7 +573,12 @@ class PupilTracker:
         anchor = self._anchor(grey, face)
         found, closed, conf, openness = [], [], [], []
         boxes = self._eye_boxes(grey, face)
-        white = sum(sclera_fraction(colour, b) for b in boxes) if colour is not None else float("nan")
+        # The whites are measured where the eyes are expected while they are followed: on a closed lid
+        # the iris search wanders off to whatever is dark and round nearby (a glasses rim).
+        white_boxes = boxes if self._expected is None else [
+            (int(round(cx - bw / 2)), int(round(cy - bh / 2)), bw, bh)
+            for (cx, cy), (_, _, bw, bh) in zip(self._expected, boxes)]
+        white = sum(sclera_fraction(colour, b) for b in white_boxes) if colour is not None else float("nan")
         for ex, ey, ew, eh in boxes:
             ex, ey = max(ex, 0), max(ey, 0)
             box = grey[ey:ey + eh, ex:ex + ew]
@@ -520,6 +602,7 @@ class PupilTracker:
             closed.append(shut)
             conf.append(c)
             openness.append(o)
+        closed_own = list(closed)
         if self._open_ref is not None and self._conf_ref is not None and not self.seed_method:
             # Relative to this performer's own open eyes: a lid down leaves little of the dark iris.
             # And a lid leaves no round iris: the blob's confidence falls far below the open eye's.
@@ -529,28 +612,61 @@ class PupilTracker:
         # so its darkest blob still stands for the pupil. A shaded face has dark blobs everywhere; but
         # only open eyes show their whites.
         blink = bool(closed[0] and closed[1])
-        if self._white_ref is not None and np.isfinite(white) and self._white_ref >= SCLERA_MIN:
-            blink = blink or white < BLINK_SCLERA * self._white_ref
+        white_ref = self._white_ref if np.isfinite(white) and (self._white_ref or 0.0) >= SCLERA_MIN else None
+        if white_ref is not None:
+            blink = self._blink_by_whites(white, white_ref, blink)
         if self._white_ref is None and np.isfinite(white) and not blink:
             self._whites.append(white)
             if len(self._whites) >= self.neutral_frames:
                 self._white_ref = float(np.median(self._whites))
         # Follow only eyes that are clearly open: a half-closed lid's lashes would lead the window away.
-        wide_open = self._open_ref is None or all(o >= FOLLOW_MIN_OPENNESS * ref
-                                                  for o, ref in zip(openness, self._open_ref))
-        if (not any(closed) and wide_open and all(np.isfinite(f).all() for f in found)
-                and min(conf) >= FOLLOW_MIN_CONFIDENCE):
-            self._last_eyes = np.array(found)
+        # The irises' own dark blobs say so (but a turn foreshortens and shades them), or the whites
+        # (which also change with where the eyes look).
+        wide_open = not any(closed) and (self._open_ref is None or all(
+            o >= FOLLOW_MIN_OPENNESS * ref for o, ref in zip(openness, self._open_ref)))
+        if not wide_open and white_ref is not None:
+            wide_open = white >= FOLLOW_MIN_SCLERA * white_ref and not (closed_own[0] and closed_own[1])
+        if wide_open and all(np.isfinite(f).all() for f in found) and min(conf) >= FOLLOW_MIN_CONFIDENCE:
+            eyes = np.array(found)
+            if self._acquiring or self._last_eyes is None:
+                self._eye_velocity = np.zeros((2, 2))
+            else:                       # a turning head moves the eyes by many pixels a frame
+                step = (eyes - self._last_eyes) / (self._eyes_age + 1)
+                self._eye_velocity = VELOCITY_GAIN * step + (1 - VELOCITY_GAIN) * self._eye_velocity
+            self._last_eyes = eyes
             self._eyes_age = 0
+            if np.isfinite(white):
+                self._recent_whites.append(white)
+            self._keep_band(grey, eyes, EYE_WIDTH_OF_FACE * (self._neutral_width or face[2]))
+            self._carried = eyes
         else:
             self._eyes_age += 1
-        image_left, image_right = found
+            self._carried = self._expected if self._band_found else None
+        # An eye whose dark blob is barely an iris is lost for this frame, not guessed.
+        image_left, image_right = (f if c >= LOST_CONFIDENCE else nan2 for f, c in zip(found, conf))
         right_px, left_px = image_left, image_right            # the subject's own left and right
         if blink:
             right_px = left_px = nan2
         gaze_l, gaze_r = self._gaze(anchor, face, left_px, right_px, openness, conf)
         return PupilResult(left_px, right_px, gaze_l, gaze_r, blink, np.array([conf[1], conf[0]]),
                            face.copy())
+
+    def _blink_by_whites(self, white: float, white_ref: float, irises_shut: bool) -> bool:
+        """A blink, from both eyes' whites (``white``, the summed sclera share of the boxes where the eyes
+        are expected; ``white_ref``, the performer's open eyes') and whether both irises' blobs look shut.
+
+        The whites are the surer sign: a turned eye's iris is foreshortened and shaded and its blob
+        alone reads "shut", so two such irises count only where the whites have dimmed too. The whites
+        are compared with the performer's open eyes and with the last open frames' (glasses'
+        reflections and the lids' skin keep some "white" in the boxes when the eyes shut, and a turn
+        halves it). Boxes that have lost the eyes show no white either: only while the eyes are followed.
+        """
+        threshold, recent = BLINK_SCLERA * white_ref, white_ref
+        if len(self._recent_whites) >= RECENT_WHITES // 2:
+            recent = float(np.median(self._recent_whites))
+            threshold = max(threshold, BLINK_SCLERA_RECENT * recent)
+        by_lids = irises_shut and white < BLINK_SCLERA_WITH_LIDS * recent
+        return (by_lids or white < threshold) and not self._acquiring
 
     def _anchor(self, grey: np.ndarray, face: np.ndarray) -> np.ndarray:
         """A point fixed on the face (not moved by the eyes): the centre of a patch of brows and nose

@@ -1,0 +1,79 @@
+"""Pupils and blinks on the rendered performer (tests/render3d.py, Blender): turned heads and glasses.
+
+    python bench/pupils_rendered.py
+
+Each clip is rendered once (about a second a frame; cached in the temp folder) and tracked with
+``--pupils`` alone. Printed per clip: the share of open-eye frames within e <= 0.05 (BioID's measure:
+the worse eye's error over the true eye distance), by band of head yaw; open-eye frames reported more
+than 0.1 off (wrong) and not reported (lost); blinks found on shut frames (recall) and on open ones.
+
+- turn: the test performance with the head motion x2.6 (yaw +-42, pitch +-21, roll +-16 deg, up to
+  5 deg a frame), two blinks with the head turned 15 deg;
+- turn 40: ``render3d.turn`` (tests/test_render3d.py's turned-head clip): to 40 deg in 9 frames, a
+  blink there, then to 36 deg the other way;
+- glasses: the test performance (head +-16 deg) wearing round glasses with two reflections a lens;
+- glasses, turn 25: ``render3d.turn`` to 25 deg, wearing them.
+"""
+
+from __future__ import annotations
+
+import sys
+import tempfile
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+
+from mocap2anim.landmarks.facemesh import quiet_descriptor  # noqa: E402
+from mocap2anim.track import TrackOptions, track  # noqa: E402
+
+CLIPS = {
+    "turn": dict(perf_kwargs={"head_deg": 2.6}),
+    "turn 40": dict(make="turn"),
+    "glasses": dict(glasses=True),
+    "glasses, turn 25": dict(make="turn", glasses=True, perf_kwargs={"yaw_deg": 25.0}),
+}
+BANDS = ((0, 15), (15, 25), (25, 35), (35, 50))
+
+
+def main() -> None:
+    try:
+        import bpy  # noqa: F401
+    except ImportError:
+        sys.exit("bench/pupils_rendered.py: needs bpy (pip install '.[blender]')")
+    import render3d
+
+    print(f"{'clip':<18}" + "".join(f"{f'|yaw| {lo}-{hi}':>13}" for lo, hi in BANDS)
+          + f"{'all':>7}{'wrong':>7}{'lost':>6}{'blinks':>9}{'on open':>9}")
+    for name, spec in CLIPS.items():
+        kwargs = dict(spec)
+        if kwargs.get("make") == "turn":
+            kwargs["make"] = render3d.turn
+        with quiet_descriptor(1):                 # Blender reports every frame it saves
+            clip = render3d.cached_clip(Path(tempfile.gettempdir()) / "mocap2anim-bench",
+                                        name.replace(",", "").replace(" ", "-"), markers=False, tag=False,
+                                        **kwargs)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            take = track(str(clip.video), TrackOptions(pupils=True), progress=False)
+        truth = clip.truth
+        left, right = np.array(truth["pupils_left_px"]), np.array(truth["pupils_right_px"])
+        e = np.maximum(np.linalg.norm(take.pupils.left_px - left, axis=1),
+                       np.linalg.norm(take.pupils.right_px - right, axis=1))
+        e /= np.linalg.norm(left - right, axis=1)
+        open_, shut = np.array(truth["eyes_open"]), np.array(truth["blink"])
+        yaw = np.abs(np.array(truth["head_rot_deg"])[:, 0])
+        cells = []
+        for lo, hi in BANDS:
+            m = open_ & (yaw >= lo) & (yaw < hi)
+            cells.append(f"{np.mean(e[m] <= 0.05):>12.0%}" if m.any() else f"{'-':>12}")
+        blink = take.pupils.blink
+        print(f"{name:<18}" + " ".join(cells) + f"{np.mean(e[open_] <= 0.05):>7.0%}"
+              f"{np.sum(open_ & (e > 0.1)):>7d}{np.sum(open_ & np.isnan(e)):>6d}"
+              f"{f'{np.sum(blink & shut)}/{shut.sum()}':>9}{np.sum(blink & open_):>9d}")
+
+
+if __name__ == "__main__":
+    main()
