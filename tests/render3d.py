@@ -165,10 +165,12 @@ def _bump(t, start, stop):
 
 
 def performance(n: int = 90, fps: int = FPS, head_deg: float = 1.0, gaze_deg: float = 1.0,
-                blinks_s: tuple[float, ...] = (1.25, 2.35)) -> Performance:
+                blinks_s: tuple[float, ...] = (1.25, 2.35),
+                distance_m: float = HEAD_DISTANCE_M) -> Performance:
     """The test animation: neutral for 0.5 s (the trackers' neutral), then head, face and eyes moving.
 
-    ``head_deg`` and ``gaze_deg`` scale the head and eye motion (0 holds them still).
+    ``head_deg`` and ``gaze_deg`` scale the head and eye motion (0 holds them still); ``distance_m`` is
+    the head's from the camera (beyond 1.5 m, put the background farther: ``background_m``).
     """
     t = np.arange(n) / fps
     on = np.clip((t - 0.5) / 0.4, 0, 1)
@@ -176,7 +178,7 @@ def performance(n: int = 90, fps: int = FPS, head_deg: float = 1.0, gaze_deg: fl
     rot = head_deg * on[:, None] * np.column_stack([
         16 * np.sin(2 * np.pi * (t - 0.5) / 2.6), 8 * np.sin(2 * np.pi * (t - 0.5) / 1.9),
         6 * np.sin(2 * np.pi * (t - 0.5) / 3.1)])
-    pos = np.column_stack([0.015 * on * np.sin(2 * np.pi * t / 2.9), HEAD_DISTANCE_M + 0.02 * on * np.sin(t),
+    pos = np.column_stack([0.015 * on * np.sin(2 * np.pi * t / 2.9), distance_m + 0.02 * on * np.sin(t),
                            0.01 * on * np.sin(2 * np.pi * t / 2.3)])
     shapes = {"jaw_open": 0.9 * _bump(t, 0.7, 1.7), "smile_L": _bump(t, 1.5, 2.5),
               "smile_R": 0.7 * _bump(t, 1.8, 2.8), "brow_up_L": _bump(t, 2.0, 2.9),
@@ -602,11 +604,11 @@ def _build_tag(bpy, parent):
     return ob
 
 
-def _build_background(bpy):
+def _build_background(bpy, d: float = 1.6):
+    """The photograph ``d`` metres from the camera, filling the view."""
     import skimage.data
 
     rgb = skimage.data.coffee().astype(np.float64) / 255.0
-    d = 1.6
     hw = (W / 2) / FOCAL_PX * d * 1.15
     hh = hw * rgb.shape[0] / rgb.shape[1]
     verts = np.array([[-hw, d, -hh], [hw, d, -hh], [hw, d, hh], [-hw, d, hh]])
@@ -615,7 +617,8 @@ def _build_background(bpy):
     return ob
 
 
-def build_scene(bpy, markers: bool = True, tag: bool = True, glasses: bool = False):
+def build_scene(bpy, markers: bool = True, tag: bool = True, glasses: bool = False,
+                background_m: float = 1.6):
     """The whole scene; returns the objects the animation drives."""
     bpy.ops.wm.read_factory_settings(use_empty=True)
     sc = bpy.context.scene
@@ -637,7 +640,7 @@ def build_scene(bpy, markers: bool = True, tag: bool = True, glasses: bool = Fal
     sc.collection.objects.link(cam)
     cam.rotation_euler = (np.pi / 2, 0, 0)
     sc.camera = cam
-    _build_background(bpy)
+    _build_background(bpy, background_m)
     head = _build_head(bpy)
     head.rotation_mode = "QUATERNION"
     skin = tuple(_portrait_rgb()[int(TEXTURE_EYES_PX[1] - 12), int(TEXTURE_EYES_PX[0] + 22)])
@@ -699,7 +702,7 @@ class Clip:
 
 def render_clip(folder: str | os.PathLike, perf: Performance | None = None, markers: bool = True,
                 tag: bool = True, noise: float = 2.0, seed: int = 5, progress: bool = False,
-                glasses: bool = False) -> Clip:
+                glasses: bool = False, background_m: float = 1.6) -> Clip:
     """Render ``perf`` into ``folder/clip.mp4`` with ``folder/truth.json``; returns the clip."""
     import bpy
 
@@ -709,7 +712,7 @@ def render_clip(folder: str | os.PathLike, perf: Performance | None = None, mark
     perf = perf or performance()
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    objs = build_scene(bpy, markers=markers, tag=tag, glasses=glasses)
+    objs = build_scene(bpy, markers=markers, tag=tag, glasses=glasses, background_m=background_m)
     rng = np.random.default_rng(seed)
     still = folder / "frame.png"
     bpy.context.scene.render.filepath = str(still)

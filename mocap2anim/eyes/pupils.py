@@ -41,6 +41,9 @@ EYE_PATTERN = cv2.imread(str(Path(__file__).with_name("data") / "eye_pattern.png
 #: Eye width relative to the Haar face-box width, and the eyeball radius relative to it (adults).
 EYE_WIDTH_OF_FACE = 0.24
 EYEBALL_RADIUS_OF_FACE = 0.09
+#: Eye boxes narrower than this (pixels) are scaled up to it before the pupil is located in them; in
+#: boxes narrower than MIN_SCLERA_BOX_PX the whites are not measured.
+MIN_EYE_BOX_PX, MIN_SCLERA_BOX_PX = 40, 24
 #: Percentile of an eye's intensities below which a pixel is "on" (pupil and iris).
 DARK_PERCENTILE = 12.0
 #: Below this normalised correlation the face-fixed anchor patch is not trusted (see _anchor).
@@ -362,6 +365,19 @@ def locate_pupil(eye: np.ndarray) -> tuple[float, float, float, bool, float]:
     return x, y, confidence, bool(closed), openness
 
 
+def _locate_pupil_at_least(eye: np.ndarray, width: int) -> tuple[float, float, float, bool, float]:
+    """:func:`locate_pupil` on the eye box scaled up to at least ``width`` pixels across (a small face's
+    eye is a dozen pixels wide, where the smallest smoothing and morphology kernels would wipe out the
+    iris); the position in the box's own pixels."""
+    h, w = eye.shape[:2]
+    if w >= width or w == 0 or h == 0:
+        return locate_pupil(eye)
+    k = width / w
+    x, y, c, shut, o = locate_pupil(cv2.resize(eye, (width, max(1, int(round(h * k)))),
+                                               interpolation=cv2.INTER_CUBIC))
+    return (x + 0.5) / k - 0.5, (y + 0.5) / k - 0.5, c, shut, o
+
+
 @dataclass(frozen=True, slots=True)
 class PupilResult:
     """One frame. Left and right are the subject's own (the left eye is on the image's right).
@@ -578,7 +594,9 @@ class PupilTracker:
         white_boxes = boxes if self._expected is None else [
             (int(round(cx - bw / 2)), int(round(cy - bh / 2)), bw, bh)
             for (cx, cy), (_, _, bw, bh) in zip(self._expected, boxes)]
-        white = sum(sclera_fraction(colour, b) for b in white_boxes) if colour is not None else float("nan")
+        # On a small face an eye box is a dozen pixels wide: its "white" is a few pixels, noise.
+        white = (sum(sclera_fraction(colour, b) for b in white_boxes)
+                 if colour is not None and min(b[2] for b in boxes) >= MIN_SCLERA_BOX_PX else float("nan"))
         for ex, ey, ew, eh in boxes:
             ex, ey = max(ex, 0), max(ey, 0)
             box = grey[ey:ey + eh, ex:ex + ew]
@@ -592,7 +610,7 @@ class PupilTracker:
                 px, py = locate_pupil_seed(box, np.percentile(box, DARK_PERCENTILE))
                 c, shut, o = 1.0, False, 1.0
             else:
-                px, py, c, shut, o = locate_pupil(box)
+                px, py, c, shut, o = _locate_pupil_at_least(box, MIN_EYE_BOX_PX)
                 # While the eyes are being found the box is centred on the iris the gradients chose
                 # with the other eye's help; a dark blob far from it is a shadow, a brow or hair.
                 bh_, bw_ = box.shape
