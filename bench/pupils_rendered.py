@@ -14,7 +14,9 @@ than 0.1 off (wrong) and not reported (lost); blinks found on shut frames (recal
 - glasses: the test performance (head +-16 deg) wearing round glasses with two reflections a lens;
 - glasses, turn 25: ``render3d.turn`` to 25 deg, wearing them;
 - small face: the test performance's first 2 s, 2.25 m from the camera (25 px between the pupils, the
-  face 60 px wide), in front of the photograph, which holds a "face" Haar's cascade finds in the wood.
+  face 60 px wide), in front of the photograph, which holds a "face" Haar's cascade finds in the wood;
+- stylised rig: the sample rig (``rigs/head_rig.blend``, tests/render_rig.py) as a CG character, its eyes
+  looking about, the head turning and rolling, a blink.
 """
 
 from __future__ import annotations
@@ -37,6 +39,7 @@ CLIPS = {
     "glasses": dict(glasses=True),
     "glasses, turn 25": dict(make="turn", glasses=True, perf_kwargs={"yaw_deg": 25.0}),
     "small face": dict(background_m=3.0, perf_kwargs={"n": 60, "distance_m": 2.25}),
+    "stylised rig": None,
 }
 BANDS = ((0, 15), (15, 25), (25, 35), (35, 50))
 
@@ -47,27 +50,31 @@ def main() -> None:
     except ImportError:
         sys.exit("bench/pupils_rendered.py: needs bpy (pip install '.[blender]')")
     import render3d
+    import render_rig
 
     print(f"{'clip':<18}" + "".join(f"{f'|yaw| {lo}-{hi}':>13}" for lo, hi in BANDS)
           + f"{'all':>7}{'wrong':>7}{'lost':>6}{'blinks':>9}{'on open':>9}")
+    cache = Path(tempfile.gettempdir()) / "mocap2anim-bench"
     for name, spec in CLIPS.items():
-        kwargs = dict(spec)
-        if kwargs.get("make") == "turn":
-            kwargs["make"] = render3d.turn
         with quiet_descriptor(1):                 # Blender reports every frame it saves
-            clip = render3d.cached_clip(Path(tempfile.gettempdir()) / "mocap2anim-bench",
-                                        name.replace(",", "").replace(" ", "-"), markers=False, tag=False,
-                                        **kwargs)
+            if spec is None:
+                video, truth = render_rig.cached_rig_clip(cache)
+            else:
+                kwargs = dict(spec)
+                if kwargs.get("make") == "turn":
+                    kwargs["make"] = render3d.turn
+                clip = render3d.cached_clip(cache, name.replace(",", "").replace(" ", "-"), markers=False,
+                                            tag=False, **kwargs)
+                video, truth = clip.video, clip.truth
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            take = track(str(clip.video), TrackOptions(pupils=True), progress=False)
-        truth = clip.truth
+            take = track(str(video), TrackOptions(pupils=True), progress=False)
         left, right = np.array(truth["pupils_left_px"]), np.array(truth["pupils_right_px"])
         e = np.maximum(np.linalg.norm(take.pupils.left_px - left, axis=1),
                        np.linalg.norm(take.pupils.right_px - right, axis=1))
         e /= np.linalg.norm(left - right, axis=1)
         open_, shut = np.array(truth["eyes_open"]), np.array(truth["blink"])
-        yaw = np.abs(np.array(truth["head_rot_deg"])[:, 0])
+        yaw = np.abs(np.array(truth.get("head_rot_deg", truth.get("head_deg")))[:, 0])
         cells = []
         for lo, hi in BANDS:
             m = open_ & (yaw >= lo) & (yaw < hi)

@@ -243,6 +243,29 @@ def test_pupils_follow_a_fast_turn_to_40_degrees_and_a_blink_there(turning):
     assert np.sum(found & shut) == shut.sum() and not np.any(found & open_), (found, shut)
 
 
+def test_pupils_on_a_stylised_cg_character(request):
+    """The sample rig as a CG character (an egg-shaped head, painted brows, a pale blue iris on a white
+    sclera, eyes small for its face), looking about, turning and rolling its head, blinking; truth from
+    Blender's own projection of its pupil faces (tests/render_rig.py). The starting tracker: 73 % within
+    e <= 0.05 and 9 open-eye frames called blinks (its confidence floors are a human iris's)."""
+    import render_rig
+
+    video, truth = render_rig.cached_rig_clip(request.config.cache.mkdir("render3d"))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        take = track(str(video), TrackOptions(pupils=True), progress=False)
+    left, right = np.array(truth["pupils_left_px"]), np.array(truth["pupils_right_px"])
+    open_, shut = np.array(truth["eyes_open"]), np.array(truth["blink"])
+    e = np.maximum(np.linalg.norm(take.pupils.left_px - left, axis=1),
+                   np.linalg.norm(take.pupils.right_px - right, axis=1))
+    e /= np.linalg.norm(left - right, axis=1)
+    # README: 100 % within e <= 0.05; margin 10 points.
+    assert np.mean(e[open_] <= 0.05) >= 0.9, e[open_]
+    assert not np.any(e[open_] > 0.1)
+    found = take.pupils.blink
+    assert np.all(found[shut]) and not np.any(found[open_]), (found, shut)
+
+
 def _exported_gaze(take):
     anim = animation_from_take(take, 30, "fap")
     deg = lambda name: np.rad2deg(anim.faps[name] * mpeg4.AU_RAD)

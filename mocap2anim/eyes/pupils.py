@@ -358,7 +358,7 @@ def locate_pupil(eye: np.ndarray) -> tuple[float, float, float, bool, float]:
     bw, bh = stats[k, cv2.CC_STAT_WIDTH], stats[k, cv2.CC_STAT_HEIGHT]
     roundness = min(bw, bh) / max(bw, bh, 1)
     # An open eye shows a dark, compact, roundish blob; a closed one a thin line of lashes, or nothing.
-    closed = contrast < 0.2 or roundness < 0.3 or bh < 0.2 * h
+    closed = contrast < 0.12 or roundness < 0.3 or bh < 0.2 * h
     confidence = float(np.clip(contrast / 0.6, 0, 1) * np.clip(roundness / 0.7, 0, 1))
     # How dark the blob is against the eye: high for an iris, low for a shadow or a closed lid.
     openness = float((median - e[labels == k].mean()) / max(median, 1.0))
@@ -644,7 +644,13 @@ class PupilTracker:
             o >= FOLLOW_MIN_OPENNESS * ref for o, ref in zip(openness, self._open_ref)))
         if not wide_open and white_ref is not None:
             wide_open = white >= FOLLOW_MIN_SCLERA * white_ref and not (closed_own[0] and closed_own[1])
-        if wide_open and all(np.isfinite(f).all() for f in found) and min(conf) >= FOLLOW_MIN_CONFIDENCE:
+        # Confidences against this performer's own open eyes too: a stylised character's pale iris on a
+        # white sclera never scores what a human's dark one does.
+        cref = self._conf_ref or [1.0, 1.0]
+        follow_floor = [min(FOLLOW_MIN_CONFIDENCE, 0.5 * r) for r in cref]
+        lost_floor = [min(LOST_CONFIDENCE, 0.35 * r) for r in cref]
+        if (wide_open and all(np.isfinite(f).all() for f in found)
+                and all(c >= floor for c, floor in zip(conf, follow_floor))):
             eyes = np.array(found)
             if self._acquiring or self._last_eyes is None:
                 self._eye_velocity = np.zeros((2, 2))
@@ -661,7 +667,7 @@ class PupilTracker:
             self._eyes_age += 1
             self._carried = self._expected if self._band_found else None
         # An eye whose dark blob is barely an iris is lost for this frame, not guessed.
-        image_left, image_right = (f if c >= LOST_CONFIDENCE else nan2 for f, c in zip(found, conf))
+        image_left, image_right = (f if c >= floor else nan2 for f, c, floor in zip(found, conf, lost_floor))
         right_px, left_px = image_left, image_right            # the subject's own left and right
         if blink:
             right_px = left_px = nan2
