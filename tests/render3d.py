@@ -31,6 +31,7 @@ import fcntl
 import hashlib
 import json
 import os
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -764,13 +765,20 @@ def cached_clip(cache_root: str | os.PathLike, name: str, **kwargs) -> Clip:
     key = hashlib.sha1(Path(__file__).read_bytes() + repr(sorted(kwargs.items())).encode()
                        + repr(sorted(perf_kwargs.items())).encode() + make.__name__.encode()).hexdigest()[:12]
     folder = Path(cache_root) / f"{name}-{key}"
-    folder.parent.mkdir(parents=True, exist_ok=True)
-    # Test processes running side by side (pytest -n) render each clip once: the others wait for it.
-    with open(folder.parent / f"{folder.name}.lock", "w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
+    with cache_lock(folder):
         if (folder / "truth.json").exists() and (folder / "clip.mp4").exists():
             return Clip(folder / "clip.mp4", json.loads((folder / "truth.json").read_text()))
         return render_clip(folder, make(**perf_kwargs), **kwargs)
+
+
+@contextmanager
+def cache_lock(folder: Path):
+    """Hold ``folder``'s lock meanwhile: test processes running side by side (pytest -n) render each
+    cached clip once, the others waiting for it."""
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    with open(folder.parent / f"{folder.name}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        yield
 
 
 def write_layout(path: str | os.PathLike, name: str = "render3d: 11 coloured markers") -> Path:

@@ -9,7 +9,6 @@ library's eye models. :func:`cached_rig_clip` renders once per version of this f
 
 from __future__ import annotations
 
-import fcntl
 import hashlib
 import json
 import os
@@ -17,6 +16,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from render3d import cache_lock
 
 ROOT = Path(__file__).resolve().parents[1]
 RIG = ROOT / "rigs" / "head_rig.blend"
@@ -144,9 +144,7 @@ def cached_rig_clip(cache_root: str | os.PathLike, name: str = "rig") -> tuple[P
     """(video, truth) of :func:`render_rig_clip`, rendered once per version of this file and the rig."""
     key = hashlib.sha1(Path(__file__).read_bytes() + RIG.read_bytes()).hexdigest()[:12]
     folder = Path(cache_root) / f"{name}-{key}"
-    folder.parent.mkdir(parents=True, exist_ok=True)
-    with open(folder.parent / f"{folder.name}.lock", "w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
+    with cache_lock(folder):
         if not ((folder / "truth.json").exists() and (folder / "clip.mp4").exists()):
             render_rig_clip(folder)
     return folder / "clip.mp4", json.loads((folder / "truth.json").read_text())

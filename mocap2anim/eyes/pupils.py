@@ -53,8 +53,9 @@ MAX_MISSES = 10
 #: An eye is closed when its dark blob's contrast falls below this share of the performer's open eye.
 BLINK_OPENNESS = 0.6
 BLINK_CONFIDENCE = 0.6
-#: Below this confidence an eye is reported lost (on the rendered turning performer every eye under it
-#: was more than 0.1 eye distances off, and none above 0.2 and below 0.3 was).
+#: Below this confidence (or 0.35 of the performer's own open eyes', if that is lower) an eye is reported
+#: lost (on the rendered turning performer every eye under it was more than 0.1 eye distances off, and
+#: none above 0.2 and below 0.3 was).
 LOST_CONFIDENCE = 0.2
 #: Both eyes together show less than this share of their open whites: a blink (when the open eyes
 #: show at least SCLERA_MIN of their boxes as white).
@@ -65,7 +66,7 @@ BLINK_SCLERA_RECENT, RECENT_WHITES = 0.5, 6
 #: Both eyes' blobs looking shut make a blink when their whites are under this share of the recent ones.
 BLINK_SCLERA_WITH_LIDS = 0.8
 #: The window an eye is searched in once seen, in eye widths (across, down), and the confidence an
-#: eye needs to move it.
+#: eye needs to move it (or half the performer's own open eyes', if that is lower).
 FOLLOW_WINDOW = (1.3, 0.8)
 FOLLOW_MIN_CONFIDENCE = 0.3
 FOLLOW_MIN_OPENNESS = 0.8
@@ -535,11 +536,11 @@ class PupilTracker:
         return boxes
 
     def _predicted_eyes(self, grey: np.ndarray, eye_w: float) -> np.ndarray | None:
-        """(2, 2) where the eyes should be in this frame, or None: where last seen open, moved by the
-        face around them while they are not seen (a blink, a squint, a turn that hides an iris: the
-        band of brows, lids and nose bridge around both eyes, as it looked when they were last seen,
-        found again by correlation), else moved on at the speed they were moving (for at most
-        :data:`PREDICT_FRAMES` frames)."""
+        """(2, 2) where the eyes should be in this frame, or None: where last seen open, moved with the
+        face around them (the band of brows, lids and nose bridge around both eyes as it looked when
+        they were last seen, the eyes themselves masked out, found again by correlation; it carries
+        them through a blink, a squint or a turn that hides an iris), else moved on at the speed they
+        were moving (for at most :data:`PREDICT_FRAMES` frames)."""
         self._band_found = False
         if self._last_eyes is None:
             return None
