@@ -618,19 +618,25 @@ def _build_background(bpy, d: float = 1.6):
     return ob
 
 
-def build_scene(bpy, markers: bool = True, tag: bool = True, glasses: bool = False,
-                background_m: float = 1.6):
-    """The whole scene; returns the objects the animation drives."""
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    sc = bpy.context.scene
+def workbench(sc):
+    """Render ``sc`` with Workbench, studio light and specular highlights, colours from the materials'
+    image textures, W x H; returns it."""
     sc.render.engine = "BLENDER_WORKBENCH"
     sc.display.shading.light = "STUDIO"
     sc.display.shading.color_type = "TEXTURE"
     sc.display.shading.show_specular_highlight = True
-    sc.display.render_aa = "8"
     sc.view_settings.view_transform = "Standard"
-    sc.view_settings.exposure = 0.6
     sc.render.resolution_x, sc.render.resolution_y, sc.render.resolution_percentage = W, H, 100
+    return sc
+
+
+def build_scene(bpy, markers: bool = True, tag: bool = True, glasses: bool = False,
+                background_m: float = 1.6):
+    """The whole scene; returns the objects the animation drives."""
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    sc = workbench(bpy.context.scene)
+    sc.display.render_aa = "8"
+    sc.view_settings.exposure = 0.6
     sc.render.image_settings.file_format = "PNG"
     cam_data = bpy.data.cameras.new("Camera")
     cam_data.sensor_fit = "HORIZONTAL"

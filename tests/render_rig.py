@@ -16,7 +16,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-from render3d import cache_lock
+import render3d
 
 ROOT = Path(__file__).resolve().parents[1]
 RIG = ROOT / "rigs" / "head_rig.blend"
@@ -40,13 +40,7 @@ def _scene(bpy):
     import skimage.data
 
     bpy.ops.wm.open_mainfile(filepath=str(RIG))
-    sc = bpy.context.scene
-    sc.render.engine = "BLENDER_WORKBENCH"
-    sc.display.shading.light = "STUDIO"
-    sc.display.shading.color_type = "MATERIAL"
-    sc.display.shading.show_specular_highlight = True
-    sc.view_settings.view_transform = "Standard"
-    sc.render.resolution_x, sc.render.resolution_y, sc.render.resolution_percentage = W, H, 100
+    sc = render3d.workbench(bpy.context.scene)      # the rig's flat colours, the backdrop's picture
     arm = bpy.data.objects["FaceRig"]
     # Between the eyes, in front: the head joint's place moved up to the eyes (the camera looks along +y).
     centre = np.array(arm.matrix_world @ arm.data.bones["head"].head_local) + np.array([0.0, 0.0, 0.03])
@@ -61,26 +55,12 @@ def _scene(bpy):
     d = CAMERA_DISTANCE_M + 0.6
     hw = 18.0 / LENS_MM * d * 1.1
     hh = hw * rgb.shape[0] / rgb.shape[1]
-    img = bpy.data.images.new("Backdrop", rgb.shape[1], rgb.shape[0])
-    rgba = np.concatenate([rgb[::-1], np.ones(rgb.shape[:2] + (1,))], axis=2)    # Blender's rows: bottom up
-    img.pixels.foreach_set(rgba.astype(np.float32).ravel())
-    mat = bpy.data.materials.new("Backdrop")
-    mat.use_nodes = True
-    tex = mat.node_tree.nodes.new("ShaderNodeTexImage")
-    tex.image = img
-    mat.node_tree.links.new(tex.outputs["Color"], mat.node_tree.nodes["Principled BSDF"].inputs["Base Color"])
-    me = bpy.data.meshes.new("Backdrop")
     y = centre[1] - CAMERA_DISTANCE_M + d
-    corners = [(centre[0] + sx * hw, y, centre[2] + sz * hh)
-               for sx, sz in ((-1, -1), (1, -1), (1, 1), (-1, 1))]
-    me.from_pydata(corners, [], [(0, 1, 2, 3)])
-    uv = me.uv_layers.new(name="UV")
-    for loop, (u, v) in zip(uv.data, ((0, 0), (1, 0), (1, 1), (0, 1))):
-        loop.uv = (u, v)
-    ob = bpy.data.objects.new("Backdrop", me)
-    ob.data.materials.append(mat)
-    sc.collection.objects.link(ob)
-    sc.display.shading.color_type = "TEXTURE"         # the backdrop's picture; the rig's flat colours
+    corners = np.array([(centre[0] + sx * hw, y, centre[2] + sz * hh)
+                        for sx, sz in ((-1, -1), (1, -1), (1, 1), (-1, 1))])
+    uvs = np.array([[0, 0], [1, 0], [1, 1], [0, 1.0]])
+    ob = render3d._mesh(bpy, "Backdrop", corners, [(0, 1, 2, 3)], uvs)
+    ob.data.materials.append(render3d._material(bpy, "Backdrop", render3d._image(bpy, "Backdrop", rgb)))
     return sc, cam
 
 
@@ -144,7 +124,7 @@ def cached_rig_clip(cache_root: str | os.PathLike, name: str = "rig") -> tuple[P
     """(video, truth) of :func:`render_rig_clip`, rendered once per version of this file and the rig."""
     key = hashlib.sha1(Path(__file__).read_bytes() + RIG.read_bytes()).hexdigest()[:12]
     folder = Path(cache_root) / f"{name}-{key}"
-    with cache_lock(folder):
+    with render3d.cache_lock(folder):
         if not ((folder / "truth.json").exists() and (folder / "clip.mp4").exists()):
             render_rig_clip(folder)
     return folder / "clip.mp4", json.loads((folder / "truth.json").read_text())
