@@ -105,7 +105,7 @@ def test_continuity_prevents_near_frontal_flips():
         to_truth = [np.rad2deg(quat_angle_between(q, truth)) for q in sols]
         mirror = lambda q: np.rad2deg(quat_angle_between(q, truth)) > min(to_truth) + 3
         naive_flips += mirror(sols[int(np.argmin(np.ravel(errs)))])
-        tracker._detect = lambda grey, c=noisy: (c, 0)     # the tracker's own choice on the same corners
+        tracker._detect = lambda grey, c=noisy: (c, 0, 1)  # the tracker's own choice on the same corners
         pose = tracker(np.zeros((8, 8), np.uint8))
         ours_flips += k > 0 and mirror(pose.quat_wxyz)       # frame 0 has no history to go by
     assert naive_flips > 10

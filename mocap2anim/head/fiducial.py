@@ -66,6 +66,11 @@ ALIGN_GAUSS = 5
 ALIGN_ITERATIONS = 20
 ALIGN_MAX_MOVE_PX = 2.0
 ALIGN_MIN_CORRELATION = 0.6
+#: While a marker is followed with ``refine="pattern"`` and its last side was at least this long (px),
+#: it is detected in its search box at half resolution: the detector's cost is per pixel, and the
+#: pattern alignment refines the corners on the full-resolution picture anyway (80-125 px tags:
+#: rotation error unchanged within 0.01 deg, pose 1.2x faster; ``bench/fiducial.py``).
+HALF_RES_MIN_SIDE_PX = 64.0
 
 
 def _marker_template(dictionary: "cv2.aruco.Dictionary", marker_id: int, cell_px: int):
@@ -80,7 +85,8 @@ def _marker_template(dictionary: "cv2.aruco.Dictionary", marker_id: int, cell_px
 
 
 def align_marker(grey: np.ndarray, corners: np.ndarray, dictionary: "cv2.aruco.Dictionary",
-                 marker_id: int, cache: dict | None = None) -> tuple[np.ndarray, bool]:
+                 marker_id: int, cache: dict | None = None,
+                 max_move_px: float = ALIGN_MAX_MOVE_PX) -> tuple[np.ndarray, bool]:
     """Corners refined by aligning the marker's own image to the picture.
 
     The marker's pattern is known, so the homography that maps it onto the picture can be fitted to
@@ -99,12 +105,14 @@ def align_marker(grey: np.ndarray, corners: np.ndarray, dictionary: "cv2.aruco.D
     dictionary, marker_id : the marker's pattern
     cache : dict, optional
         Templates by (id, cell size), kept by the caller between frames.
+    max_move_px : float
+        The largest corner move believed (corners found at half resolution are twice as far off).
 
     Returns
     -------
     corners : (4, 2) float array
         Refined, or the given ones when the alignment fails, moves a corner more than
-        :data:`ALIGN_MAX_MOVE_PX` or correlates less than :data:`ALIGN_MIN_CORRELATION`.
+        ``max_move_px`` or correlates less than :data:`ALIGN_MIN_CORRELATION`.
     aligned : bool
         Whether the corners are the aligned ones.
     """
@@ -133,7 +141,7 @@ def align_marker(grey: np.ndarray, corners: np.ndarray, dictionary: "cv2.aruco.D
     except cv2.error:            # no convergence, or a degenerate warp
         return corners, False
     refined = cv2.perspectiveTransform(template_corners[None], H)[0].astype(np.float64) + [x0, y0]
-    if (not np.isfinite(refined).all() or np.abs(refined - corners).max() > ALIGN_MAX_MOVE_PX
+    if (not np.isfinite(refined).all() or np.abs(refined - corners).max() > max_move_px
             or correlation < ALIGN_MIN_CORRELATION):
         return corners, False
     return refined, True
@@ -305,24 +313,35 @@ class FiducialTracker:
         self._object = np.array([[-h, h, 0], [h, h, 0], [h, -h, 0], [-h, -h, 0]], dtype=np.float64)
         self._previous: np.ndarray | None = None   # head quaternion of the last found frame
         self._box: tuple[int, int, int, int] | None = None   # search box (x0, y0, x1, y1)
+        self._side_px = 0.0       # mean side of the marker where it was last found
         self._evidence = 0.0      # accumulated error advantage of the other ambiguous branch, px
         self._ambiguous = False
 
     def reset(self) -> None:
         self._previous = None
         self._box = None
+        self._side_px = 0.0
         self._evidence = 0.0
 
     def _detect(self, grey: np.ndarray):
-        """Corners and ids, searching near the last position first (the whole frame if not found)."""
+        """Corners, id and the scale they were found at (1, or 2 at half resolution), searching near
+        the last position first (the whole frame if not found)."""
         if self._box is not None:
             x0, y0, x1, y1 = self._box
-            corners, ids, _ = self._detector.detectMarkers(grey[y0:y1, x0:x1])
+            crop = grey[y0:y1, x0:x1]
+            if self.refine == "pattern" and self._side_px >= HALF_RES_MIN_SIDE_PX:
+                half = cv2.resize(crop, ((x1 - x0) // 2, (y1 - y0) // 2), interpolation=cv2.INTER_AREA)
+                corners, ids, _ = self._detector.detectMarkers(half)
+                found = self._pick(corners, ids)
+                if found is not None:          # a half-resolution pixel centre i is at 2 i + 0.5
+                    return _subpixel_corners(grey, found[0] * 2.0 + np.array([x0 + 0.5, y0 + 0.5])), found[1], 2
+            corners, ids, _ = self._detector.detectMarkers(crop)
             found = self._pick(corners, ids)
             if found is not None:
-                return found[0] + np.array([x0, y0], np.float32), found[1]
+                return found[0] + np.array([x0, y0], np.float32), found[1], 1
         corners, ids, _ = self._detector.detectMarkers(grey)
-        return self._pick(corners, ids) or (None, None)
+        found = self._pick(corners, ids)
+        return (None, None, 1) if found is None else (*found, 1)
 
     def _pick(self, corners, ids):
         if ids is None or len(ids) == 0:
@@ -338,14 +357,15 @@ class FiducialTracker:
     def __call__(self, image: np.ndarray) -> FiducialPose:
         """Estimate the head pose in one BGR or grey image, (H, W[, 3]) uint8."""
         grey = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
-        corners, mid = self._detect(grey)
+        corners, mid, scale = self._detect(grey)
         if corners is None:
             self._box = None
             what = "no marker" if self.marker_id is None else f"marker {self.marker_id} not found"
             return _lost(what)
         self._update_box(corners, grey.shape)
         if self.refine == "pattern":
-            corners, aligned = align_marker(grey, corners, self._dictionary, mid, self._templates)
+            corners, aligned = align_marker(grey, corners, self._dictionary, mid, self._templates,
+                                            max_move_px=ALIGN_MAX_MOVE_PX * scale)
             if not aligned:                  # the quad's raw corners: at least the sub-pixel corner search
                 corners = _subpixel_corners(grey, corners)
         n, rvecs, tvecs, errors = cv2.solvePnPGeneric(self._object, corners, self.camera.matrix,
@@ -395,6 +415,7 @@ class FiducialTracker:
         return near
 
     def _update_box(self, corners: np.ndarray, shape: tuple[int, ...]) -> None:
+        self._side_px = float(np.mean(np.linalg.norm(np.roll(corners, -1, axis=0) - corners, axis=1)))
         lo, hi = corners.min(axis=0), corners.max(axis=0)
         pad = (hi - lo).max() * 0.75 + 8
         h, w = shape[:2]
