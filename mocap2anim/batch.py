@@ -143,7 +143,7 @@ def _chunk_jobs(whole: Job, chunk: int, overlap: int, where: str, path) -> list[
 
     try:
         with open_frames(whole.input) as src:
-            count = sum(1 for _ in src) if src.kind == "video" else 0
+            count = src.count_frames() if src.kind == "video" else 0
     except Mocap2AnimError:
         return [whole]            # the worker reports the bad input
     if count <= chunk:
@@ -337,7 +337,10 @@ def _run_in_processes(workers: int | None, jobs: list[Job], todo: list[int], rep
 
     n = max(1, min(workers or os.cpu_count() or 1, len(todo)))
     # "spawn", not fork: a forked child of a process with threads (bpy, OpenCV, Dask) can deadlock.
-    with ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn")) as pool:
+    from .threads import share_cores
+
+    with ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn"),
+                             initializer=share_cores, initargs=(n,)) as pool:
         futures = {pool.submit(run_job, jobs[i]): i for i in todo}
         for fut in as_completed(futures):
             report(futures[fut], fut.result())

@@ -147,6 +147,11 @@ class FrameSource:
         self._skip = max(int(index), 0)
         return False
 
+    def count_frames(self) -> int:
+        """How many frames iterating would yield (call before iterating; this decodes them all unless
+        the source can tell without)."""
+        return sum(1 for _ in self)
+
     def close(self) -> None:
         pass
 
@@ -262,10 +267,32 @@ class VideoSource(FrameSource):
         self._seek = self._seek_plan(self._skip) if self._skip > 0 else None
         return self._seek is not None
 
+    def count_frames(self) -> int:
+        """How many frames iterating would yield: the packets' count, read by demuxing without decoding,
+        where every packet is one picture with a timestamp of its own (else by decoding them all)."""
+        packets = self._packets()
+        return super().count_frames() if packets is None else len(packets[0])
+
     def _seek_plan(self, start: int) -> tuple[int, dict[int, int]] | None:
         """Where to seek for frame ``start`` and each packet timestamp's frame index, or None when the
-        stream cannot promise exact indices that way (decode times only, a deinterlacer's look-ahead,
-        packets without a presentation time, drop-frame chunks, repeated timestamps)."""
+        stream cannot promise exact indices that way (see :meth:`_packets`)."""
+        packets = self._packets()
+        if packets is None:
+            return None
+        order, keys = packets
+        if start >= len(order):
+            return None
+        target = order[start]
+        before = [k for k in keys if k[0] <= target]
+        if not before:
+            return None
+        return max(before)[1], {pts: i for i, pts in enumerate(order)}
+
+    def _packets(self) -> tuple[list[int], list[tuple[int, int]]] | None:
+        """Every picture packet's presentation timestamp in display order, and each key frame's (pts,
+        where to seek for it), by demuxing without decoding; None when the packets cannot promise one
+        picture each in that order (decode times only, a deinterlacer's look-ahead, packets without a
+        presentation time, drop-frame chunks, repeated timestamps)."""
         import av
 
         if self.timestamps != "pts" or self._method is not None:
@@ -289,13 +316,9 @@ class VideoSource(FrameSource):
         except av.error.FFmpegError:
             return None
         order = sorted(stamps)
-        if start >= len(order) or len(set(order)) != len(order):
+        if len(set(order)) != len(order):
             return None
-        target = order[start]
-        before = [k for k in keys if k[0] <= target]
-        if not before:
-            return None
-        return max(before)[1], {pts: i for i, pts in enumerate(order)}
+        return order, keys
 
     def __iter__(self) -> Iterator[Frame]:
         seek = self._seek

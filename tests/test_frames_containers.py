@@ -383,6 +383,8 @@ def test_skip_to_seeks_and_keeps_indices_times_and_pictures(tmp_path, suffix, se
     path = _encode(tmp_path / f"long{suffix}", (code_image(k) for k in range(n)), 60, times=times, **setup)
     _, whole = _read(path)
     assert [read_code(f.image) for f in whole] == list(range(n))
+    with open_frames(path) as src:                        # counted from the packets (a batch's chunks)
+        assert src._packets() is not None and src.count_frames() == n
     for start in (1, 19, 20, 21, 24, 25, 97, n - 1):
         with open_frames(path) as src:
             assert src.skip_to(start)                     # seeks: does not decode the frames before
@@ -396,6 +398,8 @@ def test_skip_to_decodes_from_the_start_where_times_are_decode_times(tmp_path):
     n = 60
     path = _encode(tmp_path / "b.avi", (code_image(k) for k in range(n)), 25, codec="mpeg4", max_b_frames=2)
     _, whole = _read(path)
+    with open_frames(path) as src:                        # counted by decoding: no packet is a picture's
+        assert src._packets() is None and src.count_frames() == n
     with open_frames(path) as src:
         assert not src.skip_to(33)                        # AVI: the pictures' times come from reordering
         part = list(src)
