@@ -16,6 +16,7 @@ from typing import Any, Callable, Iterator, Protocol, runtime_checkable
 import numpy as np
 
 from .errors import InputError, NotAvailableError
+from .threads import one_blas_thread
 from .frames import DEFAULT_IMAGES_FPS, DEINTERLACE_MODES, open_frames, prefetched
 from .media import probe_audio
 from .progress import Progress
@@ -191,7 +192,7 @@ def track(uri: str, options: TrackOptions | None = None, progress: bool | None =
         marks = _landmark_recorder(options, source.width_px, source.height_px)
         if frames is not None and frames[0] > 0:
             source.skip_to(frames[0])           # a chunk: seek there when the source can
-        with Progress("track", source.frame_count_hint, enabled=progress) as bar:
+        with Progress("track", source.frame_count_hint, enabled=progress) as bar, one_blas_thread():
             for frame in prefetched(source):      # decoded on a thread of its own, a few frames ahead
                 if frames is not None:
                     if frame.index < frames[0]:
