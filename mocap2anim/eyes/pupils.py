@@ -90,6 +90,10 @@ BAND_SEARCH, BAND_MIN_SCORE = 0.4, 0.6
 BAND_EYE_MASK = (0.55, 0.3)
 #: While the eyes are followed, Haar looks for the face near its box every this many frames.
 HAAR_EVERY = 2
+#: Every this many frames Haar also looks around the box for a face this many times larger that holds
+#: it: the first face found may be part of the real one (a brow and an eye of a turned head, during a
+#: blink); the looks near the box only find faces of about its own size.
+LARGER_FACE_EVERY, LARGER_FACE_SIZE = 30, (1.5, 4.0)
 
 
 def _cascade():
@@ -415,6 +419,13 @@ class PupilTracker:
     def __init__(self, neutral_frames: int = 10, seed_method: bool = False):
         self.neutral_frames = neutral_frames
         self.seed_method = seed_method
+        self._frame = -1
+        self.haar_full = 0
+        self.haar_local = 0
+        self._start_over()
+
+    def _start_over(self) -> None:
+        """Forget the face and everything learnt from it (the neutral gaze, the performer's open eyes)."""
         self._box: np.ndarray | None = None            # smoothed face box (x, y, w, h)
         self._neutral: list[np.ndarray] = []           # pupil offsets in face-box units
         self._neutral_offset: np.ndarray | None = None
@@ -443,9 +454,6 @@ class PupilTracker:
         self._acquiring = True                           # this frame's eye boxes come from find_eye_pair
         self._box_eyes: np.ndarray | None = None         # the eyes' mean when the face box was last moved
         self._misses = 0
-        self._frame = -1
-        self.haar_full = 0
-        self.haar_local = 0
 
     def _box_follows_eyes(self) -> bool:
         """Move the face box with the eyes while they are followed (or carried by the band around them);
@@ -456,8 +464,34 @@ class PupilTracker:
         self._box_eyes = self._carried.mean(axis=0)
         return True
 
+    def _larger_face(self, grey: np.ndarray) -> np.ndarray | None:
+        """A face :data:`LARGER_FACE_SIZE` times the box's size around it that holds the box's centre and
+        looks more like two eyes than the box does, or None."""
+        assert self._box is not None, "called while a face is followed"
+        x, y, w, h = self._box
+        lo, hi = LARGER_FACE_SIZE
+        pad = hi * w
+        x0, y0 = int(max(0, x + w / 2 - pad)), int(max(0, y + h / 2 - pad))
+        x1, y1 = int(min(grey.shape[1], x + w / 2 + pad)), int(min(grey.shape[0], y + h / 2 + pad))
+        if min(x1 - x0, y1 - y0) < lo * w:
+            return None
+        self.haar_local += 1
+        centre = np.array([x + w / 2, y + h / 2])
+        for f in detect_faces(grey[y0:y1, x0:x1], min_size=int(lo * w), max_size=int(hi * w)):
+            f = f.astype(np.float64) + [x0, y0, 0, 0]
+            if np.all((f[:2] <= centre) & (centre <= f[:2] + f[2:])) and (
+                    _eyes_score(grey, f) > _eyes_score(grey, self._box)):
+                return f
+        return None
+
     def _face(self, grey: np.ndarray) -> np.ndarray | None:
         self._frame += 1
+        if self._box is not None and self._frame % LARGER_FACE_EVERY == 0:
+            larger = self._larger_face(grey)
+            if larger is not None:
+                self._start_over()
+                self._box = larger
+                return self._box
         if self._box is not None and self._frame % HAAR_EVERY and self._box_follows_eyes():
             return self._box            # between two looks (Haar costs ~2 ms a look)
         if self._box is not None:
