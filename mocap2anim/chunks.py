@@ -46,9 +46,11 @@ def _gaze_on_one_neutral(parts: list[Take], ranges: list[tuple[int, int, int]],
                          side: str) -> list[np.ndarray]:
     """Each chunk's own gaze (T_k, 2), shifted onto the first chunk's neutral.
 
-    The pupil tracker measures gaze against a neutral it takes from its first frames, so every chunk
-    has its own; the frames a chunk tracks before its start (the overlap) were also tracked by the
-    chunk before, and the median difference there is what moves it onto the same neutral.
+    The pupil tracker measures gaze against a neutral it takes from its first frames; a chunk learns it
+    from the take's first frames too (``track``), but a take whose first frames show no open eyes, or
+    chunks tracked apart from their take, have one each. The frames a chunk tracks before its start
+    (the overlap) were also tracked by the chunk before, and the median difference there is what moves
+    it onto the same neutral (none when the neutral is shared).
     """
     out: list[np.ndarray] = []
     for k, take in enumerate(parts):

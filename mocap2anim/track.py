@@ -191,6 +191,8 @@ def track(uri: str, options: TrackOptions | None = None, progress: bool | None =
         pupils = _PupilRecorder() if options.pupils else None
         marks = _landmark_recorder(options, source.width_px, source.height_px)
         if frames is not None and frames[0] > 0:
+            if pupils is not None:
+                _calibrate_on_the_first_frames(uri, options, pupils.tracker)
             source.skip_to(frames[0])           # a chunk: seek there when the source can
         with Progress("track", source.frame_count_hint, enabled=progress) as bar, one_blas_thread():
             for frame in prefetched(source):      # decoded on a thread of its own, a few frames ahead
@@ -338,6 +340,22 @@ class _PupilRecorder:
         return PupilTracks(left_px=r.column("left", (2,)), right_px=r.column("right", (2,)),
                            gaze_left_deg=r.column("gaze_left", (2,)),
                            gaze_right_deg=r.column("gaze_right", (2,)), blink=r.column("blink", (), bool))
+
+
+#: A chunk's pupil tracker learns the neutral gaze and the performer's open eyes from the take's first
+#: frames (at most this many), as a run over the whole take does, before it looks for the face in the
+#: chunk: a chunk that starts on a turned head in a blink would learn them from that.
+PUPIL_CALIBRATION_FRAMES = 90
+
+
+def _calibrate_on_the_first_frames(uri: str, options: TrackOptions, tracker) -> None:
+    with open_frames(uri, options.images_fps, autorotate=options.autorotate, deinterlace=options.deinterlace,
+                     field_rate=options.field_rate) as source:
+        for k, frame in enumerate(source):
+            tracker(frame.image)
+            if tracker.calibrated or k + 1 >= PUPIL_CALIBRATION_FRAMES:
+                break
+    tracker.forget_face()
 
 
 class _FaceRecorder:

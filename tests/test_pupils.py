@@ -108,3 +108,38 @@ def test_track_command_with_pupils_on_an_image(tmp_path, faces):
     p = load_take(out).pupils
     assert np.linalg.norm(p.left_px[0] - left) < 0.05 * np.linalg.norm(left - right)
     assert not p.blink[0]
+
+
+def _demo_pupil_hits(pupils, first, truth, rows):
+    """Share of the open-eye frames ``rows`` with both pupils within e <= 0.05 of the shipped demo's
+    truth; ``pupils`` tracked from frame ``first``."""
+    left, right = np.array(truth["pupils_left_px"])[rows], np.array(truth["pupils_right_px"])[rows]
+    d = np.linalg.norm(left - right, axis=1)
+    e = np.maximum(np.linalg.norm(pupils.left_px[rows - first] - left, axis=1),
+                   np.linalg.norm(pupils.right_px[rows - first] - right, axis=1)) / d
+    return float(np.mean(np.nan_to_num(e, nan=np.inf)[np.array(truth["eyes_open"])[rows]] <= 0.05))
+
+
+def test_a_chunk_that_starts_in_a_blink_on_a_turned_head_tracks_like_the_whole_take(monkeypatch):
+    """A batch chunk's pupil tracker learns the neutral gaze and the open eyes on the take's first frames.
+    The demo's performer blinks at frames 69-75 with the head turned 16 deg: a chunk starting there had
+    learnt them from the blink, or taken a brow and an eye for the face, for the rest of the chunk."""
+    import json
+
+    import mocap2anim.track as tracking
+    from mocap2anim.demo import find_repo_dir
+    from mocap2anim.track import TrackOptions, track
+
+    demo = find_repo_dir("examples/demo")
+    truth = json.loads((demo / "truth.json").read_text())
+    video, options = str(demo / "demo.mp4"), TrackOptions(pupils=True)
+    whole = track(video, options, progress=False).pupils
+    for start in (66, 70):
+        rows = np.arange(start + 20, 120)                 # after the overlap a chunk tracks before its own
+        chunk = track(video, options, progress=False, frames=(start, 120)).pupils
+        ours, reference = _demo_pupil_hits(chunk, start, truth, rows), _demo_pupil_hits(whole, 0, truth, rows)
+        assert reference >= 0.95 and ours >= reference - 0.02, (start, ours, reference)
+        with monkeypatch.context() as m:                   # without the take's calibration: fails
+            m.setattr(tracking, "_calibrate_on_the_first_frames", lambda *a: None)
+            alone = track(video, options, progress=False, frames=(start, 120)).pupils
+        assert _demo_pupil_hits(alone, start, truth, rows) <= 0.75, start

@@ -94,6 +94,10 @@ HAAR_EVERY = 2
 #: it: the first face found may be part of the real one (a brow and an eye of a turned head, during a
 #: blink); the looks near the box only find faces of about its own size.
 LARGER_FACE_EVERY, LARGER_FACE_SIZE = 30, (1.5, 4.0)
+#: How much a face's width may change between two looks (larger or smaller: something else), and for
+#: how many frames after :meth:`PupilTracker.forget_face` a face must be about the neutral one's size.
+FACE_SIZE_CHANGE = (0.6, 1.7)
+WIDTH_HINT_FRAMES = 60
 
 
 def _cascade():
@@ -424,9 +428,43 @@ class PupilTracker:
         self.haar_local = 0
         self._start_over()
 
+    @property
+    def calibrated(self) -> bool:
+        """Whether the neutral gaze and the performer's open eyes are known (learnt from the first frames
+        with the eyes seen open, then kept)."""
+        return (self._neutral_offset is not None and self._anchor_rel is not None
+                and self._white_ref is not None)
+
+    def forget_face(self) -> None:
+        """Forget where the face and eyes are, keep what was learnt from them: the next frame finds the
+        face afresh, measured against the same neutral (a chunk of a long take, calibrated on the take's
+        first frames). For up to :data:`WIDTH_HINT_FRAMES` frames only a face of about the neutral
+        face's size is taken (Haar also finds an eye and a brow of a turned head as a face)."""
+        self._forget_following()
+        self._width_hint = self._neutral_width
+        self._hint_frames = 0
+
+    def _forget_following(self) -> None:
+        self._box: np.ndarray | None = None            # smoothed face box (x, y, w, h)
+        self._last_eyes: np.ndarray | None = None       # (2, 2) image-left, image-right eye last seen open
+        self._eyes_age = 0                               # frames since the eyes were last followed
+        self._eye_velocity = np.zeros((2, 2))            # pixels a frame, while followed
+        self._band: np.ndarray | None = None              # both eyes' surroundings when last followed
+        self._band_origin: np.ndarray | None = None
+        self._band_mask: np.ndarray | None = None
+        self._expected: np.ndarray | None = None          # (2, 2) this frame's predicted eyes, following
+        self._band_found = False                          # the band was found again in this frame
+        self._carried: np.ndarray | None = None           # (2, 2) the eyes in the last frame, if known
+        self._recent_whites: deque[float] = deque(maxlen=RECENT_WHITES)   # the last open frames' whites
+        self._acquiring = True                           # this frame's eye boxes come from find_eye_pair
+        self._box_eyes: np.ndarray | None = None         # the eyes' mean when the face box was last moved
+        self._misses = 0
+
     def _start_over(self) -> None:
         """Forget the face and everything learnt from it (the neutral gaze, the performer's open eyes)."""
-        self._box: np.ndarray | None = None            # smoothed face box (x, y, w, h)
+        self._forget_following()
+        self._width_hint: float | None = None             # the face's expected width, after forget_face
+        self._hint_frames = 0
         self._neutral: list[np.ndarray] = []           # pupil offsets in face-box units
         self._neutral_offset: np.ndarray | None = None
         self._openness: list[list[float]] = []
@@ -441,19 +479,6 @@ class PupilTracker:
         self._patch_origin: np.ndarray | None = None
         self._anchor_rels: list[np.ndarray] = []           # the anchor in face-box units, neutral frames
         self._anchor_rel: np.ndarray | None = None
-        self._last_eyes: np.ndarray | None = None       # (2, 2) image-left, image-right eye last seen open
-        self._eyes_age = 0                               # frames since the eyes were last followed
-        self._eye_velocity = np.zeros((2, 2))            # pixels a frame, while followed
-        self._band: np.ndarray | None = None              # both eyes' surroundings when last followed
-        self._band_origin: np.ndarray | None = None
-        self._band_mask: np.ndarray | None = None
-        self._expected: np.ndarray | None = None          # (2, 2) this frame's predicted eyes, following
-        self._band_found = False                          # the band was found again in this frame
-        self._carried: np.ndarray | None = None           # (2, 2) the eyes in the last frame, if known
-        self._recent_whites: deque[float] = deque(maxlen=RECENT_WHITES)   # the last open frames' whites
-        self._acquiring = True                           # this frame's eye boxes come from find_eye_pair
-        self._box_eyes: np.ndarray | None = None         # the eyes' mean when the face box was last moved
-        self._misses = 0
 
     def _box_follows_eyes(self) -> bool:
         """Move the face box with the eyes while they are followed (or carried by the band around them);
@@ -521,11 +546,19 @@ class PupilTracker:
             self._box = None
             return None
         faces: list[np.ndarray] = list(detected)
+        if self._box is None and self._width_hint is not None:
+            hint = self._width_hint
+            faces = [f for f in faces if FACE_SIZE_CHANGE[0] * hint <= f[2] <= FACE_SIZE_CHANGE[1] * hint]
+            self._hint_frames += 1
+            if not faces and self._hint_frames < WIDTH_HINT_FRAMES:
+                return None
+            faces = faces or list(detected)
+            self._width_hint = None
         if self._box is not None:       # of several candidates, the one nearest the last face
             # A face does not shrink or grow by half between two looks: a box that does is something
             # in the background.
             w = self._box[2]
-            faces = [f for f in faces if 0.6 * w <= f[2] <= 1.7 * w]
+            faces = [f for f in faces if FACE_SIZE_CHANGE[0] * w <= f[2] <= FACE_SIZE_CHANGE[1] * w]
             if not faces:
                 self._box = None
                 return None

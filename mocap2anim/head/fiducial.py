@@ -334,7 +334,8 @@ class FiducialTracker:
                 corners, ids, _ = self._detector.detectMarkers(half)
                 found = self._pick(corners, ids)
                 if found is not None:          # a half-resolution pixel centre i is at 2 i + 0.5
-                    return _subpixel_corners(grey, found[0] * 2.0 + np.array([x0 + 0.5, y0 + 0.5])), found[1], 2
+                    full = found[0] * 2.0 + np.array([x0 + 0.5, y0 + 0.5])
+                    return _subpixel_corners(grey, full), found[1], 2
             corners, ids, _ = self._detector.detectMarkers(crop)
             found = self._pick(corners, ids)
             if found is not None:
