@@ -91,6 +91,28 @@ def test_first_frame_labelling_survives_clutter_and_rotation():
     np.testing.assert_allclose(labelled, truth, atol=1e-9)
 
 
+@pytest.mark.parametrize("mode", ["uv", "colour", "intensity"])
+def test_labels_come_back_after_the_face_jumps(mode):
+    """A cut (or a gap in the recording) moves the face to another pose between two frames: same-coloured
+    markers each caught the other's detection and kept it for good. The layout check labels them afresh
+    in the next frame."""
+    layout = load_layout(LAYOUTS / "seed_11_markers.json")
+    clip = render_face_markers(layout, mode, 300, static=True, seed=3, fps=30)
+    order = list(range(300)) + list(range(150, 300)) + list(range(150))      # two jumps
+    tracker = FaceMarkerTracker(layout, mode)
+    if tracker.needs_warmup:
+        tracker.warm_up(clip.frames[:10])
+    wrong = []
+    for k, j in enumerate(order):
+        r = tracker(clip.frames[j], k / 30)
+        wrong.append(bool((np.nan_to_num(np.linalg.norm(r.xy_px - clip.truth_px[j], axis=1)) > 5).any()))
+    wrong = np.array(wrong)
+    # Measured: 0 / 1 / 0 frames with a wrong label (the frame at the first jump); before the check,
+    # every frame after the first jump (150 + 149).
+    assert not wrong[:300].any() and wrong[300:450].sum() <= 2 and wrong[450:].sum() <= 2, \
+        (wrong[:300].sum(), wrong[300:450].sum(), wrong[450:].sum())
+
+
 def test_layout_errors(tmp_path):
     bad = tmp_path / "bad.json"
     bad.write_text(json.dumps({"format": "mocap2anim.layout", "markers": [

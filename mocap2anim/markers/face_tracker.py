@@ -22,7 +22,8 @@ from ..errors import InputError
 from .layout import MarkerLayout
 from .segment import MarkerClass, calibrate_ranges, segment
 
-__all__ = ["FaceMarkerTracker", "FaceMarkers", "PointFilters", "fit_similarity", "label_first_frame"]
+__all__ = ["FaceMarkerTracker", "FaceMarkers", "PointFilters", "fit_similarity", "label_first_frame",
+           "layout_residual"]
 
 #: Chi-square gate for a 2D innovation (99.9 %).
 GATE_CHI2 = 13.8
@@ -36,6 +37,13 @@ EXTRA_CANDIDATES = 4
 #: While the markers are followed, they are looked for in the box around them grown by this share of
 #: its size on each side, and at least SEARCH_MARGIN_PX (a face moves less than that between frames).
 SEARCH_MARGIN, SEARCH_MARGIN_PX = 0.5, 48
+#: The followed markers are checked against the layout every frame: where the layout fitted to them
+#: (a similarity) misses them by more than RELABEL_RESIDUAL (RMS, eye separations) and a labelling
+#: afresh fits RELABEL_GAIN times better, labels were lost (a jump of the face: a cut, a gap in the
+#: recording; same-coloured markers each caught the other's detection) and the fresh labels are taken.
+#: On the synthetic takes' expressions the labels in use miss the layout by 0.02 (0.05 at worst); after
+#: a jump by 0.07-0.28, where labelling afresh gives 0.01-0.03.
+RELABEL_RESIDUAL, RELABEL_GAIN = 0.06, 0.5
 
 
 @dataclass(frozen=True, slots=True)
@@ -111,6 +119,19 @@ def label_first_frame(layout_xy: np.ndarray, colours: list[str], detections: dic
     if return_projection:
         return assigned, layout_xy @ (scale * R).T + t
     return assigned
+
+
+def layout_residual(layout_xy: np.ndarray, xy: np.ndarray) -> float:
+    """RMS distance (layout units: eye separations) between image points ``xy`` (N, 2; NaN rows left
+    out) and the layout ``layout_xy`` (N, 2) fitted to them by a similarity; inf under 3 points."""
+    ok = np.isfinite(xy).all(axis=1)
+    if ok.sum() < 3:
+        return float("inf")
+    scale, R, t = fit_similarity(layout_xy[ok], xy[ok])
+    if not scale > 0:
+        return float("inf")
+    miss = layout_xy[ok] @ (scale * R).T + t - xy[ok]
+    return float(np.sqrt((miss ** 2).sum(axis=1).mean()) / scale)
 
 
 class PointFilters:
@@ -261,6 +282,11 @@ class FaceMarkerTracker:
         self._missed[:] = np.where(found, 0, np.where(unseen, COAST_FRAMES, 10 ** 6))
         self._labelled = True
 
+    def _labelled_now(self) -> FaceMarkers:
+        """The markers just labelled (from the layout), as this frame's result."""
+        xy = np.where(self._missed[:, None] == 0, self._filters.positions, np.nan)
+        return FaceMarkers(xy, self._missed == 0)
+
     def __call__(self, image: np.ndarray, time_s: float | None = None) -> FaceMarkers:
         N = len(self.layout.markers)
         detections = self._detect(image)
@@ -270,8 +296,7 @@ class FaceMarkerTracker:
             self._initialise(detections)
             if not self._labelled:
                 return FaceMarkers(np.full((N, 2), np.nan), np.zeros(N, bool))
-            xy = np.where(self._missed[:, None] == 0, self._filters.positions, np.nan)
-            return FaceMarkers(xy, self._missed == 0)
+            return self._labelled_now()
         # Predict (constant velocity; a marker unseen for a while stops coasting).
         f = self._filters
         S_inv = f.predict(dt, stop=self._missed >= COAST_FRAMES)
@@ -292,6 +317,13 @@ class FaceMarkerTracker:
                 f.update(i, det[c], S_inv[i])
                 matched[i] = True
         self._missed = np.where(matched, 0, self._missed + 1)
+        if self.override is None and matched.sum() >= 3:
+            tracked = layout_residual(self.layout.neutral, np.where(matched[:, None], f.positions, np.nan))
+            if tracked > RELABEL_RESIDUAL:
+                fresh = label_first_frame(self.layout.neutral, self.colours, detections)
+                if layout_residual(self.layout.neutral, fresh) < RELABEL_GAIN * tracked:
+                    self._initialise(detections)
+                    return self._labelled_now()
         if not matched.any() and all(len(d) == 0 for d in detections.values()):
             # Nothing seen at all: the face is gone; label afresh when it comes back.
             if (self._missed > 30).all():
