@@ -426,6 +426,7 @@ class PupilTracker:
         self._frame = -1
         self.haar_full = 0
         self.haar_local = 0
+        self._width_hint: float | None = None
         self._start_over()
 
     @property
@@ -463,7 +464,7 @@ class PupilTracker:
     def _start_over(self) -> None:
         """Forget the face and everything learnt from it (the neutral gaze, the performer's open eyes)."""
         self._forget_following()
-        self._width_hint: float | None = None             # the face's expected width, after forget_face
+        self._width_hint = None                           # the face's expected width, after forget_face
         self._hint_frames = 0
         self._neutral: list[np.ndarray] = []           # pupil offsets in face-box units
         self._neutral_offset: np.ndarray | None = None
