@@ -192,9 +192,13 @@ def _calibrated_layout(whole: Job, path: Path) -> str:
 
 
 def job_hash(job: Job) -> str:
-    """A hash of the input file (size, and its first and last megabyte) and the options."""
+    """A hash of the input file (size, and its first and last megabyte), the options and the version of
+    mocap2anim (a take tracked by another version is tracked again)."""
+    from . import __version__
+
     h = hashlib.sha256()
-    h.update(json.dumps({"track": job.track, "exports": job.exports}, sort_keys=True, default=str).encode())
+    h.update(json.dumps({"track": job.track, "exports": job.exports, "version": __version__}, sort_keys=True,
+                        default=str).encode())
     p = Path(job.input)
     if p.is_file():
         size = p.stat().st_size

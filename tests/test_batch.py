@@ -34,7 +34,7 @@ def test_local_batch_runs_every_take_and_reports_the_broken_one(tmp_path, capsys
     assert not (tmp_path / "out" / "take9.json").exists()
 
 
-def test_rerun_skips_up_to_date_takes_and_redoes_changed_ones(tmp_path, capsys):
+def test_rerun_skips_up_to_date_takes_and_redoes_changed_ones(tmp_path, capsys, monkeypatch):
     toml = _batch(tmp_path)
     (tmp_path / "shots" / "take9.mp4").unlink()
     assert main(["batch", str(toml)]) == 0
@@ -45,6 +45,13 @@ def test_rerun_skips_up_to_date_takes_and_redoes_changed_ones(tmp_path, capsys):
     by_name = {r["name"]: r for r in results}
     assert by_name["take0"]["skipped"] and by_name["take2"]["skipped"]
     assert not by_name["take1"]["skipped"] and by_name["take1"]["frames"] == 12
+    import mocap2anim
+    from mocap2anim.batch import job_hash
+
+    job = load_batch(toml)[0]                  # another version of mocap2anim tracks the take again
+    digest = job_hash(job)
+    monkeypatch.setattr(mocap2anim, "__version__", mocap2anim.__version__ + ".post1")
+    assert job_hash(job) != digest
 
 
 def test_batch_file_errors_name_the_entry(tmp_path, capsys):
