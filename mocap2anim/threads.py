@@ -12,22 +12,18 @@ from __future__ import annotations
 
 import contextlib
 import os
-from typing import Iterator
 
 __all__ = ["one_blas_thread", "share_cores"]
 
 
-@contextlib.contextmanager
-def one_blas_thread() -> Iterator[None]:
-    """Within the block, BLAS (NumPy's and SciPy's) runs on the calling thread only (when
-    ``threadpoolctl`` is installed; otherwise as it is)."""
+def one_blas_thread() -> contextlib.AbstractContextManager:
+    """BLAS (NumPy's and SciPy's) on the calling thread only, from now on; leaving the returned context
+    (``with one_blas_thread():``) gives the threads back. Nothing when ``threadpoolctl`` is not installed."""
     try:
         from threadpoolctl import threadpool_limits
     except ImportError:
-        yield
-        return
-    with threadpool_limits(limits=1, user_api="blas"):
-        yield
+        return contextlib.nullcontext()
+    return threadpool_limits(limits=1, user_api="blas")
 
 
 def share_cores(workers: int) -> None:
@@ -36,8 +32,4 @@ def share_cores(workers: int) -> None:
     import cv2
 
     cv2.setNumThreads(max(1, (os.cpu_count() or 1) // max(1, workers)))
-    try:
-        from threadpoolctl import threadpool_limits
-    except ImportError:
-        return
-    threadpool_limits(limits=1, user_api="blas")
+    one_blas_thread()

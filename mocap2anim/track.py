@@ -155,6 +155,12 @@ class TrackOptions:
         return d
 
 
+def _open_source(uri: str | os.PathLike, options: TrackOptions):
+    """The frames of ``uri`` as the options read them (image rate, rotation, deinterlacing)."""
+    return open_frames(uri, options.images_fps, autorotate=options.autorotate,
+                       deinterlace=options.deinterlace, field_rate=options.field_rate)
+
+
 def track(uri: str, options: TrackOptions | None = None, progress: bool | None = None,
           on_frame: Callable[[int], None] | None = None, frames: tuple[int, int] | None = None) -> Take:
     """Track every frame of ``uri`` and return the take.
@@ -184,8 +190,7 @@ def track(uri: str, options: TrackOptions | None = None, progress: bool | None =
     options = options or TrackOptions()
     options.check()
     times = _Columns()
-    with open_frames(uri, options.images_fps, autorotate=options.autorotate, deinterlace=options.deinterlace,
-                     field_rate=options.field_rate) as source:
+    with _open_source(uri, options) as source:
         head = _head_recorder(options, source.width_px, source.height_px)
         face = _face_recorder(options)
         pupils = _PupilRecorder() if options.pupils else None
@@ -254,8 +259,7 @@ def head_rig_search(uri: str | os.PathLike, options: TrackOptions) -> Iterator[t
         raise InputError(f"the debug overlay shows the head rig's search: it needs --head markers3 or "
                          f"markers3-approx, not {options.head!r}")
     options.check()
-    with open_frames(uri, options.images_fps, autorotate=options.autorotate, deinterlace=options.deinterlace,
-                     field_rate=options.field_rate) as source:
+    with _open_source(uri, options) as source:
         recorder = _head_recorder(options, source.width_px, source.height_px)
         assert recorder is not None
         recorder.report_calibration = False      # track() has said it already
@@ -349,8 +353,7 @@ PUPIL_CALIBRATION_FRAMES = 90
 
 
 def _calibrate_on_the_first_frames(uri: str, options: TrackOptions, tracker) -> None:
-    with open_frames(uri, options.images_fps, autorotate=options.autorotate, deinterlace=options.deinterlace,
-                     field_rate=options.field_rate) as source:
+    with _open_source(uri, options) as source:
         for k, frame in enumerate(source):
             tracker(frame.image)
             if tracker.calibrated or k + 1 >= PUPIL_CALIBRATION_FRAMES:

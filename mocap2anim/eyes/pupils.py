@@ -503,10 +503,13 @@ class PupilTracker:
             return None
         self.haar_local += 1
         centre = np.array([x + w / 2, y + h / 2])
+        own: float | None = None
         for f in detect_faces(grey[y0:y1, x0:x1], min_size=int(lo * w), max_size=int(hi * w)):
             f = f.astype(np.float64) + [x0, y0, 0, 0]
-            if np.all((f[:2] <= centre) & (centre <= f[:2] + f[2:])) and (
-                    _eyes_score(grey, f) > _eyes_score(grey, self._box)):
+            if not np.all((f[:2] <= centre) & (centre <= f[:2] + f[2:])):
+                continue
+            own = _eyes_score(grey, self._box) if own is None else own
+            if _eyes_score(grey, f) > own:
                 return f
         return None
 

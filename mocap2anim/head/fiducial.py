@@ -73,6 +73,11 @@ ALIGN_MIN_CORRELATION = 0.6
 HALF_RES_MIN_SIDE_PX = 64.0
 
 
+def _mean_side(corners: np.ndarray) -> float:
+    """Mean side (pixels) of a quad's (4, 2) corners."""
+    return float(np.mean(np.linalg.norm(np.roll(corners, -1, axis=0) - corners, axis=1)))
+
+
 def _marker_template(dictionary: "cv2.aruco.Dictionary", marker_id: int, cell_px: int):
     """(image (S, S) uint8, corners (4, 2) float32): the marker's pattern with a white quiet zone, and
     where the black square's outer corners lie in it (pixel centres at integer coordinates)."""
@@ -118,7 +123,7 @@ def align_marker(grey: np.ndarray, corners: np.ndarray, dictionary: "cv2.aruco.D
     """
     corners = np.asarray(corners, np.float64)
     cells = dictionary.markerSize + 2
-    edge = float(np.mean(np.linalg.norm(np.roll(corners, -1, axis=0) - corners, axis=1)))
+    edge = _mean_side(corners)
     cell_px = int(np.clip(round(edge / cells), *ALIGN_CELL_PX))
     cache = {} if cache is None else cache
     key = (marker_id, cell_px)
@@ -416,7 +421,7 @@ class FiducialTracker:
         return near
 
     def _update_box(self, corners: np.ndarray, shape: tuple[int, ...]) -> None:
-        self._side_px = float(np.mean(np.linalg.norm(np.roll(corners, -1, axis=0) - corners, axis=1)))
+        self._side_px = _mean_side(corners)
         lo, hi = corners.min(axis=0), corners.max(axis=0)
         pad = (hi - lo).max() * 0.75 + 8
         h, w = shape[:2]

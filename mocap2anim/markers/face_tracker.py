@@ -317,8 +317,9 @@ class FaceMarkerTracker:
                 f.update(i, det[c], S_inv[i])
                 matched[i] = True
         self._missed = np.where(matched, 0, self._missed + 1)
+        xy = np.where(matched[:, None], f.positions, np.nan)
         if self.override is None and matched.sum() >= 3:
-            tracked = layout_residual(self.layout.neutral, np.where(matched[:, None], f.positions, np.nan))
+            tracked = layout_residual(self.layout.neutral, xy)
             if tracked > RELABEL_RESIDUAL:
                 fresh = label_first_frame(self.layout.neutral, self.colours, detections)
                 if layout_residual(self.layout.neutral, fresh) < RELABEL_GAIN * tracked:
@@ -328,5 +329,4 @@ class FaceMarkerTracker:
             # Nothing seen at all: the face is gone; label afresh when it comes back.
             if (self._missed > 30).all():
                 self._labelled = False
-        xy = np.where(matched[:, None], f.positions, np.nan)
         return FaceMarkers(xy, matched)
