@@ -22,8 +22,8 @@ from synth_rig_scenes import CONDITIONS, render_rig_clip
 FRAMES = 72
 SEED = 11
 #: Posed share of the eligible frames, per condition (measured on this material, with a margin).
-MIN_POSED = {"easy": 0.99, "clutter": 0.55, "skin": 0.8, "orange_ball": 0.85, "dip": 0.99, "blur": 0.4,
-             "hand": 0.8, "merge": 0.95, "distortion": 0.99}
+MIN_POSED = {"easy": 0.99, "clutter": 0.65, "skin": 0.97, "orange_ball": 0.93, "dip": 0.99, "blur": 0.4,
+             "hand": 0.95, "merge": 0.95, "distortion": 0.99}
 #: The README's figures for markers3 over the posed frames of every condition.
 MEDIAN_DEG, P95_DEG = 0.5, 1.5
 
@@ -169,3 +169,35 @@ def test_an_acquisition_confirmed_by_the_next_frame_is_posed_in_the_take_and_the
     np.testing.assert_array_equal([pose.found for _, pose, _ in rows], head.valid)
     _, pose, search = rows[0]
     np.testing.assert_array_equal(search.candidates.xy_px[search.chosen], pose.points_px)
+
+
+@pytest.mark.slow
+def test_a_marker_on_a_surface_of_its_own_hue_is_found_by_its_contrast(request, tmp_path_factory):
+    """On the espresso crema a marker's range takes in the crema with it, and the range's floor cannot
+    cut it out; near its prediction the centre-surround search finds it (what keeps the rig followed
+    across the cup)."""
+    from mocap2anim.axes import matrix_from_quat
+    from mocap2anim.head.three_point import ThreePointTracker
+    from mocap2anim.markers.candidates import find_candidate_near, find_candidates
+    from synth_rig_scenes import F_PX, RADIUS_M, RIG
+
+    clip, frames = _clip_and_frames(_cache(request, tmp_path_factory), "clutter", FRAMES)
+    tracker = ThreePointTracker(clip.camera)
+    cls = tracker.warm_up(frames[:tracker.warmup_frames])
+    merged, found, astray = 0, 0, 0
+    for k, image in enumerate(frames):
+        cands = find_candidates(image, cls.range, "colour", cls.min_area_px, cls.max_area_px)
+        cam = RIG.points_m @ matrix_from_quat(clip.quat_wxyz[k]).T + clip.translation_m[k]
+        for xy, point, seen in zip(clip.points_px[k], cam, clip.visible[k]):
+            if not seen or (len(cands) and np.min(np.linalg.norm(cands.xy_px - xy, axis=1)) <= 2.0):
+                continue
+            merged += 1
+            radius = F_PX * RADIUS_M / float(np.linalg.norm(point))
+            near = find_candidate_near(image, cls.range, "colour", xy + (2.0, -2.0), radius, radius)
+            off = float(np.linalg.norm(near.xy_px[0] - xy)) if len(near) else None
+            found += off is not None and off <= 1.5
+            astray += off is not None and off > 3.0
+    print(f"markers missing from the range's candidates: {merged}; found by contrast: {found}; "
+          f"a blob elsewhere: {astray}")
+    assert merged >= 10                           # the crema case is in the material
+    assert found >= 0.15 * merged                 # measured 4 of 20 with the prediction 2.8 px off

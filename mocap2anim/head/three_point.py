@@ -36,7 +36,7 @@ import numpy as np
 from ..axes import euler_seed_from_quat, quat_angle_between, quat_from_euler_seed, quat_from_matrix
 from ..camera import Camera
 from ..errors import InputError
-from ..markers.candidates import Candidates, find_candidates
+from ..markers.candidates import Candidates, find_candidate_near, find_candidates
 from ..markers.segment import COLOUR_HUES, MarkerClass, MarkerRange, range_mask
 
 __all__ = ["HeadRig", "ThreePointPose", "order_seed_rule", "Correspondence", "pose_approx",
@@ -238,8 +238,19 @@ MAX_STEP_DEG = 25.0
 REACQUIRE_FRAMES = 15
 #: Up to this many frames after the last sighting the markers are looked for near their predictions only.
 TRACK_FRAMES = 3
-#: While tracking, a marker's radius changes by less than this log-ratio from one sighting to the next.
+#: While tracking, a marker's radius changes by less than this log-ratio from one sighting to the next...
 TRACK_SIZE_LOG = 0.4
+#: ...unless its blob is centred within this share of its radius of where it was predicted (a marker
+#: touching a surface of its hue grows a little to one side; clutter standing in for it is not centred).
+TRACK_CENTRED = 0.35
+#: A followed marker missing from the candidates is looked for by contrast at its prediction
+#: (:func:`~mocap2anim.markers.candidates.find_candidate_near`) when it moves at most this many of its
+#: radii a frame.
+FILL_IN_SPEED = 1.0
+#: While tracking, the markers' sizes against their solved depths may spread this much (:data:`SIZE_SPREAD`
+#: for acquisitions) when each blob is centred where predicted (:data:`TRACK_CENTRED`, plus a pixel):
+#: blur and partial cover change a blob's size, the prediction vouches for its place.
+TRACK_SIZE_SPREAD = 0.8
 #: A re-acquisition this many frames after the last sighting or fewer carries the markers' velocity.
 VELOCITY_GAP_FRAMES = 4
 #: Two markers predicted closer than this many radii, edge to edge, are merging: the frame is lost.
@@ -270,6 +281,8 @@ class RigHypothesis:
     translation_m : (3,) float array
     size_cost : float
         Sum of squared log ratios of observed to predicted marker radii.
+    size_spread : float
+        Their ratios' spread, max - min over the mean (:data:`SIZE_SPREAD`).
     cost : float
         What the chooser minimises (size, candidate quality, continuity).
     """
@@ -280,12 +293,14 @@ class RigHypothesis:
     translation_m: np.ndarray
     size_cost: float
     cost: float
+    size_spread: float = 0.0
 
 
 def rig_hypotheses(cands: Candidates, rig: HeadRig, camera: Camera, previous: np.ndarray | None = None,
                    predicted_px: np.ndarray | None = None, gate_px: float | None = None,
                    max_candidates: int = 10, position_weight: float = 1.0,
-                   max_step_deg: float = MAX_STEP_DEG) -> list[RigHypothesis]:
+                   max_step_deg: float = MAX_STEP_DEG,
+                   size_spread: float = SIZE_SPREAD) -> list[RigHypothesis]:
     """Every labelled triple of candidates that is a plausible pose of the rig, best first.
 
     A triple must have markers of similar size, a front marker no farther from the left-right
@@ -307,6 +322,8 @@ def rig_hypotheses(cands: Candidates, rig: HeadRig, camera: Camera, previous: np
     gate_px : float, optional
     max_candidates : int
         Only the best-scored this many candidates are combined.
+    size_spread : float
+        :data:`SIZE_SPREAD`, or looser when the markers are followed (their positions are evidence).
 
     Returns
     -------
@@ -342,13 +359,13 @@ def rig_hypotheses(cands: Candidates, rig: HeadRig, camera: Camera, previous: np
                 if allowed is not None and not allowed[[0, 1, 2], index].all():
                     continue
                 out.extend(_solve_triple(index, xy, radius, score, rig, camera, f, R_m, previous,
-                                         predicted_px, position_weight, max_step_deg))
+                                         predicted_px, position_weight, max_step_deg, size_spread))
     out.sort(key=lambda h: h.cost)
     return out
 
 
 def _solve_triple(index, xy, radius, score, rig, camera, f, R_m, previous, predicted_px,
-                  position_weight, max_step_deg) -> list[RigHypothesis]:
+                  position_weight, max_step_deg, size_spread) -> list[RigHypothesis]:
     pts = np.ascontiguousarray(xy[index], dtype=np.float64)
     n, rvecs, tvecs = cv2.solveP3P(rig.points_m, pts, camera.matrix, camera.dist_coeffs,
                                    flags=cv2.SOLVEPNP_P3P)
@@ -365,7 +382,7 @@ def _solve_triple(index, xy, radius, score, rig, camera, f, R_m, previous, predi
         ratio = radius[index] * np.linalg.norm(cam, axis=1) / (f * R_m)
         if np.any(ratio < SIZE_RATIO[0]) or np.any(ratio > SIZE_RATIO[1]):
             continue
-        if np.ptp(ratio) > SIZE_SPREAD * float(np.mean(ratio)):
+        if np.ptp(ratio) > size_spread * float(np.mean(ratio)):
             continue
         q = quat_from_matrix(R)
         size_cost = float(np.sum(np.log(ratio / np.mean(ratio)) ** 2))
@@ -379,7 +396,8 @@ def _solve_triple(index, xy, radius, score, rig, camera, f, R_m, previous, predi
             cost += turn / 90.0                 # acquisition: of mirror poses, the one nearer frontal
         if predicted_px is not None:
             cost += position_weight * float(np.mean(np.sum((pts - predicted_px) ** 2, axis=1))) / 100.0
-        found.append(RigHypothesis(index, pts, q, tvec.ravel().astype(np.float64), size_cost, cost))
+        found.append(RigHypothesis(index, pts, q, tvec.ravel().astype(np.float64), size_cost, cost,
+                                   float(np.ptp(ratio) / np.mean(ratio))))
     return found
 
 
@@ -394,6 +412,11 @@ class RigCalibration:
     contrast : float
         The chosen markers' median contrast against their surround (see
         :class:`~mocap2anim.markers.candidates.Candidates`).
+    least_contrast : float
+        Their 10th percentile: a marker that sits against a surface nearly as vivid as itself (skin,
+        a red cup) stands out this little from the start.
+    radius_px : float
+        The chosen markers' median radius.
     strict : bool
         All three markers stood out from their surround; False when one had to be taken against a
         neighbour as vivid as itself (then acquisitions allow that too).
@@ -402,6 +425,8 @@ class RigCalibration:
     marker: MarkerClass
     contrast: float
     strict: bool
+    least_contrast: float = 0.0
+    radius_px: float = 0.0
 
 
 def calibrate_rig(frames: list[np.ndarray], rig: HeadRig, camera: Camera, mode: str = "colour",
@@ -456,8 +481,9 @@ def calibrate_rig(frames: list[np.ndarray], rig: HeadRig, camera: Camera, mode: 
                          f"set it by hand (--head-ranges)")
     _, rng, chosen, _ = best
     cls = _refine_range(frames, hsvs, mode, rng, chosen)
-    contrast = float(np.median(np.concatenate([c.contrast for _, c in chosen])))
-    return RigCalibration(cls, contrast, strict)
+    contrasts = np.concatenate([c.contrast for _, c in chosen])
+    return RigCalibration(cls, float(np.median(contrasts)), strict, float(np.percentile(contrasts, 10)),
+                          float(np.median(np.concatenate([c.radius_px for _, c in chosen]))))
 
 
 #: Hue bands centred within this of the named colour are tried before the others (OpenCV hue units).
@@ -565,23 +591,37 @@ ACQUIRE_MARGIN = 0.5
 #: ...whose markers stand out from their surround by at least this fraction of the calibrated
 #: markers' contrast (vividness against a ring around them)...
 ACQUIRE_CONTRAST = 0.4
+#: ...for round ones (:data:`CONFIRM_ROUNDNESS`) at the take's first acquisition, never more than this
+#: fraction of the least contrast the calibrated markers showed (:attr:`RigCalibration.least_contrast`)...
+LEAST_CONTRAST_SHARE = 0.8
+#: ...and none smaller than this fraction of the calibrated markers' radius (specks of clutter far
+#: apart make a "rig" metres away)...
+ACQUIRE_MIN_RADIUS = 0.4
 #: ...or, with a range set by hand, by this much.
 DEFAULT_ACQUIRE_CONTRAST = 0.08
 
 
 def _unambiguous(hyps: list[RigHypothesis], cands: Candidates, min_contrast: float,
-                 unique: bool = True, all_three: bool = True) -> list[RigHypothesis]:
+                 unique: bool = True, all_three: bool = True, round_contrast: float | None = None,
+                 min_radius_px: float = 0.0) -> list[RigHypothesis]:
     """The best hypothesis of a search over the whole frame, if it is clearly the rig (else none):
-    round markers that stand out from their surround (fluorescent paint, retro-reflectors) and, for a
-    new acquisition (``unique``), no rival triple of other candidates nearly as good."""
-    def stands_out(c: np.ndarray) -> bool:
+    round markers that stand out from their surround (fluorescent paint, retro-reflectors) by
+    ``min_contrast`` (``round_contrast`` for the roundest, :data:`CONFIRM_ROUNDNESS`), none smaller than
+    ``min_radius_px``, and, for a new acquisition (``unique``), no rival triple of other candidates
+    nearly as good."""
+    round_contrast = min_contrast if round_contrast is None else round_contrast
+
+    def stands_out(index: np.ndarray) -> bool:
+        c = cands.contrast[index]
+        # Relative to what each must show: less for a round blob (a round marker against skin).
+        share = c / np.where(cands.roundness[index] >= CONFIRM_ROUNDNESS, round_contrast, min_contrast)
         if all_three:
-            return bool(c.min() >= min_contrast)
+            return bool(share.min() >= 1.0)
         # Two of the three clearly; the third may sit against something as vivid as itself.
-        return bool(np.sort(c)[1] >= min_contrast and c.min() >= -0.1)
+        return bool(np.sort(share)[1] >= 1.0 and c.min() >= -0.1)
 
     hyps = [h for h in hyps if np.all(cands.roundness[h.index] >= ACQUIRE_ROUNDNESS)
-            and stands_out(cands.contrast[h.index])]
+            and cands.radius_px[h.index].min() >= min_radius_px and stands_out(h.index)]
     if not hyps or not unique:
         return hyps[:1]
     best = hyps[0]
@@ -691,6 +731,8 @@ class ThreePointTracker:
         self._since_seen = 10 ** 6
         self._marker_v: list[float] = []
         self.acquire_contrast = DEFAULT_ACQUIRE_CONTRAST
+        self.round_acquire_contrast = DEFAULT_ACQUIRE_CONTRAST
+        self.acquire_min_radius = 0.0
         self.acquire_all_three = True
         self.rejected = 0                               # candidates seen but not chosen, last frame
         self.last_search: RigSearch | None = None       # what the last frame's search saw
@@ -709,6 +751,11 @@ class ThreePointTracker:
         found = calibrate_rig(list(frames), self.rig, self.camera, self.mode, self.colour)
         self.marker = found.marker
         self.acquire_contrast = max(DEFAULT_ACQUIRE_CONTRAST, ACQUIRE_CONTRAST * found.contrast)
+        # At the first acquisition a round marker needs as much contrast as the calibrated markers showed,
+        # not more: one seen against skin in every calibration frame must not be refused for it.
+        least = LEAST_CONTRAST_SHARE * found.least_contrast
+        self.round_acquire_contrast = max(DEFAULT_ACQUIRE_CONTRAST, min(self.acquire_contrast, least))
+        self.acquire_min_radius = ACQUIRE_MIN_RADIUS * found.radius_px
         self.acquire_all_three = found.strict
         return self.marker
 
@@ -813,11 +860,19 @@ class ThreePointTracker:
             self._roi = _around(predicted, 2 * gate)
             cands = find_candidates(image, rng, self.mode, cls.min_area_px, cls.max_area_px,
                                     roi=self._roi)
+            cands = self._fill_in(image, rng, cands, predicted)
+            if len(cands):
+                # Nearest a prediction first: the triple is combined from the first few.
+                cands = cands.take(np.argsort(np.min(np.linalg.norm(
+                    cands.xy_px[:, None, :] - predicted[None], axis=2), axis=1), kind="stable"))
             hyps = rig_hypotheses(cands, self.rig, self.camera, self._previous, predicted, gate,
-                                  max_step_deg=MAX_STEP_DEG * since)
+                                  max_step_deg=MAX_STEP_DEG * since, size_spread=TRACK_SIZE_SPREAD)
             # The gate widens with the markers' speed (a fast head is predicted less well); what is
             # found out there, beyond a marker's own reach, must look like a marker (stand out from its
             # surround as the calibrated ones do), not a dull blob of clutter in the markers' hue.
+            centred = [bool(np.all(np.linalg.norm(h.points_px - predicted, axis=1)
+                                   <= TRACK_CENTRED * self._radii + 1.0)) for h in hyps]
+            hyps = [h for h, c in zip(hyps, centred) if h.size_spread <= SIZE_SPREAD or c]
             hyps = [h for h in hyps
                     if np.all((np.linalg.norm(h.points_px - predicted, axis=1) <= near)
                               | ((cands.contrast[h.index] >= self.acquire_contrast)
@@ -825,8 +880,10 @@ class ThreePointTracker:
             # Each marker keeps its size from frame to frame: an orange ball or a sliver of a
             # half-hidden marker near the prediction is not it. When the triple that fits best
             # fails that, the frame is lost: the next best is then often clutter standing in for it.
-            keeps = [bool(np.all(np.abs(np.log(cands.radius_px[h.index] / self._radii)) < TRACK_SIZE_LOG))
-                     for h in hyps]
+            keeps = [bool(np.all(
+                (np.abs(np.log(cands.radius_px[h.index] / self._radii)) < TRACK_SIZE_LOG)
+                | (np.linalg.norm(h.points_px - predicted, axis=1) <= TRACK_CENTRED * self._radii)))
+                for h in hyps]
             kept = [h for h, k in zip(hyps, keeps) if k]
             if hyps and not keeps[0] and kept:
                 # The triple that fits best has a marker of the wrong size. A part of the same blob
@@ -850,19 +907,44 @@ class ThreePointTracker:
             # others' do (a front marker re-found where a side one was heading is a label swap, a pose
             # 40-90 deg off that the wide gate and turn bound of a re-acquisition let through).
             hyps = [h for h in hyps if _labels_follow(h.points_px, predicted)]
-            hyps = _unambiguous(hyps, cands, self.acquire_contrast, all_three=self.acquire_all_three)
+            hyps = self._unambiguous(hyps, cands)
             if hyps:
                 return (hyps, cands, "reacquired") if self._confirmed(hyps[0], cands) else ([], cands,
                                                                                              "acquiring")
         # A new acquisition; after a loss it may also correct a last pose that was wrong. Markers that
         # are not all round wait for the next frame to agree (:data:`CONFIRM_ROUNDNESS`).
-        hyps = _unambiguous(rig_hypotheses(cands, self.rig, self.camera), cands, self.acquire_contrast,
-                            all_three=self.acquire_all_three)
+        hyps = self._unambiguous(rig_hypotheses(cands, self.rig, self.camera), cands)
         if not hyps:
             return hyps, cands, "acquired"
         if self._confirmed(hyps[0], cands):
             return hyps, cands, "acquired"
         return [], cands, "acquiring"
+
+    def _fill_in(self, image: np.ndarray, rng: MarkerRange, cands: Candidates,
+                 predicted: np.ndarray) -> Candidates:
+        """``cands`` and, for each followed marker with no candidate within its radius of its prediction,
+        the blob that stands out there by contrast (:func:`find_candidate_near`: a marker on a surface of
+        its own hue merges with it in the range)."""
+        for xy, r, v in zip(predicted, self._radii, np.linalg.norm(self._velocity, axis=1)):
+            if v > FILL_IN_SPEED * r:
+                continue                # a fast marker is predicted too loosely to look for it so closely
+            if len(cands) and float(np.min(np.linalg.norm(cands.xy_px - xy, axis=1))) <= r:
+                continue
+            # Within its radius only: farther out, a blob of the same hue (an orange ball touching it) is
+            # likelier than the marker, which the prediction places well (it was seen a frame ago).
+            local = find_candidate_near(image, rng, self.mode, xy, float(r), max(float(r), 4.0))
+            if len(local) and abs(math.log(float(local.radius_px[0]) / r)) < TRACK_SIZE_LOG:
+                cands = cands.joined(local)
+        return cands
+
+    def _unambiguous(self, hyps: list[RigHypothesis], cands: Candidates) -> list[RigHypothesis]:
+        # The calibration saw these markers in the take's first frames: until the first acquisition a
+        # round one needs only the contrast they showed there. Later, a weak blob is likelier clutter
+        # standing in for a marker (a re-acquisition with two labels swapped passes the geometry).
+        first = self._points is None
+        return _unambiguous(hyps, cands, self.acquire_contrast, all_three=self.acquire_all_three,
+                            round_contrast=self.round_acquire_contrast if first else self.acquire_contrast,
+                            min_radius_px=self.acquire_min_radius)
 
     def _confirmed(self, hyp: RigHypothesis, cands: Candidates) -> bool:
         """Whether a new acquisition may be taken (:data:`CONFIRM_ROUNDNESS`); if not, it waits for

@@ -18,7 +18,7 @@ import numpy as np
 
 from .segment import KERNEL, MarkerRange, range_mask
 
-__all__ = ["Candidates", "find_candidates"]
+__all__ = ["Candidates", "find_candidates", "find_candidate_near"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -58,6 +58,10 @@ class Candidates:
     def take(self, idx) -> "Candidates":
         idx = np.asarray(idx, dtype=np.int64)
         return Candidates(*(getattr(self, f)[idx] for f in self.__slots__))
+
+    def joined(self, other: "Candidates") -> "Candidates":
+        """These candidates followed by ``other``'s."""
+        return Candidates(*(np.concatenate([getattr(self, f), getattr(other, f)]) for f in self.__slots__))
 
     @classmethod
     def empty(cls) -> "Candidates":
@@ -102,17 +106,9 @@ def find_candidates(image: np.ndarray, rng: MarkerRange, mode: str, min_area_px:
     if x1 < x0 or y1 < y0:
         return Candidates.empty()
     img = image[y0:y1 + 1, x0:x1 + 1]
-    if mode == "intensity":
-        hsv_roi = None
-        grey = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY) if img.ndim == 3 else img
-        weight = grey.astype(np.float32) / 255.0
-        vivid_map = weight
-    else:
-        hsv_roi = hsv[y0:y1 + 1, x0:x1 + 1] if hsv is not None else cv2.cvtColor(img, cv2.COLOR_BGR2HSV)
-        s = hsv_roi[..., 1].astype(np.float32)
-        v = hsv_roi[..., 2].astype(np.float32)
-        vivid_map = (s * v) / (255.0 * 255.0)
-        weight = np.clip((s - 0.5 * rng.s_min) / max(255.0 - 0.5 * rng.s_min, 1.0), 0.0, 1.0)
+    hsv_roi = None if mode == "intensity" else (hsv[y0:y1 + 1, x0:x1 + 1] if hsv is not None
+                                               else cv2.cvtColor(img, cv2.COLOR_BGR2HSV))
+    vivid_map, weight = _vivid_maps(img, rng, mode, hsv_roi)
     plain = cv2.morphologyEx(range_mask(img, rng, mode, hsv_roi), cv2.MORPH_OPEN, KERNEL)
     n, labels, stats, _ = cv2.connectedComponentsWithStats(plain, connectivity=8)
     if n <= 1:
@@ -137,11 +133,7 @@ def find_candidates(image: np.ndarray, rng: MarkerRange, mode: str, min_area_px:
     cxx = total(xs_f * xs_f) / np.maximum(count, 1) - mx ** 2 + 1 / 12.0      # +1/12: a pixel's own spread
     cyy = total(ys_f * ys_f) / np.maximum(count, 1) - my ** 2 + 1 / 12.0
     cxy = total(xs_f * ys_f) / np.maximum(count, 1) - mx * my
-    tr, det = cxx + cyy, np.maximum(cxx * cyy - cxy ** 2, 1e-12)
-    disc = np.sqrt(np.maximum(tr * tr / 4 - det, 0.0))
-    lo, hi = np.maximum(tr / 2 - disc, 1e-9), np.maximum(tr / 2 + disc, 1e-9)
-    fill = count / (4.0 * np.pi * np.sqrt(det))
-    roundness = np.sqrt(lo / hi) * np.minimum(fill, 1.0 / np.maximum(fill, 1e-9))
+    roundness = _roundness(count, cxx, cyy, cxy)
     vivid = total(vivid_map[ys, xs].astype(np.float64)) / np.maximum(count, 1)
     w = weight[ys, xs].astype(np.float64)
     sw = total(w)
@@ -169,6 +161,127 @@ def find_candidates(image: np.ndarray, rng: MarkerRange, mode: str, min_area_px:
     return Candidates(np.stack([cx[order] + x0, cy[order] + y0], axis=1), count[order].astype(np.int64),
                       np.sqrt(count[order] / np.pi), roundness[order], vivid[order], contrast[order],
                       score[order])
+
+
+def _roundness(count, cxx, cyy, cxy):
+    """Minor/major axis ratio of the moment ellipse times its fill (see :class:`Candidates`)."""
+    tr, det = cxx + cyy, np.maximum(cxx * cyy - cxy ** 2, 1e-12)
+    disc = np.sqrt(np.maximum(tr * tr / 4 - det, 0.0))
+    lo, hi = np.maximum(tr / 2 - disc, 1e-9), np.maximum(tr / 2 + disc, 1e-9)
+    fill = count / (4.0 * np.pi * np.sqrt(det))
+    return np.sqrt(lo / hi) * np.minimum(fill, 1.0 / np.maximum(fill, 1e-9))
+
+
+def _vivid_maps(img: np.ndarray, rng: MarkerRange, mode: str, hsv_roi: np.ndarray | None):
+    """(vividness, centroid weight) maps of an image patch, float32 (H, W) each (see
+    :func:`find_candidates`)."""
+    if mode == "intensity":
+        grey = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY) if img.ndim == 3 else img
+        weight = grey.astype(np.float32) / 255.0
+        return weight, weight
+    hsv_roi = hsv_roi if hsv_roi is not None else cv2.cvtColor(img, cv2.COLOR_BGR2HSV)
+    s = hsv_roi[..., 1].astype(np.float32)
+    v = hsv_roi[..., 2].astype(np.float32)
+    weight = np.clip((s - 0.5 * rng.s_min) / max(255.0 - 0.5 * rng.s_min, 1.0), 0.0, 1.0)
+    return (s * v) / (255.0 * 255.0), weight
+
+
+#: :func:`find_candidate_near` takes a blob whose vividness stands this far above its ring's.
+NEAR_MIN_CONTRAST = 0.03
+
+
+def find_candidate_near(image: np.ndarray, rng: MarkerRange, mode: str, xy_px: np.ndarray, radius_px: float,
+                        search_px: float, hsv: np.ndarray | None = None) -> Candidates:
+    """The blob of about ``radius_px`` that stands out most from its surround within ``search_px`` of
+    ``xy_px``: at most one candidate, found by contrast rather than by the range's floors.
+
+    A followed marker crossing a surface of its own hue and nearly its vividness (a glowing marker on
+    crema, on skin, blurred on a red cup) is in the range together with that surface, and the floor of
+    :func:`find_candidates` (a fraction of the local maximum) may not cut it out. Knowing where the
+    marker should be and how large it is, a centre-surround filter at its size finds it: the in-hue
+    vividness, smoothed, averaged over a square of the marker's area minus the mean of the ring around
+    it. The blob is then the connected part around the peak above the level halfway between its peak
+    and its ring, measured as :func:`find_candidates` measures (roundness, vividness, contrast).
+
+    Parameters
+    ----------
+    image : (H, W, 3) uint8 BGR
+    rng : MarkerRange
+        Its hue band (colour, uv) limits the search; its saturation and value floors are halved.
+    mode : {"colour", "intensity", "uv"}
+    xy_px : (2,) float array
+        Where the marker is expected.
+    radius_px : float
+        Its expected radius.
+    search_px : float
+        How far from ``xy_px`` its centre may be.
+    hsv : (H, W, 3) uint8, optional
+        Precomputed HSV of the whole image.
+
+    Returns
+    -------
+    Candidates
+        One candidate, or none when nothing there stands out by :data:`NEAR_MIN_CONTRAST`.
+    """
+    H, W = image.shape[:2]
+    r = max(float(radius_px), 1.5)
+    margin = search_px + 3.0 * r
+    x0, y0 = max(int(xy_px[0] - margin), 0), max(int(xy_px[1] - margin), 0)
+    x1, y1 = min(int(xy_px[0] + margin) + 1, W), min(int(xy_px[1] + margin) + 1, H)
+    if x1 - x0 < 3 or y1 - y0 < 3:
+        return Candidates.empty()
+    img = image[y0:y1, x0:x1]
+    hsv_roi = None if mode == "intensity" else (hsv[y0:y1, x0:x1] if hsv is not None
+                                               else cv2.cvtColor(img, cv2.COLOR_BGR2HSV))
+    vivid, weight = _vivid_maps(img, rng, mode, hsv_roi)
+    loose = MarkerRange(rng.h_min, rng.h_max, rng.s_min // 2, rng.s_max, rng.v_min // 2, rng.v_max)
+    vivid = np.where(range_mask(img, loose, mode, hsv_roi) > 0, vivid, 0.0).astype(np.float32)
+    smooth = cv2.GaussianBlur(vivid, (0, 0), max(0.7, r / 4))
+    # Centre (a square of about the marker's area) against the brightest of the four strips around it:
+    # a blob stands out from every side, the edge of a vivid surface from one side only.
+    ha = max(1, int(round(0.55 * r)))               # the centre: well inside the marker
+    hr = max(ha + 1, int(round(1.1 * r)))           # the strips: beyond its edge...
+    hb = max(hr + 2, int(round(1.9 * r)))           # ...to about twice its radius
+    pad = cv2.copyMakeBorder(smooth, hb, hb, hb, hb, cv2.BORDER_REFLECT)
+    S = cv2.integral(pad, sdepth=cv2.CV_64F)
+    sh, sw = smooth.shape
+
+    def mean(dx0: int, dx1: int, dy0: int, dy1: int) -> np.ndarray:
+        ya, yb, xa, xb = hb + dy0, hb + dy1 + 1, hb + dx0, hb + dx1 + 1
+        total = (S[yb:yb + sh, xb:xb + sw] - S[ya:ya + sh, xb:xb + sw] - S[yb:yb + sh, xa:xa + sw]
+                 + S[ya:ya + sh, xa:xa + sw])
+        return total / float((dx1 - dx0 + 1) * (dy1 - dy0 + 1))
+
+    inner = mean(-ha, ha, -ha, ha)
+    ring = np.maximum.reduce([mean(-hb, -hr, -ha, ha), mean(hr, hb, -ha, ha),
+                              mean(-ha, ha, -hb, -hr), mean(-ha, ha, hr, hb)])
+    response = inner - ring
+    gy, gx = np.mgrid[y0:y1, x0:x1]
+    reach = (gx - xy_px[0]) ** 2 + (gy - xy_px[1]) ** 2 <= search_px ** 2
+    if not reach.any():
+        return Candidates.empty()
+    response = np.where(reach, response, -np.inf)
+    py, px = np.unravel_index(int(np.argmax(response)), response.shape)
+    if response[py, px] < NEAR_MIN_CONTRAST:
+        return Candidates.empty()
+    level = 0.5 * (smooth[py, px] + ring[py, px])
+    _, labels = cv2.connectedComponents((smooth >= level).astype(np.uint8), connectivity=8)
+    own = labels == labels[py, px]
+    ys, xs = np.nonzero(own)
+    count = float(ys.size)
+    xs_f, ys_f = xs.astype(np.float64), ys.astype(np.float64)
+    mx, my = xs_f.mean(), ys_f.mean()
+    roundness = float(_roundness(count, np.mean((xs_f - mx) ** 2) + 1 / 12.0,
+                                 np.mean((ys_f - my) ** 2) + 1 / 12.0, np.mean((xs_f - mx) * (ys_f - my))))
+    w = np.clip(vivid[ys, xs] - ring[py, px], 0.0, None) * weight[ys, xs]
+    if w.sum() > 0:
+        mx, my = float(np.sum(w * xs_f) / w.sum()), float(np.sum(w * ys_f) / w.sum())
+    vividness = float(vivid[ys, xs].mean())
+    contrast = vividness - float(ring[py, px])
+    score = roundness * (vividness + max(contrast, 0.0)) / 2.0
+    return Candidates(np.array([[mx + x0, my + y0]]), np.array([int(count)]),
+                      np.array([np.sqrt(count / np.pi)]), np.array([roundness]), np.array([vividness]),
+                      np.array([contrast]), np.array([score]))
 
 
 def _cut_cores(labels: np.ndarray, n: int, stats: np.ndarray, plain: np.ndarray, vivid_map: np.ndarray,
