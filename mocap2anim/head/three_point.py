@@ -247,6 +247,9 @@ TRACK_CENTRED = 0.35
 #: (:func:`~mocap2anim.markers.candidates.find_candidate_near`) when it moves at most this many of its
 #: radii a frame.
 FILL_IN_SPEED = 1.0
+#: ...and was last seen at most this many frames ago, moving at a speed measured between two consecutive
+#: frames (a prediction carried further, or over a re-acquisition's gap, can be a marker radius or more off).
+FILL_IN_GAP = 2
 #: While tracking, the markers' sizes against their solved depths may spread this much (:data:`SIZE_SPREAD`
 #: for acquisitions) when each blob is centred where predicted (:data:`TRACK_CENTRED`, plus a pixel):
 #: blur and partial cover change a blob's size, the prediction vouches for its place.
@@ -341,27 +344,42 @@ def rig_hypotheses(cands: Candidates, rig: HeadRig, camera: Camera, previous: np
         allowed = d <= gate_px
         if not allowed.any(axis=1).all():
             return []
+    # Every labelling (left, right, front) of every triple, in a fixed order, screened at once by the
+    # sizes and the rig's extent at the depth they give; P3P only for the survivors.
+    index = _LABELLINGS[k]                                          # (M, 3)
+    r = radius[index]
+    z_est = f * R_m / r.mean(axis=1)
+    left, right, front = xy[index[:, 0]], xy[index[:, 1]], xy[index[:, 2]]
+    keep = ((r.max(axis=1) <= 2.2 * r.min(axis=1))
+            & (np.linalg.norm(front - 0.5 * (left + right), axis=1)
+               <= 1.6 * f * rig.b_m / z_est + 3 * r.max(axis=1))
+            & (np.linalg.norm(left - right, axis=1) <= 1.6 * f * rig.a_m / z_est))
+    if allowed is not None:
+        keep &= allowed[0, index[:, 0]] & allowed[1, index[:, 1]] & allowed[2, index[:, 2]]
     out: list[RigHypothesis] = []
-    for trio in itertools.combinations(range(k), 3):
-        r = radius[list(trio)]
-        if r.max() > 2.2 * r.min():
-            continue
-        z_est = f * R_m / r.mean()
-        for front in trio:
-            left_right = [i for i in trio if i != front]
-            mid = 0.5 * (xy[left_right[0]] + xy[left_right[1]])
-            if np.linalg.norm(xy[front] - mid) > 1.6 * f * rig.b_m / z_est + 3 * r.max():
-                continue
-            if np.linalg.norm(xy[left_right[0]] - xy[left_right[1]]) > 1.6 * f * rig.a_m / z_est:
-                continue
-            for left, right in (left_right, left_right[::-1]):
-                index = np.array([left, right, front])
-                if allowed is not None and not allowed[[0, 1, 2], index].all():
-                    continue
-                out.extend(_solve_triple(index, xy, radius, score, rig, camera, f, R_m, previous,
-                                         predicted_px, position_weight, max_step_deg, size_spread))
+    for labelled in index[keep]:
+        out.extend(_solve_triple(labelled, xy, radius, score, rig, camera, f, R_m, previous,
+                                 predicted_px, position_weight, max_step_deg, size_spread))
     out.sort(key=lambda h: h.cost)
     return out
+
+
+class _Labellings(dict):
+    """k -> (M, 3) int array: for every triple of k candidates (in combination order), each choice of
+    front marker (in the triple's order) and the two ways of labelling the others left and right."""
+
+    def __missing__(self, k: int) -> np.ndarray:
+        rows = []
+        for trio in itertools.combinations(range(k), 3):
+            for front in trio:
+                left_right = [i for i in trio if i != front]
+                rows.append((left_right[0], left_right[1], front))
+                rows.append((left_right[1], left_right[0], front))
+        self[k] = value = np.array(rows, dtype=np.int64).reshape(-1, 3)
+        return value
+
+
+_LABELLINGS = _Labellings()
 
 
 def _solve_triple(index, xy, radius, score, rig, camera, f, R_m, previous, predicted_px,
@@ -665,6 +683,23 @@ def _around(points: np.ndarray, margin: float) -> tuple[float, float, float, flo
     return (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
 
 
+def _merged_boxes(boxes: list[tuple[float, float, float, float]]) -> list[tuple[float, float, float, float]]:
+    """The boxes (x0, y0, x1, y1), overlapping ones replaced by the box around both (so that no blob is
+    found twice)."""
+    out = list(boxes)
+    merged = True
+    while merged:
+        merged = False
+        for i, j in itertools.combinations(range(len(out)), 2):
+            a, b = out[i], out[j]
+            if a[0] <= b[2] and b[0] <= a[2] and a[1] <= b[3] and b[1] <= a[3]:
+                out[i] = (min(a[0], b[0]), min(a[1], b[1]), max(a[2], b[2]), max(a[3], b[3]))
+                del out[j]
+                merged = True
+                break
+    return out
+
+
 _PERMUTATIONS = np.array(list(itertools.permutations(range(3))))
 
 
@@ -727,6 +762,7 @@ class ThreePointTracker:
         self._previous: np.ndarray | None = None       # last rotation (perspective), for continuity
         self._points: np.ndarray | None = None          # last labelled points (3, 2)
         self._velocity = np.zeros((3, 2))
+        self._velocity_measured = False
         self._radii = np.ones(3)                        # last radii of the labelled markers, px
         self._since_seen = 10 ** 6
         self._marker_v: list[float] = []
@@ -801,6 +837,9 @@ class ThreePointTracker:
         best = hyps[0]
         points = best.points_px
         residual = 0.0
+        # Whether the velocity was measured between this frame and the one before (a fill-in trusts
+        # only such a prediction: carried over a gap, it can be a marker radius or more off).
+        self._velocity_measured = self._points is not None and self._since_seen == 1
         if self._points is not None and self._since_seen <= TRACK_FRAMES:
             predicted = self._points + self._velocity * self._since_seen
             residual = float(np.sqrt(np.mean(np.sum((points - predicted) ** 2, axis=1))))
@@ -813,6 +852,7 @@ class ThreePointTracker:
             self._velocity = np.zeros((3, 2))
         if confirms is not None:
             self._velocity = points - confirms.points_px
+            self._velocity_measured = True
         self._points, self._since_seen = points, 1
         self._radii = cands.radius_px[best.index].astype(np.float64)
         self._remember_brightness(image, points)
@@ -857,9 +897,14 @@ class ThreePointTracker:
             if not self._velocity.any():
                 # Just acquired, the markers' speed not yet known: a fast head moves several radii a frame.
                 gate += UNKNOWN_SPEED_RADII * float(self._radii.mean()) * since
-            self._roi = _around(predicted, 2 * gate)
-            cands = find_candidates(image, rng, self.mode, cls.min_area_px, cls.max_area_px,
-                                    roi=self._roi)
+            # Only where a marker may be (within the gate of its prediction, and its blob around that):
+            # in clutter, the box around all three holds five times the pixels and most of the blobs.
+            reach = gate + 2.0 * float(self._radii.max())
+            self._roi = _around(predicted, reach)
+            cands = Candidates.empty()
+            for box in _merged_boxes([_around(xy[None], reach) for xy in predicted]):
+                cands = cands.joined(find_candidates(image, rng, self.mode, cls.min_area_px, cls.max_area_px,
+                                                     roi=box))
             cands = self._fill_in(image, rng, cands, predicted)
             if len(cands):
                 # Nearest a prediction first: the triple is combined from the first few.
@@ -924,16 +969,20 @@ class ThreePointTracker:
                  predicted: np.ndarray) -> Candidates:
         """``cands`` and, for each followed marker with no candidate within its radius of its prediction,
         the blob that stands out there by contrast (:func:`find_candidate_near`: a marker on a surface of
-        its own hue merges with it in the range)."""
+        its own hue merges with it in the range), when the prediction is a good one
+        (:data:`FILL_IN_SPEED`, :data:`FILL_IN_GAP`)."""
+        if self._since_seen > FILL_IN_GAP or not self._velocity_measured:
+            return cands
         for xy, r, v in zip(predicted, self._radii, np.linalg.norm(self._velocity, axis=1)):
             if v > FILL_IN_SPEED * r:
                 continue                # a fast marker is predicted too loosely to look for it so closely
             if len(cands) and float(np.min(np.linalg.norm(cands.xy_px - xy, axis=1))) <= r:
                 continue
             # Within its radius only: farther out, a blob of the same hue (an orange ball touching it) is
-            # likelier than the marker, which the prediction places well (it was seen a frame ago).
+            # likelier than the marker, which the prediction places well.
             local = find_candidate_near(image, rng, self.mode, xy, float(r), max(float(r), 4.0))
-            if len(local) and abs(math.log(float(local.radius_px[0]) / r)) < TRACK_SIZE_LOG:
+            if (len(local) and abs(math.log(float(local.radius_px[0]) / r)) < TRACK_SIZE_LOG
+                    and local.roundness[0] >= ACQUIRE_ROUNDNESS):
                 cands = cands.joined(local)
         return cands
 

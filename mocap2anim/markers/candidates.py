@@ -186,8 +186,10 @@ def _vivid_maps(img: np.ndarray, rng: MarkerRange, mode: str, hsv_roi: np.ndarra
     return (s * v) / (255.0 * 255.0), weight
 
 
-#: :func:`find_candidate_near` takes a blob whose vividness stands this far above its ring's.
+#: :func:`find_candidate_near` takes a blob whose vividness stands this far above its ring's...
 NEAR_MIN_CONTRAST = 0.03
+#: ...no larger than this many expected radii.
+NEAR_MAX_SIZE = 1.5
 
 
 def find_candidate_near(image: np.ndarray, rng: MarkerRange, mode: str, xy_px: np.ndarray, radius_px: float,
@@ -265,7 +267,10 @@ def find_candidate_near(image: np.ndarray, rng: MarkerRange, mode: str, xy_px: n
     if response[py, px] < NEAR_MIN_CONTRAST:
         return Candidates.empty()
     level = 0.5 * (smooth[py, px] + ring[py, px])
-    _, labels = cv2.connectedComponents((smooth >= level).astype(np.uint8), connectivity=8)
+    # No wider than a marker half again its expected size: a blob that leaks into the surface around it
+    # is then too large (and is refused for its size) rather than centred elsewhere.
+    inside = (gx - (px + x0)) ** 2 + (gy - (py + y0)) ** 2 <= (NEAR_MAX_SIZE * r) ** 2
+    _, labels = cv2.connectedComponents(((smooth >= level) & inside).astype(np.uint8), connectivity=8)
     own = labels == labels[py, px]
     ys, xs = np.nonzero(own)
     count = float(ys.size)
