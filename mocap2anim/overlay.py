@@ -77,15 +77,15 @@ _CHOSEN = ((0, 220, 0), (0, 160, 255), (255, 80, 255))          # left, right, f
 
 def draw_rig_search(image: np.ndarray, pose, search) -> np.ndarray:
     """What the head-rig tracker saw in one frame, on a copy of ``image``: every candidate blob (grey,
-    with its score), the search window while tracking (cyan), the chosen triple labelled L, R, F with
+    with its score), the windows searched while tracking (cyan), the chosen triple labelled L, R, F with
     the rig's lines, and why: how it was found, how many triples were plausible, the range, or why the
     frame is lost."""
     out = image.copy()
     h = out.shape[0]
     font = cv2.FONT_HERSHEY_SIMPLEX
     if search is not None:
-        if search.roi is not None:
-            x0, y0, x1, y1 = (int(round(v)) for v in search.roi)
+        for box in search.roi or ():
+            x0, y0, x1, y1 = (int(round(v)) for v in box)
             cv2.rectangle(out, (x0, y0), (x1, y1), (255, 255, 0), 1, cv2.LINE_AA)
         c = search.candidates
         for (x, y), r, score in zip(c.xy_px, c.radius_px, c.score):

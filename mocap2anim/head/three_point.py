@@ -659,8 +659,9 @@ class RigSearch:
     ----------
     candidates : Candidates
         Every blob in the range that was considered.
-    roi : (x0, y0, x1, y1) or None
-        The search window around the predicted markers while tracking; None for the whole frame.
+    roi : tuple of (x0, y0, x1, y1), or None
+        The windows searched while tracking (around each marker's prediction, overlapping ones merged);
+        None for the whole frame.
     how : {"tracked", "reacquired", "acquired"}
     chosen : (3,) int array or None
         Candidate indices of the left, right and front marker, when a triple was chosen.
@@ -671,7 +672,7 @@ class RigSearch:
     """
 
     candidates: Candidates
-    roi: tuple[float, float, float, float] | None
+    roi: tuple[tuple[float, float, float, float], ...] | None
     how: str
     chosen: np.ndarray | None
     hypotheses: int
@@ -776,7 +777,7 @@ class ThreePointTracker:
         self._waiting: RigHypothesis | None = None      # the frame before's, waiting for this one
         self._confirming: RigHypothesis | None = None   # this frame confirms that acquisition
         self.confirmed_search: RigSearch | None = None  # the search of the frame the last pose confirms
-        self._roi: tuple[float, float, float, float] | None = None
+        self._roi: tuple[tuple[float, float, float, float], ...] | None = None
 
     @property
     def needs_warmup(self) -> bool:
@@ -900,9 +901,9 @@ class ThreePointTracker:
             # Only where a marker may be (within the gate of its prediction, and its blob around that):
             # in clutter, the box around all three holds five times the pixels and most of the blobs.
             reach = gate + 2.0 * float(self._radii.max())
-            self._roi = _around(predicted, reach)
+            self._roi = tuple(_merged_boxes([_around(xy[None], reach) for xy in predicted]))
             cands = Candidates.empty()
-            for box in _merged_boxes([_around(xy[None], reach) for xy in predicted]):
+            for box in self._roi:
                 cands = cands.joined(find_candidates(image, rng, self.mode, cls.min_area_px, cls.max_area_px,
                                                      roi=box))
             cands = self._fill_in(image, rng, cands, predicted)
