@@ -22,7 +22,7 @@ from synth_rig_scenes import CONDITIONS, render_rig_clip
 FRAMES = 72
 SEED = 11
 #: Posed share of the eligible frames, per condition (measured on this material, with a margin).
-MIN_POSED = {"easy": 0.99, "clutter": 0.6, "skin": 0.97, "orange_ball": 0.93, "dip": 0.99, "blur": 0.4,
+MIN_POSED = {"easy": 0.99, "clutter": 0.7, "skin": 0.97, "orange_ball": 0.93, "dip": 0.99, "blur": 0.4,
              "hand": 0.95, "merge": 0.95, "distortion": 0.99}
 #: The README's figures for markers3 over the posed frames of every condition.
 MEDIAN_DEG, P95_DEG = 0.5, 1.5

@@ -250,6 +250,9 @@ FILL_IN_SPEED = 1.0
 #: ...and was last seen at most this many frames ago, moving at a speed measured between two consecutive
 #: frames (a prediction carried further, or over a re-acquisition's gap, can be a marker radius or more off).
 FILL_IN_GAP = 2
+#: ...and the blob found there is at least this round (a marker half on a white rim and half on crema
+#: measures 0.5-0.75; the ragged blobs of clutter that a looser fill-in drifted onto, 0.35-0.4).
+FILL_IN_ROUNDNESS = 0.5
 #: While tracking, the markers' sizes against their solved depths may spread this much (:data:`SIZE_SPREAD`
 #: for acquisitions) when each blob is centred where predicted (:data:`TRACK_CENTRED`, plus a pixel):
 #: blur and partial cover change a blob's size, the prediction vouches for its place.
@@ -983,7 +986,7 @@ class ThreePointTracker:
             # likelier than the marker, which the prediction places well.
             local = find_candidate_near(image, rng, self.mode, xy, float(r), max(float(r), 4.0))
             if (len(local) and abs(math.log(float(local.radius_px[0]) / r)) < TRACK_SIZE_LOG
-                    and local.roundness[0] >= ACQUIRE_ROUNDNESS):
+                    and local.roundness[0] >= FILL_IN_ROUNDNESS):
                 cands = cands.joined(local)
         return cands
 
