@@ -26,6 +26,7 @@ neither.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import itertools
 import math
 from dataclasses import dataclass
@@ -349,7 +350,7 @@ def rig_hypotheses(cands: Candidates, rig: HeadRig, camera: Camera, previous: np
             return []
     # Every labelling (left, right, front) of every triple, in a fixed order, screened at once by the
     # sizes and the rig's extent at the depth they give; P3P only for the survivors.
-    index = _LABELLINGS[k]                                          # (M, 3)
+    index = _labellings(k)                                          # (M, 3)
     r = radius[index]
     z_est = f * R_m / r.mean(axis=1)
     left, right, front = xy[index[:, 0]], xy[index[:, 1]], xy[index[:, 2]]
@@ -367,22 +368,19 @@ def rig_hypotheses(cands: Candidates, rig: HeadRig, camera: Camera, previous: np
     return out
 
 
-class _Labellings(dict):
-    """k -> (M, 3) int array: for every triple of k candidates (in combination order), each choice of
-    front marker (in the triple's order) and the two ways of labelling the others left and right."""
-
-    def __missing__(self, k: int) -> np.ndarray:
-        rows = []
-        for trio in itertools.combinations(range(k), 3):
-            for front in trio:
-                left_right = [i for i in trio if i != front]
-                rows.append((left_right[0], left_right[1], front))
-                rows.append((left_right[1], left_right[0], front))
-        self[k] = value = np.array(rows, dtype=np.int64).reshape(-1, 3)
-        return value
-
-
-_LABELLINGS = _Labellings()
+@functools.lru_cache(maxsize=None)
+def _labellings(k: int) -> np.ndarray:
+    """(M, 3) int array: for every triple of k candidates (in combination order), each choice of front
+    marker (in the triple's order) and the two ways of labelling the others left and right."""
+    rows = []
+    for trio in itertools.combinations(range(k), 3):
+        for front in trio:
+            left_right = [i for i in trio if i != front]
+            rows.append((left_right[0], left_right[1], front))
+            rows.append((left_right[1], left_right[0], front))
+    out = np.array(rows, dtype=np.int64).reshape(-1, 3)
+    out.flags.writeable = False                 # shared by every call with this k
+    return out
 
 
 def _solve_triple(index, xy, radius, score, rig, camera, f, R_m, previous, predicted_px,
@@ -916,14 +914,18 @@ class ThreePointTracker:
                     cands.xy_px[:, None, :] - predicted[None], axis=2), axis=1), kind="stable"))
             hyps = rig_hypotheses(cands, self.rig, self.camera, self._previous, predicted, gate,
                                   max_step_deg=MAX_STEP_DEG * since, size_spread=TRACK_SIZE_SPREAD)
+            def off(h: RigHypothesis) -> np.ndarray:
+                """(3,) each marker's distance from its prediction."""
+                return np.linalg.norm(h.points_px - predicted, axis=1)
+
+            # Sizes spread beyond SIZE_SPREAD only in a triple centred on its predictions.
+            hyps = [h for h in hyps
+                    if h.size_spread <= SIZE_SPREAD or np.all(off(h) <= TRACK_CENTRED * self._radii + 1.0)]
             # The gate widens with the markers' speed (a fast head is predicted less well); what is
             # found out there, beyond a marker's own reach, must look like a marker (stand out from its
             # surround as the calibrated ones do), not a dull blob of clutter in the markers' hue.
-            centred = [bool(np.all(np.linalg.norm(h.points_px - predicted, axis=1)
-                                   <= TRACK_CENTRED * self._radii + 1.0)) for h in hyps]
-            hyps = [h for h, c in zip(hyps, centred) if h.size_spread <= SIZE_SPREAD or c]
             hyps = [h for h in hyps
-                    if np.all((np.linalg.norm(h.points_px - predicted, axis=1) <= near)
+                    if np.all((off(h) <= near)
                               | ((cands.contrast[h.index] >= self.acquire_contrast)
                                  & (cands.roundness[h.index] >= CONFIRM_ROUNDNESS)))]
             # Each marker keeps its size from frame to frame: an orange ball or a sliver of a
@@ -931,7 +933,7 @@ class ThreePointTracker:
             # fails that, the frame is lost: the next best is then often clutter standing in for it.
             keeps = [bool(np.all(
                 (np.abs(np.log(cands.radius_px[h.index] / self._radii)) < TRACK_SIZE_LOG)
-                | (np.linalg.norm(h.points_px - predicted, axis=1) <= TRACK_CENTRED * self._radii)))
+                | (off(h) <= TRACK_CENTRED * self._radii)))
                 for h in hyps]
             kept = [h for h, k in zip(hyps, keeps) if k]
             if hyps and not keeps[0] and kept:

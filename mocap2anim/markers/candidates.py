@@ -201,9 +201,11 @@ def find_candidate_near(image: np.ndarray, rng: MarkerRange, mode: str, xy_px: n
     crema, on skin, blurred on a red cup) is in the range together with that surface, and the floor of
     :func:`find_candidates` (a fraction of the local maximum) may not cut it out. Knowing where the
     marker should be and how large it is, a centre-surround filter at its size finds it: the in-hue
-    vividness, smoothed, averaged over a square of the marker's area minus the mean of the ring around
-    it. The blob is then the connected part around the peak above the level halfway between its peak
-    and its ring, measured as :func:`find_candidates` measures (roundness, vividness, contrast).
+    vividness, smoothed, averaged over a square well inside the marker, minus the brightest of four
+    strips around it (an edge of a vivid surface stands out from one side only). The blob is then the
+    connected part around the peak above the level halfway between its peak and that surround, within
+    :data:`NEAR_MAX_SIZE` radii, measured as :func:`find_candidates` measures (roundness, vividness,
+    contrast).
 
     Parameters
     ----------

@@ -256,9 +256,12 @@ class FaceMarkerTracker:
         lo, hi = np.floor(lo - grow), np.ceil(hi + grow)
         return (int(max(lo[0], 0)), int(max(lo[1], 0)), int(min(hi[0], width)), int(min(hi[1], height)))
 
-    def _initialise(self, detections: dict[str, np.ndarray]) -> None:
-        fitted, projected = label_first_frame(self.layout.neutral, self.colours, detections,
-                                              return_projection=True)
+    def _initialise(self, detections: dict[str, np.ndarray],
+                    labelled: tuple[np.ndarray, np.ndarray] | None = None) -> None:
+        """Label the markers from the layout and start their filters; ``labelled`` is
+        :func:`label_first_frame`'s (fitted, projected) for these detections, when already computed."""
+        fitted, projected = labelled or label_first_frame(self.layout.neutral, self.colours, detections,
+                                                          return_projection=True)
         if self.override:
             xy = np.full((len(self.layout.markers), 2), np.nan)
             for i, fdp in enumerate(self.layout.names):
@@ -321,9 +324,10 @@ class FaceMarkerTracker:
         if self.override is None and matched.sum() >= 3:
             tracked = layout_residual(self.layout.neutral, xy)
             if tracked > RELABEL_RESIDUAL:
-                fresh = label_first_frame(self.layout.neutral, self.colours, detections)
-                if layout_residual(self.layout.neutral, fresh) < RELABEL_GAIN * tracked:
-                    self._initialise(detections)
+                fresh = label_first_frame(self.layout.neutral, self.colours, detections,
+                                          return_projection=True)
+                if layout_residual(self.layout.neutral, fresh[0]) < RELABEL_GAIN * tracked:
+                    self._initialise(detections, fresh)
                     return self._labelled_now()
         if not matched.any() and all(len(d) == 0 for d in detections.values()):
             # Nothing seen at all: the face is gone; label afresh when it comes back.
