@@ -72,6 +72,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="fiducial dictionary (default: apriltag_36h11)")
     t.add_argument("--marker-id", type=int, metavar="N", help="fiducial marker id to follow")
     t.add_argument("--marker-size-m", type=_positive_float, metavar="M", help="fiducial side length, metres")
+    t.add_argument("--tag-board", metavar="BOARD.json",
+                   help="follow a board of fiducial tags (a head band: `mocap2anim board`) instead of one tag")
     t.add_argument("--head-rig", type=_two_lengths, default=(0.6, 0.3), metavar="A,B",
                    help="3-marker rig: left-right distance A and front marker offset B, metres (default "
                         "0.6,0.3)")
@@ -169,7 +171,7 @@ def _cmd_track(args) -> int:
 
     options = TrackOptions(
         head=args.head, camera=args.camera, fiducial_dict=args.fiducial_dict, marker_id=args.marker_id,
-        marker_size_m=args.marker_size_m, face_markers=args.face_markers, marker_mode=args.marker_mode,
+        marker_size_m=args.marker_size_m, tag_board=args.tag_board, face_markers=args.face_markers, marker_mode=args.marker_mode,
         pupils=args.pupils, landmarks=args.landmarks, images_fps=args.images_fps, head_rig_m=args.head_rig,
         head_colour=args.head_colour,
         head_ranges=args.head_ranges, face_labels=args.face_labels, autorotate=args.autorotate,

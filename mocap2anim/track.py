@@ -73,6 +73,7 @@ class TrackOptions:
     fiducial_dict: str = "apriltag_36h11"
     marker_id: int | None = None
     marker_size_m: float | None = None
+    tag_board: str | None = None
     face_markers: str | None = None
     marker_mode: str | None = None      # None: the layout's mode for face markers, else colour
     pupils: bool = False
@@ -135,9 +136,15 @@ class TrackOptions:
             raise InputError("--field-rate needs a deinterlacer: drop --deinterlace off")
         if self.images_fps <= 0:
             raise InputError(f"--images-fps is {self.images_fps}, expected a positive rate")
-        if self.head == "fiducial" and self.marker_size_m is None:
+        if self.tag_board is not None:
+            if self.head != "fiducial":
+                raise InputError("--tag-board is a board of fiducial tags: it needs --head fiducial")
+            from .head.tag_board import load_board
+
+            load_board(self.tag_board)
+        elif self.head == "fiducial" and self.marker_size_m is None:
             raise InputError("--head fiducial needs --marker-size-m (the side of the marker's black square, "
-                             "metres)")
+                             "metres) or --tag-board (a board of tags)")
         if len(self.head_rig_m) != 2 or not all(v > 0 for v in self.head_rig_m):
             raise InputError(f"--head-rig is {self.head_rig_m}, expected two positive lengths A,B in metres")
         if self.landmarks and self.face_markers is not None:
@@ -571,6 +578,11 @@ def _head_recorder(options: TrackOptions, width_px: int, height_px: int) -> _Hea
         from .head.fiducial import FiducialTracker
 
         camera = _camera_for(options, width_px, height_px)
+        if options.tag_board is not None:
+            from .head.tag_board import load_board
+
+            fiducial = FiducialTracker(camera, None, board=load_board(options.tag_board))
+            return _HeadRecorder("fiducial", fiducial, camera)
         assert options.marker_size_m is not None, "TrackOptions checks that a fiducial has a size"
         fiducial = FiducialTracker(camera, options.marker_size_m, options.fiducial_dict, options.marker_id)
         return _HeadRecorder("fiducial", fiducial, camera)

@@ -585,24 +585,63 @@ def _build_glasses(bpy, parent):
     return frame
 
 
-def _build_tag(bpy, parent):
-    tag = cv2.aruco.generateImageMarker(cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_APRILTAG_36h11), 3,
-                                        80)
-    cell = 80 // 10          # 36h11 is 8 cells + a 1-cell border each side: 10 cells
-    quiet = 2 * cell
+def _build_tag(bpy, parent, marker_id: int = 3, centre=None, right=(1.0, 0.0, 0.0), quiet_px: int = 16,
+               name: str = "Tag"):
+    """A TAG_M tag (its black square) with a white quiet zone of ``quiet_px`` (the 80 px tag image has
+    8 cells of 10 px: 36h11's 6 and its black border), upright, facing along ``right`` x z (default: on
+    the forehead, facing the camera)."""
+    tag = cv2.aruco.generateImageMarker(cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_APRILTAG_36h11),
+                                        marker_id, 80)
+    quiet = quiet_px
     img = np.pad(tag, quiet, constant_values=255)
     side = TAG_M * img.shape[0] / tag.shape[0]
-    y = surface_y(0.0, TAG_Z - side / 2) - 0.002
+    if centre is None:
+        centre = np.array([0.0, surface_y(0.0, TAG_Z - side / 2) - 0.002, TAG_Z])
     hs = side / 2
-    verts = np.array([[-hs, y, TAG_Z - hs], [hs, y, TAG_Z - hs], [hs, y, TAG_Z + hs], [-hs, y, TAG_Z + hs]])
+    u, up = np.asarray(right, float) * hs, np.array([0, 0, hs])
+    c = np.asarray(centre, float)
+    verts = np.array([c - u - up, c + u - up, c + u + up, c - u + up])
     uvs = np.array([[0, 0], [1, 0], [1, 1], [0, 1.0]])
-    ob = _mesh(bpy, "Tag", verts, [(0, 1, 2, 3)], uvs)
+    ob = _mesh(bpy, name, verts, [(0, 1, 2, 3)], uvs)
     rgb = np.repeat(img[..., None] / 255.0, 3, axis=2)
-    ob.data.materials.append(_material(bpy, "TagMat", _image(bpy, "TagTex", rgb)))
+    ob.data.materials.append(_material(bpy, f"{name}Mat", _image(bpy, f"{name}Tex", rgb)))
     mat = ob.active_material.node_tree.nodes.active
     mat.interpolation = "Closest"
     ob.parent = parent
     return ob
+
+
+#: The head band of tags (``tag="band"``): ids left to right, the band's radius about a vertical axis
+#: and the tags' spacing on it; the middle tag sits where the single tag does.
+BAND_IDS, BAND_RADIUS_M, BAND_SPACING_DEG = (2, 3, 4), 0.075, 32.0
+
+
+def band_tags() -> list[tuple[int, np.ndarray, np.ndarray]]:
+    """The band's tags: (id, centre (3,), right (3,)) each, head-local Blender metres."""
+    front = np.array([0.0, surface_y(0.0, TAG_Z - 0.6 * TAG_M) - 0.002, TAG_Z])
+    axis = front + [0, BAND_RADIUS_M, 0]
+    out = []
+    for k, marker_id in enumerate(BAND_IDS):
+        a = np.deg2rad(BAND_SPACING_DEG * (k - (len(BAND_IDS) - 1) / 2))
+        centre = axis + BAND_RADIUS_M * np.array([np.sin(a), -np.cos(a), 0.0])
+        out.append((marker_id, centre, np.array([np.cos(a), np.sin(a), 0.0])))
+    return out
+
+
+def band_board() -> dict:
+    """The band as a tag board file (``mocap2anim.tag_board``), written from the render's own geometry:
+    each tag's black-square corners in the middle tag's OpenCV frame (x right, y up, z to the camera)."""
+    tags = band_tags()
+    origin = tags[len(tags) // 2][1]
+    h = TAG_M / 2
+    out = []
+    for marker_id, centre, right in tags:
+        up = np.array([0, 0, 1.0])
+        corners = [centre - h * right + h * up, centre + h * right + h * up, centre + h * right - h * up,
+                   centre - h * right - h * up]
+        out.append({"id": marker_id,
+                    "corners_m": [[p[0] - origin[0], p[2] - origin[2], -(p[1] - origin[1])] for p in corners]})
+    return {"format": "mocap2anim.tag_board", "version": 1, "dictionary": "apriltag_36h11", "tags": out}
 
 
 def _build_background(bpy, d: float = 1.6):
@@ -630,7 +669,7 @@ def workbench(sc):
     return sc
 
 
-def build_scene(bpy, markers: bool = True, tag: bool = True, glasses: bool = False,
+def build_scene(bpy, markers: bool = True, tag: bool | str = True, glasses: bool = False,
                 background_m: float = 1.6):
     """The whole scene; returns the objects the animation drives."""
     bpy.ops.wm.read_factory_settings(use_empty=True)
@@ -657,7 +696,11 @@ def build_scene(bpy, markers: bool = True, tag: bool = True, glasses: bool = Fal
         objs["eyes"].append(_build_eye(bpy, f"Eye_{side}", c, head))
         objs["lids"].append(_build_lid(bpy, f"Lid_{side}", c, head, skin))
         _build_socket(bpy, f"Socket_{side}", c, head, skin)
-    if tag:
+    if tag == "band":
+        for marker_id, centre, right in band_tags():
+            objs[f"tag{marker_id}"] = _build_tag(bpy, head, marker_id, centre, right, quiet_px=12,
+                                                 name=f"Tag{marker_id}")
+    elif tag:
         objs["tag"] = _build_tag(bpy, head)
     if glasses:
         _build_glasses(bpy, head)
@@ -708,7 +751,7 @@ class Clip:
 
 
 def render_clip(folder: str | os.PathLike, perf: Performance | None = None, markers: bool = True,
-                tag: bool = True, noise: float = 2.0, seed: int = 5, progress: bool = False,
+                tag: bool | str = True, noise: float = 2.0, seed: int = 5, progress: bool = False,
                 glasses: bool = False, background_m: float = 1.6) -> Clip:
     """Render ``perf`` into ``folder/clip.mp4`` with ``folder/truth.json``; returns the clip."""
     import bpy
@@ -760,6 +803,8 @@ def render_clip(folder: str | os.PathLike, perf: Performance | None = None, mark
         "faps": {k: v.tolist() for k, v in truth_faps(perf).items()}, "fapus_m": fapus_m(),
         "tag_m": TAG_M, "tag_dict": "apriltag_36h11", "eyeball_radius_m": EYEBALL_RADIUS_M,
     })
+    if tag == "band":
+        truth["tag_board"] = band_board()
     (folder / "truth.json").write_text(json.dumps(truth))
     return Clip(video, truth)
 

@@ -33,8 +33,9 @@ from ..axes import euler_seed_from_quat, quat_angle_between, quat_from_matrix
 from ..aruco import DICTIONARIES, aruco_dictionary
 from ..camera import Camera
 from ..errors import InputError
+from .tag_board import TagBoard
 
-__all__ = ["DICTIONARIES", "aruco_dictionary", "FiducialPose", "FiducialTracker", "choose_branches",
+__all__ = ["DICTIONARIES", "aruco_dictionary", "FiducialPose", "FiducialTracker", "choose_branches", "TagBoard",
            "AMBIGUITY_RATIO", "MARKER_TO_HEAD", "align_marker", "REFINEMENTS"]
 
 #: The lower-error IPPE pose wins outright only when the other's error is this many times larger
@@ -47,6 +48,8 @@ EVIDENCE_DECAY = 0.95
 SWITCH_EVIDENCE_PX = 1.0
 #: Two poses closer than this (degrees) are one pose plus noise: the lower error decides.
 MIN_SEPARATION_DEG = 16.0
+#: A board's refined poses closer than this (degrees) are one solution reached from two seeds.
+SAME_POSE_DEG = 1.0
 #: Marker frame (x right, y up, z out of the marker) -> head frame (x right, y down, z away).
 MARKER_TO_HEAD = np.diag([1.0, -1.0, -1.0])
 
@@ -177,6 +180,8 @@ class FiducialPose:
         :func:`choose_branches` picks among them over a whole take.
     candidates_translation_m : (2, 3) float array
     candidates_error_px : (2,) float array
+    tags : int
+        How many tags the pose rests on (more than one on a board of tags).
     """
 
     found: bool
@@ -190,6 +195,7 @@ class FiducialPose:
     candidates_quat: np.ndarray = field(default_factory=lambda: np.full((2, 4), np.nan))
     candidates_translation_m: np.ndarray = field(default_factory=lambda: np.full((2, 3), np.nan))
     candidates_error_px: np.ndarray = field(default_factory=lambda: np.full(2, np.nan))
+    tags: int = 1
 
     @property
     def euler_deg(self) -> np.ndarray:
@@ -288,11 +294,20 @@ class FiducialTracker:
         The marker to follow; default: the first one seen, then that one.
     refine : str
         How the corners are found, one of :data:`REFINEMENTS` (``"pattern"``: the most accurate).
+    board : TagBoard, optional
+        Follow a board of tags instead of one (:mod:`mocap2anim.head.tag_board`): every tag of it that
+        is seen takes part in one pose; ``marker_size_m``, ``dictionary`` and ``marker_id`` are then
+        the board's.
     """
 
-    def __init__(self, camera: Camera, marker_size_m: float, dictionary: str = "apriltag_36h11",
-                 marker_id: int | None = None, refine: str = "pattern"):
-        if not marker_size_m > 0:
+    def __init__(self, camera: Camera, marker_size_m: float | None, dictionary: str = "apriltag_36h11",
+                 marker_id: int | None = None, refine: str = "pattern", board: TagBoard | None = None):
+        self.board = board
+        if board is not None:
+            dictionary, marker_size_m = board.dictionary, board.tag_pose(0)[2]
+            marker_id = board.ids[0]
+            self._board_frames = [board.tag_pose(k) for k in range(len(board))]
+        if marker_size_m is None or not marker_size_m > 0:
             raise InputError(f"--marker-size-m is {marker_size_m!r}, expected a positive size in metres")
         if refine not in REFINEMENTS:
             raise InputError(f"corner refinement is {refine!r}, expected one of {', '.join(REFINEMENTS)}")
@@ -363,6 +378,8 @@ class FiducialTracker:
     def __call__(self, image: np.ndarray) -> FiducialPose:
         """Estimate the head pose in one BGR or grey image, (H, W[, 3]) uint8."""
         grey = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+        if self.board is not None:
+            return self._board_pose(grey)
         corners, mid, scale = self._detect(grey)
         if corners is None:
             self._box = None
@@ -380,19 +397,100 @@ class FiducialTracker:
             return _lost("pose could not be solved")
         errors = np.ravel(errors) if errors is not None else np.zeros(n)
         quats = list(quat_from_matrix(np.array([cv2.Rodrigues(r)[0] @ MARKER_TO_HEAD for r in rvecs])))
+        return self._pose(quats, [np.ravel(t) for t in tvecs], errors, corners, mid)
+
+    def _pose(self, quats: list[np.ndarray], translations: list[np.ndarray], errors: np.ndarray,
+              corners: np.ndarray, marker_id: int, tags: int = 1) -> FiducialPose:
+        """The frame's result from its candidate poses (at most two are kept)."""
         best = self._choose(quats, errors)
         q = quats[best]
         if self._previous is not None and np.dot(q, self._previous) < 0:
             q = -q   # keep the sign continuous through the sequence
         self._previous = q
         cq, ct, ce = np.full((2, 4), np.nan), np.full((2, 3), np.nan), np.full(2, np.nan)
-        for slot, k in enumerate([best] + [k for k in range(min(n, 2)) if k != best]):
+        for slot, k in enumerate([best] + [k for k in range(min(len(quats), 2)) if k != best]):
             qk = quats[k] if np.dot(quats[k], q) >= 0 else -quats[k]
-            cq[slot], ct[slot], ce[slot] = qk, np.ravel(tvecs[k]), errors[k]
-        return FiducialPose(True, q, np.ravel(tvecs[best]).astype(np.float64), float(errors[best]), corners,
-                            mid,
-                            self._ambiguous, candidates_quat=cq, candidates_translation_m=ct,
-                            candidates_error_px=ce)
+            cq[slot], ct[slot], ce[slot] = qk, translations[k], errors[k]
+        return FiducialPose(True, q, np.asarray(translations[best], np.float64), float(errors[best]), corners,
+                            marker_id, self._ambiguous, candidates_quat=cq, candidates_translation_m=ct,
+                            candidates_error_px=ce, tags=tags)
+
+    def _board_pose(self, grey: np.ndarray) -> FiducialPose:
+        """One pose from every tag of the board that is seen.
+
+        Each seen tag's two square poses (IPPE), carried to the board frame, seed a Levenberg-Marquardt
+        refinement on all the seen corners; the distinct results with the lowest reprojection errors
+        are the frame's candidates. With tags at angles to one another the mirror pose does not fit
+        them all, so the ambiguity of one flat square is gone wherever two tags are seen."""
+        board = self.board
+        assert board is not None
+        found = self._detect_board(grey)
+        if not found:
+            self._box = None
+            return _lost("no tag of the board found")
+        corners_by_tag = []
+        for k, c in found:
+            if self.refine == "pattern":
+                c, aligned = align_marker(grey, c, self._dictionary, board.ids[k], self._templates)
+                if not aligned:
+                    c = _subpixel_corners(grey, c)
+            corners_by_tag.append((k, c))
+        all_corners = np.concatenate([c for _, c in corners_by_tag])
+        self._update_box(all_corners, grey.shape)
+        obj = np.concatenate([board.corners_m[k] for k, _ in corners_by_tag])
+        K, dist = self.camera.matrix, self.camera.dist_coeffs
+        seeds = []
+        for k, c in corners_by_tag:
+            R_bt, t_bt, side = self._board_frames[k]
+            h = side / 2
+            square = np.array([[-h, h, 0], [h, h, 0], [h, -h, 0], [-h, -h, 0]], dtype=np.float64)
+            n, rvecs, tvecs, _ = cv2.solvePnPGeneric(square, c, K, dist, flags=cv2.SOLVEPNP_IPPE_SQUARE)
+            for r, t in zip(rvecs[:n], tvecs[:n]):
+                R_cb = cv2.Rodrigues(r)[0] @ R_bt.T
+                seeds.append((cv2.Rodrigues(R_cb)[0], np.ravel(t) - R_cb @ t_bt))
+        image_pts = all_corners.reshape(-1, 1, 2)
+        solutions = []
+        for r, t in seeds:
+            if len(corners_by_tag) > 1:
+                r, t = cv2.solvePnPRefineLM(obj, image_pts, K, dist, r.reshape(3, 1).copy(),
+                                            t.reshape(3, 1).copy())
+            projected, _ = cv2.projectPoints(obj, r, t, K, dist)
+            error = float(np.sqrt(np.mean(np.sum((projected.reshape(-1, 2) - all_corners) ** 2, axis=1))))
+            R = cv2.Rodrigues(r)[0]
+            if np.linalg.det(R) < 0.5 or not np.isfinite(error):
+                continue
+            solutions.append((error, quat_from_matrix(R @ MARKER_TO_HEAD), np.ravel(t).astype(np.float64)))
+        if not solutions:
+            return _lost("pose could not be solved")
+        solutions.sort(key=lambda s: s[0])
+        kept = [solutions[0]]
+        for s in solutions[1:]:
+            if all(np.rad2deg(quat_angle_between(s[1], k[1])) > SAME_POSE_DEG for k in kept):
+                kept.append(s)
+            if len(kept) == 2:
+                break
+        largest = max(corners_by_tag, key=lambda kc: _mean_side(kc[1]))
+        return self._pose([s[1] for s in kept], [s[2] for s in kept], np.array([s[0] for s in kept]),
+                          largest[1], board.ids[largest[0]], tags=len(corners_by_tag))
+
+    def _detect_board(self, grey: np.ndarray) -> list[tuple[int, np.ndarray]]:
+        """(board index, corners (4, 2)) of every board tag found, near the last position first."""
+        assert self.board is not None
+        for box in ([self._box] if self._box is not None else []) + [None]:
+            x0, y0 = (0, 0) if box is None else box[:2]
+            crop = grey if box is None else grey[box[1]:box[3], box[0]:box[2]]
+            corners, ids, _ = self._detector.detectMarkers(crop)
+            if ids is None or len(ids) == 0:
+                continue
+            found, seen = [], set()
+            for c, i in zip(corners, ids.ravel()):
+                if int(i) in self.board.ids and int(i) not in seen:
+                    seen.add(int(i))
+                    found.append((self.board.index(int(i)),
+                                  c.reshape(4, 2).astype(np.float64) + np.array([x0, y0], np.float64)))
+            if found:
+                return sorted(found)
+        return []
 
     def _choose(self, quats: list[np.ndarray], errors: np.ndarray) -> int:
         """Index of the pose to report (see the module docstring)."""

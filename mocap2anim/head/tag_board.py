@@ -1,0 +1,214 @@
+"""A board of square tags on a head band: several tags, one rigid pose.
+
+One tag facing the camera has two poses that reproject almost alike (its tilt is least determined
+there), and a 40-60 px tag's tilt is known to a few tenths of a degree a frame. Tags set at angles
+around a head band fix both: when the head faces the camera the side tags are seen at an angle, and
+all their corners constrain one pose. The board file says where every tag's corners lie on the band.
+
+The **board frame** is that of a single tag (OpenCV's marker frame: x right, y up, z out of the tag
+towards the viewer); for :meth:`TagBoard.head_band` it is the middle tag's, so a board behaves like
+its middle tag would alone, only better determined.
+
+File format (JSON)::
+
+    {"format": "mocap2anim.tag_board", "version": 1, "dictionary": "apriltag_36h11",
+     "tags": [{"id": 2, "corners_m": [[x, y, z] x 4]}, ...]}
+
+with each tag's black-square corners top-left, top-right, bottom-right, bottom-left of the tag image,
+in metres in the board frame.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..aruco import aruco_dictionary
+from ..atomic import atomic_output
+from ..errors import InputError
+
+__all__ = ["TagBoard", "load_board", "save_board", "BOARD_FORMAT", "board_strip_image"]
+
+BOARD_FORMAT = "mocap2anim.tag_board"
+#: A tag whose corners are further than this (metres) from a flat square of its own mean side is
+#: refused: the file is wrong, or the corners are out of order.
+SQUARE_TOLERANCE_M = 5e-4
+
+
+def _tag_frame(corners: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    """(R (3, 3), t (3,), side): the rigid motion taking the canonical square of ``side`` (OpenCV's
+    ``SOLVEPNP_IPPE_SQUARE`` order and axes, centred at 0, z = 0) onto the tag's (4, 3) corners, and
+    the largest distance (metres) between the two after it."""
+    side = float(np.mean(np.linalg.norm(np.roll(corners, -1, axis=0) - corners, axis=1)))
+    h = side / 2
+    square = np.array([[-h, h, 0], [h, h, 0], [h, -h, 0], [-h, -h, 0]])
+    c = corners.mean(axis=0)
+    u, _, vt = np.linalg.svd((corners - c).T @ square)
+    d = np.sign(np.linalg.det(u @ vt))
+    R = u @ np.diag([1, 1, d]) @ vt
+    misfit = float(np.abs(square @ R.T + c - corners).max())
+    return R, c, misfit
+
+
+@dataclass(frozen=True)
+class TagBoard:
+    """Tags of one dictionary fixed on one rigid band.
+
+    Attributes
+    ----------
+    dictionary : str
+        The tags' dictionary (see :data:`mocap2anim.aruco.DICTIONARIES`).
+    ids : tuple of int
+        The tags' ids, unique.
+    corners_m : (N, 4, 3) float array
+        Each tag's black-square corners (top-left, top-right, bottom-right, bottom-left of the tag
+        image) in the board frame, metres.
+    """
+
+    dictionary: str
+    ids: tuple[int, ...]
+    corners_m: np.ndarray
+
+    def __post_init__(self):
+        corners = np.asarray(self.corners_m, np.float64)
+        if corners.ndim != 3 or corners.shape[1:] != (4, 3) or len(corners) != len(self.ids):
+            raise InputError(f"tag board: corners must be (tags, 4, 3), one per id; got {corners.shape} "
+                             f"for {len(self.ids)} id(s)")
+        if len(self.ids) == 0:
+            raise InputError("tag board: no tags")
+        if len(set(self.ids)) != len(self.ids):
+            raise InputError(f"tag board: ids {list(self.ids)} repeat")
+        if not np.isfinite(corners).all():
+            raise InputError("tag board: a corner is not a finite number")
+        aruco_dictionary(self.dictionary)
+        for i, c in zip(self.ids, corners):
+            R, _, misfit = _tag_frame(c)
+            if misfit > SQUARE_TOLERANCE_M or np.linalg.det(R) < 0.5:
+                raise InputError(f"tag board: tag {i}'s corners are not a square in the order top-left, "
+                                 f"top-right, bottom-right, bottom-left ({misfit * 1000:.1f} mm off)")
+        object.__setattr__(self, "corners_m", corners)
+        object.__setattr__(self, "ids", tuple(int(i) for i in self.ids))
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+    def index(self, marker_id: int) -> int:
+        """Position of ``marker_id`` in :attr:`ids` (ValueError if not on the board)."""
+        return self.ids.index(int(marker_id))
+
+    def tag_pose(self, k: int) -> tuple[np.ndarray, np.ndarray, float]:
+        """(R (3, 3), t (3,), side_m): tag ``k``'s frame in the board frame (a point p of the tag's
+        canonical square lies at ``R @ p + t`` on the board)."""
+        R, t, _ = _tag_frame(self.corners_m[k])
+        side = float(np.mean(np.linalg.norm(np.roll(self.corners_m[k], -1, axis=0) - self.corners_m[k],
+                                            axis=1)))
+        return R, t, side
+
+    @property
+    def planar(self) -> bool:
+        """All corners on one plane (within 0.1 mm): then the board keeps a flat square's two poses."""
+        pts = self.corners_m.reshape(-1, 3)
+        s = np.linalg.svd(pts - pts.mean(axis=0), compute_uv=False)
+        return bool(s[-1] / np.sqrt(len(pts)) < 1e-4)
+
+    @classmethod
+    def head_band(cls, ids, size_m: float, radius_m: float, spacing_deg: float,
+                  dictionary: str = "apriltag_36h11") -> "TagBoard":
+        """Tags of side ``size_m`` standing upright on a band of radius ``radius_m`` around the head,
+        ``spacing_deg`` apart about its vertical axis, left to right in the order of ``ids``, the
+        middle of them facing straight out; each tag flat (on stiff card) and tangent to the band at
+        its centre. The board frame is the middle tag's (the middle one of an even count lies
+        between the two middle tags, facing out, on the band)."""
+        ids = [int(i) for i in ids]
+        if not (size_m > 0 and radius_m > 0 and spacing_deg >= 0):
+            raise InputError(f"head band: size {size_m}, radius {radius_m} and spacing {spacing_deg} must be "
+                             f"positive")
+        angles = np.deg2rad(spacing_deg) * (np.arange(len(ids)) - (len(ids) - 1) / 2)
+        h = size_m / 2
+        corners = []
+        for a in angles:
+            centre = np.array([radius_m * np.sin(a), 0.0, radius_m * (np.cos(a) - 1)])
+            right = np.array([np.cos(a), 0.0, -np.sin(a)])
+            up = np.array([0.0, 1.0, 0.0])
+            corners.append([centre - h * right + h * up, centre + h * right + h * up,
+                            centre + h * right - h * up, centre - h * right - h * up])
+        return cls(dictionary, tuple(ids), np.array(corners))
+
+    def to_json(self) -> dict:
+        return {"format": BOARD_FORMAT, "version": 1, "dictionary": self.dictionary,
+                "tags": [{"id": i, "corners_m": np.round(c, 7).tolist()}
+                         for i, c in zip(self.ids, self.corners_m)]}
+
+
+def load_board(path: str | os.PathLike) -> TagBoard:
+    """Read a tag board file.
+
+    Raises
+    ------
+    InputError
+        Missing, not JSON, wrong format, or tags that are not squares (named in the message).
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise InputError(f"tag board file {str(path)!r} does not exist")
+    try:
+        doc = json.loads(p.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise InputError(f"tag board file {str(path)!r} is not valid JSON ({exc})") from None
+    if not isinstance(doc, dict) or doc.get("format") != BOARD_FORMAT:
+        found = doc.get("format") if isinstance(doc, dict) else type(doc).__name__
+        raise InputError(f"tag board file {str(path)!r}: format is {found!r}, expected {BOARD_FORMAT!r}")
+    if doc.get("version") != 1:
+        raise InputError(f"tag board file {str(path)!r}: version is {doc.get('version')!r}, expected 1")
+    try:
+        tags = doc["tags"]
+        ids = tuple(int(t["id"]) for t in tags)
+        corners = np.array([t["corners_m"] for t in tags], dtype=np.float64)
+        return TagBoard(str(doc.get("dictionary", "apriltag_36h11")), ids, corners)
+    except KeyError as exc:
+        raise InputError(f"tag board file {str(path)!r}: field {exc.args[0]!r} is missing") from None
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"tag board file {str(path)!r}: {exc}") from None
+    except InputError as exc:
+        raise InputError(f"tag board file {str(path)!r}: {exc}") from None
+
+
+def save_board(board: TagBoard, path: str | os.PathLike, force: bool = False) -> Path:
+    """Write a tag board file atomically."""
+    with atomic_output(path, force) as tmp:
+        tmp.write_text(json.dumps(board.to_json(), indent=1) + "\n", encoding="utf-8")
+    return Path(path)
+
+
+def board_strip_image(board: TagBoard, dpi: float = 300.0) -> np.ndarray:
+    """A printable strip of the board's tags at their true size, left to right, each with a white
+    quiet zone of one cell and a thin grey cut line around it; ``(H, W)`` uint8.
+
+    Cut the tags out, glue each on stiff card and fix them on the band so that their centres and
+    angles match the board file (for :meth:`TagBoard.head_band`: centres ``radius * spacing`` apart
+    along the band)."""
+    import cv2
+
+    dictionary = aruco_dictionary(board.dictionary)
+    cells = dictionary.markerSize + 2
+    px_per_m = dpi / 0.0254
+    tiles = []
+    for k, marker_id in enumerate(board.ids):
+        side_px = max(cells, int(round(board.tag_pose(k)[2] * px_per_m / cells)) * cells)
+        tag = cv2.aruco.generateImageMarker(dictionary, marker_id, side_px)
+        quiet = side_px // cells
+        tile = np.pad(tag, quiet, constant_values=255)
+        tile[[0, -1], :] = 160
+        tile[:, [0, -1]] = 160
+        tiles.append(tile)
+    height = max(t.shape[0] for t in tiles)
+    gap = int(round(0.005 * px_per_m))
+    row = []
+    for t in tiles:
+        top = (height - t.shape[0]) // 2
+        row.append(np.pad(t, ((top, height - t.shape[0] - top), (gap, gap)), constant_values=255))
+    return np.concatenate(row, axis=1)
