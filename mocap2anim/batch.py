@@ -40,7 +40,8 @@ from .export.take_export import SPEC_KEYS as EXPORT_KEYS       # one list with t
 __all__ = ["Job", "load_batch", "run_job", "run_batch", "summary_table", "TRACK_KEYS", "EXPORT_KEYS"]
 
 TRACK_KEYS = ("head", "camera", "fiducial_dict", "marker_id", "marker_size_m", "tag_board", "face_markers",
-              "marker_mode", "pupils", "landmarks", "images_fps", "head_rig_m", "head_colour", "head_ranges", "face_labels",
+              "marker_mode", "pupils", "landmarks", "images_fps", "head_rig_m", "head_colour", "head_ranges",
+              "face_labels",
               "autorotate", "deinterlace", "field_rate")
 PATH_KEYS = ("camera", "tag_board", "face_markers", "head_ranges", "face_labels")
 

@@ -9,6 +9,7 @@ and one meaning. Typed errors become one line on stderr and exit code 2;
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import traceback
 import warnings
@@ -73,7 +74,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--marker-id", type=int, metavar="N", help="fiducial marker id to follow")
     t.add_argument("--marker-size-m", type=_positive_float, metavar="M", help="fiducial side length, metres")
     t.add_argument("--tag-board", metavar="BOARD.json",
-                   help="follow a board of fiducial tags (a head band: `mocap2anim board`) instead of one tag")
+                   help="follow a board of fiducial tags (a head band: `mocap2anim board`), not one tag")
     t.add_argument("--head-rig", type=_two_lengths, default=(0.6, 0.3), metavar="A,B",
                    help="3-marker rig: left-right distance A and front marker offset B, metres (default "
                         "0.6,0.3)")
@@ -136,6 +137,26 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--force", action="store_true", help="replace an existing output")
     c.set_defaults(func=_cmd_calibrate)
 
+    g = sub.add_parser("board", parents=[common], help="make a head band of fiducial tags (file and print)",
+                       description="Write a board file for `track --head fiducial --tag-board` describing "
+                                   "tags standing on a head band, and a picture of the tags at true size to "
+                                   "print.")
+    g.add_argument("-o", "--output", required=True, metavar="BOARD.json")
+    g.add_argument("--ids", type=_ids, default=(0, 1, 2), metavar="I,J,...",
+                   help="the tags' ids, left to right as the camera sees them (default 0,1,2)")
+    g.add_argument("--size-m", type=_positive_float, default=0.03, metavar="S",
+                   help="side of each tag's black square, metres (default 0.03)")
+    g.add_argument("--radius-m", type=_positive_float, default=0.09, metavar="R",
+                   help="the band's radius where the tags stand, metres (default 0.09, an adult forehead)")
+    g.add_argument("--spacing-deg", type=_positive_float, metavar="DEG",
+                   help="angle between neighbouring tags about the head (default: as close as they fit)")
+    g.add_argument("--fiducial-dict", default="apriltag_36h11", help="dictionary (default: apriltag_36h11)")
+    g.add_argument("--image", metavar="TAGS.png", help="also write the tags at true size to print")
+    g.add_argument("--dpi", type=_positive_float, default=300.0,
+                   help="the picture's resolution (default 300)")
+    g.add_argument("--force", action="store_true", help="replace existing outputs")
+    g.set_defaults(func=_cmd_board)
+
     i = sub.add_parser("info", parents=[common], help="print a readable summary of a take")
     i.add_argument("take", metavar="TAKE.json")
     i.set_defaults(func=_cmd_info)
@@ -171,7 +192,8 @@ def _cmd_track(args) -> int:
 
     options = TrackOptions(
         head=args.head, camera=args.camera, fiducial_dict=args.fiducial_dict, marker_id=args.marker_id,
-        marker_size_m=args.marker_size_m, tag_board=args.tag_board, face_markers=args.face_markers, marker_mode=args.marker_mode,
+        marker_size_m=args.marker_size_m, tag_board=args.tag_board, face_markers=args.face_markers,
+        marker_mode=args.marker_mode,
         pupils=args.pupils, landmarks=args.landmarks, images_fps=args.images_fps, head_rig_m=args.head_rig,
         head_colour=args.head_colour,
         head_ranges=args.head_ranges, face_labels=args.face_labels, autorotate=args.autorotate,
@@ -262,6 +284,37 @@ def _cmd_calibrate(args) -> int:
           f"{len(result.used) + len(result.rejected)} images")
     for path in result.rejected:
         print(f"  board not found in {path}")
+    return EXIT_OK
+
+
+def _ids(text: str) -> tuple[int, ...]:
+    try:
+        ids = tuple(int(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a list of tag ids such as 0,1,2") from None
+    if any(i < 0 for i in ids):
+        raise argparse.ArgumentTypeError(f"{text!r}: tag ids are 0 or more")
+    return ids
+
+
+def _cmd_board(args) -> int:
+    from .head.tag_board import TagBoard, band_spacing_deg, save_board, write_strip_image
+
+    check_output_path(args.output, args.force)
+    if args.image:
+        check_output_path(args.image, args.force)
+    spacing = band_spacing_deg(args.size_m, args.radius_m, args.fiducial_dict, args.spacing_deg)
+    board = TagBoard.head_band(args.ids, args.size_m, args.radius_m, spacing, args.fiducial_dict)
+    if args.image:
+        write_strip_image(board, args.image, args.dpi, force=args.force)
+    save_board(board, args.output, force=args.force)
+    arc_mm = args.radius_m * math.radians(spacing) * 1000
+    print(f"wrote {args.output}: tags {','.join(map(str, board.ids))} ({args.fiducial_dict}), "
+          f"{args.size_m * 1000:g} mm, {spacing:.1f} deg apart on a {args.radius_m * 1000:g} mm band: glue "
+          f"each on stiff card, the middle of the set facing forward, centres {arc_mm:.1f} mm apart along "
+          f"the band")
+    if args.image:
+        print(f"wrote {args.image} at {args.dpi:g} dpi (print at 100 %)")
     return EXIT_OK
 
 

@@ -639,8 +639,8 @@ def band_board() -> dict:
         up = np.array([0, 0, 1.0])
         corners = [centre - h * right + h * up, centre + h * right + h * up, centre + h * right - h * up,
                    centre - h * right - h * up]
-        out.append({"id": marker_id,
-                    "corners_m": [[p[0] - origin[0], p[2] - origin[2], -(p[1] - origin[1])] for p in corners]})
+        board = [[p[0] - origin[0], p[2] - origin[2], -(p[1] - origin[1])] for p in corners]
+        out.append({"id": marker_id, "corners_m": board})
     return {"format": "mocap2anim.tag_board", "version": 1, "dictionary": "apriltag_36h11", "tags": out}
 
 

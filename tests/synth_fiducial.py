@@ -121,3 +121,33 @@ def render_clip(n: int = 300, seed: int = 4, marker_size_m: float = 0.07, marker
         img = img * gain * ramp + rng.normal(0, noise_sigma, img.shape)
         frames.append(np.clip(img, 0, 255).astype(np.uint8))
     return FiducialClip(frames, quats, trans, np.array(widths), marker_size_m, marker_id)
+
+
+def band_picture(board, q_head: np.ndarray, t: np.ndarray, rng) -> np.ndarray:
+    """A board of tags (:class:`mocap2anim.head.tag_board.TagBoard`) in pose (head rotation ``q_head``,
+    board origin ``t``) on the textured background, each tag warped in perspective (its picture is the
+    homography of its four projected corners), at 2x and averaged down, with noise; BGR uint8."""
+    dictionary = aruco_dictionary(board.dictionary)
+    K2 = CAMERA.matrix.copy()
+    K2[:2] *= 2
+    K2[0, 2], K2[1, 2] = (CAMERA.cx + 0.5) * 2 - 0.5, (CAMERA.cy + 0.5) * 2 - 0.5
+    R = matrix_from_quat(q_head) @ MARKER_TO_HEAD            # board frame -> camera
+    img = background(rng).astype(np.float64)
+    cells = dictionary.markerSize + 2
+    for marker_id, corners in zip(board.ids, board.corners_m):
+        tag = cv2.aruco.generateImageMarker(dictionary, marker_id, cells * 20)
+        tag = np.pad(tag, 20, constant_values=255)
+        n = tag.shape[0]
+        # The tag image's outer edges in the board frame: the square grown by the quiet zone.
+        c = corners.mean(axis=0)
+        grown = c + (corners - c) * n / (cells * 20)
+        cam = grown @ R.T + t
+        px = cam @ K2.T
+        px = (px[:, :2] / px[:, 2:]).astype(np.float32)
+        edges = np.array([[-0.5, -0.5], [n - 0.5, -0.5], [n - 0.5, n - 0.5], [-0.5, n - 0.5]], np.float32)
+        H = cv2.getPerspectiveTransform(edges, px)
+        warped = cv2.warpPerspective(tag, H, (WIDTH * 2, HEIGHT * 2), flags=cv2.INTER_AREA)
+        mask = cv2.warpPerspective(np.full_like(tag, 255), H, (WIDTH * 2, HEIGHT * 2)) / 255.0
+        img = img * (1 - mask[..., None]) + warped[..., None] * mask[..., None]
+    img = cv2.resize(img.astype(np.float32), (WIDTH, HEIGHT), interpolation=cv2.INTER_AREA)
+    return np.clip(img + rng.normal(0, 2.0, img.shape), 0, 255).astype(np.uint8)

@@ -337,22 +337,89 @@ def swaying(request):
 @pytest.mark.xfail(strict=True, reason="the first frame faces the camera exactly, where the tag's tilt is "
                                        "least "
                    "determined (0.8 deg off): keys measured from the first one are 0.7 deg off (median, max "
-                   "1.0) where the aim is 0.3 (max 1.5 is met); README, where it breaks")
+                   "1.0) where the aim is 0.3 (max 1.5 is met); README, where it breaks. A head band of "
+                   "three tags meets it (the band test below)")
 def test_fiducial_export_of_a_vfr_sway_follows_the_head(swaying):
     """A tag swaying +-35 deg in yaw through frontal, filmed at a variable rate, exported at 24 fps: every
     key against the true rotation at the key's own time, relative to the first key (what an animator
     measures from)."""
     clip, take = swaying
     np.testing.assert_allclose(take.time_s, clip.truth["time_s"], atol=1e-4)        # the source's clock
-    anim = animation_from_take(take, 24, "fap")
-    q = anim.head_quat_wxyz
-    ok = np.isfinite(q).all(axis=1)
-    assert ok.all()
-    keyed = quat_multiply(quat_conjugate(q[:1]), q)                                  # from the first key
-    R = render3d.sway_rotation(anim.grid.times_s)
-    truth = np.array([quat_from_matrix(R[0].T @ Rk) for Rk in R])
-    err = np.rad2deg(quat_angle_between(keyed, truth))
+    err = _sway_export_errors(clip, take)
     print(f"sway export: {len(err)} keys, error median {np.median(err):.2f} deg, max {err.max():.2f} deg")
     # The aim (#20): 0.3 deg median, 1.5 deg at worst. Measured now: 0.72 / 0.96 (the per-frame tracking
     # error is 0.20 deg median, 0.96 at worst; the first frame's 0.78 is in every key).
     assert np.median(err) <= 0.3 and err.max() <= 1.5, (np.median(err), err.max())
+
+
+def _sway_export_errors(clip, take) -> np.ndarray:
+    """Degrees, per 24 fps key: the exported head rotation, relative to the first key, against the
+    sway's true rotation at the key's own time relative to the true first key."""
+    anim = animation_from_take(take, 24, "fap")
+    q = anim.head_quat_wxyz
+    assert np.isfinite(q).all()
+    keyed = quat_multiply(quat_conjugate(q[:1]), q)
+    R = render3d.sway_rotation(anim.grid.times_s)
+    truth = np.array([quat_from_matrix(R[0].T @ Rk) for Rk in R])
+    return np.rad2deg(quat_angle_between(keyed, truth))
+
+
+def _track_band(clip, board_doc: dict, name: str):
+    folder = clip.video.parent
+    camera = render3d.write_camera(folder / "camera.json")
+    board = folder / name
+    board.write_text(json.dumps(board_doc))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return track(str(clip.video), TrackOptions(head="fiducial", camera=str(camera), tag_board=str(board)),
+                     progress=False)
+
+
+@pytest.fixture(scope="session")
+def swaying_band(request):
+    """The sway with a head band of three tags 32 deg apart instead of the single tag; the board file is
+    the renderer's own geometry (``render3d.band_board``)."""
+    clip = render3d.cached_clip(request.config.cache.mkdir("render3d"), "sway-band", make=render3d.sway,
+                                markers=False, tag="band")
+    return clip, _track_band(clip, clip.truth["tag_board"], "board.json")
+
+
+def test_a_head_band_of_tags_keeps_a_sway_through_frontal_steady_per_frame_and_exported(swaying_band):
+    """#20's targets on the band: per frame median <= 0.25 deg and p95 <= 2, every frame found; exported
+    at 24 fps and measured from the first key, median <= 0.3 deg and max <= 1.5 (one tag: 0.73 / 0.98,
+    the strict xfail above). Measured: per frame 0.09 / 0.20 deg, exported 0.14 / 0.22."""
+    clip, take = swaying_band
+    h = take.head
+    assert h.valid.all()
+    err = np.rad2deg(quat_angle_between(h.quat_wxyz, np.array(clip.truth["head_quat_wxyz"])))
+    print(f"band sway per frame: median {np.median(err):.3f}, p95 {np.percentile(err, 95):.3f}, "
+          f"max {err.max():.3f} deg")
+    assert np.median(err) <= 0.2 and np.percentile(err, 95) <= 0.5, err
+    keys = _sway_export_errors(clip, take)
+    print(f"band sway export: {len(keys)} keys, median {np.median(keys):.3f}, max {keys.max():.3f} deg")
+    assert np.median(keys) <= 0.3 and keys.max() <= 1.5, keys
+
+
+def test_a_board_file_whose_tags_are_a_few_degrees_off_fails_the_band_check(swaying_band):
+    """The truth is the renderer's, not the tracker's: the same clip tracked with a board whose side tags
+    are 3 deg closer to the middle one than the render put them is clearly worse."""
+    from mocap2anim.head.tag_board import TagBoard
+
+    clip, _ = swaying_band
+    wrong = TagBoard.head_band(render3d.BAND_IDS, render3d.TAG_M, render3d.BAND_RADIUS_M,
+                               render3d.BAND_SPACING_DEG - 3.0)
+    take = _track_band(clip, wrong.to_json(), "wrong_board.json")
+    err = np.rad2deg(quat_angle_between(take.head.quat_wxyz, np.array(clip.truth["head_quat_wxyz"])))
+    print(f"wrong band per frame: median {np.nanmedian(err):.3f} deg")
+    assert np.nanmedian(err) > 0.3, np.nanmedian(err)
+
+
+def test_the_head_band_generator_agrees_with_the_rendered_band():
+    """``TagBoard.head_band`` (what ``mocap2anim board`` writes) puts the tags where the renderer put
+    its band, to a micrometre."""
+    from mocap2anim.head.tag_board import TagBoard
+
+    made = TagBoard.head_band(render3d.BAND_IDS, render3d.TAG_M, render3d.BAND_RADIUS_M,
+                              render3d.BAND_SPACING_DEG)
+    rendered = np.array([t["corners_m"] for t in render3d.band_board()["tags"]])
+    np.testing.assert_allclose(made.corners_m, rendered, atol=1e-6)

@@ -35,7 +35,8 @@ from ..camera import Camera
 from ..errors import InputError
 from .tag_board import TagBoard
 
-__all__ = ["DICTIONARIES", "aruco_dictionary", "FiducialPose", "FiducialTracker", "choose_branches", "TagBoard",
+__all__ = ["DICTIONARIES", "aruco_dictionary", "FiducialPose", "FiducialTracker", "choose_branches",
+           "TagBoard",
            "AMBIGUITY_RATIO", "MARKER_TO_HEAD", "align_marker", "REFINEMENTS"]
 
 #: The lower-error IPPE pose wins outright only when the other's error is this many times larger
@@ -50,6 +51,9 @@ SWITCH_EVIDENCE_PX = 1.0
 MIN_SEPARATION_DEG = 16.0
 #: A board's refined poses closer than this (degrees) are one solution reached from two seeds.
 SAME_POSE_DEG = 1.0
+#: A board's tag whose face turns further than this (degrees) from the line of sight is left out of the
+#: pose when others are seen better (edge-on corners are the noisiest).
+BOARD_MAX_VIEW_DEG = 65.0
 #: Marker frame (x right, y up, z out of the marker) -> head frame (x right, y down, z away).
 MARKER_TO_HEAD = np.diag([1.0, -1.0, -1.0])
 
@@ -265,6 +269,11 @@ def choose_branches(quats: np.ndarray, errors: np.ndarray) -> np.ndarray:
     return choice
 
 
+def _angle_deg(Ra: np.ndarray, Rb: np.ndarray) -> float:
+    """Angle (degrees) between two rotation matrices."""
+    return float(np.rad2deg(np.arccos(np.clip((np.trace(Ra.T @ Rb) - 1) / 2, -1.0, 1.0))))
+
+
 def _subpixel_corners(grey: np.ndarray, corners: np.ndarray) -> np.ndarray:
     """(4, 2) corners moved by OpenCV's sub-pixel corner search; unchanged where it cannot run."""
     try:
@@ -437,10 +446,9 @@ class FiducialTracker:
             corners_by_tag.append((k, c))
         all_corners = np.concatenate([c for _, c in corners_by_tag])
         self._update_box(all_corners, grey.shape)
-        obj = np.concatenate([board.corners_m[k] for k, _ in corners_by_tag])
         K, dist = self.camera.matrix, self.camera.dist_coeffs
         seeds = []
-        for k, c in corners_by_tag:
+        for k, c in sorted(corners_by_tag, key=lambda kc: -_mean_side(kc[1])):     # the largest first
             R_bt, t_bt, side = self._board_frames[k]
             h = side / 2
             square = np.array([[-h, h, 0], [h, h, 0], [h, -h, 0], [-h, -h, 0]], dtype=np.float64)
@@ -448,30 +456,65 @@ class FiducialTracker:
             for r, t in zip(rvecs[:n], tvecs[:n]):
                 R_cb = cv2.Rodrigues(r)[0] @ R_bt.T
                 seeds.append((cv2.Rodrigues(R_cb)[0], np.ravel(t) - R_cb @ t_bt))
-        image_pts = all_corners.reshape(-1, 1, 2)
-        solutions = []
-        for r, t in seeds:
-            if len(corners_by_tag) > 1:
-                r, t = cv2.solvePnPRefineLM(obj, image_pts, K, dist, r.reshape(3, 1).copy(),
-                                            t.reshape(3, 1).copy())
-            projected, _ = cv2.projectPoints(obj, r, t, K, dist)
-            error = float(np.sqrt(np.mean(np.sum((projected.reshape(-1, 2) - all_corners) ** 2, axis=1))))
-            R = cv2.Rodrigues(r)[0]
-            if np.linalg.det(R) < 0.5 or not np.isfinite(error):
-                continue
-            solutions.append((error, quat_from_matrix(R @ MARKER_TO_HEAD), np.ravel(t).astype(np.float64)))
+        solutions = self._refine_board(seeds, corners_by_tag)
         if not solutions:
             return _lost("pose could not be solved")
-        solutions.sort(key=lambda s: s[0])
-        kept = [solutions[0]]
+        # A tag seen nearly edge-on has the noisiest corners of all; where two others are seen well, the
+        # pose is solved again without it (one alone would bring back a flat square's ambiguity).
+        oblique = self._oblique_tags(solutions[0][1], solutions[0][2], corners_by_tag)
+        if oblique and len(corners_by_tag) - len(oblique) >= 2:
+            kept_tags = [kc for kc in corners_by_tag if kc[0] not in oblique]
+            again = self._refine_board([(s[3], s[2]) for s in solutions], kept_tags)
+            if again:
+                solutions, corners_by_tag = again, kept_tags
+        kept = solutions[:1]
         for s in solutions[1:]:
-            if all(np.rad2deg(quat_angle_between(s[1], k[1])) > SAME_POSE_DEG for k in kept):
+            if all(_angle_deg(s[1], k[1]) > SAME_POSE_DEG for k in kept):
                 kept.append(s)
             if len(kept) == 2:
                 break
+        quats = [quat_from_matrix(k[1] @ MARKER_TO_HEAD) for k in kept]
         largest = max(corners_by_tag, key=lambda kc: _mean_side(kc[1]))
-        return self._pose([s[1] for s in kept], [s[2] for s in kept], np.array([s[0] for s in kept]),
+        return self._pose(quats, [k[2] for k in kept], np.array([k[0] for k in kept]),
                           largest[1], board.ids[largest[0]], tags=len(corners_by_tag))
+
+    def _refine_board(self, seeds, corners_by_tag) -> list[tuple[float, np.ndarray, np.ndarray,
+                                                               np.ndarray]]:
+        """(rms error px, R (3, 3), t (3,), rvec (3,)) of the board pose from each seed (rvec, t), refined
+        on the given tags' corners (Levenberg-Marquardt), best first; a seed within :data:`SAME_POSE_DEG`
+        of a solution already found is not refined again."""
+        board = self.board
+        assert board is not None
+        obj = np.concatenate([board.corners_m[k] for k, _ in corners_by_tag])
+        corners = np.concatenate([c for _, c in corners_by_tag])
+        K, dist = self.camera.matrix, self.camera.dist_coeffs
+        solutions: list[tuple[float, np.ndarray, np.ndarray, np.ndarray]] = []
+        for r, t in seeds:
+            R_seed = cv2.Rodrigues(np.asarray(r, np.float64).reshape(3, 1))[0]
+            if any(_angle_deg(R_seed, s[1]) < SAME_POSE_DEG for s in solutions):
+                continue
+            r = np.asarray(r, np.float64).reshape(3, 1).copy()
+            t = np.asarray(t, np.float64).reshape(3, 1).copy()
+            if len(corners_by_tag) > 1:
+                r, t = cv2.solvePnPRefineLM(obj, corners.reshape(-1, 1, 2), K, dist, r, t)
+            projected, _ = cv2.projectPoints(obj, r, t, K, dist)
+            error = float(np.sqrt(np.mean(np.sum((projected.reshape(-1, 2) - corners) ** 2, axis=1))))
+            R = cv2.Rodrigues(r)[0]
+            if np.isfinite(error) and np.linalg.det(R) > 0.5:
+                solutions.append((error, R, np.ravel(t).astype(np.float64), np.ravel(r)))
+        return sorted(solutions, key=lambda s: s[0])
+
+    def _oblique_tags(self, R_cb: np.ndarray, t_cb: np.ndarray, corners_by_tag) -> set[int]:
+        """Board indices of the seen tags whose face turns more than :data:`BOARD_MAX_VIEW_DEG` from the
+        line of sight in pose (R_cb, t_cb)."""
+        out = set()
+        for k, _ in corners_by_tag:
+            R_bt, t_bt, _ = self._board_frames[k]
+            normal = R_cb @ R_bt[:, 2]                      # out of the tag, towards the viewer
+            centre = R_cb @ t_bt + t_cb
+            if -normal @ centre / np.linalg.norm(centre) < np.cos(np.deg2rad(BOARD_MAX_VIEW_DEG)):
+                out.add(k)
+        return out
 
     def _detect_board(self, grey: np.ndarray) -> list[tuple[int, np.ndarray]]:
         """(board index, corners (4, 2)) of every board tag found, near the last position first."""

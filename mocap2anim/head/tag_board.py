@@ -31,9 +31,12 @@ from ..aruco import aruco_dictionary
 from ..atomic import atomic_output
 from ..errors import InputError
 
-__all__ = ["TagBoard", "load_board", "save_board", "BOARD_FORMAT", "board_strip_image"]
+__all__ = ["TagBoard", "load_board", "save_board", "BOARD_FORMAT", "board_strip_image", "write_strip_image",
+           "band_spacing_deg"]
 
 BOARD_FORMAT = "mocap2anim.tag_board"
+#: Neighbouring tags on a band leave this much (metres) between their white quiet zones.
+BAND_GAP_M = 0.003
 #: A tag whose corners are further than this (metres) from a flat square of its own mean side is
 #: refused: the file is wrong, or the corners are out of order.
 SQUARE_TOLERANCE_M = 5e-4
@@ -186,7 +189,8 @@ def save_board(board: TagBoard, path: str | os.PathLike, force: bool = False) ->
 
 def board_strip_image(board: TagBoard, dpi: float = 300.0) -> np.ndarray:
     """A printable strip of the board's tags at their true size, left to right, each with a white
-    quiet zone of one cell and a thin grey cut line around it; ``(H, W)`` uint8.
+    quiet zone of one cell, a thin grey cut line around it and its id and size written below;
+    ``(H, W)`` uint8.
 
     Cut the tags out, glue each on stiff card and fix them on the band so that their centres and
     angles match the board file (for :meth:`TagBoard.head_band`: centres ``radius * spacing`` apart
@@ -198,13 +202,21 @@ def board_strip_image(board: TagBoard, dpi: float = 300.0) -> np.ndarray:
     px_per_m = dpi / 0.0254
     tiles = []
     for k, marker_id in enumerate(board.ids):
-        side_px = max(cells, int(round(board.tag_pose(k)[2] * px_per_m / cells)) * cells)
-        tag = cv2.aruco.generateImageMarker(dictionary, marker_id, side_px)
-        quiet = side_px // cells
+        size_m = board.tag_pose(k)[2]
+        side_px = max(cells, int(round(size_m * px_per_m)))
+        # Cells of the true size, a pixel more or less each (nearest-neighbour from an exact pattern).
+        tag = cv2.resize(cv2.aruco.generateImageMarker(dictionary, marker_id, cells * 16), (side_px, side_px),
+                         interpolation=cv2.INTER_NEAREST)
+        quiet = int(np.ceil(side_px / cells))
         tile = np.pad(tag, quiet, constant_values=255)
         tile[[0, -1], :] = 160
         tile[:, [0, -1]] = 160
-        tiles.append(tile)
+        caption = np.full((max(24, quiet), tile.shape[1]), 255, np.uint8)
+        scale = caption.shape[0] / 40
+        cv2.putText(caption, f"id {marker_id}  {size_m * 1000:g} mm",
+                    (quiet // 2, int(caption.shape[0] * 0.75)), cv2.FONT_HERSHEY_SIMPLEX, scale, 0,
+                    max(1, int(round(2 * scale))), cv2.LINE_AA)
+        tiles.append(np.vstack([tile, caption]))
     height = max(t.shape[0] for t in tiles)
     gap = int(round(0.005 * px_per_m))
     row = []
@@ -212,3 +224,57 @@ def board_strip_image(board: TagBoard, dpi: float = 300.0) -> np.ndarray:
         top = (height - t.shape[0]) // 2
         row.append(np.pad(t, ((top, height - t.shape[0] - top), (gap, gap)), constant_values=255))
     return np.concatenate(row, axis=1)
+
+
+def band_spacing_deg(size_m: float, radius_m: float, dictionary: str = "apriltag_36h11",
+                     spacing_deg: float | None = None) -> float:
+    """The angle between neighbouring tags of a head band: ``spacing_deg``, or by default the least at
+    which flat tags of ``size_m`` with their one-cell quiet zones and :data:`BAND_GAP_M` between them
+    fit on a band of ``radius_m``.
+
+    Raises
+    ------
+    InputError
+        The given spacing makes neighbouring tags overlap, or the band is too small for the tags.
+    """
+    cells = aruco_dictionary(dictionary).markerSize + 2
+    width = size_m * (cells + 2) / cells + BAND_GAP_M          # tag, quiet zones and the gap between
+    # Two flat tags tangent to the band a apart: their planes meet r tan(a/2) from each tag's centre.
+    if width / 2 >= radius_m:
+        raise InputError(f"a band of radius {radius_m * 1000:g} mm is too small for {size_m * 1000:g} mm "
+                         f"tags")
+    least = float(np.rad2deg(2 * np.arctan(width / 2 / radius_m)))
+    if spacing_deg is None:
+        return least
+    if spacing_deg < least - 1e-9:
+        raise InputError(f"--spacing-deg {spacing_deg:g}: {size_m * 1000:g} mm tags with their margins "
+                         f"need at least {least:.1f} deg on a {radius_m * 1000:g} mm band")
+    return float(spacing_deg)
+
+
+def write_strip_image(board: TagBoard, path: str | os.PathLike, dpi: float = 300.0,
+                      force: bool = False) -> Path:
+    """Write :func:`board_strip_image` as a PNG (atomically), its resolution recorded in the file."""
+    import cv2
+
+    from ..errors import OutputError
+
+    image = board_strip_image(board, dpi)
+    ok, data = cv2.imencode(".png", image)
+    if not ok:
+        raise OutputError(f"could not encode {str(path)!r} as PNG")
+    with atomic_output(path, force) as tmp:
+        tmp.write_bytes(_with_dpi(data.tobytes(), dpi))
+    return Path(path)
+
+
+def _with_dpi(png: bytes, dpi: float) -> bytes:
+    """The PNG with a pHYs chunk saying ``dpi`` (so it prints at true size)."""
+    import struct
+    import zlib
+
+    ppm = int(round(dpi / 0.0254))
+    body = b"pHYs" + struct.pack(">IIB", ppm, ppm, 1)
+    chunk = struct.pack(">I", 9) + body + struct.pack(">I", zlib.crc32(body) & 0xFFFFFFFF)
+    end_of_ihdr = 8 + 8 + 13 + 4
+    return png[:end_of_ihdr] + chunk + png[end_of_ihdr:]
