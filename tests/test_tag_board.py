@@ -107,6 +107,13 @@ def test_one_pose_from_every_tag_of_the_band_through_frontal():
         assert np.abs(pose.translation_m - t).max() < 0.002, (yaw, pose.translation_m)
         if abs(yaw) <= 10:
             single.append(np.rad2deg(quat_angle_between(alone(image).quat_wxyz, q)))
+    # Followed between detections from where its motion puts it: a jump of 40 px must not fool it.
+    for shift in (0.04, 0.0):
+        q = head_rotation(12.0, 4.0, 5.0)
+        t = np.array([0.01 + shift, -0.02, 0.45])
+        pose = band(band_picture(board, q, t, rng))
+        assert pose.found and np.rad2deg(quat_angle_between(pose.quat_wxyz, q)) < 0.4
+        assert np.abs(pose.translation_m - t).max() < 0.002, (shift, pose.translation_m)
     print(f"band: median {np.median(errors):.3f}, max {np.max(errors):.3f} deg; middle tag alone within "
           f"10 deg of frontal: median {np.median(single):.3f}")
     assert np.median(errors) < 0.25 and np.max(errors) < 0.4, errors

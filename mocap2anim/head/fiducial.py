@@ -51,6 +51,13 @@ SWITCH_EVIDENCE_PX = 1.0
 MIN_SEPARATION_DEG = 16.0
 #: A board's refined poses closer than this (degrees) are one solution reached from two seeds.
 SAME_POSE_DEG = 1.0
+#: A followed board is looked for by the detector at least every this many frames (for tags coming into
+#: view); in between, its tags' corners are aligned from where their motion puts them, and believed if
+#: they move at most BOARD_FOLLOW_MOVE_PX from there (else the detector runs on that frame).
+BOARD_DETECT_EVERY = 10
+#: Board seeds are refined until three distinct poses are found, one reprojecting within this (px).
+BOARD_GOOD_FIT_PX = 0.5
+BOARD_FOLLOW_MOVE_PX = 2.5
 #: A board's tag whose face turns further than this (degrees) from the line of sight is left out of the
 #: pose when others are seen better (edge-on corners are the noisiest).
 BOARD_MAX_VIEW_DEG = 65.0
@@ -316,6 +323,11 @@ class FiducialTracker:
             dictionary, marker_size_m = board.dictionary, board.tag_pose(0)[2]
             marker_id = board.ids[0]
             self._board_frames = [board.tag_pose(k) for k in range(len(board))]
+            self._board_ids = board.ids
+        self._followed: dict[int, np.ndarray] = {}      # board index -> corners in the last frame
+        self._velocity: dict[int, np.ndarray] = {}      # their move since the frame before
+        self._since_detection = 0
+        self._board_rt: tuple[np.ndarray, np.ndarray] | None = None    # last board pose (rvec, t)
         if marker_size_m is None or not marker_size_m > 0:
             raise InputError(f"--marker-size-m is {marker_size_m!r}, expected a positive size in metres")
         if refine not in REFINEMENTS:
@@ -347,6 +359,7 @@ class FiducialTracker:
         self._ambiguous = False
 
     def reset(self) -> None:
+        self._followed, self._velocity, self._since_detection, self._board_rt = {}, {}, 0, None
         self._previous = None
         self._box = None
         self._side_px = 0.0
@@ -433,17 +446,26 @@ class FiducialTracker:
         them all, so the ambiguity of one flat square is gone wherever two tags are seen."""
         board = self.board
         assert board is not None
-        found = self._detect_board(grey)
-        if not found:
-            self._box = None
-            return _lost("no tag of the board found")
-        corners_by_tag = []
-        for k, c in found:
-            if self.refine == "pattern":
-                c, aligned = align_marker(grey, c, self._dictionary, board.ids[k], self._templates)
-                if not aligned:
-                    c = _subpixel_corners(grey, c)
-            corners_by_tag.append((k, c))
+        corners_by_tag = self._follow_board(grey)
+        followed = corners_by_tag is not None
+        if corners_by_tag is None:
+            found = self._detect_board(grey)
+            if not found:
+                self._box = None
+                self._followed, self._board_rt = {}, None
+                return _lost("no tag of the board found")
+            corners_by_tag = []
+            for k, c in found:
+                if self.refine == "pattern":
+                    c, aligned = align_marker(grey, c, self._dictionary, board.ids[k], self._templates)
+                    if not aligned:
+                        c = _subpixel_corners(grey, c)
+                corners_by_tag.append((k, c))
+            self._since_detection = 0
+        self._since_detection += 1
+        moved = {k: c for k, c in corners_by_tag}
+        self._velocity = {k: c - self._followed[k] for k, c in moved.items() if k in self._followed}
+        self._followed = moved
         all_corners = np.concatenate([c for _, c in corners_by_tag])
         self._update_box(all_corners, grey.shape)
         K, dist = self.camera.matrix, self.camera.dist_coeffs
@@ -456,6 +478,8 @@ class FiducialTracker:
             for r, t in zip(rvecs[:n], tvecs[:n]):
                 R_cb = cv2.Rodrigues(r)[0] @ R_bt.T
                 seeds.append((cv2.Rodrigues(R_cb)[0], np.ravel(t) - R_cb @ t_bt))
+        if self._board_rt is not None and followed:
+            seeds.insert(0, self._board_rt)                 # last frame's pose, refined first
         solutions = self._refine_board(seeds, corners_by_tag)
         if not solutions:
             return _lost("pose could not be solved")
@@ -473,6 +497,7 @@ class FiducialTracker:
                 kept.append(s)
             if len(kept) == 2:
                 break
+        self._board_rt = (kept[0][3], kept[0][2])
         quats = [quat_from_matrix(k[1] @ MARKER_TO_HEAD) for k in kept]
         largest = max(corners_by_tag, key=lambda kc: _mean_side(kc[1]))
         return self._pose(quats, [k[2] for k in kept], np.array([k[0] for k in kept]),
@@ -490,6 +515,8 @@ class FiducialTracker:
         K, dist = self.camera.matrix, self.camera.dist_coeffs
         solutions: list[tuple[float, np.ndarray, np.ndarray, np.ndarray]] = []
         for r, t in seeds:
+            if len(solutions) >= 3 and min(s[0] for s in solutions) <= BOARD_GOOD_FIT_PX:
+                break                    # a good fit and its mirror's: the other seeds add nothing
             R_seed = cv2.Rodrigues(np.asarray(r, np.float64).reshape(3, 1))[0]
             if any(_angle_deg(R_seed, s[1]) < SAME_POSE_DEG for s in solutions):
                 continue
@@ -514,6 +541,24 @@ class FiducialTracker:
             centre = R_cb @ t_bt + t_cb
             if -normal @ centre / np.linalg.norm(centre) < np.cos(np.deg2rad(BOARD_MAX_VIEW_DEG)):
                 out.add(k)
+        return out
+
+    def _follow_board(self, grey: np.ndarray) -> list[tuple[int, np.ndarray]] | None:
+        """The corners of the tags seen in the last frame, aligned to this one from where their motion
+        puts them, without the detector; None when any fails to align (or a tag could have come into
+        view: every :data:`BOARD_DETECT_EVERY` frames, and while fewer than all tags are followed),
+        and the detector runs."""
+        if (self.refine != "pattern" or not self._followed or self._since_detection >= BOARD_DETECT_EVERY
+                or (len(self._followed) < len(self.board or ()) and self._since_detection >= 2)):
+            return None
+        out = []
+        for k, last in self._followed.items():
+            predicted = last + self._velocity.get(k, 0.0)
+            c, aligned = align_marker(grey, predicted, self._dictionary, self._board_ids[k], self._templates,
+                                      max_move_px=BOARD_FOLLOW_MOVE_PX)
+            if not aligned:
+                return None
+            out.append((k, c))
         return out
 
     def _detect_board(self, grey: np.ndarray) -> list[tuple[int, np.ndarray]]:
