@@ -190,21 +190,43 @@ def eye_centre_by_gradients(grey: np.ndarray, width: int = GRADIENT_WIDTH,
     ux, uy = gx[ys, xs] / mag[ys, xs], gy[ys, xs] / mag[ys, xs]
     dark = cv2.GaussianBlur(255.0 - g, (0, 0), 2.0)                  # dark centres: iris and pupil
     # Only the darker part of the region can hold the iris's centre: a third of the candidates.
-    cy, cx = np.nonzero(dark >= np.percentile(dark, 65))
-    dx = xs.astype(np.float32)[None, :] - cx.astype(np.float32)[:, None]
-    dy = ys.astype(np.float32)[None, :] - cy.astype(np.float32)[:, None]
-    # The squared cosine between each displacement and each gradient, where it points away: the
-    # same as the normalised dot product squared, without a square root.
-    along = dx * ux + dy * uy
-    dot2 = np.where(along > 0, along * along / (dx * dx + dy * dy + 1e-6), 0.0)
+    darker = dark >= np.percentile(dark, 65)
+    xs32, ys32 = xs.astype(np.float32), ys.astype(np.float32)
+
+    def vote(cy: np.ndarray, cx: np.ndarray) -> np.ndarray:
+        """The objective at candidate centres (cy, cx): the mean squared cosine between each
+        displacement to a gradient point and its gradient, where it points away (the normalised dot
+        product squared, without a square root)."""
+        dx = xs32[None, :] - cx.astype(np.float32)[:, None]
+        dy = ys32[None, :] - cy.astype(np.float32)[:, None]
+        along = dx * ux + dy * uy
+        dot2 = np.where(along > 0, along * along / (dx * dx + dy * dy + 1e-6), 0.0)
+        return dot2.mean(axis=1)
+
+    weight = (dark if prior is None
+              else dark * cv2.resize(prior.astype(np.float32), (width, hh), interpolation=cv2.INTER_AREA))
+    # Coarse to fine: every second candidate row and column first (the objective is smooth over a
+    # few pixels), then every candidate around the best coarse places.
+    coarse = np.zeros_like(darker)
+    coarse[::2, ::2] = darker[::2, ::2]
+    cy, cx = np.nonzero(coarse)
     objective = np.zeros((hh, width), np.float32)
-    objective[cy, cx] = dot2.mean(axis=1) * dark[cy, cx]
-    if prior is not None:
-        objective *= cv2.resize(prior.astype(np.float32), (width, hh), interpolation=cv2.INTER_AREA)
-    peaks: list[tuple[float, float, float]] = []
+    objective[cy, cx] = vote(cy, cx) * weight[cy, cx]
     reference = np.median(objective[cy, cx]) + 1e-9
+    radius = max(2, int(round(0.12 * width)))           # between two separate peaks
+    near = np.zeros_like(darker)
     work = objective.copy()
-    radius = max(2, int(round(0.12 * width)))
+    for _ in range(max(1, candidates) + 1):
+        y, x = np.unravel_index(int(np.argmax(work)), work.shape)
+        if work[y, x] <= 0:
+            break
+        near[max(y - 2, 0):y + 3, max(x - 2, 0):x + 3] = True
+        work[max(y - radius, 0):y + radius + 1, max(x - radius, 0):x + radius + 1] = 0
+    fy, fx = np.nonzero(near & darker & ~coarse)
+    if len(fy):
+        objective[fy, fx] = vote(fy, fx) * weight[fy, fx]
+    peaks: list[tuple[float, float, float]] = []
+    work = objective.copy()
     for _ in range(max(1, candidates)):
         my, mx = np.unravel_index(int(np.argmax(work)), work.shape)
         if work[my, mx] <= 0 and peaks:
