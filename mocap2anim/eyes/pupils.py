@@ -431,6 +431,64 @@ class PupilResult:
     face: np.ndarray
 
 
+#: Template searches (:func:`_best_match`) whose template is at least this wide (pixels) and whose
+#: search leaves more than COARSE_MIN_SHIFT_PX of play each way run at half resolution first.
+COARSE_MIN_TEMPLATE_PX, COARSE_MIN_SHIFT_PX = 48, 6
+
+
+def _best_match(window: np.ndarray, template: np.ndarray, mask: np.ndarray | None = None):
+    """Where ``template`` best matches ``window`` (``cv2.TM_CCOEFF_NORMED``, optionally masked), coarse
+    to fine: a large template over a wide search is matched at half resolution first, then at full
+    resolution within a pixel or two of that place.
+
+    Parameters
+    ----------
+    window, template : (H, W), (h, w) float32 arrays
+    mask : (h, w) float32 array, optional
+
+    Returns
+    -------
+    best : float
+        The correlation at the best place (-1 where nothing could be matched).
+    mx, my : int
+        The best place (the template's top-left corner in ``window``).
+    score : (k, l) float32 array
+        Full-resolution scores around it, ``score[y - oy, x - ox]`` for place (x, y).
+    ox, oy : int
+    """
+    (H, W), (h, w) = window.shape, template.shape
+    ox = oy = 0
+    if w >= COARSE_MIN_TEMPLATE_PX and min(W - w, H - h) > 2 * COARSE_MIN_SHIFT_PX:
+        half = lambda a: cv2.resize(a, (a.shape[1] // 2, a.shape[0] // 2), interpolation=cv2.INTER_AREA)
+        small_mask = None if mask is None else (half(mask) > 0.5).astype(np.float32)
+        coarse = cv2.matchTemplate(half(window), half(template), cv2.TM_CCOEFF_NORMED, mask=small_mask)
+        coarse[~np.isfinite(coarse)] = -1.0
+        _, _, _, (cx, cy) = cv2.minMaxLoc(coarse)
+        # A half-resolution place c stands for full-resolution places 2c and 2c + 1, give or take one.
+        ox, oy = max(2 * cx - 1, 0), max(2 * cy - 1, 0)
+        score = _ncc_near(window[oy:oy + h + 3, ox:ox + w + 3], template, mask)
+    else:
+        score = cv2.matchTemplate(window, template, cv2.TM_CCOEFF_NORMED, mask=mask)
+    score[~np.isfinite(score)] = -1.0
+    _, best, _, (mx, my) = cv2.minMaxLoc(score)
+    return float(best), mx + ox, my + oy, score, ox, oy
+
+
+def _ncc_near(window: np.ndarray, template: np.ndarray, mask: np.ndarray | None) -> np.ndarray:
+    """``TM_CCOEFF_NORMED`` (masked: over the mask's pixels) at the few places of a small search,
+    directly: OpenCV's masked matching costs the same whatever the search, a millisecond here."""
+    h, w = template.shape
+    views = np.lib.stride_tricks.sliding_window_view(window, (h, w))        # (k, l, h, w)
+    m = np.ones_like(template) if mask is None else (mask > 0).astype(np.float32)
+    n = float(m.sum())
+    t = (template - (template * m).sum() / n) * m
+    num = np.einsum("ijkl,kl->ij", views, t)
+    s1 = np.einsum("ijkl,kl->ij", views, m)
+    s2 = np.einsum("ijkl,kl->ij", np.lib.stride_tricks.sliding_window_view(window * window, (h, w)), m)
+    var = np.maximum(s2 - s1 * s1 / n, 0.0) * float((t * t).sum())
+    return (num / np.sqrt(var + 1e-12)).astype(np.float32)
+
+
 class PupilTracker:
     """Pupils, blinks and gaze through a sequence (temporal state: the face box and the neutral gaze).
 
@@ -645,10 +703,7 @@ class PupilTracker:
         x0, y0 = (int(round(v)) for v in self._band_origin + shift)
         win = grey[max(y0 - m, 0):y0 + ph + m, max(x0 - m, 0):x0 + pw + m]
         if win.shape[0] > ph and win.shape[1] > pw:
-            score = cv2.matchTemplate(win.astype(np.float32), self._band, cv2.TM_CCOEFF_NORMED,
-                                      mask=self._band_mask)
-            score[~np.isfinite(score)] = -1.0
-            _, best, _, (mx, my) = cv2.minMaxLoc(score)
+            best, mx, my, _, _, _ = _best_match(win.astype(np.float32), self._band, self._band_mask)
             if best >= BAND_MIN_SCORE:
                 moved = np.array([max(x0 - m, 0) + mx, max(y0 - m, 0) + my]) - self._band_origin
                 self._band_found = True
@@ -803,15 +858,15 @@ class PupilTracker:
         win = grey[max(y0, 0):y0 + ph + 2 * m, max(x0, 0):x0 + pw + 2 * m].astype(np.float32)
         if win.shape[0] <= ph or win.shape[1] <= pw:
             return np.array([cx, cy])
-        score = cv2.matchTemplate(win, self._patch, cv2.TM_CCOEFF_NORMED)
-        _, best, _, (mx, my) = cv2.minMaxLoc(score)
+        best, mx, my, score, ox, oy = _best_match(win, self._patch)
         if best < ANCHOR_MIN_SCORE:
             # The patch no longer looks like itself (a turn, a roll, a hand): place the anchor by the
             # face box instead, where it sat relative to the box while the pose was neutral.
             return (face[:2] + self._anchor_rel * face[2] if self._anchor_rel is not None
                     else np.array([cx, cy]))
-        dx = _parabola(score[my, max(mx - 1, 0):mx + 2]) if 0 < mx < score.shape[1] - 1 else 0.0
-        dy = _parabola(score[max(my - 1, 0):my + 2, mx]) if 0 < my < score.shape[0] - 1 else 0.0
+        sx, sy = mx - ox, my - oy                     # the peak in the full-resolution scores
+        dx = _parabola(score[sy, max(sx - 1, 0):sx + 2]) if 0 < sx < score.shape[1] - 1 else 0.0
+        dy = _parabola(score[max(sy - 1, 0):sy + 2, sx]) if 0 < sy < score.shape[0] - 1 else 0.0
         anchor = np.array([max(x0, 0) + mx + dx + pw / 2, max(y0, 0) + my + dy + ph / 2])
         if self._neutral_offset is None:
             self._anchor_rels.append((anchor - face[:2]) / face[2])
