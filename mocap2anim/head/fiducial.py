@@ -402,17 +402,29 @@ class FiducialTracker:
         grey = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
         if self.board is not None:
             return self._board_pose(grey)
-        corners, mid, scale = self._detect(grey)
-        if corners is None:
-            self._box = None
-            what = "no marker" if self.marker_id is None else f"marker {self.marker_id} not found"
-            return _lost(what)
+        followed = self._follow_board(grey)             # the marker as a board of one (index 0)
+        aligned = followed is not None
+        if followed is not None:
+            corners, mid = followed[0][1], int(self.marker_id)      # type: ignore[arg-type]
+        else:
+            corners, mid, scale = self._detect(grey)
+            if corners is None:
+                self._box, self._followed = None, {}
+                what = "no marker" if self.marker_id is None else f"marker {self.marker_id} not found"
+                return _lost(what)
+            if self.refine == "pattern":
+                corners, aligned = align_marker(grey, corners, self._dictionary, mid, self._templates,
+                                                max_move_px=ALIGN_MAX_MOVE_PX * scale)
+                if not aligned:              # the quad's raw corners: at least the sub-pixel corner search
+                    corners = _subpixel_corners(grey, corners)
+                    self._followed = {}      # not followed on from corners that did not align
+            self._since_detection = 0
         self._update_box(corners, grey.shape)
-        if self.refine == "pattern":
-            corners, aligned = align_marker(grey, corners, self._dictionary, mid, self._templates,
-                                            max_move_px=ALIGN_MAX_MOVE_PX * scale)
-            if not aligned:                  # the quad's raw corners: at least the sub-pixel corner search
-                corners = _subpixel_corners(grey, corners)
+        self._since_detection += 1
+        if aligned:
+            if 0 in self._followed:
+                self._velocity = {0: corners - self._followed[0]}
+            self._followed = {0: corners}
         n, rvecs, tvecs, errors = cv2.solvePnPGeneric(self._object, corners, self.camera.matrix,
                                                       self.camera.dist_coeffs, flags=cv2.SOLVEPNP_IPPE_SQUARE)
         if n == 0:
@@ -549,12 +561,14 @@ class FiducialTracker:
         view: every :data:`BOARD_DETECT_EVERY` frames, and while fewer than all tags are followed),
         and the detector runs."""
         if (self.refine != "pattern" or not self._followed or self._since_detection >= BOARD_DETECT_EVERY
-                or (len(self._followed) < len(self.board or ()) and self._since_detection >= 2)):
+                or (self.board is not None and len(self._followed) < len(self.board)
+                    and self._since_detection >= 2)):
             return None
         out = []
         for k, last in self._followed.items():
             predicted = last + self._velocity.get(k, 0.0)
-            c, aligned = align_marker(grey, predicted, self._dictionary, self._board_ids[k], self._templates,
+            marker_id = self._board_ids[k] if self.board is not None else int(self.marker_id)  # type: ignore[arg-type]
+            c, aligned = align_marker(grey, predicted, self._dictionary, marker_id, self._templates,
                                       max_move_px=BOARD_FOLLOW_MOVE_PX)
             if not aligned:
                 return None
