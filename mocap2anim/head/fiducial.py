@@ -18,6 +18,14 @@ x along the marker's x (image right when frontal), y down, z away from the camer
 own axes. OpenCV's marker frame has y up and z out of the marker, so
 ``R_head = R_marker @ diag(1, -1, -1)``.
 
+While a marker is followed, the detector is not run on every frame: its corners are aligned to the
+new frame from where their motion puts them (the same pattern alignment, which verifies the marker by
+its correlation), and the detector runs every :data:`DETECT_EVERY` frames or when that fails.
+
+A **board** of several tags (:mod:`mocap2anim.head.tag_board`, e.g. a head band) gives one pose from
+all the tags seen (:meth:`FiducialTracker._board_pose`): tags at angles to one another remove the flat
+square's ambiguity and pin the tilt down where one tag facing the camera cannot.
+
 Every frame is processed. A frame without the marker is a lost frame (NaN, ``valid`` false, with a
 reason), never a skipped one.
 """
@@ -51,13 +59,13 @@ SWITCH_EVIDENCE_PX = 1.0
 MIN_SEPARATION_DEG = 16.0
 #: A board's refined poses closer than this (degrees) are one solution reached from two seeds.
 SAME_POSE_DEG = 1.0
-#: A followed board is looked for by the detector at least every this many frames (for tags coming into
-#: view); in between, its tags' corners are aligned from where their motion puts them, and believed if
-#: they move at most BOARD_FOLLOW_MOVE_PX from there (else the detector runs on that frame).
-BOARD_DETECT_EVERY = 10
+#: A followed marker (or board) is looked for by the detector at least every this many frames (for a
+#: board's tags coming into view); in between, its corners are aligned from where their motion puts
+#: them, and believed if they move at most FOLLOW_MOVE_PX from there (else the detector runs).
+DETECT_EVERY = 10
+FOLLOW_MOVE_PX = 2.5
 #: Board seeds are refined until three distinct poses are found, one reprojecting within this (px).
 BOARD_GOOD_FIT_PX = 0.5
-BOARD_FOLLOW_MOVE_PX = 2.5
 #: A board's tag whose face turns further than this (degrees) from the line of sight is left out of the
 #: pose when others are seen better (edge-on corners are the noisiest).
 BOARD_MAX_VIEW_DEG = 65.0
@@ -402,10 +410,10 @@ class FiducialTracker:
         grey = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
         if self.board is not None:
             return self._board_pose(grey)
-        followed = self._follow_board(grey)             # the marker as a board of one (index 0)
+        followed = self._follow(grey)                   # the marker as a board of one (index 0)
         aligned = followed is not None
         if followed is not None:
-            corners, mid = followed[0][1], int(self.marker_id)      # type: ignore[arg-type]
+            corners, mid = followed[0][1], int(self.marker_id or 0)
         else:
             corners, mid, scale = self._detect(grey)
             if corners is None:
@@ -458,7 +466,7 @@ class FiducialTracker:
         them all, so the ambiguity of one flat square is gone wherever two tags are seen."""
         board = self.board
         assert board is not None
-        corners_by_tag = self._follow_board(grey)
+        corners_by_tag = self._follow(grey)
         followed = corners_by_tag is not None
         if corners_by_tag is None:
             found = self._detect_board(grey)
@@ -555,21 +563,21 @@ class FiducialTracker:
                 out.add(k)
         return out
 
-    def _follow_board(self, grey: np.ndarray) -> list[tuple[int, np.ndarray]] | None:
+    def _follow(self, grey: np.ndarray) -> list[tuple[int, np.ndarray]] | None:
         """The corners of the tags seen in the last frame, aligned to this one from where their motion
         puts them, without the detector; None when any fails to align (or a tag could have come into
-        view: every :data:`BOARD_DETECT_EVERY` frames, and while fewer than all tags are followed),
+        view: every :data:`DETECT_EVERY` frames, and while fewer than all tags are followed),
         and the detector runs."""
-        if (self.refine != "pattern" or not self._followed or self._since_detection >= BOARD_DETECT_EVERY
+        if (self.refine != "pattern" or not self._followed or self._since_detection >= DETECT_EVERY
                 or (self.board is not None and len(self._followed) < len(self.board)
                     and self._since_detection >= 2)):
             return None
         out = []
         for k, last in self._followed.items():
             predicted = last + self._velocity.get(k, 0.0)
-            marker_id = self._board_ids[k] if self.board is not None else int(self.marker_id)  # type: ignore[arg-type]
+            marker_id = self._board_ids[k] if self.board is not None else int(self.marker_id or 0)
             c, aligned = align_marker(grey, predicted, self._dictionary, marker_id, self._templates,
-                                      max_move_px=BOARD_FOLLOW_MOVE_PX)
+                                      max_move_px=FOLLOW_MOVE_PX)
             if not aligned:
                 return None
             out.append((k, c))
