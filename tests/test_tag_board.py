@@ -118,3 +118,25 @@ def test_one_pose_from_every_tag_of_the_band_through_frontal():
           f"10 deg of frontal: median {np.median(single):.3f}")
     assert np.median(errors) < 0.25 and np.max(errors) < 0.4, errors
     assert np.median(single) > np.median(errors), (single, errors)
+
+
+def test_a_followed_single_tag_survives_a_jump_and_a_frame_without_it():
+    """One tag followed between detections from where its motion puts it: a 40 px jump, a frame where
+    it is gone and its return are all measured right (the detector takes over where the alignment
+    cannot hold)."""
+    rng = np.random.default_rng(5)
+    board = TagBoard.head_band((11,), 0.03, 0.09, 0.0)
+    tracker = FiducialTracker(CAMERA, 0.03, marker_id=11)
+    path = [(yaw, 0.0) for yaw in np.linspace(20, 35, 6)] + [(35.0, 0.04), (35.0, None), (30.0, 0.0)]
+    for yaw, shift in path:
+        q = head_rotation(yaw, 5.0, 3.0)
+        t = np.array([0.01 + (shift or 0.0), -0.02, 0.45])
+        image = band_picture(board, q, t, rng) if shift is not None else band_picture(
+            board, q, t + [0.5, 0, 0], rng)                     # the tag out of the picture
+        pose = tracker(image)
+        if shift is None:
+            assert not pose.found
+            continue
+        assert pose.found, (yaw, shift, pose.reason)
+        assert np.rad2deg(quat_angle_between(pose.quat_wxyz, q)) < 1.0, (yaw, shift)
+        assert np.abs(pose.translation_m - t).max() < 0.003, (yaw, shift, pose.translation_m)
