@@ -123,7 +123,7 @@ def stitch_takes(parts: list[Take], ranges: list[tuple[int, int, int]]) -> Take:
         else:
             quat, euler = _cat_all(heads, "quat_wxyz"), _cat_all(heads, "euler_deg")
         head = HeadTrack(first.head.method, quat, euler, _cat_all(heads, "valid"), cat("translation_m"),
-                         cat("error_px"), first.head.camera_matrix)
+                         cat("error_px"), first.head.camera_matrix, first.head.tag_board)
     if first.markers is not None:
         marks = [(_part(t.markers), k) for t, k in pieces]
         xy = _cat_all(marks, "xy_px")

@@ -258,6 +258,9 @@ class HeadTrack:
     camera_matrix : (3, 3) float array or None
         The intrinsics the pose was measured with (OpenCV's K, pixels of the decoded picture); with the
         translation it places the facial markers in 3D (see ``mocap2anim.mpeg4``).
+    tag_board : dict or None
+        The board of fiducial tags the pose was measured on (the board file's document,
+        ``mocap2anim.tag_board``; docs/tag-board.md); None for one tag and the other methods.
     """
 
     method: str
@@ -267,6 +270,7 @@ class HeadTrack:
     translation_m: np.ndarray | None = None
     error_px: np.ndarray | None = None
     camera_matrix: np.ndarray | None = None
+    tag_board: dict | None = None
 
     def __post_init__(self):
         if not isinstance(self.method, str) or not self.method:
@@ -296,6 +300,11 @@ class HeadTrack:
         if self.camera_matrix is not None:
             object.__setattr__(self, "camera_matrix",
                                _float_array("head.camera_matrix", self.camera_matrix, (3, 3)))
+        if self.tag_board is not None and (not isinstance(self.tag_board, dict)
+                                           or self.tag_board.get("format") != "mocap2anim.tag_board"
+                                           or not isinstance(self.tag_board.get("tags"), list)):
+            raise TakeFormatError("head.tag_board", "is not a tag board (format 'mocap2anim.tag_board' "
+                                                    "with a list of tags)")
 
     @property
     def frame_count(self) -> int:
@@ -518,6 +527,7 @@ def take_to_dict(take: Take, arrays: dict[str, np.ndarray] | None = None) -> dic
             "error_px": _encode(h.error_px, "head.error_px"),
             "valid": _encode(h.valid, "head.valid"),
             "camera_matrix": None if h.camera_matrix is None else _json_array(h.camera_matrix),
+            "tag_board": h.tag_board,
         }
     if take.markers is not None:
         m = take.markers
@@ -646,6 +656,7 @@ def take_from_dict(doc: Any) -> Take:
             translation_m=_get(h, "translation_m", "head", _ARRAY, optional=True),
             error_px=_get(h, "error_px", "head", _ARRAY, optional=True),
             camera_matrix=_get(h, "camera_matrix", "head", list, optional=True),
+            tag_board=_get(h, "tag_board", "head", dict, optional=True),
         )
     markers = None
     m = _get(doc, "markers", "", dict, optional=True)
@@ -933,7 +944,10 @@ def describe_take(take: Take, name: str = "take") -> str:
         lines.append("head     not tracked")
     else:
         n = int(take.head.valid.sum())
-        lines.append(f"head     {take.head.method}: {n}/{T} frames valid ({100 * n / T:.1f} %)")
+        board = take.head.tag_board
+        what = (f"{take.head.method} (a board of tags {', '.join(str(t.get('id')) for t in board['tags'])})"
+                if board else take.head.method)
+        lines.append(f"head     {what}: {n}/{T} frames valid ({100 * n / T:.1f} %)")
     if take.markers is None:
         lines.append("markers  not tracked")
     else:

@@ -559,10 +559,12 @@ class _HeadRecorder:
             quat = np.where(valid[:, None], cq[rows, pick], np.nan)
             translation = np.where(valid[:, None], ct[rows, pick], np.nan)
             error = np.where(valid, ce[rows, pick], np.nan)
+        board = getattr(self.tracker, "board", None)
         return HeadTrack(method=self.method, quat_wxyz=quat, euler_deg=euler_seed_from_quat(quat),
                          valid=valid,
                          translation_m=translation, error_px=error,
-                         camera_matrix=None if self.camera is None else self.camera.matrix)
+                         camera_matrix=None if self.camera is None else self.camera.matrix,
+                         tag_board=None if board is None else board.to_json())
 
 
 def _camera_for(options: TrackOptions, width_px: int, height_px: int) -> Camera:

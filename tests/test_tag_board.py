@@ -140,3 +140,29 @@ def test_a_followed_single_tag_survives_a_jump_and_a_frame_without_it():
         assert pose.found, (yaw, shift, pose.reason)
         assert np.rad2deg(quat_angle_between(pose.quat_wxyz, q)) < 1.0, (yaw, shift)
         assert np.abs(pose.translation_m - t).max() < 0.003, (yaw, shift, pose.translation_m)
+
+
+@pytest.mark.parametrize("suffix", [".json", ".npz"])
+def test_a_band_take_from_the_command_line_records_its_board(tmp_path, suffix):
+    """`track --head fiducial --tag-board` on a video of the band: every frame posed near the truth, and
+    the take carries the board it was measured on (JSON and the binary form alike)."""
+    from mocap2anim.camera import save_camera
+    from mocap2anim.frames import write_video
+    from mocap2anim.take import load_take
+
+    rng = np.random.default_rng(8)
+    board = TagBoard.head_band((0, 1, 2), 0.03, 0.09, 28.0)
+    quats = [head_rotation(yaw, 4.0, 2.0) for yaw in np.linspace(-20, 20, 15)]
+    frames = [band_picture(board, q, np.array([0.0, -0.01, 0.45]), rng) for q in quats]
+    video = write_video(tmp_path / "band.mp4", frames, fps=30, crf=16)
+    camera = save_camera(CAMERA, tmp_path / "camera.json")
+    assert main(["board", "-o", str(tmp_path / "band.json"), "--ids", "0,1,2", "--size-m", "0.03",
+                 "--spacing-deg", "28"]) == 0
+    out = tmp_path / f"take{suffix}"
+    assert main(["track", str(video), "--head", "fiducial", "--tag-board", str(tmp_path / "band.json"),
+                 "--camera", str(camera), "-o", str(out)]) == 0
+    head = load_take(out).head
+    assert head.valid.all()
+    err = np.rad2deg(quat_angle_between(head.quat_wxyz, np.array(quats)))
+    assert np.median(err) < 0.3, err
+    assert head.tag_board == json.loads((tmp_path / "band.json").read_text())
