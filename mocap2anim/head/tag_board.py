@@ -189,8 +189,8 @@ def save_board(board: TagBoard, path: str | os.PathLike, force: bool = False) ->
 
 def board_strip_image(board: TagBoard, dpi: float = 300.0) -> np.ndarray:
     """A printable strip of the board's tags at their true size, left to right, each with a white
-    quiet zone of one cell, a thin grey cut line around it and its id and size written below;
-    ``(H, W)`` uint8.
+    quiet zone of one cell, a thin grey cut line around it and its id and size written below, and a
+    5 mm white margin round the strip; ``(H, W)`` uint8.
 
     Cut the tags out, glue each on stiff card and fix them on the band so that their centres and
     angles match the board file (for :meth:`TagBoard.head_band`: centres ``radius * spacing`` apart
@@ -223,7 +223,9 @@ def board_strip_image(board: TagBoard, dpi: float = 300.0) -> np.ndarray:
     for t in tiles:
         top = (height - t.shape[0]) // 2
         row.append(np.pad(t, ((top, height - t.shape[0] - top), (gap, gap)), constant_values=255))
-    return np.concatenate(row, axis=1)
+    # A white margin all round: printers do not print to the paper's edge, and detectors look for
+    # tags away from the picture's.
+    return np.pad(np.concatenate(row, axis=1), gap, constant_values=255)
 
 
 def band_spacing_deg(size_m: float, radius_m: float, dictionary: str = "apriltag_36h11",
