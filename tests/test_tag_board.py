@@ -166,3 +166,29 @@ def test_a_band_take_from_the_command_line_records_its_board(tmp_path, suffix):
     err = np.rad2deg(quat_angle_between(head.quat_wxyz, np.array(quats)))
     assert np.median(err) < 0.3, err
     assert head.tag_board == json.loads((tmp_path / "band.json").read_text())
+
+
+@pytest.mark.parametrize("band", [False, True])
+def test_a_finger_over_a_followed_tag_loses_the_frame_rather_than_guess(band):
+    """A skin-coloured bar slides over the middle tag while it is followed between detections: a tag
+    that is partly covered still correlates 0.8-0.9 with its pattern and would be aligned degrees off,
+    so it must not be believed. Every frame is either lost or posed within 1.2 deg (one tag), and the
+    band is posed from its other tags throughout."""
+    rng = np.random.default_rng(1)
+    board = TagBoard.head_band((10, 11, 12) if band else (11,), 0.03, 0.09, 28.0)
+    tracker = FiducialTracker(CAMERA, None, board=board) if band else FiducialTracker(CAMERA, 0.03,
+                                                                                      marker_id=11)
+    lost = 0
+    for k in range(24):
+        q = head_rotation(10.0 + k, 5.0, 3.0)
+        image = band_picture(board, q, np.array([0.0, -0.02, 0.45]), rng)
+        if k >= 10:                     # the finger, moving in over the middle tag's right half
+            x0 = 350 - 3 * (k - 10)
+            cv2.rectangle(image, (x0, 0), (x0 + 25, 479), (120, 150, 200), -1)
+        pose = tracker(image)
+        if not pose.found:
+            lost += 1
+            continue
+        err = np.rad2deg(quat_angle_between(pose.quat_wxyz, q))
+        assert err < 1.2, (k, err)
+    assert lost == 0 if band else lost >= 5

@@ -64,6 +64,12 @@ SAME_POSE_DEG = 1.0
 #: them, and believed if they move at most FOLLOW_MOVE_PX from there (else the detector runs).
 DETECT_EVERY = 10
 FOLLOW_MOVE_PX = 2.5
+#: ... and if they correlate with the marker's pattern at least this well, or within
+#: FOLLOW_CORRELATION_DROP of how well they did where the detector last found them, whichever is lower
+#: (a finger over a third of a tag still correlates 0.8-0.9 and would be aligned a few degrees off;
+#: the detector does not find it).
+FOLLOW_MIN_CORRELATION = 0.95
+FOLLOW_CORRELATION_DROP = 0.03
 #: Board seeds are refined until three distinct poses are found, one reprojecting within this (px).
 BOARD_GOOD_FIT_PX = 0.5
 #: A board's tag whose face turns further than this (degrees) from the line of sight is left out of the
@@ -112,8 +118,8 @@ def _marker_template(dictionary: "cv2.aruco.Dictionary", marker_id: int, cell_px
 
 
 def align_marker(grey: np.ndarray, corners: np.ndarray, dictionary: "cv2.aruco.Dictionary",
-                 marker_id: int, cache: dict | None = None,
-                 max_move_px: float = ALIGN_MAX_MOVE_PX) -> tuple[np.ndarray, bool]:
+                 marker_id: int, cache: dict | None = None, max_move_px: float = ALIGN_MAX_MOVE_PX,
+                 min_correlation: float = ALIGN_MIN_CORRELATION) -> tuple[np.ndarray, bool, float]:
     """Corners refined by aligning the marker's own image to the picture.
 
     The marker's pattern is known, so the homography that maps it onto the picture can be fitted to
@@ -134,14 +140,18 @@ def align_marker(grey: np.ndarray, corners: np.ndarray, dictionary: "cv2.aruco.D
         Templates by (id, cell size), kept by the caller between frames.
     max_move_px : float
         The largest corner move believed (corners found at half resolution are twice as far off).
+    min_correlation : float
+        The lowest correlation believed.
 
     Returns
     -------
     corners : (4, 2) float array
         Refined, or the given ones when the alignment fails, moves a corner more than
-        ``max_move_px`` or correlates less than :data:`ALIGN_MIN_CORRELATION`.
+        ``max_move_px`` or correlates less than ``min_correlation``.
     aligned : bool
         Whether the corners are the aligned ones.
+    correlation : float
+        ECC's correlation of the pattern with the picture (NaN where the alignment did not run through).
     """
     corners = np.asarray(corners, np.float64)
     cells = dictionary.markerSize + 2
@@ -166,12 +176,12 @@ def align_marker(grey: np.ndarray, corners: np.ndarray, dictionary: "cv2.aruco.D
         correlation, H = cv2.findTransformECC(template, crop, H, cv2.MOTION_HOMOGRAPHY, criteria, None,
                                               ALIGN_GAUSS)
     except cv2.error:            # no convergence, or a degenerate warp
-        return corners, False
+        return corners, False, float("nan")
     refined = cv2.perspectiveTransform(template_corners[None], H)[0].astype(np.float64) + [x0, y0]
     if (not np.isfinite(refined).all() or np.abs(refined - corners).max() > max_move_px
-            or correlation < ALIGN_MIN_CORRELATION):
-        return corners, False
-    return refined, True
+            or correlation < min_correlation):
+        return corners, False, float(correlation)
+    return refined, True, float(correlation)
 
 
 @dataclass(frozen=True, slots=True)
@@ -333,6 +343,7 @@ class FiducialTracker:
             self._board_frames = [board.tag_pose(k) for k in range(len(board))]
             self._board_ids = board.ids
         self._followed: dict[int, np.ndarray] = {}      # board index -> corners in the last frame
+        self._correlation: dict[int, float] = {}        # ... and its alignment's at the last detection
         self._velocity: dict[int, np.ndarray] = {}      # their move since the frame before
         self._since_detection = 0
         self._board_rt: tuple[np.ndarray, np.ndarray] | None = None    # last board pose (rvec, t)
@@ -421,8 +432,10 @@ class FiducialTracker:
                 what = "no marker" if self.marker_id is None else f"marker {self.marker_id} not found"
                 return _lost(what)
             if self.refine == "pattern":
-                corners, aligned = align_marker(grey, corners, self._dictionary, mid, self._templates,
-                                                max_move_px=ALIGN_MAX_MOVE_PX * scale)
+                corners, aligned, correlation = align_marker(grey, corners, self._dictionary, mid,
+                                                             self._templates,
+                                                             max_move_px=ALIGN_MAX_MOVE_PX * scale)
+                self._correlation[0] = correlation
                 if not aligned:              # the quad's raw corners: at least the sub-pixel corner search
                     corners = _subpixel_corners(grey, corners)
                     self._followed = {}      # not followed on from corners that did not align
@@ -477,7 +490,8 @@ class FiducialTracker:
             corners_by_tag = []
             for k, c in found:
                 if self.refine == "pattern":
-                    c, aligned = align_marker(grey, c, self._dictionary, board.ids[k], self._templates)
+                    c, aligned, self._correlation[k] = align_marker(grey, c, self._dictionary, board.ids[k],
+                                                                    self._templates)
                     if not aligned:
                         c = _subpixel_corners(grey, c)
                 corners_by_tag.append((k, c))
@@ -565,9 +579,11 @@ class FiducialTracker:
 
     def _follow(self, grey: np.ndarray) -> list[tuple[int, np.ndarray]] | None:
         """The corners of the tags seen in the last frame, aligned to this one from where their motion
-        puts them, without the detector; None when any fails to align (or a tag could have come into
-        view: every :data:`DETECT_EVERY` frames, and while fewer than all tags are followed),
-        and the detector runs."""
+        puts them, without the detector; None (the detector runs) when any of them does not align to
+        :data:`FOLLOW_MIN_CORRELATION` (a finger over it, a sharp turn: the detector then finds what
+        is really there, and a tag it cannot find is lost, not guessed), and when a tag could have
+        come into view: every :data:`DETECT_EVERY` frames, and every second frame while some of a
+        board's tags are not followed."""
         if (self.refine != "pattern" or not self._followed or self._since_detection >= DETECT_EVERY
                 or (self.board is not None and len(self._followed) < len(self.board)
                     and self._since_detection >= 2)):
@@ -576,8 +592,12 @@ class FiducialTracker:
         for k, last in self._followed.items():
             predicted = last + self._velocity.get(k, 0.0)
             marker_id = self._board_ids[k] if self.board is not None else int(self.marker_id or 0)
-            c, aligned = align_marker(grey, predicted, self._dictionary, marker_id, self._templates,
-                                      max_move_px=FOLLOW_MOVE_PX)
+            # As well as the marker correlated where the detector last found it: an oblique tag never
+            # correlates as well as a frontal one; a covered one drops.
+            floor = min(FOLLOW_MIN_CORRELATION, self._correlation.get(k, 1.0) - FOLLOW_CORRELATION_DROP)
+            c, aligned, _ = align_marker(grey, predicted, self._dictionary, marker_id, self._templates,
+                                         max_move_px=FOLLOW_MOVE_PX,
+                                         min_correlation=max(floor, ALIGN_MIN_CORRELATION))
             if not aligned:
                 return None
             out.append((k, c))
