@@ -26,6 +26,7 @@ import numpy as np
 
 from .atomic import atomic_output
 from .errors import InputError
+from .json_files import read_json_document
 
 __all__ = ["Camera", "load_camera", "save_camera", "calibrate_chessboard", "CalibrationResult",
            "DEFAULT_HFOV_DEG", "ApproximateCameraWarning"]
@@ -128,18 +129,7 @@ def load_camera(path: str | os.PathLike) -> Camera:
     InputError
         Missing, not JSON, wrong format, or a field with a bad value (named in the message).
     """
-    p = Path(path)
-    if not p.is_file():
-        raise InputError(f"camera file {str(path)!r} does not exist")
-    try:
-        doc = json.loads(p.read_text(encoding="utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise InputError(f"camera file {str(path)!r} is not valid JSON ({exc})") from None
-    if not isinstance(doc, dict) or doc.get("format") != CAMERA_FORMAT:
-        found = doc.get("format") if isinstance(doc, dict) else type(doc).__name__
-        raise InputError(f"camera file {str(path)!r}: format is {found!r}, expected {CAMERA_FORMAT!r}")
-    if doc.get("version") != 1:
-        raise InputError(f"camera file {str(path)!r}: version is {doc.get('version')!r}, expected 1")
+    doc = read_json_document(path, "camera file", CAMERA_FORMAT)
     try:
         return Camera(width_px=int(doc["width_px"]), height_px=int(doc["height_px"]), fx=float(doc["fx"]),
                       fy=float(doc["fy"]), cx=float(doc["cx"]), cy=float(doc["cy"]),

@@ -30,9 +30,10 @@ import numpy as np
 from ..aruco import aruco_dictionary
 from ..atomic import atomic_output
 from ..errors import InputError
+from ..json_files import read_json_document
 
 __all__ = ["TagBoard", "load_board", "save_board", "BOARD_FORMAT", "board_strip_image", "write_strip_image",
-           "band_spacing_deg"]
+           "band_spacing_deg", "square_corners"]
 
 BOARD_FORMAT = "mocap2anim.tag_board"
 #: Neighbouring tags on a band leave this much (metres) between their white quiet zones.
@@ -42,19 +43,26 @@ BAND_GAP_M = 0.003
 SQUARE_TOLERANCE_M = 5e-4
 
 
-def _tag_frame(corners: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
-    """(R (3, 3), t (3,), side): the rigid motion taking the canonical square of ``side`` (OpenCV's
-    ``SOLVEPNP_IPPE_SQUARE`` order and axes, centred at 0, z = 0) onto the tag's (4, 3) corners, and
-    the largest distance (metres) between the two after it."""
+def square_corners(side_m: float) -> np.ndarray:
+    """(4, 3) corners of a tag's black square of side ``side_m`` in its own frame: OpenCV's
+    ``SOLVEPNP_IPPE_SQUARE`` order (top-left, top-right, bottom-right, bottom-left) and axes (x right,
+    y up, z out of the tag), centred at 0."""
+    h = side_m / 2
+    return np.array([[-h, h, 0], [h, h, 0], [h, -h, 0], [-h, -h, 0]], dtype=np.float64)
+
+
+def _tag_frame(corners: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, float]:
+    """(R (3, 3), t (3,), side, misfit): the rigid motion taking :func:`square_corners` of the tag's
+    mean side onto its (4, 3) corners, that side, and the largest distance (metres) between the two
+    after it."""
     side = float(np.mean(np.linalg.norm(np.roll(corners, -1, axis=0) - corners, axis=1)))
-    h = side / 2
-    square = np.array([[-h, h, 0], [h, h, 0], [h, -h, 0], [-h, -h, 0]])
+    square = square_corners(side)
     c = corners.mean(axis=0)
     u, _, vt = np.linalg.svd((corners - c).T @ square)
     d = np.sign(np.linalg.det(u @ vt))
     R = u @ np.diag([1, 1, d]) @ vt
     misfit = float(np.abs(square @ R.T + c - corners).max())
-    return R, c, misfit
+    return R, c, side, misfit
 
 
 @dataclass(frozen=True)
@@ -89,7 +97,7 @@ class TagBoard:
             raise InputError("tag board: a corner is not a finite number")
         aruco_dictionary(self.dictionary)
         for i, c in zip(self.ids, corners):
-            R, _, misfit = _tag_frame(c)
+            R, _, _, misfit = _tag_frame(c)
             if misfit > SQUARE_TOLERANCE_M or np.linalg.det(R) < 0.5:
                 raise InputError(f"tag board: tag {i}'s corners are not a square in the order top-left, "
                                  f"top-right, bottom-right, bottom-left ({misfit * 1000:.1f} mm off)")
@@ -106,9 +114,7 @@ class TagBoard:
     def tag_pose(self, k: int) -> tuple[np.ndarray, np.ndarray, float]:
         """(R (3, 3), t (3,), side_m): tag ``k``'s frame in the board frame (a point p of the tag's
         canonical square lies at ``R @ p + t`` on the board)."""
-        R, t, _ = _tag_frame(self.corners_m[k])
-        side = float(np.mean(np.linalg.norm(np.roll(self.corners_m[k], -1, axis=0) - self.corners_m[k],
-                                            axis=1)))
+        R, t, side, _ = _tag_frame(self.corners_m[k])
         return R, t, side
 
     @property
@@ -155,18 +161,7 @@ def load_board(path: str | os.PathLike) -> TagBoard:
     InputError
         Missing, not JSON, wrong format, or tags that are not squares (named in the message).
     """
-    p = Path(path)
-    if not p.is_file():
-        raise InputError(f"tag board file {str(path)!r} does not exist")
-    try:
-        doc = json.loads(p.read_text(encoding="utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise InputError(f"tag board file {str(path)!r} is not valid JSON ({exc})") from None
-    if not isinstance(doc, dict) or doc.get("format") != BOARD_FORMAT:
-        found = doc.get("format") if isinstance(doc, dict) else type(doc).__name__
-        raise InputError(f"tag board file {str(path)!r}: format is {found!r}, expected {BOARD_FORMAT!r}")
-    if doc.get("version") != 1:
-        raise InputError(f"tag board file {str(path)!r}: version is {doc.get('version')!r}, expected 1")
+    doc = read_json_document(path, "tag board file", BOARD_FORMAT)
     try:
         tags = doc["tags"]
         ids = tuple(int(t["id"]) for t in tags)
