@@ -33,6 +33,7 @@ reason), never a skipped one.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Iterable
 
 import cv2
 import numpy as np
@@ -41,7 +42,7 @@ from ..axes import euler_seed_from_quat, quat_angle_between, quat_from_matrix
 from ..aruco import DICTIONARIES, aruco_dictionary
 from ..camera import Camera
 from ..errors import InputError
-from .tag_board import TagBoard
+from .tag_board import TagBoard, square_corners
 
 __all__ = ["DICTIONARIES", "aruco_dictionary", "FiducialPose", "FiducialTracker", "choose_branches",
            "TagBoard",
@@ -340,7 +341,9 @@ class FiducialTracker:
         if board is not None:
             dictionary, marker_size_m = board.dictionary, board.tag_pose(0)[2]
             marker_id = board.ids[0]
+            # Per tag: its frame on the board (R, t, side) and its square in its own frame.
             self._board_frames = [board.tag_pose(k) for k in range(len(board))]
+            self._board_squares = [square_corners(side) for _, _, side in self._board_frames]
             self._board_ids = board.ids
         self._followed: dict[int, np.ndarray] = {}      # board index -> corners in the last frame
         self._correlation: dict[int, float] = {}        # ... and its alignment's at the last detection
@@ -369,8 +372,7 @@ class FiducialTracker:
         self._dictionary = aruco_dictionary(dictionary)
         self._detector = cv2.aruco.ArucoDetector(self._dictionary, params)
         self._templates: dict = {}
-        h = self.marker_size_m / 2
-        self._object = np.array([[-h, h, 0], [h, h, 0], [h, -h, 0], [-h, -h, 0]], dtype=np.float64)
+        self._object = square_corners(self.marker_size_m)
         self._previous: np.ndarray | None = None   # head quaternion of the last found frame
         self._box: tuple[int, int, int, int] | None = None   # search box (x0, y0, x1, y1)
         self._side_px = 0.0       # mean side of the marker where it was last found
@@ -438,14 +440,10 @@ class FiducialTracker:
                 self._correlation[0] = correlation
                 if not aligned:              # the quad's raw corners: at least the sub-pixel corner search
                     corners = _subpixel_corners(grey, corners)
-                    self._followed = {}      # not followed on from corners that did not align
             self._since_detection = 0
         self._update_box(corners, grey.shape)
         self._since_detection += 1
-        if aligned:
-            if 0 in self._followed:
-                self._velocity = {0: corners - self._followed[0]}
-            self._followed = {0: corners}
+        self._remember([(0, corners)] if aligned else [])      # not followed on from unaligned corners
         n, rvecs, tvecs, errors = cv2.solvePnPGeneric(self._object, corners, self.camera.matrix,
                                                       self.camera.dist_coeffs, flags=cv2.SOLVEPNP_IPPE_SQUARE)
         if n == 0:
@@ -497,24 +495,26 @@ class FiducialTracker:
                 corners_by_tag.append((k, c))
             self._since_detection = 0
         self._since_detection += 1
-        moved = {k: c for k, c in corners_by_tag}
-        self._velocity = {k: c - self._followed[k] for k, c in moved.items() if k in self._followed}
-        self._followed = moved
-        all_corners = np.concatenate([c for _, c in corners_by_tag])
-        self._update_box(all_corners, grey.shape)
+        self._remember(corners_by_tag)
+        self._update_box(np.concatenate([c for _, c in corners_by_tag]), grey.shape)
         K, dist = self.camera.matrix, self.camera.dist_coeffs
-        seeds = []
-        for k, c in sorted(corners_by_tag, key=lambda kc: -_mean_side(kc[1])):     # the largest first
-            R_bt, t_bt, side = self._board_frames[k]
-            h = side / 2
-            square = np.array([[-h, h, 0], [h, h, 0], [h, -h, 0], [-h, -h, 0]], dtype=np.float64)
-            n, rvecs, tvecs, _ = cv2.solvePnPGeneric(square, c, K, dist, flags=cv2.SOLVEPNP_IPPE_SQUARE)
-            for r, t in zip(rvecs[:n], tvecs[:n]):
-                R_cb = cv2.Rodrigues(r)[0] @ R_bt.T
-                seeds.append((cv2.Rodrigues(R_cb)[0], np.ravel(t) - R_cb @ t_bt))
-        if self._board_rt is not None and followed:
-            seeds.insert(0, self._board_rt)                 # last frame's pose, refined first
-        solutions = self._refine_board(seeds, corners_by_tag)
+        last_pose = self._board_rt if followed else None
+        seen: list[tuple[int, np.ndarray]] = corners_by_tag
+
+        def seeds():
+            """The last frame's pose, then each seen tag's two square poses carried to the board frame,
+            the largest tag first; solved only as far as :meth:`_refine_board` asks for them."""
+            if last_pose is not None:
+                yield last_pose
+            for k, c in sorted(seen, key=lambda kc: -_mean_side(kc[1])):
+                R_bt, t_bt, _ = self._board_frames[k]
+                n, rvecs, tvecs, _ = cv2.solvePnPGeneric(self._board_squares[k], c, K, dist,
+                                                         flags=cv2.SOLVEPNP_IPPE_SQUARE)
+                for r, t in zip(rvecs[:n], tvecs[:n]):
+                    R_cb = cv2.Rodrigues(r)[0] @ R_bt.T
+                    yield cv2.Rodrigues(R_cb)[0], np.ravel(t) - R_cb @ t_bt
+
+        solutions = self._refine_board(seeds(), corners_by_tag)
         if not solutions:
             return _lost("pose could not be solved")
         # A tag seen nearly edge-on has the noisiest corners of all; where two others are seen well, the
@@ -537,7 +537,7 @@ class FiducialTracker:
         return self._pose(quats, [k[2] for k in kept], np.array([k[0] for k in kept]),
                           largest[1], board.ids[largest[0]], tags=len(corners_by_tag))
 
-    def _refine_board(self, seeds, corners_by_tag) -> list[tuple[float, np.ndarray, np.ndarray,
+    def _refine_board(self, seeds: Iterable, corners_by_tag) -> list[tuple[float, np.ndarray, np.ndarray,
                                                                np.ndarray]]:
         """(rms error px, R (3, 3), t (3,), rvec (3,)) of the board pose from each seed (rvec, t), refined
         on the given tags' corners (Levenberg-Marquardt), best first; a seed within :data:`SAME_POSE_DEG`
@@ -549,8 +549,6 @@ class FiducialTracker:
         K, dist = self.camera.matrix, self.camera.dist_coeffs
         solutions: list[tuple[float, np.ndarray, np.ndarray, np.ndarray]] = []
         for r, t in seeds:
-            if len(solutions) >= 3 and min(s[0] for s in solutions) <= BOARD_GOOD_FIT_PX:
-                break                    # a good fit and its mirror's: the other seeds add nothing
             R_seed = cv2.Rodrigues(np.asarray(r, np.float64).reshape(3, 1))[0]
             if any(_angle_deg(R_seed, s[1]) < SAME_POSE_DEG for s in solutions):
                 continue
@@ -563,6 +561,8 @@ class FiducialTracker:
             R = cv2.Rodrigues(r)[0]
             if np.isfinite(error) and np.linalg.det(R) > 0.5:
                 solutions.append((error, R, np.ravel(t).astype(np.float64), np.ravel(r)))
+            if len(solutions) >= 3 and min(s[0] for s in solutions) <= BOARD_GOOD_FIT_PX:
+                break                    # a good fit and its mirror's: the other seeds add nothing
         return sorted(solutions, key=lambda s: s[0])
 
     def _oblique_tags(self, R_cb: np.ndarray, t_cb: np.ndarray, corners_by_tag) -> set[int]:
@@ -576,6 +576,13 @@ class FiducialTracker:
             if -normal @ centre / np.linalg.norm(centre) < np.cos(np.deg2rad(BOARD_MAX_VIEW_DEG)):
                 out.add(k)
         return out
+
+    def _remember(self, corners_by_tag: list[tuple[int, np.ndarray]]) -> None:
+        """Keep where each tag is in this frame, and how far it moved since the last, for
+        :meth:`_follow`."""
+        now = dict(corners_by_tag)
+        self._velocity = {k: c - self._followed[k] for k, c in now.items() if k in self._followed}
+        self._followed = now
 
     def _follow(self, grey: np.ndarray) -> list[tuple[int, np.ndarray]] | None:
         """The corners of the tags seen in the last frame, aligned to this one from where their motion
