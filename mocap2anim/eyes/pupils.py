@@ -215,26 +215,30 @@ def eye_centre_by_gradients(grey: np.ndarray, width: int = GRADIENT_WIDTH,
     reference = np.median(objective[cy, cx]) + 1e-9
     radius = max(2, int(round(0.12 * width)))           # between two separate peaks
     near = np.zeros_like(darker)
-    work = objective.copy()
-    for _ in range(max(1, candidates) + 1):
-        y, x = np.unravel_index(int(np.argmax(work)), work.shape)
-        if work[y, x] <= 0:
+    for y, x, value in _separate_maxima(objective, max(1, candidates) + 1, radius):
+        if value <= 0:
             break
         near[max(y - 2, 0):y + 3, max(x - 2, 0):x + 3] = True
-        work[max(y - radius, 0):y + radius + 1, max(x - radius, 0):x + radius + 1] = 0
     fy, fx = np.nonzero(near & darker & ~coarse)
     if len(fy):
         objective[fy, fx] = vote(fy, fx) * weight[fy, fx]
     peaks: list[tuple[float, float, float]] = []
-    work = objective.copy()
-    for _ in range(max(1, candidates)):
-        my, mx = np.unravel_index(int(np.argmax(work)), work.shape)
-        if work[my, mx] <= 0 and peaks:
+    for my, mx, value in _separate_maxima(objective, max(1, candidates), radius):
+        if value <= 0 and peaks:
             break
         peaks.append((float((mx + 0.5) / scale - 0.5), float((my + 0.5) / (hh / h) - 0.5),
-                      float(work[my, mx] / reference)))
-        work[max(my - radius, 0):my + radius + 1, max(mx - radius, 0):mx + radius + 1] = 0   # the next peak
+                      float(value / reference)))
     return peaks[0] if candidates == 1 else peaks
+
+
+def _separate_maxima(values: np.ndarray, count: int, radius: int):
+    """The ``count`` highest places (y, x, value) of a (h, w) array, best first, each at least
+    ``radius`` (a square's half side) from those before it."""
+    work = values.copy()
+    for _ in range(count):
+        y, x = np.unravel_index(int(np.argmax(work)), work.shape)
+        yield int(y), int(x), float(work[y, x])
+        work[max(y - radius, 0):y + radius + 1, max(x - radius, 0):x + radius + 1] = 0
 
 
 def match_eye(grey: np.ndarray, region: tuple[int, int, int, int], eye_w: float,
