@@ -32,6 +32,7 @@ reason), never a skipped one.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Iterable
 
@@ -60,10 +61,12 @@ SWITCH_EVIDENCE_PX = 1.0
 MIN_SEPARATION_DEG = 16.0
 #: A board's refined poses closer than this (degrees) are one solution reached from two seeds.
 SAME_POSE_DEG = 1.0
-#: A followed marker (or board) is looked for by the detector at least every this many frames (for a
-#: board's tags coming into view); in between, its corners are aligned from where their motion puts
-#: them, and believed if they move at most FOLLOW_MOVE_PX from there (else the detector runs).
+#: A followed marker is looked for by the detector at least every DETECT_EVERY frames, a board whose
+#: tags are all followed (none left to come into view) every BOARD_DETECT_EVERY as a check, one whose
+#: tags are not all followed every second frame; in between, the corners are aligned from where their
+#: motion puts them, and believed if they move at most FOLLOW_MOVE_PX from there (else the detector runs).
 DETECT_EVERY = 10
+BOARD_DETECT_EVERY = 30
 FOLLOW_MOVE_PX = 2.5
 #: ... and if they correlate with the marker's pattern at least this well, or within
 #: FOLLOW_CORRELATION_DROP of how well they did where the detector last found them, whichever is lower
@@ -104,7 +107,9 @@ HALF_RES_MIN_SIDE_PX = 64.0
 
 def _mean_side(corners: np.ndarray) -> float:
     """Mean side (pixels) of a quad's (4, 2) corners."""
-    return float(np.mean(np.linalg.norm(np.roll(corners, -1, axis=0) - corners, axis=1)))
+    (x0, y0), (x1, y1), (x2, y2), (x3, y3) = corners.tolist()     # floats: 4 sides, no array overhead
+    return (math.hypot(x1 - x0, y1 - y0) + math.hypot(x2 - x1, y2 - y1) + math.hypot(x3 - x2, y3 - y2)
+            + math.hypot(x0 - x3, y0 - y3)) / 4
 
 
 def _marker_template(dictionary: "cv2.aruco.Dictionary", marker_id: int, cell_px: int):
@@ -496,7 +501,8 @@ class FiducialTracker:
             self._since_detection = 0
         self._since_detection += 1
         self._remember(corners_by_tag)
-        self._update_box(np.concatenate([c for _, c in corners_by_tag]), grey.shape)
+        self._update_box(np.concatenate([c for _, c in corners_by_tag]), grey.shape,
+                         max(_mean_side(c) for _, c in corners_by_tag))
         K, dist = self.camera.matrix, self.camera.dist_coeffs
         last_pose = self._board_rt if followed else None
         seen: list[tuple[int, np.ndarray]] = corners_by_tag
@@ -514,7 +520,10 @@ class FiducialTracker:
                     R_cb = cv2.Rodrigues(r)[0] @ R_bt.T
                     yield cv2.Rodrigues(R_cb)[0], np.ravel(t) - R_cb @ t_bt
 
-        solutions = self._refine_board(seeds(), corners_by_tag)
+        # Followed on two or more tags, the last pose refined to a good fit is the frame's pose: the
+        # mirror poses the square seeds give do not fit tags at angles to one another.
+        solutions = self._refine_board(seeds(), corners_by_tag,
+                                       first_good_fit=followed and len(corners_by_tag) >= 2)
         if not solutions:
             return _lost("pose could not be solved")
         # A tag seen nearly edge-on has the noisiest corners of all; where two others are seen well, the
@@ -532,16 +541,17 @@ class FiducialTracker:
             if len(kept) == 2:
                 break
         self._board_rt = (kept[0][3], kept[0][2])
-        quats = [quat_from_matrix(k[1] @ MARKER_TO_HEAD) for k in kept]
+        quats = list(quat_from_matrix(np.array([k[1] @ MARKER_TO_HEAD for k in kept])))
         largest = max(corners_by_tag, key=lambda kc: _mean_side(kc[1]))
         return self._pose(quats, [k[2] for k in kept], np.array([k[0] for k in kept]),
                           largest[1], board.ids[largest[0]], tags=len(corners_by_tag))
 
-    def _refine_board(self, seeds: Iterable, corners_by_tag) -> list[tuple[float, np.ndarray, np.ndarray,
-                                                               np.ndarray]]:
+    def _refine_board(self, seeds: Iterable, corners_by_tag, first_good_fit: bool = False
+                      ) -> list[tuple[float, np.ndarray, np.ndarray, np.ndarray]]:
         """(rms error px, R (3, 3), t (3,), rvec (3,)) of the board pose from each seed (rvec, t), refined
         on the given tags' corners (Levenberg-Marquardt), best first; a seed within :data:`SAME_POSE_DEG`
-        of a solution already found is not refined again."""
+        of a solution already found is not refined again. The seeds stop at three distinct poses one
+        of which fits within :data:`BOARD_GOOD_FIT_PX`, or with ``first_good_fit`` at that one."""
         board = self.board
         assert board is not None
         obj = np.concatenate([board.corners_m[k] for k, _ in corners_by_tag])
@@ -561,8 +571,9 @@ class FiducialTracker:
             R = cv2.Rodrigues(r)[0]
             if np.isfinite(error) and np.linalg.det(R) > 0.5:
                 solutions.append((error, R, np.ravel(t).astype(np.float64), np.ravel(r)))
-            if len(solutions) >= 3 and min(s[0] for s in solutions) <= BOARD_GOOD_FIT_PX:
-                break                    # a good fit and its mirror's: the other seeds add nothing
+            if ((len(solutions) >= 3 or first_good_fit) and solutions
+                    and min(s[0] for s in solutions) <= BOARD_GOOD_FIT_PX):
+                break                    # the other seeds add nothing
         return sorted(solutions, key=lambda s: s[0])
 
     def _oblique_tags(self, R_cb: np.ndarray, t_cb: np.ndarray, corners_by_tag) -> set[int]:
@@ -589,9 +600,10 @@ class FiducialTracker:
         puts them, without the detector; None (the detector runs) when any of them does not align to
         :data:`FOLLOW_MIN_CORRELATION` (a finger over it, a sharp turn: the detector then finds what
         is really there, and a tag it cannot find is lost, not guessed), and when a tag could have
-        come into view: every :data:`DETECT_EVERY` frames, and every second frame while some of a
-        board's tags are not followed."""
-        if (self.refine != "pattern" or not self._followed or self._since_detection >= DETECT_EVERY
+        come into view: every :data:`DETECT_EVERY` frames (:data:`BOARD_DETECT_EVERY` for a board),
+        and every second frame while some of a board's tags are not followed."""
+        every = DETECT_EVERY if self.board is None else BOARD_DETECT_EVERY
+        if (self.refine != "pattern" or not self._followed or self._since_detection >= every
                 or (self.board is not None and len(self._followed) < len(self.board)
                     and self._since_detection >= 2)):
             return None
@@ -655,8 +667,9 @@ class FiducialTracker:
             return other
         return near
 
-    def _update_box(self, corners: np.ndarray, shape: tuple[int, ...]) -> None:
-        self._side_px = _mean_side(corners)
+    def _update_box(self, corners: np.ndarray, shape: tuple[int, ...], side_px: float | None = None) -> None:
+        """The search box around the (N, 2) corners seen, and the side of the (largest) marker."""
+        self._side_px = _mean_side(corners) if side_px is None else side_px
         lo, hi = corners.min(axis=0), corners.max(axis=0)
         pad = (hi - lo).max() * 0.75 + 8
         h, w = shape[:2]
