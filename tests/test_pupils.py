@@ -3,6 +3,7 @@ blinks."""
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 
@@ -41,6 +42,25 @@ def test_real_faces_normalised_error(faces):
     assert np.all(ours[[0, 31]][: len(faces)] <= 0.05)      # the photos themselves
     assert np.mean(ours <= 0.05) >= 0.9
     assert np.mean(ours <= 0.05) > 5 * np.mean(seed <= 0.05)
+
+
+def test_a_rolled_head_keeps_its_eyes_not_a_brow_level_with_the_other_eye(faces):
+    """The portraits turned in the picture's plane by 12-16 deg either way (a head tilted to one side):
+    the two eyes are no longer level, and a brow beside the other eye's level must not win over the eye
+    (Grace Hopper at -16 deg: e = 0.27 with the last round's level tolerance). Where Haar's frontal
+    cascade finds the face, every pupil is within e <= 0.1; it finds most of them."""
+    found, errors = 0, []
+    for image, left, right in faces:
+        h, w = image.shape[:2]
+        for angle in (-16, -12, 12, 16):
+            M = cv2.getRotationMatrix2D((w / 2, h / 2), angle, 1.0)
+            frame = cv2.warpAffine(image, M, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+            result = PupilTracker()(frame)
+            if np.isfinite(result.face).all():
+                found += 1
+                errors.append(normalised_error(result, M[:, :2] @ left + M[:, 2], M[:, :2] @ right + M[:, 2]))
+    assert found >= 0.75 * 4 * len(faces), found
+    assert max(errors) <= 0.1, errors
 
 
 @pytest.mark.slow

@@ -137,8 +137,9 @@ GRADIENT_WIDTH = 48
 GRADIENT_POINTS = 160
 #: The weight of a place that does not look like an eye at all, against 1 + its pattern correlation.
 PATTERN_FLOOR = 0.2
-#: Two eyes of one face (in face-box widths): about PAIR_SEPARATION apart, level within PAIR_LEVEL_SIGMA.
-PAIR_SEPARATION, PAIR_SEPARATION_SIGMA, PAIR_LEVEL_SIGMA = 0.38, 0.1, 0.05
+#: Two eyes of one face (in face-box widths): about PAIR_SEPARATION apart, level within PAIR_LEVEL_SIGMA
+#: (a head rolled by 25 deg; at 0.05, a rolled head's eye lost to the brow beside its partner's level).
+PAIR_SEPARATION, PAIR_SEPARATION_SIGMA, PAIR_LEVEL_SIGMA = 0.38, 0.1, 0.16
 
 
 def eye_centre_by_gradients(grey: np.ndarray, width: int = GRADIENT_WIDTH,
