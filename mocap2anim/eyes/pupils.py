@@ -25,6 +25,7 @@ with an eyeball model and a neutral (look-at-camera) calibration.
 
 from __future__ import annotations
 
+import functools
 from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
@@ -191,7 +192,7 @@ def eye_centre_by_gradients(grey: np.ndarray, width: int = GRADIENT_WIDTH,
     ux, uy = gx[ys, xs] / mag[ys, xs], gy[ys, xs] / mag[ys, xs]
     dark = cv2.GaussianBlur(255.0 - g, (0, 0), 2.0)                  # dark centres: iris and pupil
     # Only the darker part of the region can hold the iris's centre: a third of the candidates.
-    darker = dark >= np.percentile(dark, 65)
+    darker = dark >= _percentile(np.sort(dark, axis=None), 65)
     xs32, ys32 = xs.astype(np.float32), ys.astype(np.float32)
 
     def vote(cy: np.ndarray, cx: np.ndarray) -> np.ndarray:
@@ -338,6 +339,35 @@ def _subpixel_peak(profile: np.ndarray) -> tuple[float, float]:
     return float((idx * w).sum() / w.sum()), float(peak)
 
 
+@functools.lru_cache(maxsize=64)
+def _box_grid(h: int, w: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(yy, xx) pixel coordinates of an (h, w) eye box and :func:`locate_pupil`'s weight towards its
+    middle, made once per box size (read-only)."""
+    yy, xx = np.mgrid[0:h, 0:w]
+    centre_weight = np.exp(-(((xx - w / 2) / (0.35 * w)) ** 2 + ((yy - h / 2) / (0.45 * h)) ** 2))
+    for a in (yy, xx, centre_weight):
+        a.setflags(write=False)
+    return yy, xx, centre_weight
+
+
+def _percentile(ordered: np.ndarray, q: float):
+    """``np.percentile(values, q)`` (linear, NumPy's own arithmetic) from the values sorted once
+    (``ordered``, 1-D): a few order statistics of one array without sorting it again for each."""
+    n = ordered.size
+    v = (np.float64(q) / 100) * (n - 1)
+    lo = int(np.floor(v))
+    t = v - lo
+    a, b = ordered[lo], ordered[min(lo + 1, n - 1)]
+    diff = b - a
+    return b - diff * (1 - t) if t >= 0.5 else a + diff * t
+
+
+def _median(ordered: np.ndarray):
+    """``np.median(values)`` from the values sorted once (``ordered``, 1-D)."""
+    n = ordered.size
+    return ordered[n // 2] if n % 2 else np.mean(ordered[n // 2 - 1:n // 2 + 1])
+
+
 def locate_pupil(eye: np.ndarray) -> tuple[float, float, float, bool, float]:
     """Our step 4: adaptive threshold, the pupil's own blob, sub-pixel projection peaks, confidence, blink.
 
@@ -366,15 +396,16 @@ def locate_pupil(eye: np.ndarray) -> tuple[float, float, float, bool, float]:
     g = max(3, int(round(0.1 * w)) | 1)
     e = cv2.morphologyEx(e, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (g, g)))
     e = cv2.morphologyEx(e, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)))
-    lo, median = np.percentile(e, DARK_PERCENTILE), np.median(e)
+    ordered = np.sort(e, axis=None)          # one sort for the three order statistics below
+    lo, median, darkest = (_percentile(ordered, DARK_PERCENTILE), _median(ordered),
+                           _percentile(ordered, 6.0))
     contrast = (median - lo) / (median + 1e-6)
     on = (e <= lo).astype(np.uint8)
     n, labels, stats, _ = cv2.connectedComponentsWithStats(on, connectivity=8)
     if n <= 1:
         return float("nan"), float("nan"), 0.0, True, 0.0
     darkness = np.maximum(lo - e + 1.0, 0) * on
-    yy, xx = np.mgrid[0:h, 0:w]
-    centre_weight = np.exp(-(((xx - w / 2) / (0.35 * w)) ** 2 + ((yy - h / 2) / (0.45 * h)) ** 2))
+    yy, xx, centre_weight = _box_grid(h, w)
     mass = np.bincount(labels.ravel(), weights=(darkness * centre_weight).ravel(), minlength=n)
     mass[0] = 0
     k = int(np.argmax(mass))
@@ -384,13 +415,17 @@ def locate_pupil(eye: np.ndarray) -> tuple[float, float, float, bool, float]:
     # Lashes and the lid's shadow touch the iris from above: re-centre on the darkness within an
     # iris-sized disc (a few mean-shift steps).
     radius = 0.2 * w
-    dark = np.maximum(np.percentile(e, 6) - e, 0)
+    dark = np.maximum(darkest - e, 0)
     for _ in range(4):
-        disc = ((xx - x) ** 2 + (yy - y) ** 2 <= radius ** 2) * dark
+        # Only the disc's bounding rows and columns: the rest is outside it.
+        r0, r1 = max(int(np.floor(y - radius)), 0), min(int(np.ceil(y + radius)) + 1, h)
+        c0, c1 = max(int(np.floor(x - radius)), 0), min(int(np.ceil(x + radius)) + 1, w)
+        wx, wy = xx[r0:r1, c0:c1], yy[r0:r1, c0:c1]
+        disc = ((wx - x) ** 2 + (wy - y) ** 2 <= radius ** 2) * dark[r0:r1, c0:c1]
         total = disc.sum()
         if total <= 0:
             break
-        x, y = float((disc * xx).sum() / total), float((disc * yy).sum() / total)
+        x, y = float((disc * wx).sum() / total), float((disc * wy).sum() / total)
     bw, bh = stats[k, cv2.CC_STAT_WIDTH], stats[k, cv2.CC_STAT_HEIGHT]
     roundness = min(bw, bh) / max(bw, bh, 1)
     # An open eye shows a dark, compact, roundish blob; a closed one a thin line of lashes, or nothing.
