@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from .segment import KERNEL, MarkerRange, range_mask
+from .segment import KERNEL, MarkerRange, opened_components, range_mask
 
 __all__ = ["Candidates", "find_candidates", "find_candidate_near"]
 
@@ -110,7 +110,7 @@ def find_candidates(image: np.ndarray, rng: MarkerRange, mode: str, min_area_px:
                                                else cv2.cvtColor(img, cv2.COLOR_BGR2HSV))
     vivid_map, weight = _vivid_maps(img, rng, mode, hsv_roi)
     plain = cv2.morphologyEx(range_mask(img, rng, mode, hsv_roi), cv2.MORPH_OPEN, KERNEL)
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(plain, connectivity=8)
+    n, labels, stats = opened_components(plain)
     if n <= 1:
         return Candidates.empty()
     if relative > 0:

@@ -138,6 +138,19 @@ def range_mask(image: np.ndarray, rng: MarkerRange, mode: str, hsv: np.ndarray |
     return cv2.bitwise_or(low, high)
 
 
+def opened_components(mask: np.ndarray) -> tuple[int, np.ndarray, np.ndarray]:
+    """``cv2.connectedComponentsWithStats(mask, connectivity=8)`` of a mask opened with :data:`KERNEL`:
+    (n, labels (H, W), stats (n, 5)), the same components and labels, with 16-bit labels where they
+    fit (twice as fast on a sparse mask: the labels are most of what it writes). After a 3x3 opening
+    every component holds a 3x3 square and is a pixel apart from the next, so at most one per 4x4
+    pixels."""
+    h, w = mask.shape[:2]
+    fits = (h + 1) * (w + 1) // 16 + 1 < 2 ** 16
+    n, labels, stats, _ = cv2.connectedComponentsWithStatsWithAlgorithm(
+        mask, 8, cv2.CV_16U if fits else cv2.CV_32S, cv2.CCL_DEFAULT)
+    return n, labels, stats
+
+
 def segment(image: np.ndarray, cls: MarkerClass, mode: str, hsv: np.ndarray | None = None,
             weight: np.ndarray | None = None) -> Blobs:
     """Find the ``cls.count`` markers of one class: mask, 3x3 erosion then dilation, components.
@@ -156,7 +169,7 @@ def segment(image: np.ndarray, cls: MarkerClass, mode: str, hsv: np.ndarray | No
     mask = range_mask(image, cls.range, mode, hsv)
     # eq. 3.2 then 3.3: an opening removes components thinner than 3 px and restores the others.
     mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, KERNEL)
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    n, labels, stats = opened_components(mask)
     m = cls.count
     xy = np.full((m, 2), np.nan)
     area = np.zeros(m, np.int64)
@@ -258,7 +271,7 @@ def calibrate_ranges(frames: Iterable[np.ndarray], counts: dict[str, int], mode:
             counted = []
             for g in greys:
                 mask = cv2.morphologyEx(cv2.inRange(g, int(level), 255), cv2.MORPH_OPEN, KERNEL)
-                n, _, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+                n, _, stats = opened_components(mask)
                 area = stats[1:, cv2.CC_STAT_AREA]
                 counted.append(int(np.sum((area >= 4) & (area <= max_area_px))))
             steady.append(bool(np.mean(np.array(counted) == want) >= 0.8))
@@ -293,7 +306,7 @@ def calibrate_ranges(frames: Iterable[np.ndarray], counts: dict[str, int], mode:
             per_frame = []
             for f, hsv in zip(frames, hsvs):
                 mask = cv2.morphologyEx(range_mask(f, rng, mode, hsv), cv2.MORPH_OPEN, KERNEL)
-                n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+                n, labels, stats = opened_components(mask)
                 x0, y0, w, h, area = (stats[1:, k] for k in range(5))
                 fill = area / (np.pi / 4 * w * h)
                 round_ = (area >= 4) & (area <= max_area_px) & (np.minimum(fill, 1 / fill) > 0.75)
