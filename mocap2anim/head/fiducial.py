@@ -20,7 +20,8 @@ own axes. OpenCV's marker frame has y up and z out of the marker, so
 
 While a marker is followed, the detector is not run on every frame: its corners are aligned to the
 new frame from where their motion puts them (the same pattern alignment, which verifies the marker by
-its correlation), and the detector runs every :data:`DETECT_EVERY` frames or when that fails.
+its correlation), and the detector runs every :data:`DETECT_EVERY` frames (a board whose tags are all
+followed: every :data:`BOARD_DETECT_EVERY`) or when that fails.
 
 A **board** of several tags (:mod:`mocap2anim.head.tag_board`, e.g. a head band) gives one pose from
 all the tags seen (:meth:`FiducialTracker._board_pose`): tags at angles to one another remove the flat
@@ -600,8 +601,9 @@ class FiducialTracker:
         puts them, without the detector; None (the detector runs) when any of them does not align to
         :data:`FOLLOW_MIN_CORRELATION` (a finger over it, a sharp turn: the detector then finds what
         is really there, and a tag it cannot find is lost, not guessed), and when a tag could have
-        come into view: every :data:`DETECT_EVERY` frames (:data:`BOARD_DETECT_EVERY` for a board),
-        and every second frame while some of a board's tags are not followed."""
+        come into view: every :data:`DETECT_EVERY` frames, and every second frame while some of a
+        board's tags are not followed (a board whose tags are all followed, as a check, every
+        :data:`BOARD_DETECT_EVERY`)."""
         every = DETECT_EVERY if self.board is None else BOARD_DETECT_EVERY
         if (self.refine != "pattern" or not self._followed or self._since_detection >= every
                 or (self.board is not None and len(self._followed) < len(self.board)
