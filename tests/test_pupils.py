@@ -44,23 +44,55 @@ def test_real_faces_normalised_error(faces):
     assert np.mean(ours <= 0.05) > 5 * np.mean(seed <= 0.05)
 
 
-def test_a_rolled_head_keeps_its_eyes_not_a_brow_level_with_the_other_eye(faces):
-    """The portraits turned in the picture's plane by 12-16 deg either way (a head tilted to one side):
-    the two eyes are no longer level, and a brow beside the other eye's level must not win over the eye
-    (Grace Hopper at -16 deg: e = 0.27 with the last round's level tolerance). Where Haar's frontal
-    cascade finds the face, every pupil is within e <= 0.1; it finds most of them."""
+def test_a_rolled_head_is_found_and_keeps_its_eyes_not_a_brow_level_with_the_other_eye(faces):
+    """The portraits turned in the picture's plane by 12-30 deg either way (a head tilted to one side).
+    Haar's frontal cascade finds a face rolled by up to 16-20 deg: beyond, the frame is searched turned
+    back (at 24 and 30 deg no face was found before). And the two eyes are no longer level: a brow
+    beside the other eye's level must not win over the eye (Grace Hopper at -16 deg: e = 0.27 with the
+    last round's level tolerance). Every face is found and every pupil is within e <= 0.1."""
     found, errors = 0, []
     for image, left, right in faces:
         h, w = image.shape[:2]
-        for angle in (-16, -12, 12, 16):
+        for angle in (-30, -24, -16, -12, 12, 16, 24, 30):
             M = cv2.getRotationMatrix2D((w / 2, h / 2), angle, 1.0)
             frame = cv2.warpAffine(image, M, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
             result = PupilTracker()(frame)
-            if np.isfinite(result.face).all():
-                found += 1
-                errors.append(normalised_error(result, M[:, :2] @ left + M[:, 2], M[:, :2] @ right + M[:, 2]))
-    assert found >= 0.75 * 4 * len(faces), found
+            found += bool(np.isfinite(result.face).all())
+            errors.append(normalised_error(result, M[:, :2] @ left + M[:, 2], M[:, :2] @ right + M[:, 2]))
+    assert found == 8 * len(faces), found
     assert max(errors) <= 0.1, errors
+
+
+def test_a_face_followed_turned_is_reported_in_the_frames_own_pixels(faces):
+    """A take of a portrait tilted 30 deg: found in the frame turned back, followed there, and its
+    pupils and face box reported in the frame's own pixels on every frame."""
+    image, left, right = faces[0]
+    h, w = image.shape[:2]
+    M = cv2.getRotationMatrix2D((w / 2, h / 2), 30, 1.0)
+    frame = cv2.warpAffine(image, M, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+    l, r = M[:, :2] @ left + M[:, 2], M[:, :2] @ right + M[:, 2]
+    tracker = PupilTracker()
+    for _ in range(12):
+        result = tracker(frame)
+        assert normalised_error(result, l, r) <= 0.1
+        x, y, fw, fh = result.face
+        eyes = np.array([l, r])
+        assert (eyes >= [x, y]).all() and (eyes <= [x + fw, y + fh]).all(), (result.face, eyes)
+
+
+def test_photos_without_a_face_report_no_pupils_not_even_turned():
+    """Photographs with no face (a cup of coffee, a cat, text, a micrograph): the cascade finds "faces"
+    in them once they are turned by 25 deg (5-11 overlapping detections where a real face has 22-44),
+    so a turned search believes only a face found many times over; no pupils are reported over the
+    frames in which the turned search runs (the first and the sixth)."""
+    skimage_data = pytest.importorskip("skimage.data")
+    for name in ("coffee", "chelsea", "text", "immunohistochemistry"):
+        image = getattr(skimage_data, name)()
+        image = (cv2.cvtColor(image, cv2.COLOR_GRAY2BGR) if image.ndim == 2
+                 else cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
+        tracker = PupilTracker()
+        results = [tracker(image) for _ in range(6)]
+        assert not any(np.isfinite(np.r_[r.face, r.left_px, r.right_px]).any() for r in results), name
 
 
 @pytest.mark.slow

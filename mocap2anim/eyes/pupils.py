@@ -17,10 +17,12 @@ The seed's hierarchy, each step a function of its own:
 Beyond the seed: :class:`PupilTracker` tracks the face box and runs Haar only near it (the full frame
 only to (re)acquire), follows each eye where it was last seen at the speed it moved, and carries both
 through blinks and turns that hide them with the band of face around them (found again by masked
-correlation); :func:`locate_pupil` thresholds at a percentile of each eye's own intensities,
-takes sub-pixel peaks of the projections and gives a confidence; a closed eye (no dark, compact
-pupil blob) is a blink and reports no pupil; gaze (yaw, pitch) per eye comes from the pupil's offset
-with an eyeball model and a neutral (look-at-camera) calibration.
+correlation), and finds a head tilted to one side beyond what the cascade sees by searching the frame
+turned back (:meth:`PupilTracker.__call__`), following it in the frame turned so; :func:`locate_pupil`
+thresholds at a percentile of each eye's own intensities, takes sub-pixel peaks of the projections and
+gives a confidence; a closed eye (no dark, compact pupil blob) is a blink and reports no pupil; gaze
+(yaw, pitch) per eye comes from the pupil's offset with an eyeball model and a neutral (look-at-camera)
+calibration.
 """
 
 from __future__ import annotations
@@ -91,6 +93,10 @@ BAND_SEARCH, BAND_MIN_SCORE = 0.4, 0.6
 BAND_EYE_MASK = (0.55, 0.3)
 #: While the eyes are followed, Haar looks for the face near its box every this many frames.
 HAAR_EVERY = 2
+#: When no face is found in a frame, every ROLLED_SEARCH_EVERY such frames the frame is also searched
+#: turned by these angles (degrees, in the picture's plane: a head tilted 16-45 deg to one side), for a
+#: face the cascade finds at least ROLLED_MIN_NEIGHBOURS times over.
+ROLLED_SEARCH_DEG, ROLLED_SEARCH_EVERY, ROLLED_MIN_NEIGHBOURS = (25.0, -25.0), 5, 16
 #: Every this many frames Haar also looks around the box for a face this many times larger that holds
 #: it: the first face found may be part of the real one (a brow and an eye of a turned head, during a
 #: blink); the looks near the box only find faces of about its own size.
@@ -546,6 +552,9 @@ class PupilTracker:
         self._frame = -1
         self.haar_full = 0
         self.haar_local = 0
+        self._roll = 0.0              # the frame is turned by this (degrees) for the face followed
+        self._faceless = 0            # frames in a row without a face
+        self._size: tuple[int, int] | None = None
         self._width_hint: float | None = None
         self._start_over()
 
@@ -769,8 +778,70 @@ class PupilTracker:
             self._band_mask[max(int(cy - ay), 0):int(cy + ay) + 1, max(int(cx - ax), 0):int(cx + ax) + 1] = 0
 
     def __call__(self, image: np.ndarray) -> PupilResult:
+        """Pupils, gaze and blink in one BGR or grey frame, (H, W[, 3]) uint8."""
         grey = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
         colour = image if image.ndim == 3 else None
+        result = self._track(*self._turned(grey, colour))
+        if np.isfinite(result.face).all():
+            self._faceless = 0
+            return self._turned_back(result)
+        # No face in the frame as it is turned now. Haar's frontal cascade finds faces rolled up to about
+        # 16-20 deg in the picture's plane: every ROLLED_SEARCH_EVERY such frames the frame is also
+        # searched turned by the other angles, and a face found so is followed in that turned frame.
+        self._faceless += 1
+        if self.seed_method or (self._faceless - 1) % ROLLED_SEARCH_EVERY:
+            return result
+        best, most = None, ROLLED_MIN_NEIGHBOURS - 1
+        for angle in (0.0, *ROLLED_SEARCH_DEG):
+            if angle == self._roll:
+                continue
+            self.haar_full += 1
+            # Only a face the cascade is sure of (many overlapping detections): in a turned picture it
+            # finds "faces" in clutter (a cat, a cup, text) with 5-11, and real faces with 22-44.
+            _, neighbours = _cascade().detectMultiScale2(self._turned(grey, None, angle)[0], scaleFactor=1.1,
+                                                         minNeighbors=ROLLED_MIN_NEIGHBOURS, minSize=(40, 40))
+            if len(neighbours) and int(np.max(neighbours)) > most:
+                best, most = angle, int(np.max(neighbours))
+        if best is None:
+            return result
+        self._roll, self._faceless = best, 0
+        self._frame -= 1                          # this frame, again, in the turned picture
+        return self._turned_back(self._track(*self._turned(grey, colour)))
+
+    def _turned(self, grey: np.ndarray, colour: np.ndarray | None,
+                angle: float | None = None) -> tuple[np.ndarray, np.ndarray | None]:
+        """The frame (grey and colour) turned by ``angle`` (default: the face's, :attr:`_roll`) about its
+        centre, counter-clockwise, degrees."""
+        angle = self._roll if angle is None else angle
+        if angle == 0.0:
+            return grey, colour
+        h, w = grey.shape[:2]
+        M = cv2.getRotationMatrix2D(((w - 1) / 2, (h - 1) / 2), angle, 1.0)
+        turn = lambda im: cv2.warpAffine(im, M, (w, h), flags=cv2.INTER_LINEAR,  # noqa: E731
+                                         borderMode=cv2.BORDER_REPLICATE)
+        return turn(grey), None if colour is None else turn(colour)
+
+    def _turned_back(self, result: PupilResult) -> PupilResult:
+        """A result found in the turned frame, in the frame's own pixels (the face box: the upright box
+        around the turned one). The gaze stays the head's (measured in the turned, upright face)."""
+        if self._roll == 0.0 or self._size is None:
+            return result
+        h, w = self._size
+        back = cv2.invertAffineTransform(cv2.getRotationMatrix2D(((w - 1) / 2, (h - 1) / 2), self._roll, 1.0))
+        move = lambda p: back[:, :2] @ p + back[:, 2]  # noqa: E731
+        face = result.face
+        if np.isfinite(face).all():
+            x, y, fw, fh = face
+            corners = np.array([move(np.array(c))
+                                for c in ((x, y), (x + fw, y), (x, y + fh), (x + fw, y + fh))])
+            lo, hi = corners.min(axis=0), corners.max(axis=0)
+            face = np.array([lo[0], lo[1], hi[0] - lo[0], hi[1] - lo[1]])
+        return PupilResult(move(result.left_px), move(result.right_px), result.gaze_left_deg,
+                           result.gaze_right_deg, result.blink, result.confidence, face)
+
+    def _track(self, grey: np.ndarray, colour: np.ndarray | None) -> PupilResult:
+        """:meth:`__call__` in the frame as turned for the face (grey (H, W), colour (H, W, 3) or None)."""
+        self._size = (grey.shape[0], grey.shape[1])
         nan2 = np.full(2, np.nan)
         face = self._face(grey)
         if face is None:
