@@ -115,12 +115,17 @@ def _cascade():
     return _CASCADE
 
 
-def detect_faces(grey: np.ndarray, min_size: int = 40, max_size: int | None = None) -> np.ndarray:
+#: Haar's scale step, and the smallest face looked for in a whole frame (pixels).
+HAAR_SCALE_FACTOR, HAAR_MIN_FACE_PX = 1.1, 40
+
+
+def detect_faces(grey: np.ndarray, min_size: int = HAAR_MIN_FACE_PX,
+                 max_size: int | None = None) -> np.ndarray:
     """Step 1: face boxes (K, 4) as (x, y, w, h), largest first."""
     kw = {"minSize": (min_size, min_size)}
     if max_size:
         kw["maxSize"] = (max_size, max_size)
-    faces = _cascade().detectMultiScale(grey, scaleFactor=1.1, minNeighbors=4, **kw)
+    faces = _cascade().detectMultiScale(grey, scaleFactor=HAAR_SCALE_FACTOR, minNeighbors=4, **kw)
     if len(faces) == 0:
         return np.zeros((0, 4), int)
     return np.array(sorted(faces, key=lambda f: -f[2] * f[3]))
@@ -554,7 +559,6 @@ class PupilTracker:
         self.haar_local = 0
         self._roll = 0.0              # the frame is turned by this (degrees) for the face followed
         self._faceless = 0            # frames in a row without a face
-        self._size: tuple[int, int] | None = None
         self._width_hint: float | None = None
         self._start_over()
 
@@ -784,7 +788,7 @@ class PupilTracker:
         result = self._track(*self._turned(grey, colour))
         if np.isfinite(result.face).all():
             self._faceless = 0
-            return self._turned_back(result)
+            return self._turned_back(result, grey.shape)
         # No face in the frame as it is turned now. Haar's frontal cascade finds faces rolled up to about
         # 16-20 deg in the picture's plane: every ROLLED_SEARCH_EVERY such frames the frame is also
         # searched turned by the other angles, and a face found so is followed in that turned frame.
@@ -798,15 +802,16 @@ class PupilTracker:
             self.haar_full += 1
             # Only a face the cascade is sure of (many overlapping detections): in a turned picture it
             # finds "faces" in clutter (a cat, a cup, text) with 5-11, and real faces with 22-44.
-            _, neighbours = _cascade().detectMultiScale2(self._turned(grey, None, angle)[0], scaleFactor=1.1,
-                                                         minNeighbors=ROLLED_MIN_NEIGHBOURS, minSize=(40, 40))
+            _, neighbours = _cascade().detectMultiScale2(
+                self._turned(grey, None, angle)[0], scaleFactor=HAAR_SCALE_FACTOR,
+                minNeighbors=ROLLED_MIN_NEIGHBOURS, minSize=(HAAR_MIN_FACE_PX, HAAR_MIN_FACE_PX))
             if len(neighbours) and int(np.max(neighbours)) > most:
                 best, most = angle, int(np.max(neighbours))
         if best is None:
             return result
         self._roll, self._faceless = best, 0
         self._frame -= 1                          # this frame, again, in the turned picture
-        return self._turned_back(self._track(*self._turned(grey, colour)))
+        return self._turned_back(self._track(*self._turned(grey, colour)), grey.shape)
 
     def _turned(self, grey: np.ndarray, colour: np.ndarray | None,
                 angle: float | None = None) -> tuple[np.ndarray, np.ndarray | None]:
@@ -816,18 +821,18 @@ class PupilTracker:
         if angle == 0.0:
             return grey, colour
         h, w = grey.shape[:2]
-        M = cv2.getRotationMatrix2D(((w - 1) / 2, (h - 1) / 2), angle, 1.0)
+        M = _turn_matrix(grey.shape, angle)
         turn = lambda im: cv2.warpAffine(im, M, (w, h), flags=cv2.INTER_LINEAR,  # noqa: E731
                                          borderMode=cv2.BORDER_REPLICATE)
         return turn(grey), None if colour is None else turn(colour)
 
-    def _turned_back(self, result: PupilResult) -> PupilResult:
-        """A result found in the turned frame, in the frame's own pixels (the face box: the upright box
-        around the turned one). The gaze stays the head's (measured in the turned, upright face)."""
-        if self._roll == 0.0 or self._size is None:
+    def _turned_back(self, result: PupilResult, shape: tuple[int, ...]) -> PupilResult:
+        """A result found in the turned frame (of ``shape``), in the frame's own pixels (the face box:
+        the upright box around the turned one). The gaze stays the head's (measured in the turned,
+        upright face)."""
+        if self._roll == 0.0:
             return result
-        h, w = self._size
-        back = cv2.invertAffineTransform(cv2.getRotationMatrix2D(((w - 1) / 2, (h - 1) / 2), self._roll, 1.0))
+        back = cv2.invertAffineTransform(_turn_matrix(shape, self._roll))
         move = lambda p: back[:, :2] @ p + back[:, 2]  # noqa: E731
         face = result.face
         if np.isfinite(face).all():
@@ -841,7 +846,6 @@ class PupilTracker:
 
     def _track(self, grey: np.ndarray, colour: np.ndarray | None) -> PupilResult:
         """:meth:`__call__` in the frame as turned for the face (grey (H, W), colour (H, W, 3) or None)."""
-        self._size = (grey.shape[0], grey.shape[1])
         nan2 = np.full(2, np.nan)
         face = self._face(grey)
         if face is None:
@@ -1009,6 +1013,13 @@ class PupilTracker:
         # Image x right is the subject's left: yaw (to the subject's left) follows +x; pitch down, +y.
         angles = np.rad2deg(np.arcsin(np.clip(d, -1, 1)))
         return angles[0], angles[1]
+
+
+def _turn_matrix(shape: tuple[int, ...], angle: float) -> np.ndarray:
+    """(2, 3) affine turning a frame of ``shape`` by ``angle`` degrees (counter-clockwise) about its
+    centre (:meth:`PupilTracker._turned` and back)."""
+    h, w = shape[:2]
+    return cv2.getRotationMatrix2D(((w - 1) / 2, (h - 1) / 2), angle, 1.0)
 
 
 def sclera_fraction(image: np.ndarray, box: tuple[int, int, int, int]) -> float:

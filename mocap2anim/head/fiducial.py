@@ -502,8 +502,8 @@ class FiducialTracker:
             self._since_detection = 0
         self._since_detection += 1
         self._remember(corners_by_tag)
-        self._update_box(np.concatenate([c for _, c in corners_by_tag]), grey.shape,
-                         max(_mean_side(c) for _, c in corners_by_tag))
+        sides = {k: _mean_side(c) for k, c in corners_by_tag}      # each seen tag's side, px
+        self._update_box(np.concatenate([c for _, c in corners_by_tag]), grey.shape, max(sides.values()))
         K, dist = self.camera.matrix, self.camera.dist_coeffs
         last_pose = self._board_rt if followed else None
         seen: list[tuple[int, np.ndarray]] = corners_by_tag
@@ -513,7 +513,7 @@ class FiducialTracker:
             the largest tag first; solved only as far as :meth:`_refine_board` asks for them."""
             if last_pose is not None:
                 yield last_pose
-            for k, c in sorted(seen, key=lambda kc: -_mean_side(kc[1])):
+            for k, c in sorted(seen, key=lambda kc: -sides[kc[0]]):
                 R_bt, t_bt, _ = self._board_frames[k]
                 n, rvecs, tvecs, _ = cv2.solvePnPGeneric(self._board_squares[k], c, K, dist,
                                                          flags=cv2.SOLVEPNP_IPPE_SQUARE)
@@ -543,7 +543,7 @@ class FiducialTracker:
                 break
         self._board_rt = (kept[0][3], kept[0][2])
         quats = list(quat_from_matrix(np.array([k[1] @ MARKER_TO_HEAD for k in kept])))
-        largest = max(corners_by_tag, key=lambda kc: _mean_side(kc[1]))
+        largest = max(corners_by_tag, key=lambda kc: sides[kc[0]])
         return self._pose(quats, [k[2] for k in kept], np.array([k[0] for k in kept]),
                           largest[1], board.ids[largest[0]], tags=len(corners_by_tag))
 
