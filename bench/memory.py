@@ -5,14 +5,17 @@
 The demo (a performer with 11 coloured facial markers) is looped into takes of each length at 60
 frames a second and 320x240, then tracked (facial markers, colours calibrated beforehand) and saved
 as JSON and as a binary take, each in a fresh process: the memory in use after tracking and the peak
-after saving are printed, and the peak's growth per frame extrapolated to an hour (216,000 frames).
+after saving are printed, and the peak's growth per frame extrapolated to an hour (216,000 frames;
+``--minutes 1,60`` measures the hour itself).
+
+The peak is the process's high-water mark (``VmHWM``), not ``getrusage``'s ``ru_maxrss``, which on
+Linux keeps the parent's peak across ``exec`` (this bench's parent holds the looped frames).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import resource
 import subprocess
 import sys
 import tempfile
@@ -29,15 +32,19 @@ SIZE = (320, 240)
 FPS = 60
 
 
+def _status_mb(key: str) -> float:
+    status = Path("/proc/self/status").read_text().split()
+    return int(status[status.index(key + ":") + 1]) / 1024
+
+
 def _child(video: str, layout: str, out: str) -> None:
     from mocap2anim.take import save_take
     from mocap2anim.track import TrackOptions, track
 
     take = track(video, TrackOptions(face_markers=layout), progress=False)
-    status = Path("/proc/self/status").read_text().split()
-    rss_mb = int(status[status.index("VmRSS:") + 1]) / 1024
+    rss_mb = _status_mb("VmRSS")
     save_take(take, out, force=True)
-    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    peak_mb = _status_mb("VmHWM")
     print(json.dumps({"frames": take.frame_count, "rss_mb": rss_mb, "peak_mb": peak_mb}))
 
 

@@ -368,7 +368,7 @@ def _stitch(jobs: list[Job], members: list[int], results: dict[int, dict]) -> di
         out["error"] = errors[0]
         return out
     try:
-        parts = [load_take(jobs[i].take_path) for i in members]
+        parts = [load_take(jobs[i].take_path, mapped=True) for i in members]
         take = stitch_takes(parts, list(jobs[members[0]].chunks))
         options = {**take.options, "batch": {"hash": job_hash(whole), "name": whole.name}}
         take = Take(take.source, take.time_s, take.head, take.markers, take.pupils, options, take.created_by)

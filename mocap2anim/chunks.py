@@ -9,11 +9,12 @@ from __future__ import annotations
 
 import warnings
 from dataclasses import replace
-from typing import Sequence, TypeVar
+from typing import Callable, Sequence, TypeVar
 
 import numpy as np
 
 from .errors import InputError
+from .spool import BLOCK_ROWS, is_spooled, map_rows, output_like, release, row_blocks
 from .take import HeadTrack, MarkerTracks, PupilTracks, Take
 from .timestamps import analyse_timestamps
 
@@ -42,9 +43,8 @@ def _on_overlap(values: np.ndarray, previous: np.ndarray, ranges: list[tuple[int
     return values[rows - track_from], previous[rows - ranges[k - 1][0]]
 
 
-def _gaze_on_one_neutral(parts: list[Take], ranges: list[tuple[int, int, int]],
-                         side: str) -> list[np.ndarray]:
-    """Each chunk's own gaze (T_k, 2), shifted onto the first chunk's neutral.
+def _gaze_shifts(parts: list[Take], ranges: list[tuple[int, int, int]], side: str) -> list[np.ndarray]:
+    """What moves each chunk's gaze (degrees, (2,)) onto the first chunk's neutral.
 
     The pupil tracker measures gaze against a neutral it takes from its first frames; a chunk learns it
     from the take's first frames too (``track``), but a take whose first frames show no open eyes, or
@@ -52,39 +52,43 @@ def _gaze_on_one_neutral(parts: list[Take], ranges: list[tuple[int, int, int]],
     (the overlap) were also tracked by the chunk before, and the median difference there is what moves
     it onto the same neutral (none when the neutral is shared).
     """
-    out: list[np.ndarray] = []
-    for k, take in enumerate(parts):
-        g = np.array(getattr(take.pupils, f"gaze_{side}_deg"), dtype=np.float64)
-        if k:
-            ours, theirs = _on_overlap(g, out[-1], ranges, k)
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", RuntimeWarning)       # an overlap with the eyes lost
-                shift = np.nanmedian(ours - theirs, axis=0) if len(ours) else np.zeros(2)
-            g = g - np.nan_to_num(shift)
-        out.append(g)
-    return out
+    shifts = [np.zeros(2)]
+    for k in range(1, len(parts)):
+        g = np.asarray(getattr(_part(parts[k].pupils), f"gaze_{side}_deg"))
+        before = np.asarray(getattr(_part(parts[k - 1].pupils), f"gaze_{side}_deg"))
+        ours, theirs = _on_overlap(g, before, ranges, k)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)       # an overlap with the eyes lost
+            shift = np.nanmedian(ours - (theirs - shifts[-1]), axis=0) if len(ours) else np.zeros(2)
+        shifts.append(np.nan_to_num(shift))
+    return shifts
 
 
-def _head_in_one_frame(parts: list[Take], ranges: list[tuple[int, int, int]]) -> list[np.ndarray]:
-    """Each chunk's head rotations (T_k, 4), in the first chunk's head frame.
+def _head_frames(parts: list[Take], ranges: list[tuple[int, int, int]]) -> list[np.ndarray | None]:
+    """What turns each chunk's head rotations into the first chunk's head frame: ``c_k`` (4,) with
+    ``q_k c_k`` in that frame (None: already in it).
 
     The landmark tracker's head frame is the camera's at the first frame it sees a face, so every chunk
     has its own: a constant rotation on the right, ``q_k = q_0 c_k``. On the overlap both chunks saw
     the same frames, and the mean of ``conj(q_k) q_0`` there is ``c_k``'s inverse."""
     from .axes import quat_conjugate, quat_multiply, quat_normalize
 
-    out: list[np.ndarray] = []
-    for k, take in enumerate(parts):
-        q = np.array(_part(take.head).quat_wxyz, dtype=np.float64)
-        if k:
-            ours, theirs = _on_overlap(q, out[-1], ranges, k)
-            d = quat_multiply(quat_conjugate(ours), theirs)
-            d = d[np.isfinite(d).all(axis=1)]
-            if len(d):
-                d = d * np.where(d[:, :1] < 0, -1.0, 1.0)             # one hemisphere before averaging
-                q = quat_multiply(q, quat_normalize(d.mean(axis=0))[None])
-        out.append(q)
-    return out
+    frames: list[np.ndarray | None] = [None]
+    for k in range(1, len(parts)):
+        q = np.asarray(_part(parts[k].head).quat_wxyz)
+        before = np.asarray(_part(parts[k - 1].head).quat_wxyz)
+        ours, theirs = _on_overlap(q, before, ranges, k)
+        last = frames[-1]
+        if last is not None:
+            theirs = quat_multiply(theirs, last[None])
+        d = quat_multiply(quat_conjugate(ours), theirs)
+        d = d[np.isfinite(d).all(axis=1)]
+        c = None
+        if len(d):
+            d = d * np.where(d[:, :1] < 0, -1.0, 1.0)                 # one hemisphere before averaging
+            c = quat_normalize(d.mean(axis=0))
+        frames.append(c)
+    return frames
 
 
 def _part(track: T | None) -> T:
@@ -93,12 +97,30 @@ def _part(track: T | None) -> T:
     return track
 
 
-def _cat_all(parts: Sequence[tuple[object, slice]], attr: str) -> np.ndarray:
-    return np.concatenate([getattr(p, attr)[k] for p, k in parts])
+def _joined(pieces: Sequence[tuple[np.ndarray, slice]], spooled: bool,
+            change: Callable[[int, np.ndarray], np.ndarray] | None = None) -> np.ndarray:
+    """Each chunk's own rows of an array, one after the other (read-only; on disk when ``spooled``),
+    copied a block of rows at a time; ``change(k, rows)`` changes chunk ``k``'s rows on the way."""
+    n = sum(len(range(*keep.indices(len(a)))) for a, keep in pieces)
+    first = np.asarray(pieces[0][0])
+    out = output_like(n, first.shape[1:], first.dtype, spooled)
+    at = 0
+    for k, (a, keep) in enumerate(pieces):
+        for part in row_blocks(np.asarray(a)[keep]):
+            rows = out[at:at + len(part)]
+            rows[...] = part if change is None else change(k, part)
+            release(rows)
+            at += len(part)
+    out.setflags(write=False)
+    return out
 
 
 def stitch_takes(parts: list[Take], ranges: list[tuple[int, int, int]]) -> Take:
-    """Stitch chunk takes (tracked over ``track_from..own_stop``) into one take of all own frames."""
+    """Stitch chunk takes (tracked over ``track_from..own_stop``) into one take of all own frames.
+
+    The stitched take is written a block of rows at a time, on disk (:mod:`mocap2anim.spool`) when a
+    chunk's arrays are (takes loaded with ``load_take(..., mapped=True)``), so that stitching an hour
+    costs no more memory than a minute."""
     if not parts or len(parts) != len(ranges):
         raise InputError("stitching needs one take per chunk range")
     pieces = []
@@ -109,25 +131,38 @@ def stitch_takes(parts: list[Take], ranges: list[tuple[int, int, int]]) -> Take:
                              f"{stop - track_from}")
         pieces.append((take, keep))
     first = parts[0]
-    time_s = np.concatenate([t.time_s[k] for t, k in pieces])
+    spooled = any(is_spooled(t.time_s) for t in parts)
+
+    def join(get: Callable[[Take], np.ndarray], change=None) -> np.ndarray:
+        return _joined([(get(t), keep) for t, keep in pieces], spooled, change)
+
+    time_s = join(lambda t: t.time_s)
     head = markers = pupils = None
     if first.head is not None:
-        heads = [(_part(t.head), k) for t, k in pieces]
-        cat = lambda attr: (None if getattr(first.head, attr) is None else
-                            np.concatenate([getattr(h, attr)[k] for h, k in heads]))
-        if first.head.method == "landmarks":
-            from .axes import euler_seed_from_quat
+        def cat(attr: str) -> np.ndarray:
+            return join(lambda t: getattr(_part(t.head), attr))
 
-            quat = np.concatenate([q[k] for q, (_, k) in zip(_head_in_one_frame(parts, ranges), pieces)])
-            euler = euler_seed_from_quat(quat)
+        def cat_optional(attr: str) -> np.ndarray | None:
+            return None if getattr(first.head, attr) is None else cat(attr)
+
+        if first.head.method == "landmarks":
+            from .axes import euler_seed_from_quat, quat_multiply
+
+            frames = _head_frames(parts, ranges)
+
+            def in_first_frame(k: int, q: np.ndarray) -> np.ndarray:
+                c = frames[k]
+                return q if c is None else quat_multiply(q, c[None])
+
+            quat = join(lambda t: _part(t.head).quat_wxyz, in_first_frame)
+            euler = map_rows(euler_seed_from_quat, quat, (3,))
         else:
-            quat, euler = _cat_all(heads, "quat_wxyz"), _cat_all(heads, "euler_deg")
-        head = HeadTrack(first.head.method, quat, euler, _cat_all(heads, "valid"), cat("translation_m"),
-                         cat("error_px"), first.head.camera_matrix, first.head.tag_board)
+            quat, euler = cat("quat_wxyz"), cat("euler_deg")
+        head = HeadTrack(first.head.method, quat, euler, cat("valid"), cat_optional("translation_m"),
+                         cat_optional("error_px"), first.head.camera_matrix, first.head.tag_board)
     if first.markers is not None:
-        marks = [(_part(t.markers), k) for t, k in pieces]
-        xy = _cat_all(marks, "xy_px")
-        vis = _cat_all(marks, "visible")
+        xy = join(lambda t: _part(t.markers).xy_px)
+        vis = join(lambda t: _part(t.markers).visible)
         face = None
         if first.markers.xy_face_px is not None:
             # Each chunk stabilised against its own first frames: do it once for the whole take.
@@ -137,15 +172,22 @@ def stitch_takes(parts: list[Take], ranges: list[tuple[int, int, int]]) -> Take:
                 warnings.simplefilter("ignore", RuntimeWarning)
                 neutral = np.nanmedian(xy[:10], axis=0)
             rigid = tuple(n for n in first.markers.names if n in RIGID_FDPS)
-            face = stabilise_points(xy, first.markers.names, neutral, rigid=rigid)
-            face[~vis] = np.nan
+            face = stabilise_points(xy, first.markers.names, neutral, rigid=rigid,
+                                    out=output_like(len(xy), xy.shape[1:], np.float64, spooled))
+            for start in range(0, len(face), BLOCK_ROWS):
+                rows = face[start:start + BLOCK_ROWS]
+                rows[~vis[start:start + BLOCK_ROWS]] = np.nan
+                release(rows)
+            face.setflags(write=False)
         markers = MarkerTracks(first.markers.names, xy, vis, face, camera=first.markers.camera)
     if first.pupils is not None:
-        cat = lambda attr: np.concatenate([getattr(t.pupils, attr)[k] for t, k in pieces])
-        gaze = {side: np.concatenate([g[k] for g, (_, k) in zip(_gaze_on_one_neutral(parts, ranges, side),
-                                                                  pieces)])
-                for side in ("left", "right")}
-        pupils = PupilTracks(cat("left_px"), cat("right_px"), gaze["left"], gaze["right"], cat("blink"))
+        def eyes(attr: str, shifts: list[np.ndarray] | None = None) -> np.ndarray:
+            change = None if shifts is None else (lambda k, g: g - shifts[k])
+            return join(lambda t: getattr(_part(t.pupils), attr), change)
+
+        pupils = PupilTracks(eyes("left_px"), eyes("right_px"),
+                             eyes("gaze_left_deg", _gaze_shifts(parts, ranges, "left")),
+                             eyes("gaze_right_deg", _gaze_shifts(parts, ranges, "right")), eyes("blink"))
     s = first.source
     damaged = tuple(track_from + i for t, (track_from, start, stop) in zip(parts, ranges)
                     for i in t.source.damaged if start <= track_from + i < stop)

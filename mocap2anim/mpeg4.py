@@ -20,6 +20,7 @@ import numpy as np
 
 from .axes import euler_seed_from_quat
 from .errors import InputError
+from .spool import BLOCK_ROWS, release
 from .fdp import FDP_GROUPS, FDP_IDS, RIGID_FDPS  # noqa: F401  (the FDP names, re-exported here)
 
 __all__ = [
@@ -253,13 +254,14 @@ class FapValues:
 
 
 def stabilise_points(xy: np.ndarray, names: tuple[str, ...], neutral: np.ndarray,
-                     rigid: tuple[str, ...] = RIGID_FDPS) -> np.ndarray:
+                     rigid: tuple[str, ...] = RIGID_FDPS, out: np.ndarray | None = None) -> np.ndarray:
     """Remove rigid head motion: per frame, the similarity that maps the visible rigid points onto
     their neutral positions is applied to all points.
 
     A frame with fewer than two rigid points visible keeps the previous frame's transform (frames
     before the first such transform, and takes without two rigid points at all, as from a
-    head-mounted camera, are returned unchanged).
+    head-mounted camera, are returned unchanged). The take is worked a block of frames at a time
+    (``xy`` and ``out`` may be spooled arrays on disk, :mod:`mocap2anim.spool`).
 
     Parameters
     ----------
@@ -267,16 +269,34 @@ def stabilise_points(xy: np.ndarray, names: tuple[str, ...], neutral: np.ndarray
     names : N FDP ids
     neutral : (N, 2) float array
     rigid : FDP ids on rigid parts of the face
+    out : (F, N, 2) float array, optional
+        Where to write the result (default: a new array).
 
     Returns
     -------
     (F, N, 2) float array
+        ``out`` when given.
     """
     xy = np.asarray(xy, dtype=np.float64)
+    if out is None:
+        out = np.empty(xy.shape)
     idx = [i for i, n in enumerate(names) if n in rigid]
-    if len(idx) < 2:
-        return xy.copy()
-    ref = neutral[idx]
+    last_motion = None          # (ca, cb, scale_rot) of the last frame with two rigid points seen
+    for start in range(0, len(xy), BLOCK_ROWS):
+        part = xy[start:start + BLOCK_ROWS]
+        result = out[start:start + BLOCK_ROWS]
+        if len(idx) < 2:
+            result[:] = part
+        else:
+            last_motion = _stabilise_block(part, neutral[idx], idx, last_motion, result)
+        release(part)
+        release(result)
+    return out
+
+
+def _stabilise_block(xy: np.ndarray, ref: np.ndarray, idx: list[int], carried, out: np.ndarray):
+    """:func:`stabilise_points` on one block of frames, ``carried`` the head motion of the last frame
+    before it that had one; returns that of the block's last such frame (or ``carried``)."""
     zr = ref @ np.array([1, 1j])                                          # (R,) neutral, complex
     za = xy[:, idx] @ np.array([1, 1j])                                   # (F, R) this frame
     w = (np.isfinite(za) & np.isfinite(zr)[None]).astype(np.float64)
@@ -289,16 +309,22 @@ def stabilise_points(xy: np.ndarray, names: tuple[str, ...], neutral: np.ndarray
         scale_rot = (np.conj(da)
                      * db).sum(axis=1) / (np.abs(da) ** 2).sum(axis=1)   # least-squares similarity
     ok = (n >= 2) & np.isfinite(scale_rot)
+    if carried is not None:
+        # The frame before the block, put in front of it: the block's first frames may keep its motion.
+        ok = np.concatenate([[True], ok])
+        ca, cb, scale_rot = (np.concatenate([[c], v]) for c, v in zip(carried, (ca, cb, scale_rot)))
     # A frame with fewer than two rigid points seen keeps the last frame's head motion.
     last = np.where(ok, np.arange(len(ok)), -1)
     np.maximum.accumulate(last, out=last)
     has = last >= 0
     ca, cb, scale_rot = (np.where(has, v[np.maximum(last, 0)], 0) for v in (ca, cb, scale_rot))
-    ok = has
+    if carried is not None:
+        ca, cb, scale_rot, has = ca[1:], cb[1:], scale_rot[1:], has[1:]
     z = xy @ np.array([1, 1j])                                            # (F, N)
     moved = (z - ca[:, None]) * scale_rot[:, None] + cb[:, None]
-    z = np.where(ok[:, None], moved, z)
-    return np.stack([z.real, z.imag], axis=-1)
+    z = np.where(has[:, None], moved, z)
+    out[..., 0], out[..., 1] = z.real, z.imag
+    return (ca[-1], cb[-1], scale_rot[-1]) if len(has) and has[-1] else carried
 
 
 def stabilise_points_with_rotation(xy: np.ndarray, names: tuple[str, ...], neutral: np.ndarray,

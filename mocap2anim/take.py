@@ -24,6 +24,7 @@ from . import __version__
 from .atomic import atomic_output
 from .errors import InputError, TakeFormatError
 from .rates import format_fps, parse_fps  # noqa: F401  (the take's rates, re-exported)
+from .spool import BLOCK_ROWS, any_rows, is_spooled, release, row_blocks
 from .timestamps import Gap, TimingFindings
 
 __all__ = [
@@ -64,21 +65,34 @@ UNIT_QUAT_TOL = 1e-6
 # --------------------------------------------------------------------------------------------------
 # Array checks shared by the dataclasses.
 
+def _handed_over(value: Any, dtype: Any) -> bool:
+    """``value`` is a read-only spooled array of ``dtype`` (a tracker's long column on disk, handed over
+    to the take): kept as it is rather than copied into memory."""
+    return is_spooled(value) and value.dtype == dtype and not value.flags.writeable
+
+
 def _float_array(name: str, value: Any, shape: tuple[int | None, ...]) -> np.ndarray:
-    """A read-only float64 copy of ``value`` with the given shape (None: any length)."""
-    try:
-        a = np.array(value, dtype=np.float64)
-    except (ValueError, TypeError):
-        raise TakeFormatError(name, f"is not a regular numeric array (ragged rows or non-numbers), "
-                                    f"expected shape {_shape_text(shape)}") from None
+    """A read-only float64 copy of ``value`` with the given shape (None: any length); a read-only
+    spooled array as it is."""
+    if _handed_over(value, np.float64):
+        a = value
+    else:
+        try:
+            a = np.array(value, dtype=np.float64)
+        except (ValueError, TypeError):
+            raise TakeFormatError(name, f"is not a regular numeric array (ragged rows or non-numbers), "
+                                        f"expected shape {_shape_text(shape)}") from None
     _check_shape(name, a, shape)
-    if np.isinf(a).any():
+    if any_rows(a, np.isinf):
         raise TakeFormatError(name, f"holds an infinite value at {_first(np.isinf(a))}")
     a.setflags(write=False)
     return a
 
 
 def _bool_array(name: str, value: Any, shape: tuple[int | None, ...]) -> np.ndarray:
+    if _handed_over(value, np.bool_):
+        _check_shape(name, value, shape)
+        return value
     try:
         a = np.array(value)
     except (ValueError, TypeError):
@@ -106,21 +120,27 @@ def _shape_text(shape: tuple[int | None, ...]) -> str:
                                                                              else "") + ")"
 
 
-def _first(mask: np.ndarray) -> str:
+def _first(mask: np.ndarray, offset: int = 0) -> str:
     idx = np.argwhere(mask)[0]
+    idx[0] += offset
     return "[" + "][".join(str(int(i)) for i in idx) + "]"
 
 
 def _check_lost_rows(name: str, values: np.ndarray, valid: np.ndarray, valid_name: str) -> None:
-    """Rows flagged valid must be finite; rows flagged lost must be all NaN."""
-    row_nan = np.isnan(values).reshape(values.shape[: valid.ndim] + (-1,))
-    bad_valid = valid & row_nan.any(axis=-1)
-    if bad_valid.any():
-        raise TakeFormatError(name, f"is NaN/null at {_first(bad_valid)} where {valid_name} is true")
-    bad_lost = ~valid & ~row_nan.all(axis=-1)
-    if bad_lost.any():
-        raise TakeFormatError(name, f"has values at {_first(bad_lost)} where {valid_name} is false "
-                                    f"(lost values must be null)")
+    """Rows flagged valid must be finite; rows flagged lost must be all NaN (a block of rows at a time:
+    a long take's arrays are on disk)."""
+    for start in range(0, len(values), BLOCK_ROWS):
+        part, ok = values[start:start + BLOCK_ROWS], valid[start:start + BLOCK_ROWS]
+        row_nan = np.isnan(part).reshape(part.shape[: ok.ndim] + (-1,))
+        release(part)
+        bad_valid = ok & row_nan.any(axis=-1)
+        if bad_valid.any():
+            raise TakeFormatError(name, f"is NaN/null at {_first(bad_valid, start)} where {valid_name} is "
+                                        f"true")
+        bad_lost = ~ok & ~row_nan.all(axis=-1)
+        if bad_lost.any():
+            raise TakeFormatError(name, f"has values at {_first(bad_lost, start)} where {valid_name} is "
+                                        f"false (lost values must be null)")
 
 
 # --------------------------------------------------------------------------------------------------
@@ -281,11 +301,14 @@ class HeadTrack:
         euler = _float_array("head.euler_deg", self.euler_deg, (T, 3))
         _check_lost_rows("head.quat_wxyz", quat, valid, "head.valid")
         _check_lost_rows("head.euler_deg", euler, valid, "head.valid")
-        norms = np.linalg.norm(quat[valid], axis=1)
-        if norms.size and np.abs(norms - 1).max() > UNIT_QUAT_TOL:
-            i = int(np.flatnonzero(valid)[np.argmax(np.abs(norms - 1))])
-            raise TakeFormatError("head.quat_wxyz", f"row {i} has norm {np.linalg.norm(quat[i]):.9g}, "
-                                                    f"expected a unit quaternion")
+        for start in range(0, T, BLOCK_ROWS):
+            part = quat[start:start + BLOCK_ROWS]
+            off = np.where(valid[start:start + BLOCK_ROWS], np.abs(np.linalg.norm(part, axis=1) - 1), 0)
+            release(part)
+            if off.size and off.max() > UNIT_QUAT_TOL:
+                i = start + int(np.argmax(off))
+                raise TakeFormatError("head.quat_wxyz", f"row {i} has norm {np.linalg.norm(quat[i]):.9g}, "
+                                                        f"expected a unit quaternion")
         object.__setattr__(self, "valid", valid)
         object.__setattr__(self, "quat_wxyz", quat)
         object.__setattr__(self, "euler_deg", euler)
@@ -427,7 +450,7 @@ class Take:
         t = _float_array("frames.time_s", self.time_s, (None,))
         if t.shape[0] == 0:
             raise TakeFormatError("frames.time_s", "is empty, expected at least one frame")
-        if np.isnan(t).any():
+        if any_rows(t, np.isnan):
             raise TakeFormatError("frames.time_s", f"is NaN/null at {_first(np.isnan(t))}; "
                                                    f"every frame needs its timestamp")
         object.__setattr__(self, "time_s", t)
@@ -704,13 +727,26 @@ def save_take(take: Take, path: str | os.PathLike, force: bool = False) -> Path:
         header = json.dumps(doc, separators=(",", ":"), allow_nan=False).encode("utf-8")
         with atomic_output(path, force) as tmp:
             with open(tmp, "wb") as f:
-                np.savez(f, **{_HEADER: np.frombuffer(header, np.uint8)}, **arrays)
+                _write_npz(f, {_HEADER: np.frombuffer(header, np.uint8), **arrays})
         return Path(path)
     with atomic_output(path, force) as tmp:
         with open(tmp, "w", encoding="utf-8") as f:
             for piece in _json_pieces(take):
                 f.write(piece)
     return Path(path)
+
+
+def _write_npz(f, arrays: dict[str, np.ndarray]) -> None:
+    """What ``np.savez(f, **arrays)`` writes (an uncompressed zip of ``.npy`` entries), each array
+    written a block of rows at a time: a long take's spooled arrays never come into memory whole."""
+    import zipfile
+
+    with zipfile.ZipFile(f, "w", zipfile.ZIP_STORED, allowZip64=True) as zf:
+        for key, a in arrays.items():
+            with zf.open(key + ".npy", "w", force_zip64=True) as entry:
+                np.lib.format.write_array_header_1_0(entry, np.lib.format.header_data_from_array_1_0(a))
+                for part in row_blocks(a):
+                    entry.write(part.tobytes())
 
 
 #: Rows of a per-frame array encoded at a time when a take is written as JSON.
@@ -735,8 +771,9 @@ def _json_pieces(take: Take) -> Iterator[str]:
         for start in range(0, len(a), _JSON_ROWS):
             if start:
                 yield ","
-            yield json.dumps(_json_array(a[start:start + _JSON_ROWS]), separators=(",", ":"),
-                             allow_nan=False)[1:-1]
+            part = a[start:start + _JSON_ROWS]
+            yield json.dumps(_json_array(part), separators=(",", ":"), allow_nan=False)[1:-1]
+            release(part)
         yield "]"
     yield skeleton[at:] + "\n"
 
@@ -760,16 +797,51 @@ def _is_binary(p: Path) -> bool:
         return f.read(4) == b"PK\x03\x04"
 
 
-def _load_binary(p: Path) -> dict:
-    """The document of a binary take, its array references replaced by the arrays."""
+def _mapped_entries(f) -> dict[str, np.ndarray]:
+    """The ``.npy`` entries of an uncompressed zip (an open file), each a read-only memory map of its
+    bytes in the file: nothing is read until it is used. Compressed entries are read."""
+    import mmap
+    import struct
+    import zipfile
+
+    out: dict[str, np.ndarray] = {}
+    with zipfile.ZipFile(f) as zf:
+        mm = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
+        for info in zf.infolist():
+            name = info.filename.removesuffix(".npy")
+            if info.compress_type != zipfile.ZIP_STORED:
+                with zf.open(info) as entry:
+                    out[name] = np.lib.format.read_array(entry, allow_pickle=False)
+                continue
+            # The local header (30 bytes, then the name and an extra field of their own lengths).
+            name_len, extra_len = struct.unpack("<HH", mm[info.header_offset + 26:info.header_offset + 30])
+            f.seek(info.header_offset + 30 + name_len + extra_len)
+            version = np.lib.format.read_magic(f)
+            shape, fortran, dtype = (np.lib.format.read_array_header_1_0(f) if version == (1, 0)
+                                     else np.lib.format.read_array_header_2_0(f))
+            if dtype.hasobject:
+                raise ValueError(f"{info.filename} holds Python objects")
+            count = int(np.prod(shape))
+            a = np.frombuffer(mm, dtype, count, f.tell()) if count else np.zeros(0, dtype)
+            out[name] = a.reshape(shape, order="F" if fortran else "C")
+    return out
+
+
+def _load_binary(p: Path, mapped: bool = False) -> dict:
+    """The document of a binary take, its array references replaced by the arrays (memory maps of the
+    file's bytes with ``mapped``)."""
     import zipfile
 
     try:
-        with open(p, "rb") as f, np.load(f, allow_pickle=False) as npz:
-            if _HEADER not in npz.files:
-                raise InputError(f"take file {str(p)!r} is a zip without a mocap2anim take in it")
-            doc = json.loads(bytes(npz[_HEADER]).decode("utf-8"), parse_constant=_reject_constant)
-            entries = {name: npz[name] for name in npz.files if name != _HEADER}
+        with open(p, "rb") as f:
+            if mapped:
+                entries = _mapped_entries(f)
+            else:
+                with np.load(f, allow_pickle=False) as npz:
+                    entries = {name: npz[name] for name in npz.files}
+        if _HEADER not in entries:
+            raise InputError(f"take file {str(p)!r} is a zip without a mocap2anim take in it")
+        doc = json.loads(bytes(entries.pop(_HEADER)).decode("utf-8"), parse_constant=_reject_constant)
     except (zipfile.BadZipFile, ValueError, OSError, EOFError) as exc:
         reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise InputError(f"take file {str(p)!r} is not a readable binary take (truncated?): {reason}") \
@@ -785,8 +857,12 @@ def _load_binary(p: Path) -> dict:
     return _map_arrays(doc, entry)
 
 
-def load_take(path: str | os.PathLike) -> Take:
+def load_take(path: str | os.PathLike, mapped: bool = False) -> Take:
     """Read and check a take file.
+
+    With ``mapped``, a binary take's arrays are read-only memory maps of the file (spooled arrays,
+    :mod:`mocap2anim.spool`): a long take is read as it is used, not into memory. The file must then
+    not be changed in place while the take is in use (replacing it, as :func:`save_take` does, is safe).
 
     Raises
     ------
@@ -803,7 +879,7 @@ def load_take(path: str | os.PathLike) -> Take:
         raise InputError(f"take file {str(path)!r} is a folder, expected a .json or .npz take")
     try:
         if _is_binary(p):
-            return take_from_dict(_load_binary(p))
+            return take_from_dict(_load_binary(p, mapped))
         text = p.read_text(encoding="utf-8")
     except UnicodeDecodeError:
         raise InputError(f"take file {str(path)!r} is not a text (JSON) file") from None

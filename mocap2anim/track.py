@@ -20,6 +20,7 @@ from .threads import one_blas_thread
 from .frames import DEFAULT_IMAGES_FPS, DEINTERLACE_MODES, open_frames, prefetched
 from .media import probe_audio
 from .progress import Progress
+from .spool import BLOCK_ROWS, Columns, map_rows, output_like, release
 from .axes import euler_seed_from_quat
 from .camera import Camera, load_camera
 from .take import (HeadTrack, MarkerTracks, PupilTracks, SourceInfo, Take, damage_summary, format_fps,
@@ -196,7 +197,7 @@ def track(uri: str, options: TrackOptions | None = None, progress: bool | None =
     """
     options = options or TrackOptions()
     options.check()
-    times = _Columns()
+    times = Columns()
     with _open_source(uri, options) as source:
         head = _head_recorder(options, source.width_px, source.height_px)
         face = _face_recorder(options)
@@ -292,45 +293,6 @@ def head_rig_search(uri: str | os.PathLike, options: TrackOptions) -> Iterator[t
             yield (waiting.popleft(), *posed.popleft())
 
 
-class _Columns:
-    """Per-frame values kept in arrays of :data:`BLOCK` rows: a long take costs its numbers, not a
-    Python object per frame and value (an hour at 60 fps is 216,000 rows)."""
-
-    BLOCK = 4096
-
-    def __init__(self) -> None:
-        self._blocks: dict[str, list[np.ndarray]] = {}
-        self.n = 0
-
-    def add(self, **row: Any) -> None:
-        k = self.n % self.BLOCK
-        for key, value in row.items():
-            v = np.asarray(value)
-            blocks = self._blocks.setdefault(key, [])
-            if k == 0:
-                blocks.append(np.empty((self.BLOCK, *v.shape), v.dtype))
-            blocks[-1][k] = v
-        self.n += 1
-
-    def replace_last(self, **row: Any) -> None:
-        """Overwrite the last row added (same keys, shapes and types)."""
-        assert self.n > 0, "a row to replace"
-        k = (self.n - 1) % self.BLOCK
-        for key, value in row.items():
-            self._blocks[key][-1][k] = np.asarray(value)
-
-    def column(self, key: str, shape: tuple[int, ...] = (), dtype: Any = np.float64) -> np.ndarray:
-        """(n, *shape) array of one column (empty when no row was added)."""
-        blocks = self._blocks.get(key)
-        if not blocks:
-            return np.zeros((0, *shape), dtype)
-        return np.concatenate(blocks)[:self.n].astype(dtype, copy=False)
-
-    def __len__(self) -> int:
-        return self.n
-
-
-
 class _PupilRecorder:
     """Runs the pupil tracker on every frame."""
 
@@ -338,7 +300,7 @@ class _PupilRecorder:
         from .eyes.pupils import PupilTracker
 
         self.tracker = PupilTracker()
-        self.rows = _Columns()
+        self.rows = Columns()
 
     def add(self, image: np.ndarray) -> None:
         r = self.tracker(image)
@@ -373,7 +335,7 @@ class _FaceRecorder:
 
     def __init__(self, tracker, layout):
         self.tracker, self.layout = tracker, layout
-        self.rows = _Columns()
+        self.rows = Columns()
         self._warmer = _warm_up_first(tracker)
         self._warmup: list[tuple[np.ndarray, float]] = []
 
@@ -404,6 +366,7 @@ class _FaceRecorder:
         if self._warmer is not None and self._warmup:
             self._flush_warmup(self._warmer)
         N = len(self.layout.markers)
+        spooled = self.rows.spooled
         xy, visible = self.rows.column("xy", (N, 2)), self.rows.column("visible", (N,), bool)
         face = None
         if len(self.layout.rigid) >= 2:
@@ -411,8 +374,13 @@ class _FaceRecorder:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", RuntimeWarning)
                 neutral = np.nanmedian(xy[:first], axis=0)
-            face = stabilise_points(xy, self.layout.names, neutral, rigid=self.layout.rigid)
-            face[~visible] = np.nan
+            face = stabilise_points(xy, self.layout.names, neutral, rigid=self.layout.rigid,
+                                    out=output_like(len(xy), (N, 2), np.float64, spooled))
+            for start in range(0, len(face), BLOCK_ROWS):
+                part = face[start:start + BLOCK_ROWS]
+                part[~visible[start:start + BLOCK_ROWS]] = np.nan
+                release(part)
+            face.setflags(write=False)
         return MarkerTracks(self.layout.names, xy, visible, face, camera=self.layout.camera)
 
 
@@ -436,7 +404,7 @@ class _LandmarkRecorder:
 
         self.tracker = LandmarkTracker(camera)
         self.camera = camera
-        self.rows = _Columns()
+        self.rows = Columns()
 
     def add(self, image: np.ndarray, time_s: float) -> None:
         r = self.tracker(image)
@@ -487,7 +455,7 @@ class _HeadRecorder:
         self.camera = camera
         # valid, quat (4,), translation (3,) (NaN without one), error; for the fiducial also both IPPE
         # candidates: quats (2, 4), translations (2, 3), errors (2,).
-        self.rows = _Columns()
+        self.rows = Columns()
         self.on_pose: Callable[[Any], None] | None = None    # told of every pose as it is recorded
         self.report_calibration = True
         self._has_translation = False
@@ -546,22 +514,32 @@ class _HeadRecorder:
         if self._warmer is not None and self._warmup:
             self._flush_warmup(self._warmer)
         r = self.rows
+        T, spooled = len(r), r.spooled
         quat, valid, error = r.column("quat", (4,)), r.column("valid", (), bool), r.column("error")
         translation = r.column("translation", (3,)) if self._has_translation else None
-        if len(r) and self._all_candidates and self.method == "fiducial":
+        if T and self._all_candidates and self.method == "fiducial":
             # The square's two poses per frame, decided over the whole take.
             from .head.fiducial import choose_branches
 
             cq, ct = r.column("cand_quat", (2, 4)), r.column("cand_translation", (2, 3))
             ce = r.column("cand_error", (2,))
             pick = choose_branches(cq, ce)
-            rows = np.arange(len(pick))
-            quat = np.where(valid[:, None], cq[rows, pick], np.nan)
-            translation = np.where(valid[:, None], ct[rows, pick], np.nan)
-            error = np.where(valid, ce[rows, pick], np.nan)
+            quat, translation = output_like(T, (4,), np.float64, spooled), output_like(T, (3,), np.float64,
+                                                                                         spooled)
+            error = output_like(T, (), np.float64, spooled)
+            for start in range(0, T, BLOCK_ROWS):
+                at = slice(start, start + BLOCK_ROWS)
+                rows, chosen, ok = np.arange(len(pick[at])), pick[at], valid[at]
+                for out, cand in ((quat, cq), (translation, ct), (error, ce)):
+                    part = cand[at]
+                    out[at] = np.where(ok.reshape(-1, *[1] * (out.ndim - 1)), part[rows, chosen], np.nan)
+                    release(part)
+                    release(out[at])
+            for a in (quat, translation, error):
+                a.setflags(write=False)
+        euler = map_rows(euler_seed_from_quat, quat, (3,))
         board = getattr(self.tracker, "board", None)
-        return HeadTrack(method=self.method, quat_wxyz=quat, euler_deg=euler_seed_from_quat(quat),
-                         valid=valid,
+        return HeadTrack(method=self.method, quat_wxyz=quat, euler_deg=euler, valid=valid,
                          translation_m=translation, error_px=error,
                          camera_matrix=None if self.camera is None else self.camera.matrix,
                          tag_board=None if board is None else board.to_json())
