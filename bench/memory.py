@@ -3,7 +3,8 @@
     python bench/memory.py [--minutes 1,10]
 
 The demo (a performer with 11 coloured facial markers) is looped into takes of each length at 60
-frames a second and 320x240, then tracked (facial markers, colours calibrated beforehand) and saved
+frames a second and 320x240, then tracked (facial markers, colours calibrated beforehand; with
+``--trackers all`` also the head tag and the pupils) and saved
 as JSON and as a binary take, each in a fresh process: the memory in use after tracking and the peak
 after saving are printed, and the peak's growth per frame extrapolated to an hour (216,000 frames;
 ``--minutes 1,60`` measures the hour itself).
@@ -22,6 +23,7 @@ import tempfile
 from pathlib import Path
 
 import cv2
+import numpy as np
 
 from mocap2anim.demo import find_repo_dir
 from mocap2anim.frames import open_frames, write_video
@@ -37,21 +39,39 @@ def _status_mb(key: str) -> float:
     return int(status[status.index(key + ":") + 1]) / 1024
 
 
-def _child(video: str, layout: str, out: str) -> None:
-    from mocap2anim.take import save_take
-    from mocap2anim.track import TrackOptions, track
+def _options(layout: str, trackers: str):
+    from mocap2anim.track import TrackOptions
 
-    take = track(video, TrackOptions(face_markers=layout), progress=False)
+    if trackers == "markers":
+        return TrackOptions(face_markers=layout)
+    folder = find_repo_dir("examples/demo")
+    manifest = json.loads((folder / "demo.json").read_text())
+    return TrackOptions(head="fiducial", camera=str(folder / manifest["camera"]),
+                        fiducial_dict=manifest["fiducial_dict"], marker_size_m=manifest["marker_size_m"],
+                        face_markers=layout, pupils=True)
+
+
+def _child(video: str, layout: str, out: str, trackers: str) -> None:
+    from mocap2anim.take import save_take
+    from mocap2anim.track import track
+
+    take = track(video, _options(layout, trackers), progress=False)
     rss_mb = _status_mb("VmRSS")
     save_take(take, out, force=True)
     peak_mb = _status_mb("VmHWM")
-    print(json.dumps({"frames": take.frame_count, "rss_mb": rss_mb, "peak_mb": peak_mb}))
+    found = {name: float(np.mean(seen)) for name, seen in (
+        ("head", None if take.head is None else take.head.valid),
+        ("markers", take.markers.visible), ("pupils", None if take.pupils is None else ~take.pupils.blink
+                                              & np.isfinite(take.pupils.left_px[:, 0]))) if seen is not None}
+    print(json.dumps({"frames": take.frame_count, "rss_mb": rss_mb, "peak_mb": peak_mb, "found": found}))
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--minutes", default="1,10")
-    parser.add_argument("--child", nargs=3, help=argparse.SUPPRESS)
+    parser.add_argument("--trackers", choices=("markers", "all"), default="markers",
+                        help="the 11 facial markers, or with them the demo's tag and the pupils")
+    parser.add_argument("--child", nargs=4, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.child:
         _child(*args.child)
@@ -81,11 +101,13 @@ def main() -> None:
             write_video(video, (cycle[k % len(cycle)] for k in range(n)), fps=FPS, crf=23)
             for suffix in (".json", ".npz"):
                 out = subprocess.run([sys.executable, __file__, "--child", str(video), str(layout_path),
-                                      str(tmp / f"take{suffix}")], capture_output=True, text=True, check=True)
+                                      str(tmp / f"take{suffix}"), args.trackers],
+                                     capture_output=True, text=True, check=True)
                 r = json.loads(out.stdout.strip().splitlines()[-1]) | {"suffix": suffix}
                 rows.append(r)
                 print(f"{minutes:g} min ({r['frames']} frames), saved as {suffix}: "
-                      f"{r['rss_mb']:.0f} MB in use after tracking, peak {r['peak_mb']:.0f} MB after saving")
+                      f"{r['rss_mb']:.0f} MB in use after tracking, peak {r['peak_mb']:.0f} MB after saving "
+                      f"(found: " + ", ".join(f"{k} {v:.0%}" for k, v in r["found"].items()) + ")")
             video.unlink()
         for suffix in (".json", ".npz"):
             mine = [r for r in rows if r["suffix"] == suffix]

@@ -14,7 +14,7 @@ from typing import Callable, Sequence, TypeVar
 import numpy as np
 
 from .errors import InputError
-from .spool import BLOCK_ROWS, is_spooled, map_rows, output_like, release, row_blocks
+from .spool import is_spooled, map_rows, output_like, release, row_blocks
 from .take import HeadTrack, MarkerTracks, PupilTracks, Take
 from .timestamps import analyse_timestamps
 
@@ -166,19 +166,10 @@ def stitch_takes(parts: list[Take], ranges: list[tuple[int, int, int]]) -> Take:
         face = None
         if first.markers.xy_face_px is not None:
             # Each chunk stabilised against its own first frames: do it once for the whole take.
-            from .mpeg4 import RIGID_FDPS, stabilise_points
+            from .mpeg4 import RIGID_FDPS, face_points
 
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", RuntimeWarning)
-                neutral = np.nanmedian(xy[:10], axis=0)
             rigid = tuple(n for n in first.markers.names if n in RIGID_FDPS)
-            face = stabilise_points(xy, first.markers.names, neutral, rigid=rigid,
-                                    out=output_like(len(xy), xy.shape[1:], np.float64, spooled))
-            for start in range(0, len(face), BLOCK_ROWS):
-                rows = face[start:start + BLOCK_ROWS]
-                rows[~vis[start:start + BLOCK_ROWS]] = np.nan
-                release(rows)
-            face.setflags(write=False)
+            face = face_points(xy, vis, first.markers.names, rigid=rigid)
         markers = MarkerTracks(first.markers.names, xy, vis, face, camera=first.markers.camera)
     if first.pupils is not None:
         def eyes(attr: str, shifts: list[np.ndarray] | None = None) -> np.ndarray:

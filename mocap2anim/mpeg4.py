@@ -20,7 +20,7 @@ import numpy as np
 
 from .axes import euler_seed_from_quat
 from .errors import InputError
-from .spool import BLOCK_ROWS, release
+from .spool import BLOCK_ROWS, is_spooled, output_like, release
 from .fdp import FDP_GROUPS, FDP_IDS, RIGID_FDPS  # noqa: F401  (the FDP names, re-exported here)
 
 __all__ = [
@@ -292,6 +292,39 @@ def stabilise_points(xy: np.ndarray, names: tuple[str, ...], neutral: np.ndarray
         release(part)
         release(result)
     return out
+
+
+#: The frames at a take's start whose median is the neutral of :func:`face_points`.
+FACE_NEUTRAL_FRAMES = 10
+
+
+def face_points(xy: np.ndarray, visible: np.ndarray, names: tuple[str, ...],
+                rigid: tuple[str, ...] = RIGID_FDPS) -> np.ndarray:
+    """A take's marker points with the head's motion taken out (:func:`stabilise_points`) against the
+    median of its first :data:`FACE_NEUTRAL_FRAMES` frames, NaN where a marker is not seen: the take's
+    ``markers.xy_face_px``. Read-only; on disk when ``xy`` is (:mod:`mocap2anim.spool`).
+
+    Parameters
+    ----------
+    xy : (F, N, 2) float array
+    visible : (F, N) bool array
+    names, rigid : the markers' FDP ids, and those on rigid parts of the face
+
+    Returns
+    -------
+    (F, N, 2) float array
+    """
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)          # a marker not seen at the start
+        neutral = np.nanmedian(xy[:FACE_NEUTRAL_FRAMES], axis=0)
+    face = stabilise_points(xy, names, neutral, rigid=rigid,
+                            out=output_like(len(xy), xy.shape[1:], np.float64, is_spooled(xy)))
+    for start in range(0, len(face), BLOCK_ROWS):
+        rows = face[start:start + BLOCK_ROWS]
+        rows[~visible[start:start + BLOCK_ROWS]] = np.nan
+        release(rows)
+    face.setflags(write=False)
+    return face
 
 
 def _stabilise_block(xy: np.ndarray, ref: np.ndarray, idx: list[int], carried, out: np.ndarray):

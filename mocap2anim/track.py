@@ -361,26 +361,15 @@ class _FaceRecorder:
         self.rows.add(xy=np.asarray(result.xy_px, np.float64), visible=np.asarray(result.visible, bool))
 
     def result(self) -> MarkerTracks:
-        from .mpeg4 import stabilise_points
+        from .mpeg4 import face_points
 
         if self._warmer is not None and self._warmup:
             self._flush_warmup(self._warmer)
         N = len(self.layout.markers)
-        spooled = self.rows.spooled
         xy, visible = self.rows.column("xy", (N, 2)), self.rows.column("visible", (N,), bool)
         face = None
         if len(self.layout.rigid) >= 2:
-            first = min(len(xy), 10)
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", RuntimeWarning)
-                neutral = np.nanmedian(xy[:first], axis=0)
-            face = stabilise_points(xy, self.layout.names, neutral, rigid=self.layout.rigid,
-                                    out=output_like(len(xy), (N, 2), np.float64, spooled))
-            for start in range(0, len(face), BLOCK_ROWS):
-                part = face[start:start + BLOCK_ROWS]
-                part[~visible[start:start + BLOCK_ROWS]] = np.nan
-                release(part)
-            face.setflags(write=False)
+            face = face_points(xy, visible, self.layout.names, rigid=self.layout.rigid)
         return MarkerTracks(self.layout.names, xy, visible, face, camera=self.layout.camera)
 
 
