@@ -233,16 +233,17 @@ def track(uri: str, options: TrackOptions | None = None, progress: bool | None =
         time_s = times.column("t")
         first = frames[0] if frames is not None else 0
         damaged = tuple(i - first for i in source.damaged if first <= i < first + len(times))
-        info = SourceInfo(
+        found = dict(
             uri=str(uri), kind=source.kind, width_px=source.width_px, height_px=source.height_px,
             frame_count=len(times), fps_nominal=source.fps_nominal,
             timing=analyse_timestamps(time_s, source.fps_nominal), codec=source.codec,
             timestamps=source.timestamps, rotation_deg=source.rotation_deg,
             display_rotation_deg=source.display_rotation_deg, interlaced=source.interlaced,
             deinterlace=source.deinterlace_filter, decode_errors=source.decode_errors, damaged=damaged,
-            audio=probe_audio(uri) if source.kind == "video" else None,
         )
         run = {"decode_errors": source.decode_errors, "pts_estimated": source.pts_estimated}
+    # The sound is probed once the video is closed: a long file's demuxer index is megabytes.
+    info = SourceInfo(**found, audio=probe_audio(uri) if found["kind"] == "video" else None)
     damage = damage_summary(info)
     if damage:
         warnings.warn(f"{uri}: {damage}; tracking on those frames may be wrong", TimingWarning, stacklevel=2)
