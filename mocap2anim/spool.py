@@ -20,6 +20,8 @@ from typing import Any, BinaryIO
 
 import numpy as np
 
+from .errors import OutputError
+
 #: Rows of a column per block, in memory and in each pass over a spooled array.
 BLOCK_ROWS = 4096
 
@@ -79,14 +81,23 @@ def _map_file(f: BinaryIO, dtype: np.dtype, shape: tuple[int, ...], writable: bo
     return np.frombuffer(mm, dtype, count).reshape(shape)
 
 
+def _spool_error(spool_dir: str | None, exc: OSError) -> OutputError:
+    where = spool_dir or tempfile.gettempdir()
+    return OutputError(f"cannot keep a long take's columns in {where!r} ({exc.strerror or exc}); "
+                       f"set TMPDIR to a folder with room")
+
+
 def spooled_empty(shape: tuple[int, ...], dtype: Any = np.float64,
                   spool_dir: str | None = None) -> np.ndarray:
     """A writable array of ``shape`` on an unnamed temporary file (contents undefined until written).
     Write it a block of rows at a time and :func:`release` each block."""
     dtype = np.dtype(dtype)
-    with tempfile.TemporaryFile(dir=spool_dir) as f:
-        f.truncate(int(np.prod(shape)) * dtype.itemsize)
-        return _map_file(f, dtype, shape, writable=True)       # the map keeps the file alive
+    try:
+        with tempfile.TemporaryFile(dir=spool_dir) as f:
+            f.truncate(int(np.prod(shape)) * dtype.itemsize)
+            return _map_file(f, dtype, shape, writable=True)       # the map keeps the file alive
+    except OSError as exc:
+        raise _spool_error(spool_dir, exc) from None
 
 
 def output_like(n: int, shape: tuple[int, ...], dtype: Any, spooled: bool,
@@ -145,11 +156,14 @@ class Columns:
         self.n += 1
 
     def _spill(self, key: str) -> None:
-        f = self._files.get(key)
-        if f is None:
-            f = self._files[key] = tempfile.TemporaryFile(dir=self.spool_dir)
-        for block in self._blocks[key]:
-            f.write(block.tobytes())
+        try:
+            f = self._files.get(key)
+            if f is None:
+                f = self._files[key] = tempfile.TemporaryFile(dir=self.spool_dir)
+            for block in self._blocks[key]:
+                f.write(block.tobytes())
+        except OSError as exc:
+            raise _spool_error(self.spool_dir, exc) from None
         self._blocks[key].clear()
 
     def replace_last(self, **row: Any) -> None:
@@ -178,12 +192,15 @@ class Columns:
             whole = (np.concatenate(blocks) if len(blocks) > 1 else blocks[0])[:self.n]
         else:
             tail = self.n - (self.n - 1) // BLOCK_ROWS * BLOCK_ROWS    # rows in the last block
-            for block in blocks[:-1]:
-                f.write(block.tobytes())
-            f.write(blocks[-1][:tail].tobytes())
-            f.flush()
-            with f:
-                whole = _map_file(f, blocks[0].dtype, (self.n, *blocks[0].shape[1:]))
+            try:
+                for block in blocks[:-1]:
+                    f.write(block.tobytes())
+                f.write(blocks[-1][:tail].tobytes())
+                f.flush()
+                with f:
+                    whole = _map_file(f, blocks[0].dtype, (self.n, *blocks[0].shape[1:]))
+            except OSError as exc:
+                raise _spool_error(self.spool_dir, exc) from None
         self._done[key] = whole
         if is_spooled(whole) and whole.dtype != np.dtype(dtype):
             raise TypeError(f"column {key!r} holds {whole.dtype}, asked for {np.dtype(dtype)}")

@@ -814,7 +814,10 @@ def _mapped_entries(f) -> dict[str, np.ndarray]:
                     out[name] = np.lib.format.read_array(entry, allow_pickle=False)
                 continue
             # The local header (30 bytes, then the name and an extra field of their own lengths).
-            name_len, extra_len = struct.unpack("<HH", mm[info.header_offset + 26:info.header_offset + 30])
+            local = mm[info.header_offset:info.header_offset + 30]
+            if len(local) < 30 or local[:4] != b"PK\x03\x04":
+                raise ValueError(f"{info.filename}'s header is not where the zip's directory says")
+            name_len, extra_len = struct.unpack("<HH", local[26:30])
             f.seek(info.header_offset + 30 + name_len + extra_len)
             version = np.lib.format.read_magic(f)
             shape, fortran, dtype = (np.lib.format.read_array_header_1_0(f) if version == (1, 0)

@@ -156,3 +156,34 @@ def test_chunks_loaded_from_disk_stitch_into_a_take_on_disk(tmp_path):
     assert take_to_dict(on_disk) == take_to_dict(in_memory)
     np.testing.assert_array_equal(on_disk.markers.xy_px, whole.markers.xy_px)
     np.testing.assert_array_equal(on_disk.pupils.gaze_left_deg, whole.pupils.gaze_left_deg)
+
+
+def test_a_spool_that_cannot_be_written_is_one_clear_error(tmp_path):
+    from mocap2anim.errors import OutputError
+
+    columns = spool.Columns(memory_blocks=0, spool_dir=str(tmp_path / "missing"))
+    with pytest.raises(OutputError, match="cannot keep a long take's columns in .*missing.*TMPDIR"):
+        for k in range(spool.BLOCK_ROWS + 1):
+            columns.add(x=float(k))
+
+
+def test_a_broken_binary_take_read_mapped_says_what_is_wrong(tmp_path):
+    import sys
+
+    from mocap2anim.errors import InputError
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from test_take import make_take
+
+    good = save_take(make_take(np.random.default_rng(4)), tmp_path / "good.npz")
+    cut = tmp_path / "cut.npz"
+    cut.write_bytes(good.read_bytes()[: good.stat().st_size // 2])
+    with pytest.raises(InputError, match="not a readable binary take"):
+        load_take(cut, mapped=True)
+    moved = tmp_path / "moved.npz"                  # the directory names headers that are not there
+    data = bytearray(good.read_bytes())
+    second = data.index(b"PK\x03\x04", 4)
+    data[second:second + 4] = b"XXXX"
+    moved.write_bytes(bytes(data))
+    with pytest.raises(InputError, match="not a readable binary take"):
+        load_take(moved, mapped=True)
