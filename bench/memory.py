@@ -29,6 +29,7 @@ from mocap2anim.demo import find_repo_dir
 from mocap2anim.frames import open_frames, write_video
 from mocap2anim.markers.face_tracker import FaceMarkerTracker
 from mocap2anim.markers.layout import load_layout
+from mocap2anim.spool import BLOCK_ROWS, MEMORY_BLOCKS
 
 SIZE = (320, 240)
 FPS = 60
@@ -115,8 +116,14 @@ def main() -> None:
                 a, b = mine[0], mine[-1]
                 per_frame = (b["peak_mb"] - a["peak_mb"]) * 1024 * 1024 / (b["frames"] - a["frames"])
                 hour = a["peak_mb"] + per_frame * (216_000 - a["frames"]) / 1024 / 1024
-                print(f"{suffix}: peak grows {per_frame:.0f} bytes a frame; an hour at {FPS} fps: about "
-                      f"{hour:.0f} MB ({hour - a['peak_mb']:.0f} MB above the {a['frames']}-frame take)")
+                if b["frames"] >= 216_000:
+                    print(f"{suffix}: an hour's peak is {b['peak_mb'] - a['peak_mb']:.0f} MB above the "
+                          f"{a['frames']}-frame take's")
+                else:
+                    print(f"{suffix}: peak grows {per_frame:.0f} bytes a frame from {a['frames']} to "
+                          f"{b['frames']} frames; at that rate an hour at {FPS} fps would be about "
+                          f"{hour:.0f} MB ({hour - a['peak_mb']:.0f} MB above the {a['frames']}-frame take; "
+                          f"an upper bound: a column goes to disk after {MEMORY_BLOCKS * BLOCK_ROWS} rows)")
 
 
 if __name__ == "__main__":
