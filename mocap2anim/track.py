@@ -514,8 +514,10 @@ class _HeadRecorder:
             cq, ct = r.column("cand_quat", (2, 4)), r.column("cand_translation", (2, 3))
             ce = r.column("cand_error", (2,))
             pick = choose_branches(cq, ce)
-            quat, translation = output_like(T, (4,), np.float64, spooled), output_like(T, (3,), np.float64,
-                                                                                         spooled)
+            release(cq)                             # read whole by the Viterbi pass
+            release(ce)
+            quat = output_like(T, (4,), np.float64, spooled)
+            translation = output_like(T, (3,), np.float64, spooled)
             error = output_like(T, (), np.float64, spooled)
             for start in range(0, T, BLOCK_ROWS):
                 at = slice(start, start + BLOCK_ROWS)
