@@ -106,7 +106,7 @@ def _joined(pieces: Sequence[tuple[np.ndarray, slice]], spooled: bool,
     out = output_like(n, first.shape[1:], first.dtype, spooled)
     at = 0
     for k, (a, keep) in enumerate(pieces):
-        for part in row_blocks(np.asarray(a)[keep]):
+        for _, part in row_blocks(np.asarray(a)[keep]):
             rows = out[at:at + len(part)]
             rows[...] = part if change is None else change(k, part)
             release(rows)

@@ -20,7 +20,7 @@ import numpy as np
 
 from .axes import euler_seed_from_quat
 from .errors import InputError
-from .spool import BLOCK_ROWS, is_spooled, output_like, release
+from .spool import is_spooled, output_like, row_blocks
 from .fdp import FDP_GROUPS, FDP_IDS, RIGID_FDPS  # noqa: F401  (the FDP names, re-exported here)
 
 __all__ = [
@@ -282,15 +282,11 @@ def stabilise_points(xy: np.ndarray, names: tuple[str, ...], neutral: np.ndarray
         out = np.empty(xy.shape)
     idx = [i for i, n in enumerate(names) if n in rigid]
     last_motion = None          # (ca, cb, scale_rot) of the last frame with two rigid points seen
-    for start in range(0, len(xy), BLOCK_ROWS):
-        part = xy[start:start + BLOCK_ROWS]
-        result = out[start:start + BLOCK_ROWS]
+    for _, part, result in row_blocks(xy, out):
         if len(idx) < 2:
             result[:] = part
         else:
             last_motion = _stabilise_block(part, neutral[idx], idx, last_motion, result)
-        release(part)
-        release(result)
     return out
 
 
@@ -319,10 +315,8 @@ def face_points(xy: np.ndarray, visible: np.ndarray, names: tuple[str, ...],
         neutral = np.nanmedian(xy[:FACE_NEUTRAL_FRAMES], axis=0)
     face = stabilise_points(xy, names, neutral, rigid=rigid,
                             out=output_like(len(xy), xy.shape[1:], np.float64, is_spooled(xy)))
-    for start in range(0, len(face), BLOCK_ROWS):
-        rows = face[start:start + BLOCK_ROWS]
-        rows[~visible[start:start + BLOCK_ROWS]] = np.nan
-        release(rows)
+    for _, rows, seen in row_blocks(face, visible):
+        rows[~seen] = np.nan
     face.setflags(write=False)
     return face
 

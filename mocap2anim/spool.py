@@ -58,18 +58,21 @@ def release(a: np.ndarray) -> None:
     mm.madvise(mmap.MADV_DONTNEED, lo, hi - lo)
 
 
-def row_blocks(a: np.ndarray, rows: int = BLOCK_ROWS) -> Iterator[np.ndarray]:
-    """``a`` a block of rows at a time (views); a spooled block's pages are released once the
-    caller asks for the next."""
-    for start in range(0, len(a), rows):
-        part = a[start:start + rows]
-        yield part
-        release(part)
+def row_blocks(*arrays: np.ndarray, rows: int | None = None) -> Iterator[tuple[Any, ...]]:
+    """Arrays of one length a block of rows at a time (``rows``, default :data:`BLOCK_ROWS`):
+    ``(start, block of each array, ...)``, views; spooled blocks' pages are released once the caller
+    asks for the next."""
+    step = BLOCK_ROWS if rows is None else rows
+    for start in range(0, len(arrays[0]), step):
+        parts = tuple(a[start:start + step] for a in arrays)
+        yield (start, *parts)
+        for part in parts:
+            release(part)
 
 
 def any_rows(a: np.ndarray, test) -> bool:
     """``test(block).any()`` over ``a``'s blocks, stopping at the first true one."""
-    return any(bool(test(part).any()) for part in row_blocks(a))
+    return any(bool(test(part).any()) for _, part in row_blocks(a))
 
 
 def _map_file(f: BinaryIO, dtype: np.dtype, shape: tuple[int, ...], writable: bool = False) -> np.ndarray:
@@ -81,43 +84,37 @@ def _map_file(f: BinaryIO, dtype: np.dtype, shape: tuple[int, ...], writable: bo
     return np.frombuffer(mm, dtype, count).reshape(shape)
 
 
-def _spool_error(spool_dir: str | None, exc: OSError) -> OutputError:
-    where = spool_dir or tempfile.gettempdir()
-    return OutputError(f"cannot keep a long take's columns in {where!r} ({exc.strerror or exc}); "
-                       f"set TMPDIR to a folder with room")
+def _spool_error(exc: OSError) -> OutputError:
+    return OutputError(f"cannot keep a long take's columns in {tempfile.gettempdir()!r} "
+                       f"({exc.strerror or exc}); set TMPDIR to a folder with room")
 
 
-def spooled_empty(shape: tuple[int, ...], dtype: Any = np.float64,
-                  spool_dir: str | None = None) -> np.ndarray:
+def spooled_empty(shape: tuple[int, ...], dtype: Any = np.float64) -> np.ndarray:
     """A writable array of ``shape`` on an unnamed temporary file (contents undefined until written).
-    Write it a block of rows at a time and :func:`release` each block."""
+    Write it a block of rows at a time (:func:`row_blocks`)."""
     dtype = np.dtype(dtype)
     try:
-        with tempfile.TemporaryFile(dir=spool_dir) as f:
+        with tempfile.TemporaryFile() as f:
             f.truncate(int(np.prod(shape)) * dtype.itemsize)
             return _map_file(f, dtype, shape, writable=True)       # the map keeps the file alive
     except OSError as exc:
-        raise _spool_error(spool_dir, exc) from None
+        raise _spool_error(exc) from None
 
 
-def output_like(n: int, shape: tuple[int, ...], dtype: Any, spooled: bool,
-                spool_dir: str | None = None) -> np.ndarray:
+def output_like(n: int, shape: tuple[int, ...], dtype: Any, spooled: bool) -> np.ndarray:
     """An (n, *shape) array for a result computed over a take: on disk when its inputs are."""
     if spooled:
-        return spooled_empty((n, *shape), dtype, spool_dir)
+        return spooled_empty((n, *shape), dtype)
     return np.empty((n, *shape), dtype)
 
 
 def map_rows(func: Callable[[np.ndarray], np.ndarray], a: np.ndarray, shape: tuple[int, ...],
-             dtype: Any = np.float64, spool_dir: str | None = None) -> np.ndarray:
+             dtype: Any = np.float64) -> np.ndarray:
     """``func`` of ``a``'s rows, a block at a time, into a new read-only (len(a), *shape) array, on
     disk when ``a`` is spooled."""
-    out = output_like(len(a), shape, dtype, is_spooled(a), spool_dir)
-    for start in range(0, len(a), BLOCK_ROWS):
-        part, rows = a[start:start + BLOCK_ROWS], out[start:start + BLOCK_ROWS]
+    out = output_like(len(a), shape, dtype, is_spooled(a))
+    for _, part, rows in row_blocks(a, out):
         rows[...] = func(part)
-        release(part)
-        release(rows)
     out.setflags(write=False)
     return out
 
@@ -131,13 +128,11 @@ class Columns:
     ----------
     memory_blocks : int, optional
         Full blocks a column keeps in memory before it goes to disk (default :data:`MEMORY_BLOCKS`).
-    spool_dir : str, optional
-        Folder of the temporary files (default: the system's, ``TMPDIR``).
+        The temporary files are in the system's folder (``TMPDIR``).
     """
 
-    def __init__(self, memory_blocks: int | None = None, spool_dir: str | None = None) -> None:
+    def __init__(self, memory_blocks: int | None = None) -> None:
         self.memory_blocks = MEMORY_BLOCKS if memory_blocks is None else memory_blocks
-        self.spool_dir = spool_dir
         self._blocks: dict[str, list[np.ndarray]] = {}
         self._files: dict[str, BinaryIO] = {}
         self._done: dict[str, np.ndarray] = {}
@@ -159,11 +154,11 @@ class Columns:
         try:
             f = self._files.get(key)
             if f is None:
-                f = self._files[key] = tempfile.TemporaryFile(dir=self.spool_dir)
+                f = self._files[key] = tempfile.TemporaryFile()
             for block in self._blocks[key]:
                 f.write(block.tobytes())
         except OSError as exc:
-            raise _spool_error(self.spool_dir, exc) from None
+            raise _spool_error(exc) from None
         self._blocks[key].clear()
 
     def replace_last(self, **row: Any) -> None:
@@ -200,7 +195,7 @@ class Columns:
                 with f:
                     whole = _map_file(f, blocks[0].dtype, (self.n, *blocks[0].shape[1:]))
             except OSError as exc:
-                raise _spool_error(self.spool_dir, exc) from None
+                raise _spool_error(exc) from None
         self._done[key] = whole
         if is_spooled(whole) and whole.dtype != np.dtype(dtype):
             raise TypeError(f"column {key!r} holds {whole.dtype}, asked for {np.dtype(dtype)}")

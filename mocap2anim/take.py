@@ -24,7 +24,7 @@ from . import __version__
 from .atomic import atomic_output
 from .errors import InputError, TakeFormatError
 from .rates import format_fps, parse_fps  # noqa: F401  (the take's rates, re-exported)
-from .spool import BLOCK_ROWS, any_rows, is_spooled, release, row_blocks
+from .spool import any_rows, is_spooled, row_blocks
 from .timestamps import Gap, TimingFindings
 
 __all__ = [
@@ -129,10 +129,8 @@ def _first(mask: np.ndarray, offset: int = 0) -> str:
 def _check_lost_rows(name: str, values: np.ndarray, valid: np.ndarray, valid_name: str) -> None:
     """Rows flagged valid must be finite; rows flagged lost must be all NaN (a block of rows at a time:
     a long take's arrays are on disk)."""
-    for start in range(0, len(values), BLOCK_ROWS):
-        part, ok = values[start:start + BLOCK_ROWS], valid[start:start + BLOCK_ROWS]
+    for start, part, ok in row_blocks(values, valid):
         row_nan = np.isnan(part).reshape(part.shape[: ok.ndim] + (-1,))
-        release(part)
         bad_valid = ok & row_nan.any(axis=-1)
         if bad_valid.any():
             raise TakeFormatError(name, f"is NaN/null at {_first(bad_valid, start)} where {valid_name} is "
@@ -301,10 +299,8 @@ class HeadTrack:
         euler = _float_array("head.euler_deg", self.euler_deg, (T, 3))
         _check_lost_rows("head.quat_wxyz", quat, valid, "head.valid")
         _check_lost_rows("head.euler_deg", euler, valid, "head.valid")
-        for start in range(0, T, BLOCK_ROWS):
-            part = quat[start:start + BLOCK_ROWS]
-            off = np.where(valid[start:start + BLOCK_ROWS], np.abs(np.linalg.norm(part, axis=1) - 1), 0)
-            release(part)
+        for start, part, ok in row_blocks(quat, valid):
+            off = np.where(ok, np.abs(np.linalg.norm(part, axis=1) - 1), 0)
             if off.size and off.max() > UNIT_QUAT_TOL:
                 i = start + int(np.argmax(off))
                 raise TakeFormatError("head.quat_wxyz", f"row {i} has norm {np.linalg.norm(quat[i]):.9g}, "
@@ -745,7 +741,7 @@ def _write_npz(f, arrays: dict[str, np.ndarray]) -> None:
         for key, a in arrays.items():
             with zf.open(key + ".npy", "w", force_zip64=True) as entry:
                 np.lib.format.write_array_header_1_0(entry, np.lib.format.header_data_from_array_1_0(a))
-                for part in row_blocks(a):
+                for _, part in row_blocks(a):
                     entry.write(part.tobytes())
 
 
@@ -768,12 +764,10 @@ def _json_pieces(take: Take) -> Iterator[str]:
         at = where + len(json.dumps(marks[key]))
         a = arrays[key]
         yield "["
-        for start in range(0, len(a), _JSON_ROWS):
+        for start, part in row_blocks(a, rows=_JSON_ROWS):
             if start:
                 yield ","
-            part = a[start:start + _JSON_ROWS]
             yield json.dumps(_json_array(part), separators=(",", ":"), allow_nan=False)[1:-1]
-            release(part)
         yield "]"
     yield skeleton[at:] + "\n"
 

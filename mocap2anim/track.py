@@ -20,7 +20,7 @@ from .threads import one_blas_thread
 from .frames import DEFAULT_IMAGES_FPS, DEINTERLACE_MODES, open_frames, prefetched
 from .media import probe_audio
 from .progress import Progress
-from .spool import BLOCK_ROWS, Columns, map_rows, output_like, release
+from .spool import Columns, map_rows, output_like, release, row_blocks
 from .axes import euler_seed_from_quat
 from .camera import Camera, load_camera
 from .take import (HeadTrack, MarkerTracks, PupilTracks, SourceInfo, Take, damage_summary, format_fps,
@@ -519,16 +519,11 @@ class _HeadRecorder:
             quat = output_like(T, (4,), np.float64, spooled)
             translation = output_like(T, (3,), np.float64, spooled)
             error = output_like(T, (), np.float64, spooled)
-            for start in range(0, T, BLOCK_ROWS):
-                at = slice(start, start + BLOCK_ROWS)
-                rows, chosen, ok = np.arange(len(pick[at])), pick[at], valid[at]
-                for out, cand in ((quat, cq), (translation, ct), (error, ce)):
-                    part = cand[at]
-                    out[at] = np.where(ok.reshape(-1, *[1] * (out.ndim - 1)), part[rows, chosen], np.nan)
-                    release(part)
-                    release(out[at])
-            for a in (quat, translation, error):
-                a.setflags(write=False)
+            for out, cand in ((quat, cq), (translation, ct), (error, ce)):
+                for _, rows, part, chosen, ok in row_blocks(out, cand, pick, valid):
+                    seen = ok.reshape(-1, *[1] * (rows.ndim - 1))
+                    rows[...] = np.where(seen, part[np.arange(len(part)), chosen], np.nan)
+                out.setflags(write=False)
         euler = map_rows(euler_seed_from_quat, quat, (3,))
         board = getattr(self.tracker, "board", None)
         return HeadTrack(method=self.method, quat_wxyz=quat, euler_deg=euler, valid=valid,

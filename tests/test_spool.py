@@ -11,7 +11,6 @@ import pytest
 
 import mocap2anim.mpeg4 as mpeg4
 import mocap2anim.spool as spool
-import mocap2anim.take as take_module
 from mocap2anim.demo import find_repo_dir
 from mocap2anim.errors import TakeFormatError
 from mocap2anim.take import HeadTrack, load_take, save_take, take_to_dict
@@ -49,11 +48,11 @@ def test_columns_spill_to_disk_and_come_back_unchanged():
 @pytest.mark.skipif(not Path("/proc/self/status").exists(), reason="reads the process's memory on Linux")
 def test_a_pass_over_a_spooled_array_hands_its_pages_back():
     a = spool.spooled_empty((8 * spool.BLOCK_ROWS, 1024), np.float64)     # 256 MB on disk
-    for part in spool.row_blocks(a):
+    for _, part in spool.row_blocks(a):
         part[:] = 1.0
     a.setflags(write=False)
     before = _rss_mb()
-    total = sum(float(part.sum()) for part in spool.row_blocks(a))
+    total = sum(float(part.sum()) for _, part in spool.row_blocks(a))
     after = _rss_mb()
     assert total == a.size
     assert after - before < 40, f"{after - before:.0f} MB stayed resident"
@@ -72,7 +71,7 @@ def test_stabilised_points_do_not_depend_on_the_blocks(monkeypatch):
     xy[400:530, :3] = np.nan                  # a stretch longer than a block keeps the last motion
     neutral = np.nanmedian(xy[30:40], axis=0)
     whole = mpeg4.stabilise_points(xy, names, neutral)
-    monkeypatch.setattr(mpeg4, "BLOCK_ROWS", 64)
+    monkeypatch.setattr(spool, "BLOCK_ROWS", 64)
     np.testing.assert_array_equal(mpeg4.stabilise_points(xy, names, neutral), whole)
     np.testing.assert_array_equal(whole[:25], xy[:25])
     # Through the stretch without rigid points, the motion of frame 399 is kept: the same similarity.
@@ -84,7 +83,7 @@ def test_stabilised_points_do_not_depend_on_the_blocks(monkeypatch):
 
 
 def test_lost_row_checks_name_the_row_past_the_first_block(monkeypatch):
-    monkeypatch.setattr(take_module, "BLOCK_ROWS", 8)
+    monkeypatch.setattr(spool, "BLOCK_ROWS", 8)
     T = 40
     q = np.tile([1.0, 0, 0, 0], (T, 1))
     valid = np.ones(T, bool)
@@ -158,10 +157,13 @@ def test_chunks_loaded_from_disk_stitch_into_a_take_on_disk(tmp_path):
     np.testing.assert_array_equal(on_disk.pupils.gaze_left_deg, whole.pupils.gaze_left_deg)
 
 
-def test_a_spool_that_cannot_be_written_is_one_clear_error(tmp_path):
+def test_a_spool_that_cannot_be_written_is_one_clear_error(tmp_path, monkeypatch):
+    import tempfile
+
     from mocap2anim.errors import OutputError
 
-    columns = spool.Columns(memory_blocks=0, spool_dir=str(tmp_path / "missing"))
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path / "missing"))    # TMPDIR names no folder
+    columns = spool.Columns(memory_blocks=0)
     with pytest.raises(OutputError, match="cannot keep a long take's columns in .*missing.*TMPDIR"):
         for k in range(spool.BLOCK_ROWS + 1):
             columns.add(x=float(k))
