@@ -33,13 +33,13 @@ def _cache(request, tmp_path_factory) -> Path:
             else tmp_path_factory.mktemp("rig_scenes"))
 
 
-def _clip_and_frames(cache: Path, condition: str, frames: int, quality: int = 80):
+def _clip_and_frames(cache: Path, condition: str, frames: int, quality: int = 80, seed: int = SEED):
     """One condition rendered (cached across runs in pytest's cache) and its frames compressed."""
-    path = cache / f"{condition}_{SEED}_{frames}.pkl"
+    path = cache / f"{condition}_{seed}_{frames}.pkl"
     if path.exists():
         clip = pickle.loads(path.read_bytes())
     else:
-        clip = render_rig_clip(condition, n=frames, seed=SEED)
+        clip = render_rig_clip(condition, n=frames, seed=seed)
         path.write_bytes(pickle.dumps(clip))
     # Compression artefacts, deterministically: JPEG per frame (x264's output differs from run to
     # run by a few levels, and the tracker's margins must not depend on that luck).
@@ -63,7 +63,7 @@ def scores(request, tmp_path_factory):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("condition", [c for c in CONDITIONS if c != "blur"])
+@pytest.mark.parametrize("condition", CONDITIONS)
 def test_no_frame_is_posed_wrong(scores, condition):
     for method in ("markers3", "markers3-approx"):
         assert scores[condition][method].wrong == 0, scores[condition][method].line()
@@ -96,14 +96,6 @@ def test_a_fast_head_is_never_posed_wrong(request, tmp_path_factory, condition):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="heavy motion blur over a same-hue background (espresso crema): a "
-                                       "front marker acquired as a side one while its blob still looks "
-                                       "round; see README, where it breaks")
-def test_no_frame_is_posed_wrong_under_heavy_blur(scores):
-    assert scores["blur"]["markers3"].wrong == 0
-
-
-@pytest.mark.slow
 @pytest.mark.parametrize("condition", CONDITIONS)
 def test_markers_are_posed_where_visible(scores, condition):
     s = scores[condition]["markers3"]
@@ -121,6 +113,21 @@ def test_accuracy_against_3d_truth(scores):
     # The seed's approximation picks the same triples; its error is its own model's (yaw worst).
     approx = scores["easy"]["markers3-approx"]
     assert approx.median_deg[1] > 5 * scores["easy"]["markers3"].median_deg[1]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("condition", ["easy", "skin"])
+def test_a_head_that_turns_back_where_the_front_marker_meets_a_side_one_keeps_its_labels(
+        request, tmp_path_factory, condition):
+    """Head path seed 5 (not one the tracker was developed on): the head turns 33 deg to one side, where
+    the front marker runs into the right one, and turns back while they are merged. Found again, the two
+    are where the turn carried on past them would also put them, labels swapped (the mirror pose, 12-30
+    deg off). Was: 2 frames posed wrong on a plain background, 3 beside skin; the markers' sizes must
+    choose between the two futures, or the frame stays lost."""
+    clip, frames = _clip_and_frames(_cache(request, tmp_path_factory), condition, 72, seed=5)
+    s = score_rig(clip, frames, "markers3")
+    print(s.line())
+    assert s.wrong == 0 and s.posed_rate >= 0.9, s.line()                  # measured 98.6 / 94.2 %
 
 
 @pytest.mark.slow

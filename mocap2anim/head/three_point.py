@@ -270,6 +270,11 @@ MERGE_GAP = 0.5
 #: frame alone now and then swaps the labels (a pose 30-70 deg off), never twice in a row the same way.
 CONFIRM_ROUNDNESS = 0.75
 CONFIRM_DEG = 12.0
+#: A new acquisition within :data:`REACQUIRE_FRAMES` of the last sighting whose pose is farther than this
+#: (degrees) from the last pose waits for the next frame too, however round its markers: it may correct a
+#: last pose that was wrong, but under heavy blur the sizes that tell the front marker from a side one
+#: lie, and a blurred frame then and again takes a front marker for a side one (a pose 60-80 deg off).
+CONFIRM_TURN_DEG = 30.0
 #: The frame after an acquisition, the markers' speed is not known yet: the search gate grows by this
 #: many marker radii (a head turning 15 deg a frame moves its markers 3-4 radii).
 UNKNOWN_SPEED_RADII = 3.0
@@ -705,6 +710,17 @@ def _merged_boxes(boxes: list[tuple[float, float, float, float]]) -> list[tuple[
 _PERMUTATIONS = np.array(list(itertools.permutations(range(3))))
 
 
+def _cheapest_per_labelling(hyps: list[RigHypothesis]) -> list[RigHypothesis]:
+    """``hyps`` with one hypothesis per labelled triple and pose (the cheapest), lowest cost first."""
+    best: dict[tuple, RigHypothesis] = {}
+    for h in hyps:
+        q = h.quat_wxyz if h.quat_wxyz[0] >= 0 else -h.quat_wxyz
+        key = (tuple(int(i) for i in h.index), tuple(np.round(q, 6)))
+        if key not in best or h.cost < best[key].cost:
+            best[key] = h
+    return sorted(best.values(), key=lambda h: h.cost)
+
+
 def _labels_follow(points: np.ndarray, predicted: np.ndarray) -> bool:
     """Whether labelling ``points`` (3, 2) as they are puts them nearest the ``predicted`` (3, 2) points
     of the same labels, of all six ways of labelling them."""
@@ -952,13 +968,26 @@ class ThreePointTracker:
             predicted = self._points + self._velocity * since
             gate = (max(4.0 * float(self._radii.mean()), 20.0)
                     + float(np.abs(self._velocity).max())) * (1 + since)
-            hyps = rig_hypotheses(cands, self.rig, self.camera, self._previous, predicted, gate,
-                                  position_weight=1.0 / since, max_step_deg=MAX_STEP_DEG * since)
-            # Markers found again keep their labels: each lies nearer its own prediction than the
-            # others' do (a front marker re-found where a side one was heading is a label swap, a pose
-            # 40-90 deg off that the wide gate and turn bound of a re-acquisition let through).
-            hyps = [h for h in hyps if _labels_follow(h.points_px, predicted)]
-            hyps = self._unambiguous(hyps, cands)
+            # Two futures: the head kept its motion while the markers were lost (a fast turn through
+            # merged markers), or it stopped there and turned back (a turn that ends where the front
+            # marker meets a side one). Their labellings are mirror poses that P3P fits equally well.
+            # Each future proposes its own, measured from its own expected places and rotation so that
+            # the costs compare; the markers' sizes choose, and when they cannot tell the two apart the
+            # frame is lost (:func:`_unambiguous`).
+            futures = [(predicted, self._previous)]
+            if self._velocity.any():
+                heading = pose_perspective(predicted, self.rig, self.camera, self._previous)
+                futures = [(predicted, self._previous if heading is None else heading[0]),
+                           (self._points, self._previous)]
+            hyps = []
+            for expected, rotation in futures:
+                found = rig_hypotheses(cands, self.rig, self.camera, rotation, expected, gate,
+                                       position_weight=1.0 / since, max_step_deg=MAX_STEP_DEG * since)
+                # Markers found again keep their labels: each lies nearer its own expected place than
+                # the others' do (a front marker re-found where a side one was heading is a label swap,
+                # a pose 40-90 deg off that the wide gate and turn bound of a re-acquisition let through).
+                hyps.extend(h for h in found if _labels_follow(h.points_px, expected))
+            hyps = self._unambiguous(_cheapest_per_labelling(hyps), cands)
             if hyps:
                 return (hyps, cands, "reacquired") if self._confirmed(hyps[0], cands) else ([], cands,
                                                                                              "acquiring")
@@ -967,7 +996,7 @@ class ThreePointTracker:
         hyps = self._unambiguous(rig_hypotheses(cands, self.rig, self.camera), cands)
         if not hyps:
             return hyps, cands, "acquired"
-        if self._confirmed(hyps[0], cands):
+        if self._confirmed(hyps[0], cands, after_loss=self._points is not None and since <= REACQUIRE_FRAMES):
             return hyps, cands, "acquired"
         return [], cands, "acquiring"
 
@@ -1001,15 +1030,17 @@ class ThreePointTracker:
                             round_contrast=self.round_acquire_contrast if first else self.acquire_contrast,
                             min_radius_px=self.acquire_min_radius)
 
-    def _confirmed(self, hyp: RigHypothesis, cands: Candidates) -> bool:
-        """Whether a new acquisition may be taken (:data:`CONFIRM_ROUNDNESS`); if not, it waits for
-        the next frame to agree."""
+    def _confirmed(self, hyp: RigHypothesis, cands: Candidates, after_loss: bool = False) -> bool:
+        """Whether a new acquisition may be taken (:data:`CONFIRM_ROUNDNESS`; ``after_loss``:
+        :data:`CONFIRM_TURN_DEG`); if not, it waits for the next frame to agree."""
         waiting = self._waiting
         if waiting is not None:
             if math.degrees(float(quat_angle_between(hyp.quat_wxyz, waiting.quat_wxyz))) <= CONFIRM_DEG:
                 self._confirming = waiting              # __call__ poses that frame too
                 return True
-        if cands.roundness[hyp.index].min() >= CONFIRM_ROUNDNESS:
+        far = (after_loss and self._previous is not None
+               and math.degrees(float(quat_angle_between(hyp.quat_wxyz, self._previous))) > CONFIRM_TURN_DEG)
+        if cands.roundness[hyp.index].min() >= CONFIRM_ROUNDNESS and not far:
             return True
         self._pending = hyp
         return False
