@@ -388,21 +388,31 @@ def _labellings(k: int) -> np.ndarray:
     return out
 
 
-def _solve_triple(index, xy, radius, score, rig, camera, f, R_m, previous, predicted_px,
-                  position_weight, max_step_deg, size_spread) -> list[RigHypothesis]:
-    pts = np.ascontiguousarray(xy[index], dtype=np.float64)
+def _head_like_poses(pts: np.ndarray, rig: HeadRig, camera: Camera) -> list[tuple]:
+    """The P3P poses of the rig from (3, 2) labelled points that a worn rig can take, as (R (3, 3),
+    t (3,), the rig's camera-frame points (3, 3), turn from facing the camera in degrees): every marker in
+    front of the camera, the front one nearer than the midpoint of the others, turned at most
+    :data:`MAX_TURN_DEG`, "down" within :data:`MAX_TILT_DEG` of the camera's."""
     n, rvecs, tvecs = cv2.solveP3P(rig.points_m, pts, camera.matrix, camera.dist_coeffs,
                                    flags=cv2.SOLVEPNP_P3P)
-    found = []
+    out = []
     for rvec, tvec in zip(rvecs[:n], tvecs[:n]):
         R = cv2.Rodrigues(rvec)[0]
         cam = rig.points_m @ R.T + tvec.ravel()
         if not _faces_camera(cam):
             continue
-        # Head-like: turned at most MAX_TURN_DEG from facing the camera, "down" within MAX_TILT_DEG.
         turn = math.degrees(math.acos(np.clip((np.trace(R) - 1) / 2, -1, 1)))
         if turn > MAX_TURN_DEG or R[1, 1] < math.cos(math.radians(MAX_TILT_DEG)):
             continue
+        out.append((R, tvec.ravel(), cam, turn))
+    return out
+
+
+def _solve_triple(index, xy, radius, score, rig, camera, f, R_m, previous, predicted_px,
+                  position_weight, max_step_deg, size_spread) -> list[RigHypothesis]:
+    pts = np.ascontiguousarray(xy[index], dtype=np.float64)
+    found = []
+    for R, tvec, cam, turn in _head_like_poses(pts, rig, camera):
         ratio = radius[index] * np.linalg.norm(cam, axis=1) / (f * R_m)
         if np.any(ratio < SIZE_RATIO[0]) or np.any(ratio > SIZE_RATIO[1]):
             continue
@@ -710,6 +720,22 @@ def _merged_boxes(boxes: list[tuple[float, float, float, float]]) -> list[tuple[
 _PERMUTATIONS = np.array(list(itertools.permutations(range(3))))
 
 
+def _mirror_between(hyp: RigHypothesis, rig: HeadRig, camera: Camera) -> bool:
+    """Whether ``hyp`` puts the front marker outside the other two (a head turned beyond 45 deg) while
+    the same three blobs labelled the seed's way (the middle one the front) are a plausible rig pose
+    as well, whatever their sizes say.
+
+    Only the markers' sizes tell these two apart, and a marker's blob against a surface of its own hue
+    grows into it or loses its rim (20-25 % of its radius in the espresso scenes): an acquisition then
+    took a front marker for a side one, 70-110 deg off. A head facing the camera is the likelier, so a
+    new acquisition of the other waits for a frame that shows it unambiguously.
+    """
+    seed = order_seed_rule(hyp.points_px)
+    if np.array_equal(seed, np.arange(3)):
+        return False
+    return bool(_head_like_poses(np.ascontiguousarray(hyp.points_px[seed], dtype=np.float64), rig, camera))
+
+
 def _cheapest_per_labelling(hyps: list[RigHypothesis]) -> list[RigHypothesis]:
     """``hyps`` with one hypothesis per labelled triple and pose (the cheapest), lowest cost first."""
     best: dict[tuple, RigHypothesis] = {}
@@ -994,6 +1020,8 @@ class ThreePointTracker:
         # A new acquisition; after a loss it may also correct a last pose that was wrong. Markers that
         # are not all round wait for the next frame to agree (:data:`CONFIRM_ROUNDNESS`).
         hyps = self._unambiguous(rig_hypotheses(cands, self.rig, self.camera), cands)
+        if hyps and _mirror_between(hyps[0], self.rig, self.camera):
+            hyps = []
         if not hyps:
             return hyps, cands, "acquired"
         if self._confirmed(hyps[0], cands, after_loss=self._points is not None and since <= REACQUIRE_FRAMES):
