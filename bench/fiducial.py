@@ -28,6 +28,7 @@ from mocap2anim.axes import matrix_from_quat, quat_angle_between  # noqa: E402
 from mocap2anim.frames import open_frames, write_video  # noqa: E402
 from mocap2anim.head.fiducial import FiducialTracker  # noqa: E402
 from mocap2anim.head.tag_board import TagBoard  # noqa: E402
+from mocap2anim.threads import one_blas_thread  # noqa: E402
 
 
 def band_clip(n: int, seed: int = 9) -> tuple[FiducialClip, TagBoard]:
@@ -46,6 +47,7 @@ def main() -> None:
     parser.add_argument("--small", action="store_true", help="a 3.5 cm tag, 39-60 px a side")
     parser.add_argument("--band", action="store_true", help="a head band of three 30 mm tags")
     args = parser.parse_args()
+    one_blas_thread()              # as `mocap2anim track` runs the trackers (mocap2anim/threads.py)
     if args.band:
         clip, board = band_clip(args.frames)
         names = ("band", "middle tag alone", "plain cv2")

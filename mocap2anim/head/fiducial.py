@@ -44,6 +44,7 @@ from ..axes import euler_seed_from_quat, quat_angle_between, quat_from_matrix
 from ..aruco import DICTIONARIES, aruco_dictionary
 from ..camera import Camera
 from ..errors import InputError
+from .pattern_ecc import PatternModel, align_pattern
 from .tag_board import TagBoard, square_corners
 
 __all__ = ["DICTIONARIES", "aruco_dictionary", "FiducialPose", "FiducialTracker", "choose_branches",
@@ -130,12 +131,12 @@ def align_marker(grey: np.ndarray, corners: np.ndarray, dictionary: "cv2.aruco.D
     """Corners refined by aligning the marker's own image to the picture.
 
     The marker's pattern is known, so the homography that maps it onto the picture can be fitted to
-    every pixel of it (OpenCV's ECC, ``cv2.findTransformECC`` with ``MOTION_HOMOGRAPHY``): the edges of
-    all its cells take part, not only the four sides, and ECC's correlation does not mind contrast,
-    lighting or a symmetric blur. On 40-60 px tags the rotation error is about half that of AprilTag
-    3's edge fit, and a third of it within 10 degrees of frontal, where corner noise becomes degrees
-    of rotation (``bench/fiducial.py --small``). Lens distortion within the marker is ignored (the
-    marker is small).
+    every pixel of it (the enhanced correlation coefficient, ECC, solved inverse-compositionally:
+    :mod:`mocap2anim.head.pattern_ecc`): the edges of all its cells take part, not only the four
+    sides, and ECC's correlation does not mind contrast, lighting or a symmetric blur. On 40-60 px
+    tags the rotation error is about half that of AprilTag 3's edge fit, and a third of it within 10
+    degrees of frontal, where corner noise becomes degrees of rotation (``bench/fiducial.py --small``).
+    Lens distortion within the marker is ignored (the marker is small).
 
     Parameters
     ----------
@@ -167,8 +168,9 @@ def align_marker(grey: np.ndarray, corners: np.ndarray, dictionary: "cv2.aruco.D
     cache = {} if cache is None else cache
     key = (marker_id, cell_px)
     if key not in cache:
-        cache[key] = _marker_template(dictionary, marker_id, cell_px)
-    template, template_corners = cache[key]
+        template, template_corners = _marker_template(dictionary, marker_id, cell_px)
+        cache[key] = PatternModel.of(template, ALIGN_GAUSS), template_corners
+    model, template_corners = cache[key]
     # ECC smooths and differentiates its whole input: give it the marker's surroundings only.
     pad = edge / cells * (ALIGN_QUIET_CELLS + 2) + ALIGN_GAUSS
     h, w = grey.shape[:2]
@@ -177,14 +179,12 @@ def align_marker(grey: np.ndarray, corners: np.ndarray, dictionary: "cv2.aruco.D
                      + 1)), int(min(h, np.ceil(corners[:, 1].max() + pad) + 1))
     crop = np.ascontiguousarray(grey[y0:y1, x0:x1])
     local = (corners - [x0, y0]).astype(np.float32)
-    H = cv2.getPerspectiveTransform(template_corners, local).astype(np.float32)
-    criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, ALIGN_ITERATIONS, 1e-4)
-    try:
-        correlation, H = cv2.findTransformECC(template, crop, H, cv2.MOTION_HOMOGRAPHY, criteria, None,
-                                              ALIGN_GAUSS)
-    except cv2.error:            # no convergence, or a degenerate warp
+    H = cv2.getPerspectiveTransform(template_corners, local)
+    aligned = align_pattern(model, crop, H, ALIGN_ITERATIONS)
+    if aligned is None:            # no convergence, or a degenerate warp
         return corners, False, float("nan")
-    refined = cv2.perspectiveTransform(template_corners[None], H)[0].astype(np.float64) + [x0, y0]
+    correlation, H = aligned
+    refined = cv2.perspectiveTransform(template_corners[None].astype(np.float64), H)[0] + [x0, y0]
     if (not np.isfinite(refined).all() or np.abs(refined - corners).max() > max_move_px
             or correlation < min_correlation):
         return corners, False, float(correlation)
@@ -491,14 +491,19 @@ class FiducialTracker:
                 self._box = None
                 self._followed, self._board_rt = {}, None
                 return _lost("no tag of the board found")
-            corners_by_tag = []
+            corners_by_tag, unaligned = [], set()
             for k, c in found:
                 if self.refine == "pattern":
                     c, aligned, self._correlation[k] = align_marker(grey, c, self._dictionary, board.ids[k],
                                                                     self._templates)
                     if not aligned:
                         c = _subpixel_corners(grey, c)
+                        unaligned.add(k)
                 corners_by_tag.append((k, c))
+            if len(unaligned) < len(corners_by_tag):
+                # A tag its own pattern does not fit (partly covered, or seen edge-on) is left out
+                # while another one fits: its quad's corners can be pixels off.
+                corners_by_tag = [(k, c) for k, c in corners_by_tag if k not in unaligned]
             self._since_detection = 0
         self._since_detection += 1
         self._remember(corners_by_tag)
