@@ -19,7 +19,8 @@ NUMPY_ONLY = ["mocap2anim", "mocap2anim.take", "mocap2anim.timestamps", "mocap2a
               "mocap2anim.spool"]
 # Everything else may use cv2/scipy/av, but never bpy or pxr.
 NO_DCC = ["mocap2anim.frames", "mocap2anim.track", "mocap2anim.cli", "mocap2anim.camera",
-          "mocap2anim.head.fiducial", "mocap2anim.head.tag_board", "mocap2anim.json_files",
+          "mocap2anim.head.fiducial", "mocap2anim.head.pattern_ecc", "mocap2anim.head.tag_board",
+          "mocap2anim.json_files",
           "mocap2anim.head.three_point", "mocap2anim.markers.segment", "mocap2anim.markers.face_tracker",
           "mocap2anim.eyes.pupils", "mocap2anim.media", "mocap2anim.aruco", "mocap2anim.landmarks.tracker",
           "mocap2anim.landmarks.facemesh", "mocap2anim.landmarks.table"]
