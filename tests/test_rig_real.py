@@ -131,6 +131,20 @@ def test_a_head_that_turns_back_where_the_front_marker_meets_a_side_one_keeps_it
 
 
 @pytest.mark.slow
+def test_clutter_does_not_stand_in_for_a_marker_the_frame_after_an_acquisition(request, tmp_path_factory):
+    """Held-out head path seed 5 over the espresso cup at JPEG 40: the frame after an acquisition (the
+    markers' speed not known yet) a blob of crema 14 px from a marker stood in for it, and the pose
+    drifted 2-3 deg a frame while followed (12 frames posed 6-31 deg wrong; 9 at the start of this round,
+    from an acquisition with front and side swapped). Beyond its own radius a
+    blob must now look like a marker from that first frame on; and 4 frames of the blur scene's went
+    with it."""
+    clip, frames = _clip_and_frames(_cache(request, tmp_path_factory), "clutter", 72, quality=40, seed=5)
+    s = score_rig(clip, frames, "markers3")
+    print(s.line())
+    assert s.wrong == 0 and s.posed_rate >= 0.2, s.line()                # measured 24.6 %
+
+
+@pytest.mark.slow
 def test_a_fast_turn_through_merged_markers_is_never_posed_wrong(request, tmp_path_factory):
     """The yaw sweep to +-80 deg in 60 frames, up to 8.4 deg a frame (a quick look over the shoulder):
     the front marker passes a side one at speed. Found again after the merge, the markers keep the

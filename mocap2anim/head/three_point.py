@@ -927,7 +927,9 @@ class ThreePointTracker:
         """
         cls, rng = self._marker_class(), self._range()
         since = self._since_seen
-        if self._points is not None and since <= TRACK_FRAMES:
+        # Followed only while the prediction is worth something: not over a gap when the markers'
+        # speed was never measured (lost the frame after an acquisition: a fast head is then anywhere).
+        if self._points is not None and since <= TRACK_FRAMES and (since == 1 or self._velocity.any()):
             predicted = self._points + self._velocity * since
             gaps = [np.linalg.norm(predicted[i] - predicted[j]) - self._radii[i] - self._radii[j]
                     for i, j in ((0, 1), (0, 2), (1, 2))]
@@ -966,8 +968,11 @@ class ThreePointTracker:
             # The gate widens with the markers' speed (a fast head is predicted less well); what is
             # found out there, beyond a marker's own reach, must look like a marker (stand out from its
             # surround as the calibrated ones do), not a dull blob of clutter in the markers' hue.
+            # Just acquired, the speed unknown: beyond its own radius already (a blob of crema 14 px off
+            # stood in for a marker the frame after an acquisition, and the pose drifted 2-3 deg a frame).
+            own = near if self._velocity.any() else float(self._radii.mean())
             hyps = [h for h in hyps
-                    if np.all((off(h) <= near)
+                    if np.all((off(h) <= own)
                               | ((cands.contrast[h.index] >= self.acquire_contrast)
                                  & (cands.roundness[h.index] >= CONFIRM_ROUNDNESS)))]
             # Each marker keeps its size from frame to frame: an orange ball or a sliver of a
