@@ -918,11 +918,13 @@ class ThreePointTracker:
     def _search(self, image: np.ndarray) -> tuple[list[RigHypothesis], Candidates, str]:
         """The hypotheses for this frame, the candidates they came from, and how they were found.
 
-        - Just seen (up to :data:`TRACK_FRAMES` frames ago): only near each marker's prediction, with
-          a bounded rotation. Nothing there is a lost frame (merged or hidden markers), not a search
-          of the whole frame, where clutter could stand in for a hidden marker.
+        - Just seen (up to :data:`TRACK_FRAMES` frames ago; the frame before only, while the markers'
+          speed was never measured): only near each marker's prediction, with a bounded rotation.
+          Nothing there is a lost frame (merged or hidden markers), not a search of the whole frame,
+          where clutter could stand in for a hidden marker.
         - Lost for a while (up to :data:`REACQUIRE_FRAMES`): the whole frame, round, vivid markers
-          near where they were heading, or else a clear new acquisition.
+          near where they were heading or where they were (the head turned back), or else a clear new
+          acquisition.
         - Otherwise: a new acquisition, only when one triple is clearly the rig.
         """
         cls, rng = self._marker_class(), self._range()
@@ -968,8 +970,8 @@ class ThreePointTracker:
             # The gate widens with the markers' speed (a fast head is predicted less well); what is
             # found out there, beyond a marker's own reach, must look like a marker (stand out from its
             # surround as the calibrated ones do), not a dull blob of clutter in the markers' hue.
-            # Just acquired, the speed unknown: beyond its own radius already (a blob of crema 14 px off
-            # stood in for a marker the frame after an acquisition, and the pose drifted 2-3 deg a frame).
+            # Just acquired, the speed unknown: a blob beyond a marker's own radius must look like one
+            # already (a blob of crema 14 px off stood in for a marker, and the pose drifted 2-3 deg a frame).
             own = near if self._velocity.any() else float(self._radii.mean())
             hyps = [h for h in hyps
                     if np.all((off(h) <= own)
