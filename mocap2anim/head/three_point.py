@@ -726,7 +726,7 @@ def _mirror_between(hyp: RigHypothesis, rig: HeadRig, camera: Camera) -> bool:
     as well, whatever their sizes say.
 
     Only the markers' sizes tell these two apart, and a marker's blob against a surface of its own hue
-    grows into it or loses its rim (20-25 % of its radius in the espresso scenes): an acquisition then
+    grows into it or loses its rim (17-25 % of its radius in the espresso scenes): an acquisition then
     took a front marker for a side one, 70-110 deg off. A head facing the camera is the likelier, so a
     new acquisition of the other waits for a frame that shows it unambiguously.
     """
