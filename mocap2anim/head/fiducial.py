@@ -171,7 +171,8 @@ def align_marker(grey: np.ndarray, corners: np.ndarray, dictionary: "cv2.aruco.D
         template, template_corners = _marker_template(dictionary, marker_id, cell_px)
         cache[key] = PatternModel.of(template, ALIGN_GAUSS), template_corners
     model, template_corners = cache[key]
-    # ECC smooths and differentiates its whole input: give it the marker's surroundings only.
+    # The aligner smooths its whole input (the picture; the pattern's gradients are its own): give it the
+    # marker's surroundings only.
     pad = edge / cells * (ALIGN_QUIET_CELLS + 2) + ALIGN_GAUSS
     h, w = grey.shape[:2]
     x0, y0 = (int(max(0, np.floor(v - pad))) for v in corners.min(axis=0))
