@@ -167,19 +167,20 @@ def _calibrated_layout(whole: Job, path: Path) -> str:
     from .frames import open_frames
     from .markers.face_tracker import FaceMarkerTracker
     from .markers.layout import load_layout
+    from .track import Warmup
 
     layout = load_layout(whole.track["face_markers"])
     mode = whole.track.get("marker_mode") or layout.mode or "colour"
     tracker = FaceMarkerTracker(layout, mode)
     if not tracker.needs_warmup:
         return whole.track["face_markers"]
-    frames = []
+    warmup = Warmup(tracker)
     with open_frames(whole.input) as src:
         for f in src:
-            frames.append(f.image)
-            if len(frames) >= tracker.warmup_frames:
+            if warmup.add(None, f.image) is not None:
                 break
-    tracker.warm_up(frames)
+        else:
+            warmup.finish()
     classes = tracker.classes
     assert classes is not None, "warm_up sets the classes"
     doc = json.loads(Path(whole.track["face_markers"]).read_text())

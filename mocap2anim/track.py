@@ -55,9 +55,75 @@ class WarmsUp(Protocol):
     def warm_up(self, frames: list[np.ndarray]) -> Any: ...
 
 
-def _warm_up_first(tracker: object) -> WarmsUp | None:
-    """The tracker, if it must calibrate from the first frames before it tracks; else None."""
-    return tracker if isinstance(tracker, WarmsUp) and tracker.needs_warmup else None
+def _warm_up_first(tracker: object) -> Warmup | None:
+    """The warm-up for the tracker, if it must calibrate from the first frames before it tracks; else
+    None."""
+    return Warmup(tracker) if isinstance(tracker, WarmsUp) and tracker.needs_warmup else None
+
+
+#: A calibration that finds no markers in the first frames it is shown (a slate or a hand before the
+#: markers, the performer not yet in view, a blurred turn) is tried on the next ones, this many times
+#: in all (40 frames of a head rig: 1.3 s at 30 fps).
+WARMUP_TRIES = 4
+
+
+class Warmup:
+    """The first frames of a take, held until a tracker that calibrates from them (:class:`WarmsUp`)
+    has done so.
+
+    The tracker is shown its first ``warmup_frames`` frames; when it finds no markers there (an
+    :class:`~mocap2anim.errors.InputError`), it is shown the next ``warmup_frames``, up to
+    :data:`WARMUP_TRIES` times. Every frame held meanwhile is tracked once it has calibrated.
+    """
+
+    def __init__(self, tracker: WarmsUp):
+        self.tracker = tracker
+        self.held: list[Any] = []
+        self._tried: list[tuple[int, int]] = []           # frame ranges shown, [start, stop)
+        self._error: InputError | None = None
+
+    def add(self, item: Any, image: np.ndarray) -> tuple[Any, list[Any]] | None:
+        """Hold ``item`` (its picture ``image`` is what the tracker is shown); once the tracker has
+        calibrated, (what ``warm_up`` chose, every item held), else None."""
+        self.held.append((item, image))
+        n = self.tracker.warmup_frames
+        start = self._tried[-1][1] if self._tried else 0
+        if len(self.held) - start < n:
+            return None
+        return self._try(start, len(self.held), last=len(self._tried) + 1 >= WARMUP_TRIES)
+
+    def finish(self) -> tuple[Any, list[Any]] | None:
+        """At the end of the take: calibrate on the frames not yet shown (the last ``warmup_frames``
+        of them), or raise the last try's error; None when no frame came."""
+        if not self.held:
+            return None
+        start = self._tried[-1][1] if self._tried else 0
+        if start == len(self.held):
+            assert self._error is not None, "a try that failed keeps its error"
+            raise self._error
+        return self._try(max(len(self.held) - self.tracker.warmup_frames, 0), len(self.held), last=True)
+
+    def text(self) -> str:
+        """Which frames the tracker calibrated on, in words: "from the first 10 frames",
+        "on frames 21-30 (no markers found in frames 1-20)"."""
+        start, stop = self._tried[-1]
+        if start == 0:
+            return f"from the first {stop} frames"
+        return f"on frames {start + 1}-{stop} (no markers found in frames 1-{start})"
+
+    def _try(self, start: int, stop: int, last: bool) -> tuple[Any, list[Any]] | None:
+        self._tried.append((start, stop))
+        try:
+            chosen = self.tracker.warm_up([image for _, image in self.held[start:stop]])
+        except InputError as exc:
+            shown = ", ".join(f"{a + 1}-{b}" for a, b in self._tried)
+            self._error = InputError(f"{exc} (tried on frames {shown} of the take)")
+            if not last:
+                return None
+            raise self._error from None
+        held, self.held = self.held, []
+        return chosen, [item for item, _ in held]
+
 
 HEAD_METHODS = ("none", "markers3", "markers3-approx", "fiducial")
 MARKER_MODES = ("colour", "intensity", "uv")
@@ -337,25 +403,24 @@ class _FaceRecorder:
     def __init__(self, tracker, layout):
         self.tracker, self.layout = tracker, layout
         self.rows = Columns()
-        self._warmer = _warm_up_first(tracker)
-        self._warmup: list[tuple[np.ndarray, float]] = []
+        self._warmup = _warm_up_first(tracker)
 
     def add(self, image: np.ndarray, time_s: float) -> None:
-        if self._warmer is not None:
-            self._warmup.append((image, time_s))
-            if len(self._warmup) >= self._warmer.warmup_frames:
-                self._flush_warmup(self._warmer)
+        if self._warmup is not None:
+            self._warmed(self._warmup.add((image, time_s), image))
             return
         self._record(self.tracker(image, time_s))
 
-    def _flush_warmup(self, warmer: WarmsUp) -> None:
-        frames, self._warmup, self._warmer = self._warmup, [], None
-        warmer.warm_up([f for f, _ in frames])
+    def _warmed(self, done: tuple[Any, list[tuple[np.ndarray, float]]] | None) -> None:
+        if done is None:
+            return
+        assert self._warmup is not None
+        used, self._warmup = self._warmup, None
         for name, cls in self.tracker.classes.items():
             warnings.warn(f"face markers '{name}': {cls.range.text()}, areas "
-                          f"{cls.min_area_px}..{cls.max_area_px} px "
-                          f"(calibrated from the first {len(frames)} frames)", TrackerInfo, stacklevel=2)
-        for image, t in frames:
+                          f"{cls.min_area_px}..{cls.max_area_px} px (calibrated {used.text()})",
+                          TrackerInfo, stacklevel=2)
+        for image, t in done[1]:
             self._record(self.tracker(image, t))
 
     def _record(self, result) -> None:
@@ -364,8 +429,8 @@ class _FaceRecorder:
     def result(self) -> MarkerTracks:
         from .mpeg4 import face_points
 
-        if self._warmer is not None and self._warmup:
-            self._flush_warmup(self._warmer)
+        if self._warmup is not None:
+            self._warmed(self._warmup.finish())
         N = len(self.layout.markers)
         xy, visible = self.rows.column("xy", (N, 2)), self.rows.column("visible", (N,), bool)
         face = None
@@ -452,24 +517,24 @@ class _HeadRecorder:
         self._all_candidates = True
 
         # Trackers that calibrate from the first frames see them first; every frame is still tracked.
-        self._warmer = _warm_up_first(tracker)
-        self._warmup: list[np.ndarray] = []
+        self._warmup = _warm_up_first(tracker)
 
     def add(self, image: np.ndarray) -> None:
-        if self._warmer is not None:
-            self._warmup.append(image)
-            if len(self._warmup) >= self._warmer.warmup_frames:
-                self._flush_warmup(self._warmer)
+        if self._warmup is not None:
+            self._warmed(self._warmup.add(image, image))
             return
         self._record(self.tracker(image))
 
-    def _flush_warmup(self, warmer: WarmsUp) -> None:
-        frames, self._warmup, self._warmer = self._warmup, [], None
-        chosen = warmer.warm_up(frames)
+    def _warmed(self, done: tuple[Any, list[np.ndarray]] | None) -> None:
+        if done is None:
+            return
+        assert self._warmup is not None
+        self._warmup_used, self._warmup = self._warmup, None
+        chosen, frames = done
         if self.report_calibration:
             warnings.warn(f"head markers: {chosen.range.text()}, areas "
                           f"{chosen.min_area_px}..{chosen.max_area_px} px "
-                          f"(calibrated from the first {len(frames)} frames)", TrackerInfo, stacklevel=2)
+                          f"(calibrated {self._warmup_used.text()})", TrackerInfo, stacklevel=2)
         for image in frames:
             self._record(self.tracker(image))
 
@@ -501,8 +566,8 @@ class _HeadRecorder:
         return row
 
     def result(self) -> HeadTrack:
-        if self._warmer is not None and self._warmup:
-            self._flush_warmup(self._warmer)
+        if self._warmup is not None:
+            self._warmed(self._warmup.finish())
         r = self.rows
         T, spooled = len(r), r.spooled
         quat, valid, error = r.column("quat", (4,)), r.column("valid", (), bool), r.column("error")

@@ -149,6 +149,36 @@ def test_track_command_fills_the_markers_block(tmp_path, capsys):
     assert np.nanmax(np.nanstd(m.xy_px[:, nose], axis=0)) > 5
 
 
+def test_a_first_frame_without_any_marker_labels_none():
+    """(It was an internal error: a take whose first frame shows none of the markers.)"""
+    layout = load_layout(LAYOUTS / "seed_11_markers.json")
+    colours = [m.colour for m in layout.markers]
+    none = {c: np.zeros((0, 2)) for c in set(colours)}
+    fitted, projected = label_first_frame(layout.neutral, colours, none, return_projection=True)
+    assert np.isnan(fitted).all() and np.isnan(projected).all()
+
+
+def test_a_take_that_opens_on_a_slate_calibrates_its_markers_when_they_come(tmp_path, capsys):
+    """20 frames of a clapperboard, then the markers: the ranges come from frames 21-30, and every frame
+    is tracked (the slate's markers not seen, the face's where they are)."""
+    from synth_slate import slate
+
+    layout = load_layout(LAYOUTS / "seed_11_markers.json")
+    clip = render_face_markers(layout, "uv", 400, static=True, seed=5)
+    n, lead = 60, 20
+    frames = [slate(clip.frames[0], k) for k in range(lead)] + list(clip.frames[:n])
+    video = write_video(tmp_path / "uv.mp4", frames, fps=30, crf=12)
+    out = tmp_path / "take.json"
+    assert main(["track", str(video), "--face-markers", str(LAYOUTS / "seed_11_markers.json"), "-o",
+                 str(out)]) == 0
+    assert "calibrated on frames 21-30 (no markers found in frames 1-20)" in capsys.readouterr().err
+    m = load_take(out).markers
+    assert len(m.visible) == lead + n and not m.visible[:lead].any()
+    d = np.linalg.norm(m.xy_px[lead:] - clip.truth_px[:n], axis=2)
+    shown = ~clip.hidden[:n]
+    assert (m.visible[lead:] & (d < HIT_PX))[shown].mean() > 0.99
+
+
 def test_rendered_face_gives_the_known_fap_values(tmp_path):
     """Rendered markers on a face performing known FAP values -> tracked -> FAPs (mpeg4) back."""
     from mocap2anim.animation import animation_from_take

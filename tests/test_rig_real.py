@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from mocap2anim.axes import quat_angle_between
+import synth_slate
 from rig_eval import score_rig
 from synth_rig_scenes import CONDITIONS, render_rig_clip
 
@@ -222,3 +223,46 @@ def test_a_marker_on_a_surface_of_its_own_hue_is_found_by_its_contrast(request, 
           f"a blob elsewhere: {astray}")
     assert merged >= 10                           # the crema case is in the material
     assert found >= 0.25 * merged                 # measured 7 of 20 with the prediction 2.8 px off
+
+
+
+@pytest.mark.slow
+def test_a_take_that_starts_with_a_slate_calibrates_when_the_markers_come(request, tmp_path_factory, tmp_path,
+                                                                          capsys):
+    """The head rig's range is calibrated from the first frames; a take that opens on a slate has no
+    markers there, so the calibration is tried on the frames after, and every frame is still tracked:
+    the slate's lost, the rig's posed right. A take with no markers at all says which frames were tried."""
+    from mocap2anim.camera import save_camera
+    from mocap2anim.cli import main
+    from mocap2anim.take import load_take
+    from mocap2anim.track import WARMUP_TRIES
+
+    clip, frames = _clip_and_frames(_cache(request, tmp_path_factory), "skin", FRAMES)
+    slate = [synth_slate.slate(frames[0], k) for k in range(24)]
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    for k, image in enumerate(slate + frames):
+        cv2.imwrite(str(folder / f"f{k:03d}.png"), image)
+    cam = save_camera(clip.camera, tmp_path / "cam.json")
+    assert main(["track", str(folder), "--head", "markers3", "--camera", str(cam), "-o",
+                 str(tmp_path / "t.json")]) == 0
+    note = capsys.readouterr().err
+    assert "calibrated on frames 21-30 (no markers found in frames 1-20)" in note, note
+    head = load_take(tmp_path / "t.json").head
+    assert len(head.valid) == len(slate) + len(frames)
+    assert not head.valid[:len(slate)].any()
+    posed = head.valid[len(slate):]
+    eligible = clip.visible.all(axis=1) & clip.apart
+    assert posed[eligible].mean() >= MIN_POSED["skin"], posed[eligible].mean()
+    angle = np.rad2deg(quat_angle_between(head.quat_wxyz[len(slate):][posed], clip.quat_wxyz[posed]))
+    assert angle.max() < 5.0, angle.max()
+
+    only_slate = tmp_path / "slate"
+    only_slate.mkdir()
+    for k in range(10 * WARMUP_TRIES + 5):
+        cv2.imwrite(str(only_slate / f"f{k:03d}.png"), synth_slate.slate(frames[0], k))
+    out = tmp_path / "none.json"
+    assert main(["track", str(only_slate), "--head", "markers3", "--camera", str(cam), "-o", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "tried on frames 1-10, 11-20, 21-30, 31-40 of the take" in err[0], err
+    assert not out.exists()

@@ -511,7 +511,7 @@ def calibrate_rig(frames: list[np.ndarray], rig: HeadRig, camera: Camera, mode: 
                             all_three)
     if best is None or best[3] < enough:
         raise InputError(f"head-rig calibration found no {colour if mode != 'intensity' else 'bright'} range "
-                         f"in which three markers form the rig in most of the first {len(frames)} frames; "
+                         f"in which three markers form the rig in most of {len(frames)} frames; "
                          f"set it by hand (--head-ranges)")
     _, rng, chosen, _ = best
     cls = _refine_range(frames, hsvs, mode, rng, chosen)
@@ -994,7 +994,10 @@ class ThreePointTracker:
                 if np.any(moved > self._radii):
                     return [], cands, "tracked"
             return kept, cands, "tracked"
-        cands = find_candidates(image, rng, self.mode, cls.min_area_px, cls.max_area_px)
+        # No smaller than an acquisition takes (:data:`ACQUIRE_MIN_RADIUS`): specks of clutter would
+        # fill the candidates' count and leave out a marker that blur has made less round.
+        least_area = max(cls.min_area_px, int(math.pi * self.acquire_min_radius ** 2))
+        cands = find_candidates(image, rng, self.mode, least_area, cls.max_area_px)
         # Only candidates that could pass an acquisition are combined (it keeps the search small).
         cands = cands.take(np.flatnonzero((cands.roundness >= ACQUIRE_ROUNDNESS) & (cands.contrast >= -0.1)))
         if self._points is not None and since <= REACQUIRE_FRAMES:

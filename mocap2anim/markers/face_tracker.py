@@ -86,7 +86,8 @@ def label_first_frame(layout_xy: np.ndarray, colours: list[str], detections: dic
     (N, 2) image positions (NaN for a marker left without a detection); with ``return_projection``
     also the (N, 2) positions the fitted layout predicts for every marker.
     """
-    all_det = np.concatenate([d for d in detections.values() if len(d)]) if detections else np.zeros((0, 2))
+    found = [d for d in detections.values() if len(d)]
+    all_det = np.concatenate(found) if found else np.zeros((0, 2))      # a frame with no marker in view
     if len(all_det) < 2:
         nan = np.full_like(layout_xy, np.nan)
         return (nan, nan) if return_projection else nan

@@ -278,7 +278,7 @@ def calibrate_ranges(frames: Iterable[np.ndarray], counts: dict[str, int], mode:
         good = np.array(steady)
         if not good.any():
             raise InputError(f"marker calibration found no grey level with {want} bright blobs in most of "
-                             f"the first {len(frames)} frames; set the range by hand")
+                             f"{len(frames)} frames; set the range by hand")
         runs: list[tuple[int, int, int]] = []
         start: int | None = None
         for i, g in enumerate(list(good) + [False]):
@@ -339,8 +339,8 @@ def calibrate_ranges(frames: Iterable[np.ndarray], counts: dict[str, int], mode:
             if best is None or (score, exact, vivid) > best[0]:
                 best = ((score, exact, vivid), centre, chosen)
         if best is None or best[0][0] < 0.5:
-            raise InputError(f"marker calibration found no colour with {want} round blobs in most of the "
-                             f"first {len(frames)} frames for class {name!r}; set the ranges by hand")
+            raise InputError(f"marker calibration found no colour with {want} round blobs in most of "
+                             f"{len(frames)} frames for class {name!r}; set the ranges by hand")
         taken.append(best[1])
         markers = [x for c in best[2] for x in c]
         px = np.concatenate([x[2] for x in markers])
