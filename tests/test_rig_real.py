@@ -146,6 +146,23 @@ def test_clutter_does_not_stand_in_for_a_marker_the_frame_after_an_acquisition(r
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("seed, quality, measured", [(13, 80, 0.61), (17, 40, 0.53)])
+def test_markers_over_the_crema_are_not_believed_for_their_size_or_place(request, tmp_path_factory, seed,
+                                                                          quality, measured):
+    """The espresso scene on two more head paths. Seed 13: the front marker crossed the left one over
+    the crema and the head turned back; found again, the blobs' sizes (grown into the crema, or short of
+    their rim) chose the mirror labelling, the turn carried on through the merge: 2 frames 60-75 deg
+    off. The sizes of blobs that stand out from their surround less than the calibrated markers did no
+    longer choose that. Seed 17 (at JPEG 40): the left marker hidden in the crema, a blob of crema 23 px
+    from its prediction, no more vivid than its surround, was followed (7 deg off)."""
+    clip, frames = _clip_and_frames(_cache(request, tmp_path_factory), "clutter", 72, quality=quality,
+                                    seed=seed)
+    s = score_rig(clip, frames, "markers3")
+    print(s.line())
+    assert s.wrong == 0 and s.posed_rate >= measured - 0.05, s.line()
+
+
+@pytest.mark.slow
 def test_a_fast_turn_through_merged_markers_is_never_posed_wrong(request, tmp_path_factory):
     """The yaw sweep to +-80 deg in 60 frames, up to 8.4 deg a frame (a quick look over the shoulder):
     the front marker passes a side one at speed. Found again after the merge, the markers keep the

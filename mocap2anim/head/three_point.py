@@ -237,6 +237,12 @@ SIZE_SPREAD = 0.5
 MAX_STEP_DEG = 25.0
 #: After a loss this many frames long the last pose no longer constrains the next (a new acquisition).
 REACQUIRE_FRAMES = 15
+#: A followed marker found farther than its radius from its prediction stands out from its surround by
+#: at least this fraction of an acquisition's contrast.
+TRACK_CONTRAST_SHARE = 0.25
+#: A marker's size is believed when it stands out from its surround by this fraction of the calibrated
+#: markers' median contrast.
+SIZE_TRUST_CONTRAST = 0.6
 #: Up to this many frames after the last sighting the markers are looked for near their predictions only.
 TRACK_FRAMES = 3
 #: While tracking, a marker's radius changes by less than this log-ratio from one sighting to the next...
@@ -814,6 +820,7 @@ class ThreePointTracker:
         self.round_acquire_contrast = DEFAULT_ACQUIRE_CONTRAST
         self.acquire_min_radius = 0.0
         self.acquire_all_three = True
+        self._calibrated_contrast: float | None = None  # the calibrated markers' median contrast
         self.rejected = 0                               # candidates seen but not chosen, last frame
         self.last_search: RigSearch | None = None       # what the last frame's search saw
         self._pending: RigHypothesis | None = None      # this frame's acquisition, waiting for the next
@@ -837,6 +844,7 @@ class ThreePointTracker:
         self.round_acquire_contrast = max(DEFAULT_ACQUIRE_CONTRAST, min(self.acquire_contrast, least))
         self.acquire_min_radius = ACQUIRE_MIN_RADIUS * found.radius_px
         self.acquire_all_three = found.strict
+        self._calibrated_contrast = found.contrast
         return self.marker
 
     def _marker_class(self) -> MarkerClass:
@@ -977,6 +985,11 @@ class ThreePointTracker:
                     if np.all((off(h) <= own)
                               | ((cands.contrast[h.index] >= self.acquire_contrast)
                                  & (cands.roundness[h.index] >= CONFIRM_ROUNDNESS)))]
+            # Beyond a marker's own radius, a blob no more vivid than its surround is clutter of the
+            # markers' hue (crema 23 px from a hidden marker's place), not the marker.
+            hyps = [h for h in hyps
+                    if np.all((off(h) <= self._radii)
+                              | (cands.contrast[h.index] >= TRACK_CONTRAST_SHARE * self.acquire_contrast))]
             # Each marker keeps its size from frame to frame: an orange ball or a sliver of a
             # half-hidden marker near the prediction is not it. When the triple that fits best
             # fails that, the frame is lost: the next best is then often clutter standing in for it.
@@ -1024,6 +1037,13 @@ class ThreePointTracker:
                 # a pose 40-90 deg off that the wide gate and turn bound of a re-acquisition let through).
                 hyps.extend(h for h in found if _labels_follow(h.points_px, expected))
             hyps = self._unambiguous(_cheapest_per_labelling(hyps), cands)
+            # The front marker found outside the other two (the turn carried on past a side marker
+            # while they were lost), where the seed's labelling (the head turned back) fits as well:
+            # only the sizes tell the two apart, and blobs on a surface of their own hue lie about
+            # theirs (a head turned back over the crema was posed as its mirror, 60-75 deg off).
+            if (hyps and not self._sizes_tell(hyps[0], cands)
+                    and _mirror_between(hyps[0], self.rig, self.camera)):
+                hyps = []
             if hyps:
                 return (hyps, cands, "reacquired") if self._confirmed(hyps[0], cands) else ([], cands,
                                                                                              "acquiring")
@@ -1067,6 +1087,14 @@ class ThreePointTracker:
         return _unambiguous(hyps, cands, self.acquire_contrast, all_three=self.acquire_all_three,
                             round_contrast=self.round_acquire_contrast if first else self.acquire_contrast,
                             min_radius_px=self.acquire_min_radius)
+
+    def _sizes_tell(self, hyp: RigHypothesis, cands: Candidates) -> bool:
+        """Whether the markers' sizes can be believed: each stands out from its surround nearly as
+        the calibrated markers did (:data:`SIZE_TRUST_CONTRAST`); against a surface of its own hue a
+        blob grows into it or loses its rim. A range set by hand has no such measure: believed."""
+        if self._calibrated_contrast is None:
+            return True
+        return bool(cands.contrast[hyp.index].min() >= SIZE_TRUST_CONTRAST * self._calibrated_contrast)
 
     def _confirmed(self, hyp: RigHypothesis, cands: Candidates, after_loss: bool = False) -> bool:
         """Whether a new acquisition may be taken (:data:`CONFIRM_ROUNDNESS`; ``after_loss``:
