@@ -170,7 +170,7 @@ def test_a_fast_turn_through_merged_markers_is_never_posed_wrong(request, tmp_pa
     and side swapped, and 19 frames were posed 20-100 deg wrong)."""
     clip, frames = _clip_and_frames(_cache(request, tmp_path_factory), "merge", 60)
     s = score_rig(clip, frames, "markers3")
-    assert s.wrong == 0 and s.posed_rate >= 0.75, s.line()             # measured 81 %: lost while merging
+    assert s.wrong == 0 and s.posed_rate >= 0.75, s.line()             # measured 76 %: lost while merging
 
 
 @pytest.mark.slow
