@@ -1007,10 +1007,7 @@ class ThreePointTracker:
                 if np.any(moved > self._radii):
                     return [], cands, "tracked"
             return kept, cands, "tracked"
-        # No smaller than an acquisition takes (:data:`ACQUIRE_MIN_RADIUS`): specks of clutter would
-        # fill the candidates' count and leave out a marker that blur has made less round.
-        least_area = max(cls.min_area_px, int(math.pi * self.acquire_min_radius ** 2))
-        cands = find_candidates(image, rng, self.mode, least_area, cls.max_area_px)
+        cands = find_candidates(image, rng, self.mode, cls.min_area_px, cls.max_area_px)
         # Only candidates that could pass an acquisition are combined (it keeps the search small).
         cands = cands.take(np.flatnonzero((cands.roundness >= ACQUIRE_ROUNDNESS) & (cands.contrast >= -0.1)))
         if self._points is not None and since <= REACQUIRE_FRAMES:
