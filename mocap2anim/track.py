@@ -529,12 +529,12 @@ class _HeadRecorder:
         if done is None:
             return
         assert self._warmup is not None
-        self._warmup_used, self._warmup = self._warmup, None
+        used, self._warmup = self._warmup, None
         chosen, frames = done
         if self.report_calibration:
             warnings.warn(f"head markers: {chosen.range.text()}, areas "
                           f"{chosen.min_area_px}..{chosen.max_area_px} px "
-                          f"(calibrated {self._warmup_used.text()})", TrackerInfo, stacklevel=2)
+                          f"(calibrated {used.text()})", TrackerInfo, stacklevel=2)
         for image in frames:
             self._record(self.tracker(image))
 

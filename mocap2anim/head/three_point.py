@@ -980,16 +980,18 @@ class ThreePointTracker:
             # surround as the calibrated ones do), not a dull blob of clutter in the markers' hue.
             # Just acquired, the speed unknown: a blob beyond a marker's own radius must look like one
             # already (a blob of crema 14 px off stood in for a marker, and the pose drifted 2-3 deg a frame).
-            own = near if self._velocity.any() else float(self._radii.mean())
-            hyps = [h for h in hyps
-                    if np.all((off(h) <= own)
-                              | ((cands.contrast[h.index] >= self.acquire_contrast)
-                                 & (cands.roundness[h.index] >= CONFIRM_ROUNDNESS)))]
-            # Beyond a marker's own radius, a blob no more vivid than its surround is clutter of the
+            # And beyond a marker's own radius, a blob no more vivid than its surround is clutter of the
             # markers' hue (crema 23 px from a hidden marker's place), not the marker.
-            hyps = [h for h in hyps
-                    if np.all((off(h) <= self._radii)
-                              | (cands.contrast[h.index] >= TRACK_CONTRAST_SHARE * self.acquire_contrast))]
+            own = near if self._velocity.any() else float(self._radii.mean())
+
+            def placed(h: RigHypothesis) -> bool:
+                """Whether each marker of ``h`` may be where it is found, looking as it does."""
+                d, c = off(h), cands.contrast[h.index]
+                like_marker = (c >= self.acquire_contrast) & (cands.roundness[h.index] >= CONFIRM_ROUNDNESS)
+                vivid = c >= TRACK_CONTRAST_SHARE * self.acquire_contrast
+                return bool(np.all(((d <= own) | like_marker) & ((d <= self._radii) | vivid)))
+
+            hyps = [h for h in hyps if placed(h)]
             # Each marker keeps its size from frame to frame: an orange ball or a sliver of a
             # half-hidden marker near the prediction is not it. When the triple that fits best
             # fails that, the frame is lost: the next best is then often clutter standing in for it.
