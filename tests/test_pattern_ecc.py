@@ -53,11 +53,12 @@ def _corner_errors(H_est: np.ndarray, H_true: np.ndarray, S: int) -> np.ndarray:
                           - cv2.perspectiveTransform(corners, H_true)[0], axis=1)
 
 
-@pytest.mark.parametrize("tilt_deg, median_px", [(0.0, 0.08), (45.0, 0.12)])
+@pytest.mark.parametrize("tilt_deg, median_px", [(0.0, 0.04), (45.0, 0.065)])
 def test_the_pattern_is_aligned_to_a_tenth_of_a_pixel(tilt_deg, median_px):
     """From a start 1 px and a little perspective off, the marker's corners land within a tenth of a
-    pixel of the truth (measured: 0.055 px median frontal, 0.085 at 45 deg; OpenCV's forward-additive
-    ``findTransformECC`` from the same starts: 0.15 and 0.15, which fails this test)."""
+    pixel of the truth (measured: 0.026 px median frontal, 0.043 at 45 deg; the picture smoothed in its
+    own pixels before the warp: 0.055 and 0.085, and OpenCV's forward-additive ``findTransformECC``
+    from the same starts: 0.15 and 0.15, both of which fail this test)."""
     rng = np.random.default_rng(3)
     errors = []
     model = None

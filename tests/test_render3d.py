@@ -347,8 +347,8 @@ def test_fiducial_export_of_a_vfr_sway_follows_the_head(swaying):
     np.testing.assert_allclose(take.time_s, clip.truth["time_s"], atol=1e-4)        # the source's clock
     err = _sway_export_errors(clip, take)
     print(f"sway export: {len(err)} keys, error median {np.median(err):.2f} deg, max {err.max():.2f} deg")
-    # The aim (#20): 0.3 deg median, 1.5 deg at worst. Measured now: 0.72 / 0.96 (the per-frame tracking
-    # error is 0.20 deg median, 0.96 at worst; the first frame's 0.78 is in every key).
+    # The aim (#20): 0.3 deg median, 1.5 deg at worst. Measured now: 0.74 / 0.97 (the per-frame tracking
+    # error is 0.17 deg median, 0.77 at worst; the first frame's 0.77 is in every key).
     assert np.median(err) <= 0.3 and err.max() <= 1.5, (np.median(err), err.max())
 
 
@@ -386,8 +386,8 @@ def swaying_band(request):
 
 def test_a_head_band_of_tags_keeps_a_sway_through_frontal_steady_per_frame_and_exported(swaying_band):
     """#20's targets on the band: per frame median <= 0.25 deg and p95 <= 2, every frame found; exported
-    at 24 fps and measured from the first key, median <= 0.3 deg and max <= 1.5 (one tag: 0.73 / 0.98,
-    the strict xfail above). Measured: per frame 0.09 / 0.20 deg, exported 0.14 / 0.22."""
+    at 24 fps and measured from the first key, median <= 0.3 deg and max <= 1.5 (one tag: 0.74 / 0.97,
+    the strict xfail above). Measured: per frame 0.07 / 0.21 deg, exported 0.12 / 0.18."""
     clip, take = swaying_band
     h = take.head
     assert h.valid.all()

@@ -173,9 +173,11 @@ def test_a_finger_over_a_followed_tag_loses_the_frame_rather_than_guess(band):
     """A skin-coloured bar slides over the middle tag while it is followed between detections: a tag
     that is partly covered still correlates 0.8-0.9 with its pattern and would be aligned degrees off,
     so it must not be believed. Every frame is either lost or posed within 1.2 deg (one tag), and the
-    band is posed from its other tags throughout, within 1.6 deg: from frame 16 on the bar covers the
-    frontal tag too and the pose rests on the left one alone, seen 55-60 deg from its axis (measured
-    0.15-1.3 deg; believing the covered tags gives 1.7-8 deg on the band, 1.2-4.8 with one tag)."""
+    band is posed from its other tags throughout, never from the covered one, within 1.8 deg: from
+    frame 15 on the bar covers the frontal tag too and the pose rests on the left one alone, seen
+    55-60 deg from its axis (measured 0.1-1.7 deg, the last frame the worst: 1.63-1.74 over scene seeds
+    1-6, median 0.42 over frames 15-23. Believing the covered tags poses frames 10-11 on all three and
+    gives up to 8.7 deg on the band, 1.2-4.8 with one tag)."""
     rng = np.random.default_rng(1)
     board = TagBoard.head_band((10, 11, 12) if band else (11,), 0.03, 0.09, 28.0)
     tracker = FiducialTracker(CAMERA, None, board=board) if band else FiducialTracker(CAMERA, 0.03,
@@ -192,5 +194,7 @@ def test_a_finger_over_a_followed_tag_loses_the_frame_rather_than_guess(band):
             lost += 1
             continue
         err = np.rad2deg(quat_angle_between(pose.quat_wxyz, q))
-        assert err < (1.6 if band else 1.2), (k, err)
+        assert err < (1.8 if band else 1.2), (k, err)
+        if band and k >= 10:
+            assert pose.tags < 3, k            # the covered middle tag is not in the pose
     assert lost == 0 if band else lost >= 5

@@ -91,10 +91,12 @@ CORNER_REFINEMENT = cv2.aruco.CORNER_REFINE_APRILTAG
 #: marker image to the picture, from the detector's quad corners (the default), ``"edges"`` is AprilTag
 #: 3's edge fit, ``"subpixel"`` is plain ``cv2.aruco`` (OpenCV's sub-pixel corner search).
 REFINEMENTS = ("pattern", "edges", "subpixel")
-#: :func:`align_marker`: template pixels per cell (about the picture's own, within these bounds), the
+#: :func:`align_marker`: template pixels per cell (about the picture's own, within these bounds: a
+#: template coarser than the picture samples it more coarsely than it was taken, and the warp aliases
+#: it; capped at 8, the 80-125 px tags of ``bench/fiducial.py`` had a frame 5.3 deg off, at 16 1.6), the
 #: white quiet zone around the marker that takes part (cells), ECC's smoothing kernel (template
 #: pixels), iterations, and the largest corner move (px) and lowest correlation that are believed.
-ALIGN_CELL_PX = (3, 8)
+ALIGN_CELL_PX = (3, 16)
 ALIGN_QUIET_CELLS = 1
 ALIGN_GAUSS = 5
 ALIGN_ITERATIONS = 20
@@ -134,8 +136,8 @@ def align_marker(grey: np.ndarray, corners: np.ndarray, dictionary: "cv2.aruco.D
     every pixel of it (the enhanced correlation coefficient, ECC, solved inverse-compositionally:
     :mod:`mocap2anim.head.pattern_ecc`): the edges of all its cells take part, not only the four
     sides, and ECC's correlation does not mind contrast, lighting or a symmetric blur. On 40-60 px
-    tags the rotation error is about half that of AprilTag 3's edge fit, and a third of it within 10
-    degrees of frontal, where corner noise becomes degrees of rotation (``bench/fiducial.py --small``).
+    tags the rotation error is about a quarter of that of AprilTag 3's edge fit, and a third of it within
+    10 degrees of frontal, where corner noise becomes degrees of rotation (``bench/fiducial.py --small``).
     Lens distortion within the marker is ignored (the marker is small).
 
     Parameters
@@ -171,8 +173,7 @@ def align_marker(grey: np.ndarray, corners: np.ndarray, dictionary: "cv2.aruco.D
         template, template_corners = _marker_template(dictionary, marker_id, cell_px)
         cache[key] = PatternModel.of(template, ALIGN_GAUSS), template_corners
     model, template_corners = cache[key]
-    # The aligner smooths its whole input (the picture; the pattern's gradients are its own): give it the
-    # marker's surroundings only.
+    # The marker's surroundings only: the aligner reads no more of the picture.
     pad = edge / cells * (ALIGN_QUIET_CELLS + 2) + ALIGN_GAUSS
     h, w = grey.shape[:2]
     x0, y0 = (int(max(0, np.floor(v - pad))) for v in corners.min(axis=0))

@@ -10,11 +10,16 @@ gradient images* and rebuilds the 8 Jacobian images and their Hessian over the t
 The pattern of a fiducial is the same in every frame, so here the template side is linearised
 instead (the inverse-compositional form, Baker & Matthews 2004): its gradients, Jacobian and Hessian
 are computed once per pattern and size (:class:`PatternModel`), and an iteration is one warp of the
-picture and one product of the (8, N) Jacobian with it. The update is the ECC's closed form with the
-roles of template and picture exchanged, and the warp is composed with the inverse of the increment.
-On a 40-80 px tag it is 2-3 times faster than ``cv2.findTransformECC`` from the same start, and on
-pictures rendered by area sampling its corners are nearer the truth (0.055 px median against 0.15:
-``tests/test_pattern_ecc.py``).
+picture, its smoothing and one product of the (8, N) Jacobian with it. The update is the ECC's closed
+form with the roles of template and picture exchanged, and the warp is composed with the inverse of the
+increment. On a 40-80 px tag it is 2-3 times faster than ``cv2.findTransformECC`` from the same start.
+
+Both images are smoothed in the template's frame. Smoothing the picture in its own pixels before the
+warp, as ``cv2.findTransformECC`` does, gives it another blur than the template's wherever the warp
+scales or tilts, and in perspective a blur that varies across the marker; that biases the fit. On
+pictures rendered by area sampling (``tests/test_pattern_ecc.py``) the corners are 0.026 px from the
+truth (median, frontal) and 0.043 px at 45 deg; smoothed before the warp they were 0.055 and 0.085,
+and ``cv2.findTransformECC`` is 0.15.
 """
 
 from __future__ import annotations
@@ -101,7 +106,8 @@ def align_pattern(model: PatternModel, image: np.ndarray, warp: np.ndarray, iter
     ----------
     model : PatternModel
     image : (H, W) uint8 or float32 array
-        The picture (a crop around the pattern: it is smoothed whole).
+        The picture (a crop around the pattern will do). Each warp of it into the template's frame is
+        smoothed there, as the template is, not the picture in its own pixels.
     warp : (3, 3) float array
         Template pixel -> image pixel, the starting guess (pixel centres at integer coordinates, as
         ``cv2.warpPerspective`` has them).
@@ -115,13 +121,18 @@ def align_pattern(model: PatternModel, image: np.ndarray, warp: np.ndarray, iter
     overlap or are not alike) or the warp degenerates.
     """
     img = np.asarray(image, np.float32)
-    if model.gauss > 0:
-        img = cv2.GaussianBlur(img, (model.gauss, model.gauss), 0)
     H = np.asarray(warp, np.float64)
     flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
+    kernel = (model.gauss, model.gauss)
     rho = last = np.nan
     for _ in range(max(int(iterations), 1)):
-        iw = cv2.warpPerspective(img, H, model.size, flags=flags, borderMode=cv2.BORDER_REPLICATE).ravel()
+        iw = cv2.warpPerspective(img, H, model.size, flags=flags, borderMode=cv2.BORDER_REPLICATE)
+        if model.gauss > 0:
+            # Smoothed in the template's pixels, as the template was: smoothing the picture in its own
+            # pixels blurs it by another width in the template's frame wherever the warp scales or
+            # tilts, and that biases the fit.
+            iw = cv2.GaussianBlur(iw, kernel, 0)
+        iw = iw.ravel()
         iw0 = iw - iw.mean()
         norm_i = float(np.linalg.norm(iw0))
         if not norm_i > 0:
