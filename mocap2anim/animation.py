@@ -106,7 +106,21 @@ HEAD_SMOOTHING_S = {"fiducial": 0.05}
 SMOOTHING_DEGREE = 2
 
 
-def smooth_quats(q: np.ndarray, sigma_frames: float, degree: int = SMOOTHING_DEGREE) -> np.ndarray:
+#: :func:`smooth_quats` with ``robust``: where the bisquare weight falls to 0, in median distances of the
+#: frames from what their neighbours predict (LOWESS's 6), and the smallest median distance (degrees)
+#: a take is given (one that holds perfectly still would otherwise reject its own noise).
+ROBUST_MEDIANS = 6.0
+ROBUST_MIN_DEG = 0.03
+#: ... the median taken over this many smoothing sigmas about each frame (a head held still has its
+#: own, smaller spread than one turning).
+ROBUST_WINDOW_SIGMAS = 16.0
+#: ... and in its second fit, a frame whose fit would be noisier than this many frames' noise variance
+#: (its own frame and the next weigh nothing, at the end of a take) takes a lower degree.
+ROBUST_MAX_SPREAD = 2.0
+
+
+def smooth_quats(q: np.ndarray, sigma_frames: float, degree: int = SMOOTHING_DEGREE,
+                 robust: bool = False) -> np.ndarray:
     """Rotations (T, 4) smoothed with zero phase: at each frame a polynomial of ``degree``, weighted by a
     Gaussian of ``sigma_frames``, fitted to its neighbours' rotation vectors about it (local polynomial
     regression on the rotation group), taken at the frame itself. NaN rows are skipped and stay NaN;
@@ -116,30 +130,79 @@ def smooth_quats(q: np.ndarray, sigma_frames: float, degree: int = SMOOTHING_DEG
     on one side only, and their mean would stand for a time inside the take (a quarter of a window's
     width late at the first frame); a mean also flattens the peaks of a sway. Frames with too few
     neighbours for the degree get a lower one.
+
+    ``robust``: each frame is first compared with what its neighbours alone predict for it (the same
+    fit without the frame, its distance scaled by how noisy that prediction is), and frames far from
+    that, in median distances about the frame (:data:`ROBUST_WINDOW_SIGMAS`; at least
+    :data:`ROBUST_MIN_DEG`), weigh less in the second fit: the bisquare weight (1 - u^2)^2, 0 from
+    :data:`ROBUST_MEDIANS` medians on, as in LOWESS's robustness step (Cleveland 1979). A
+    frame unlike its neighbours (the first frame of an H.264 take is an I-frame, coded unlike the
+    frames after it, and a tag facing the camera turns a tenth of a pixel into a degree) then takes
+    its neighbours' value instead of pulling the key, and most of all at the ends of a take, where a
+    frame has neighbours on one side only.
     """
     q = quat_make_continuous(q)
     if sigma_frames <= 0:
         return q
     finite = np.isfinite(q).all(axis=1)
+    base = np.where(finite[:, None], q, [1.0, 0, 0, 0])
+    fit, _ = _local_fit(base, finite, sigma_frames, degree, np.ones(len(q)))
+    if robust and finite.sum() > degree + 2:
+        predicted, spread = _local_fit(base, finite, sigma_frames, degree, np.ones(len(q)), leave_out=True)
+        # |log(q_i^-1 * prediction)|, radians, over what a frame's own noise and the prediction's
+        # give (a prediction at the end of a take extrapolates, and is noisier).
+        distance = np.linalg.norm(predicted, axis=1) / np.sqrt(1.0 + spread)
+        seen = finite & np.isfinite(distance)
+        scale = _local_median(distance, seen, ROBUST_WINDOW_SIGMAS * sigma_frames)
+        scale = np.maximum(scale, np.deg2rad(ROBUST_MIN_DEG))
+        u = np.where(seen, distance / (ROBUST_MEDIANS * scale), 0.0)
+        weights = np.where(u < 1, (1 - u ** 2) ** 2, 0.0)
+        fit, _ = _local_fit(base, finite, sigma_frames, degree, weights, max_spread=ROBUST_MAX_SPREAD)
+    out = quat_multiply(base, quat_from_rotvec(np.where(np.isfinite(fit), fit, 0.0)))
+    return quat_make_continuous(np.where(finite[:, None], out, np.nan))
+
+
+def _local_median(values: np.ndarray, ok: np.ndarray, width: float) -> np.ndarray:
+    """(T,) the median of the ``ok`` values within ``width`` frames about each frame (the take's median
+    where none is)."""
+    overall = float(np.median(values[ok])) if ok.any() else 0.0
+    filled = np.where(ok, values, overall)
+    half = max(1, int(round(width)) // 2)
+    padded = np.pad(filled, half, mode="reflect")     # the end frame once, its neighbours mirrored
+    return np.median(np.lib.stride_tricks.sliding_window_view(padded, 2 * half + 1), axis=1)
+
+
+def _local_fit(base: np.ndarray, finite: np.ndarray, sigma_frames: float, degree: int, weights: np.ndarray,
+               leave_out: bool = False, max_spread: float = np.inf) -> tuple[np.ndarray, np.ndarray]:
+    """(T, 3) rotation vectors, about each frame, of :func:`smooth_quats`'s local polynomial at that
+    frame, and (T,) the variance of each fitted value in units of one frame's noise variance (NaN
+    where not fitted); ``weights`` (T,) scale each neighbour's Gaussian weight; ``leave_out`` fits each
+    frame from its neighbours only (NaN rows where they are too few); a fit whose variance exceeds
+    ``max_spread`` takes a lower degree (a polynomial through a few frames on one side extrapolates
+    their noise)."""
     radius = int(np.ceil(3 * sigma_frames))
-    T = len(q)
+    T = len(base)
     moments = np.zeros((T, 2 * degree + 1))          # sum of w * o^k
+    squares = np.zeros((T, 2 * degree + 1))          # sum of w^2 * o^k: the fit's variance
     targets = np.zeros((T, degree + 1, 3))           # sum of w * o^k * v
     counts = np.zeros(T, dtype=int)
-    base = np.where(finite[:, None], q, [1.0, 0, 0, 0])
     inverse = quat_conjugate(base)
     for o in range(-radius, radius + 1):
+        if leave_out and o == 0:
+            continue
         i = np.arange(max(0, -o), min(T, T - o))     # frames i with i + o inside the take
-        i = i[finite[i] & finite[i + o]]
+        i = i[finite[i] & finite[i + o] & (weights[i + o] > 0)]
         if i.size == 0:
             continue
-        w = np.exp(-0.5 * (o / sigma_frames) ** 2)
-        v = rotvec_from_quat(quat_multiply(inverse[i], q[i + o]))   # the neighbour about frame i, its axes
-        powers = w * float(o) ** np.arange(2 * degree + 1)
+        w = np.exp(-0.5 * (o / sigma_frames) ** 2) * weights[i + o]
+        v = rotvec_from_quat(quat_multiply(inverse[i], base[i + o]))   # the neighbour about frame i, its axes
+        powers = w[:, None] * float(o) ** np.arange(2 * degree + 1)[None, :]
         moments[i] += powers
-        targets[i] += powers[None, : degree + 1, None] * v[:, None, :]
+        squares[i] += w[:, None] * powers
+        targets[i] += powers[:, : degree + 1, None] * v[:, None, :]
         counts[i] += 1
-    fit = np.zeros((T, 3))
+    fit = np.full((T, 3), np.nan)
+    spread = np.full(T, np.nan)
     done = ~finite
     for d in range(degree, -1, -1):
         rows = np.flatnonzero(~done & (counts > d))
@@ -149,10 +212,17 @@ def smooth_quats(q: np.ndarray, sigma_frames: float, degree: int = SMOOTHING_DEG
         ok = np.abs(np.linalg.det(A)) > 1e-12 * np.abs(A).max(axis=(1, 2)) ** (d + 1)
         rows, A = rows[ok], A[ok]
         if rows.size:
+            B = np.stack([squares[rows, k: k + d + 1] for k in range(d + 1)], axis=1)
+            first = np.linalg.solve(A, np.eye(d + 1)[None, :, :1].repeat(rows.size, axis=0))[..., 0]
+            var = np.einsum("na,nab,nb->n", first, B, first)                # e0' A^-1 B A^-1 e0
+            calm = (var <= max_spread) | (d == 0)
+            rows, A, var = rows[calm], A[calm], var[calm]
             fit[rows] = np.linalg.solve(A, targets[rows, : d + 1])[:, 0]
+            spread[rows] = var
             done[rows] = True
-    out = quat_multiply(base, quat_from_rotvec(fit))
-    return quat_make_continuous(np.where(finite[:, None], out, np.nan))
+    if not leave_out:
+        fit[finite & ~done] = 0.0                    # no neighbour to fit: the frame as it is
+    return fit, spread
 
 
 def _bridge(values: np.ndarray, rows: np.ndarray) -> np.ndarray:
@@ -310,13 +380,15 @@ def animation_from_take(take, fps: Fraction | int | str = 24, mapping: str | Sha
             smoothing = (HEAD_SMOOTHING_S.get(take.head.method, 0.0) if head_smoothing_s is None
                          else head_smoothing_s)
             if smoothing > 0:
-                keyed = smooth_quats(keyed, smoothing * float(r.grid.fps))
+                keyed = smooth_quats(keyed, smoothing * float(r.grid.fps), robust=True)
             head_rel = relative_rotation(keyed, n)
             if stabilise_with_head:
                 # The head's pose, to take its motion out of the markers and the eyes. Lightly smoothed:
                 # its frame-to-frame noise (a fiducial's tenths of a degree) would move points 10 cm from
-                # the head's origin by a pixel.
-                smooth = smooth_quats(r.head_quat_wxyz, POSE_SMOOTHING_S * float(r.grid.fps))
+                # the head's origin by a pixel; robustly: a frame unlike its neighbours (a take's first,
+                # an I-frame) would move them all in that frame.
+                smooth = smooth_quats(r.head_quat_wxyz, POSE_SMOOTHING_S * float(r.grid.fps),
+                                      robust=True)
                 Rk = np.array([matrix_from_quat(q) if np.isfinite(q).all() else np.full((3, 3), np.nan)
                                for q in smooth])
                 head_abs_rotation = Rk @ matrix_from_quat(n).T          # R_k R_n^T, camera axes

@@ -82,3 +82,51 @@ def test_neutral_pose_and_relative_rotation(rng):
     valid[7] = False
     with pytest.raises(InputError, match="neutral frame 7"):
         neutral_quat(t, q, valid, frame=7)
+
+
+def _turning_head(n: int = 90, seed: int = 4, noise_deg: float = 0.03):
+    """A head that holds still, turns 40 deg in yaw in 0.6 s (smoothstep, up to 3.3 deg a frame at 30
+    fps) and holds again, with ``noise_deg`` of noise per frame (0.03: the demo's tag while the head
+    holds still): (truth (n, 4), measured (n, 4))."""
+    from mocap2anim.axes import quat_from_rotvec
+
+    k = np.arange(n, dtype=float)
+    s = np.clip((k - 30) / 18, 0, 1)
+    yaw = np.deg2rad(40.0) * s * s * (3 - 2 * s)
+    truth = quat_from_axis_angle(np.array([0.0, 1.0, 0.0]), yaw)
+    sigma = np.deg2rad(noise_deg) / np.sqrt(3)
+    noise = quat_from_rotvec(np.random.default_rng(seed).normal(0, sigma, (n, 3)))
+    return truth, quat_multiply(truth, noise)
+
+
+def test_a_robust_fit_does_not_let_one_unlike_frame_pull_its_key():
+    """A first frame 0.9 deg off the others (what an I-frame's pose is on a tag facing the camera) and
+    one in the middle of a hold: the robust fit keys both near the truth; the plain fit keys the first
+    one most of the way off. A fast turn is followed within 0.05 deg of the plain fit (no lag; measured
+    0.15 against 0.10 deg at worst)."""
+    from mocap2anim.animation import smooth_quats
+
+    truth, measured = _turning_head()
+    off = quat_from_axis_angle(np.array([1.0, 0.0, 0.0]), np.deg2rad(0.9))
+    for k in (0, 70):
+        measured[k] = quat_multiply(measured[k], off)
+    plain = np.rad2deg(quat_angle_between(smooth_quats(measured, 1.5), truth))
+    robust = np.rad2deg(quat_angle_between(smooth_quats(measured, 1.5, robust=True), truth))
+    # Measured: the first frame 0.85 -> 0.02 deg, the one in the hold 0.33 -> 0.02.
+    assert plain[0] > 0.6 and robust[0] < 0.1, (plain[0], robust[0])
+    assert plain[70] > 0.25 and robust[70] < 0.1, (plain[70], robust[70])
+    turn = slice(28, 52)
+    assert robust[turn].max() <= plain[turn].max() + 0.05, (plain[turn].max(), robust[turn].max())
+    assert np.median(robust) <= np.median(plain) + 0.005, (np.median(plain), np.median(robust))
+
+
+def test_a_robust_fit_of_clean_frames_is_the_plain_fit():
+    """Without an unlike frame the robustness step changes the keys by less than a tenth of a degree
+    (measured: 0.07 deg where the turn sets off from the hold, whose frames the quadratic fits least
+    well; 0.02 with 0.2 deg of noise)."""
+    from mocap2anim.animation import smooth_quats
+
+    for noise in (0.03, 0.2):
+        _, measured = _turning_head(noise_deg=noise)
+        a, b = smooth_quats(measured, 1.5), smooth_quats(measured, 1.5, robust=True)
+        assert np.rad2deg(quat_angle_between(a, b)).max() < 0.1, noise
