@@ -315,7 +315,7 @@ def test_fiducial_head_keys_are_smoothed_without_lag(performer):
         errs[label] = np.rad2deg(quat_angle_between(q, rel_truth))
         off = quat_multiply(quat_conjugate(rel_truth), q)              # the error rotation per frame
         jitter[label] = np.rad2deg(quat_angle_between(off[1:], off[:-1]))
-    # Measured: jitter median 0.19 -> 0.06 deg, worst frame 1.2 -> 0.93 deg, median error 0.40 both.
+    # Measured: jitter median 0.19 -> 0.06 deg, worst frame 1.2 -> 0.89 deg, median error 0.37 both.
     assert np.median(jitter["smoothed"]) < 0.5 * np.median(jitter["raw"]), (np.median(jitter["raw"]),
                                                                             np.median(jitter["smoothed"]))
     assert errs["smoothed"].max() < errs["raw"].max(), (errs["raw"].max(), errs["smoothed"].max())
@@ -347,7 +347,7 @@ def test_fiducial_export_of_a_vfr_sway_follows_the_head(swaying):
     np.testing.assert_allclose(take.time_s, clip.truth["time_s"], atol=1e-4)        # the source's clock
     err = _sway_export_errors(clip, take)
     print(f"sway export: {len(err)} keys, error median {np.median(err):.2f} deg, max {err.max():.2f} deg")
-    # The aim (#20): 0.3 deg median, 1.5 deg at worst. Measured now: 0.74 / 0.97 (the per-frame tracking
+    # The aim (#20): 0.3 deg median, 1.5 deg at worst. Measured now: 0.71 / 0.95 (the per-frame tracking
     # error is 0.17 deg median, 0.77 at worst; the first frame's 0.77 is in every key).
     assert np.median(err) <= 0.3 and err.max() <= 1.5, (np.median(err), err.max())
 
@@ -386,7 +386,7 @@ def swaying_band(request):
 
 def test_a_head_band_of_tags_keeps_a_sway_through_frontal_steady_per_frame_and_exported(swaying_band):
     """#20's targets on the band: per frame median <= 0.25 deg and p95 <= 2, every frame found; exported
-    at 24 fps and measured from the first key, median <= 0.3 deg and max <= 1.5 (one tag: 0.74 / 0.97,
+    at 24 fps and measured from the first key, median <= 0.3 deg and max <= 1.5 (one tag: 0.71 / 0.95,
     the strict xfail above). Measured: per frame 0.07 / 0.21 deg, exported 0.12 / 0.18."""
     clip, take = swaying_band
     h = take.head
