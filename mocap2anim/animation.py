@@ -146,8 +146,9 @@ def smooth_quats(q: np.ndarray, sigma_frames: float, degree: int = SMOOTHING_DEG
         return q
     finite = np.isfinite(q).all(axis=1)
     base = np.where(finite[:, None], q, [1.0, 0, 0, 0])
-    fit, _ = _local_fit(base, finite, sigma_frames, degree, np.ones(len(q)))
-    if robust and finite.sum() > degree + 2:
+    if not robust or finite.sum() <= degree + 2:
+        fit, _ = _local_fit(base, finite, sigma_frames, degree, np.ones(len(q)))
+    else:
         predicted, spread = _local_fit(base, finite, sigma_frames, degree, np.ones(len(q)), leave_out=True)
         # |log(q_i^-1 * prediction)|, radians, over what a frame's own noise and the prediction's
         # give (a prediction at the end of a take extrapolates, and is noisier).
@@ -176,13 +177,15 @@ def _local_fit(base: np.ndarray, finite: np.ndarray, sigma_frames: float, degree
                leave_out: bool = False, max_spread: float = np.inf) -> tuple[np.ndarray, np.ndarray]:
     """(T, 3) rotation vectors, about each frame, of :func:`smooth_quats`'s local polynomial at that
     frame, and (T,) the variance of each fitted value in units of one frame's noise variance (NaN
-    where not fitted); ``weights`` (T,) scale each neighbour's Gaussian weight; ``leave_out`` fits each
-    frame from its neighbours only (NaN rows where they are too few); a fit whose variance exceeds
-    ``max_spread`` takes a lower degree (a polynomial through a few frames on one side extrapolates
-    their noise)."""
+    where not fitted, and everywhere unless ``leave_out`` or ``max_spread`` asks for it).
+
+    ``weights`` (T,) scale each neighbour's Gaussian weight; ``leave_out`` fits each frame from its
+    neighbours only (NaN rows where they are too few); a fit whose variance exceeds ``max_spread``
+    takes a lower degree (a polynomial through a few frames on one side extrapolates their noise)."""
     radius = int(np.ceil(3 * sigma_frames))
     T = len(base)
     moments = np.zeros((T, 2 * degree + 1))          # sum of w * o^k
+    spread_wanted = leave_out or np.isfinite(max_spread)
     squares = np.zeros((T, 2 * degree + 1))          # sum of w^2 * o^k: the fit's variance
     targets = np.zeros((T, degree + 1, 3))           # sum of w * o^k * v
     counts = np.zeros(T, dtype=int)
@@ -198,7 +201,8 @@ def _local_fit(base: np.ndarray, finite: np.ndarray, sigma_frames: float, degree
         v = rotvec_from_quat(quat_multiply(inverse[i], base[i + o]))   # the neighbour about frame i, its axes
         powers = w[:, None] * float(o) ** np.arange(2 * degree + 1)[None, :]
         moments[i] += powers
-        squares[i] += w[:, None] * powers
+        if spread_wanted:
+            squares[i] += w[:, None] * powers
         targets[i] += powers[:, : degree + 1, None] * v[:, None, :]
         counts[i] += 1
     fit = np.full((T, 3), np.nan)
@@ -211,14 +215,15 @@ def _local_fit(base: np.ndarray, finite: np.ndarray, sigma_frames: float, degree
         A = np.stack([moments[rows, k: k + d + 1] for k in range(d + 1)], axis=1)    # (n, d+1, d+1)
         ok = np.abs(np.linalg.det(A)) > 1e-12 * np.abs(A).max(axis=(1, 2)) ** (d + 1)
         rows, A = rows[ok], A[ok]
-        if rows.size:
+        if rows.size and spread_wanted:
             B = np.stack([squares[rows, k: k + d + 1] for k in range(d + 1)], axis=1)
             first = np.linalg.solve(A, np.eye(d + 1)[None, :, :1].repeat(rows.size, axis=0))[..., 0]
             var = np.einsum("na,nab,nb->n", first, B, first)                # e0' A^-1 B A^-1 e0
             calm = (var <= max_spread) | (d == 0)
-            rows, A, var = rows[calm], A[calm], var[calm]
+            rows, A = rows[calm], A[calm]
+            spread[rows] = var[calm]
+        if rows.size:
             fit[rows] = np.linalg.solve(A, targets[rows, : d + 1])[:, 0]
-            spread[rows] = var
             done[rows] = True
     if not leave_out:
         fit[finite & ~done] = 0.0                    # no neighbour to fit: the frame as it is
