@@ -583,8 +583,10 @@ def resample_flags(time_s: np.ndarray, flags: np.ndarray, grid: OutputGrid, vali
     t, f = t[order], f[order]
     grid_t = grid.times_s
     half = grid.interval_s / 2
-    a = np.searchsorted(t, grid_t - half, side="left")
-    b = np.searchsorted(t, grid_t + half, side="left")
+    # The frames' intervals [t_k - h/2, t_k + h/2) from one list of edges, so that they tile time to
+    # the last bit: a source frame on an edge belongs to the later frame, never to neither.
+    edges = np.searchsorted(t, np.append(grid_t - half, grid_t[-1:] + half), side="left")
+    a, b = edges[:-1], edges[1:]
     counts = np.concatenate([[0], np.cumsum(f)])
     out = (counts[b] - counts[a]) > 0
     empty = b == a

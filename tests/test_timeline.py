@@ -236,8 +236,11 @@ def test_every_true_source_frame_sets_its_output_frame(t, fps, seed):
     flags = rng.random(t.size) < 0.2
     grid = OutputGrid.covering(t, fps)
     out = resample_flags(t, flags, grid)
-    k = np.round((t[flags] - grid.start_s) * float(fps)).astype(int)
-    k = k[(k >= 0) & (k < grid.frame_count)]
+    # The output frame whose interval [t_k - h/2, t_k + h/2) holds each true source frame: the last
+    # one starting at or before it (a source frame on an edge is the later frame's, not the nearest by
+    # rounding half to even; hypothesis found t = [0, 0.01, 0.02] at 25 fps).
+    k = np.searchsorted(grid.times_s - grid.interval_s / 2, t[flags], side="right") - 1
+    k = k[(k >= 0) & (k < grid.frame_count) & (t[flags] < grid.times_s[-1] + grid.interval_s / 2)]
     assert out[k].all()
     assert grid.frame_count == int(np.floor((t[-1] - t[0]) * float(fps) + 1e-9)) + 1
 
