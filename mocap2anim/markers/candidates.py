@@ -12,6 +12,7 @@ not here.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import cv2
 import numpy as np
@@ -108,34 +109,35 @@ def find_candidates(image: np.ndarray, rng: MarkerRange, mode: str, min_area_px:
     img = image[y0:y1 + 1, x0:x1 + 1]
     hsv_roi = None if mode == "intensity" else (hsv[y0:y1 + 1, x0:x1 + 1] if hsv is not None
                                                else cv2.cvtColor(img, cv2.COLOR_BGR2HSV))
-    vivid_map, weight = _vivid_maps(img, rng, mode, hsv_roi)
     plain = cv2.morphologyEx(range_mask(img, rng, mode, hsv_roi), cv2.MORPH_OPEN, KERNEL)
     n, labels, stats = opened_components(plain)
     if n <= 1:
         return Candidates.empty()
-    if relative > 0:
-        labels, n = _cut_cores(labels, n, stats, plain, vivid_map, relative, max_area_px)
-    # Per-component sums in one pass over the labelled pixels (no Python loop over components).
-    ys, xs = np.nonzero(labels)
-    lab = labels[ys, xs]
+    # Most of a cluttered frame can be in the range (crema, skin, a wall): every measurement below is
+    # made only on the blobs of a plausible area and their surrounds, never on the whole window.
+    vivid_at = _Vividness(img, rng, mode, hsv_roi)
+    whole = np.ones(n, bool) if relative <= 0 else _whole_components(stats, max_area_px)
+    cores = None if whole.all() else _cut_cores(labels, stats, plain, whole, vivid_at, relative, max_area_px)
+    ys, xs, lab = _blob_pixels(labels, stats, whole, cores, n, min_area_px, max_area_px)
+    if lab.size == 0:
+        return Candidates.empty()
+    total_labels = n if cores is None else n + cores.count - 1
     xs_f, ys_f = xs.astype(np.float64), ys.astype(np.float64)
-    count = np.bincount(lab, minlength=n).astype(np.float64)
+    count = np.bincount(lab, minlength=total_labels).astype(np.float64)
 
     def total(values):
-        return np.bincount(lab, weights=values, minlength=n)
+        return np.bincount(lab, weights=values, minlength=total_labels)
 
     keep = np.flatnonzero((count >= min_area_px) & (count <= max_area_px))
     keep = keep[keep > 0]
-    if keep.size == 0:
-        return Candidates.empty()
     sx, sy = total(xs_f), total(ys_f)
     mx, my = sx / np.maximum(count, 1), sy / np.maximum(count, 1)
     cxx = total(xs_f * xs_f) / np.maximum(count, 1) - mx ** 2 + 1 / 12.0      # +1/12: a pixel's own spread
     cyy = total(ys_f * ys_f) / np.maximum(count, 1) - my ** 2 + 1 / 12.0
     cxy = total(xs_f * ys_f) / np.maximum(count, 1) - mx * my
     roundness = _roundness(count, cxx, cyy, cxy)
-    vivid = total(vivid_map[ys, xs].astype(np.float64)) / np.maximum(count, 1)
-    w = weight[ys, xs].astype(np.float64)
+    vivid = total(vivid_at.pixels(ys, xs).astype(np.float64)) / np.maximum(count, 1)
+    w = vivid_at.weights(ys, xs).astype(np.float64)
     sw = total(w)
     wx, wy = total(w * xs_f), total(w * ys_f)
     cx = np.where(sw > 0, wx / np.maximum(sw, 1e-12), mx)
@@ -143,19 +145,18 @@ def find_candidates(image: np.ndarray, rng: MarkerRange, mode: str, min_area_px:
     # The surround only for the likeliest candidates (it costs a patch each).
     first = keep[np.argsort(-(roundness[keep] * vivid[keep]), kind="stable")[:2 * max_count]]
     h_img, w_img = labels.shape
-    contrast = np.zeros(n)
+    contrast = np.zeros(total_labels)
     for label in first:
         r = int(np.ceil(np.sqrt(count[label] / np.pi)))
         ring_r = r + max(2, r // 2) + 1
         ax0, ay0 = max(int(mx[label]) - ring_r - r, 0), max(int(my[label]) - ring_r - r, 0)
         ax1, ay1 = min(int(mx[label]) + ring_r + r + 1, w_img), min(int(my[label]) + ring_r + r + 1, h_img)
-        own = labels[ay0:ay1, ax0:ax1] == label
+        own = _own_pixels(labels, cores, n, int(label), ay0, ay1, ax0, ax1)
         rim = cv2.dilate(own.astype(np.uint8), KERNEL)
         ring = cv2.dilate(rim, KERNEL, iterations=max(2, r // 2)).astype(bool) & ~rim.astype(bool)
         # The surround's median: a vivid neighbour on one side (a red disc, a lamp) does not hide
         # a marker; a vivid surface all around (a cup it sits on, or clutter within one) does.
-        contrast[label] = vivid[label] - (float(np.median(vivid_map[ay0:ay1, ax0:ax1][ring])) if ring.any()
-                                          else 0.0)
+        contrast[label] = vivid[label] - (vivid_at.median(ay0, ay1, ax0, ax1, ring) if ring.any() else 0.0)
     score = roundness * (vivid + np.clip(contrast, 0.0, None)) / 2.0
     order = first[np.argsort(-score[first], kind="stable")[:max_count]]
     return Candidates(np.stack([cx[order] + x0, cy[order] + y0], axis=1), count[order].astype(np.int64),
@@ -291,30 +292,164 @@ def find_candidate_near(image: np.ndarray, rng: MarkerRange, mode: str, xy_px: n
                       np.array([contrast]), np.array([score]))
 
 
-def _cut_cores(labels: np.ndarray, n: int, stats: np.ndarray, plain: np.ndarray, vivid_map: np.ndarray,
-               relative: float, max_area_px: int) -> tuple[np.ndarray, int]:
-    """Replace each large or ragged component by its cores (its locally most vivid parts).
+@lru_cache(maxsize=4)
+def _vividness_lut(scale: int) -> np.ndarray:
+    """(scale + 1,) float32: the vividness of each numerator (saturation x value, or grey), exactly as
+    the float32 division of the whole map gives it."""
+    return np.arange(scale + 1, dtype=np.float32) / float(scale)
 
-    A disc-like component is an isolated marker (its shaded side belongs to it: it stays whole); the
-    cores of a large or ragged one are markers on a same-hue surface (a red cup, skin), cut out of it.
-    """
+
+@lru_cache(maxsize=8)
+def _floor_lut(scale: int, relative: float) -> np.ndarray:
+    """(scale + 1,) int: for each local maximum's numerator, the least numerator whose vividness is at
+    least ``relative`` times the maximum's (float32, as the vividness maps compare)."""
+    lut = _vividness_lut(scale)
+    return np.searchsorted(lut, relative * lut, side="left").astype(np.int32)
+
+
+class _Vividness:
+    """In-hue vividness of an image patch (saturation x value over 255**2, or grey over 255) and the
+    centroid weight (see :class:`Candidates`), computed only where asked: most of a cluttered frame
+    can lie in the range, and only the blobs and their surrounds are looked at."""
+
+    def __init__(self, img: np.ndarray, rng: MarkerRange, mode: str, hsv: np.ndarray | None):
+        self.intensity = mode == "intensity"
+        if self.intensity:
+            self.grey = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY) if img.ndim == 3 else img
+            self.scale = 255
+        else:
+            assert hsv is not None
+            self.hsv, self.scale = hsv, 255 * 255
+            self.s_floor, self.s_span = 0.5 * rng.s_min, max(255.0 - 0.5 * rng.s_min, 1.0)
+        self.lut = _vividness_lut(self.scale)
+        self.shape = img.shape[:2]
+        self._all: np.ndarray | None = None
+
+    def numerators(self, y0: int, y1: int, x0: int, x1: int, mask: np.ndarray | None = None) -> np.ndarray:
+        """(h, w) uint16 (or uint8 grey) numerators of the vividness in a box; 0 where ``mask`` (uint8
+        {0, 255}, the box's shape) is 0."""
+        if self.intensity:
+            grey = self.grey[y0:y1, x0:x1]
+            return grey if mask is None else cv2.bitwise_and(grey, mask)
+        _, s, v = cv2.split(self.hsv[y0:y1, x0:x1])
+        return cv2.multiply(s if mask is None else cv2.bitwise_and(s, mask), v, dtype=cv2.CV_16U)
+
+    def median(self, y0: int, y1: int, x0: int, x1: int, where: np.ndarray) -> float:
+        """The median vividness of a box's pixels ``where`` (bool, the box's shape, not all False), as
+        ``np.median`` of their float32 vividness gives it (the numerators sort as their vividness)."""
+        if self._all is None:               # the surrounds of many candidates: one map, cut from
+            self._all = self.numerators(0, self.shape[0], 0, self.shape[1])
+        values = self._all[y0:y1, x0:x1][where]
+        k = values.size // 2
+        if values.size % 2:
+            return float(self.lut[np.partition(values, k)[k]])
+        return float(np.mean(self.lut[np.partition(values, (k - 1, k))[k - 1:k + 1]]))
+
+    def pixels(self, ys: np.ndarray, xs: np.ndarray) -> np.ndarray:
+        """(K,) float32 vividness at pixels."""
+        if self.intensity:
+            return self.lut[self.grey[ys, xs]]
+        px = self.hsv[ys, xs]
+        return self.lut[px[:, 1].astype(np.int32) * px[:, 2]]
+
+    def weights(self, ys: np.ndarray, xs: np.ndarray) -> np.ndarray:
+        """(K,) float32 centroid weights at pixels."""
+        if self.intensity:
+            return self.pixels(ys, xs)
+        s = self.hsv[ys, xs, 1].astype(np.float32)
+        return np.clip((s - self.s_floor) / self.s_span, 0.0, 1.0)
+
+
+@dataclass(frozen=True, slots=True)
+class _Cores:
+    """The cores cut out of the broken components, labelled in a box of the search window."""
+
+    labels: np.ndarray          # (h, w) uint16 or int32, 0 outside the cores
+    count: int                  # labels in use, background included
+    stats: np.ndarray           # (count, 5) cv2 component stats
+    x0: int
+    y0: int
+
+
+def _whole_components(stats: np.ndarray, max_area_px: int) -> np.ndarray:
+    """(n,) bool: the disc-like components, kept whole (an isolated marker, its shaded side included);
+    the others are large or ragged, and their cores are the markers on a same-hue surface."""
     w_, h_, a_ = (stats[:, k].astype(np.float64)
                   for k in (cv2.CC_STAT_WIDTH, cv2.CC_STAT_HEIGHT, cv2.CC_STAT_AREA))
     fill = a_ / np.maximum(np.pi / 4 * w_ * h_, 1.0)
     aspect = np.maximum(w_, 1.0) / np.maximum(h_, 1.0)
     whole = (a_ <= max_area_px) & (fill > 0.7) & (fill < 1.3) & (aspect > 0.6) & (aspect < 1.67)
     whole[0] = True
-    if whole.all():
-        return labels, n
-    vivid_in = np.where(plain > 0, vivid_map, 0).astype(np.float32)
+    return whole
+
+
+def _cut_cores(labels: np.ndarray, stats: np.ndarray, plain: np.ndarray, whole: np.ndarray,
+               vivid_at: _Vividness, relative: float, max_area_px: int) -> _Cores:
+    """The cores of the components that are not whole: their pixels at least ``relative`` times as vivid
+    as the most vivid in-range pixel within a window a little larger than the largest marker, opened
+    with :data:`KERNEL`, in the box around those components (widened by the window's half)."""
     size = int(2 * np.ceil(np.sqrt(max_area_px / np.pi)) + 1) | 1
-    local_max = cv2.dilate(vivid_in, cv2.getStructuringElement(cv2.MORPH_RECT, (size, size)))
-    broken = ~whole[labels]
-    core = np.where(broken & (vivid_in >= relative * local_max), 255, 0).astype(np.uint8)
-    core = cv2.morphologyEx(core, cv2.MORPH_OPEN, KERNEL)
-    nc, core_labels = cv2.connectedComponents(core, connectivity=8)
-    lut = np.where(whole, np.arange(n), 0)
-    out = lut[labels]
-    on = core_labels > 0
-    out[on] = n + core_labels[on] - 1
-    return out, n + nc - 1
+    half = size // 2
+    broken = np.flatnonzero(~whole)
+    left, top = stats[broken, cv2.CC_STAT_LEFT], stats[broken, cv2.CC_STAT_TOP]
+    right, bottom = left + stats[broken, cv2.CC_STAT_WIDTH], top + stats[broken, cv2.CC_STAT_HEIGHT]
+    h_img, w_img = labels.shape
+    # Even offsets: the component labelling scans pairs of rows, so a box keeps the window's order.
+    bx0, by0 = max(int(left.min()) - half, 0) & ~1, max(int(top.min()) - half, 0) & ~1
+    bx1, by1 = min(int(right.max()) + half, w_img), min(int(bottom.max()) + half, h_img)
+    in_range = vivid_at.numerators(by0, by1, bx0, bx1, mask=plain[by0:by1, bx0:bx1])
+    local_max = cv2.dilate(in_range, cv2.getStructuringElement(cv2.MORPH_RECT, (size, size)))
+    floor = _floor_lut(vivid_at.scale, float(relative))
+    core = (~whole)[labels[by0:by1, bx0:bx1]] & (in_range >= floor[local_max])
+    core = cv2.morphologyEx(core.view(np.uint8) * np.uint8(255), cv2.MORPH_OPEN, KERNEL)
+    count, core_labels, core_stats = opened_components(core)
+    return _Cores(core_labels, count, core_stats, bx0, by0)
+
+
+def _fits(area: np.ndarray, min_area_px: int, max_area_px: int) -> np.ndarray:
+    fits = (area >= min_area_px) & (area <= max_area_px)
+    fits[0] = False
+    return fits
+
+
+def _blob_pixels(labels: np.ndarray, stats: np.ndarray, whole: np.ndarray, cores: _Cores | None, n: int,
+                 min_area_px: int, max_area_px: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(ys, xs, label) of every pixel of a whole component or a core of a plausible area; a core's
+    label is ``n - 1`` plus its own. Each blob's pixels are in raster order."""
+    ys: list[np.ndarray] = []
+    xs: list[np.ndarray] = []
+    lab: list[np.ndarray] = []
+
+    def add(image: np.ndarray, image_stats: np.ndarray, kept: np.ndarray, x0: int, y0: int, offset: int):
+        # Blob by blob within its box (a few dozen small boxes, where a lookup over the window's
+        # labels costs as much as all of them).
+        for k in np.flatnonzero(kept):
+            left, top, width, height = (int(v) for v in image_stats[k, :4])
+            by, bx = np.nonzero(image[top:top + height, left:left + width] == k)
+            ys.append(by + (top + y0))
+            xs.append(bx + (left + x0))
+            lab.append(np.full(by.size, k + offset, np.int64))
+
+    add(labels, stats, whole & _fits(stats[:, cv2.CC_STAT_AREA], min_area_px, max_area_px), 0, 0, 0)
+    if cores is not None:
+        add(cores.labels, cores.stats, _fits(cores.stats[:, cv2.CC_STAT_AREA], min_area_px, max_area_px),
+            cores.x0, cores.y0, n - 1)
+    if not lab:
+        empty = np.zeros(0, np.int64)
+        return empty, empty, empty
+    return np.concatenate(ys), np.concatenate(xs), np.concatenate(lab)
+
+
+def _own_pixels(labels: np.ndarray, cores: _Cores | None, n: int, label: int, y0: int, y1: int, x0: int,
+                x1: int) -> np.ndarray:
+    """(y1 - y0, x1 - x0) bool: the pixels of blob ``label`` (see :func:`_blob_pixels`) in a box."""
+    if label < n:
+        return labels[y0:y1, x0:x1] == label
+    assert cores is not None
+    own = np.zeros((y1 - y0, x1 - x0), bool)
+    cy0, cy1 = max(y0 - cores.y0, 0), min(y1 - cores.y0, cores.labels.shape[0])
+    cx0, cx1 = max(x0 - cores.x0, 0), min(x1 - cores.x0, cores.labels.shape[1])
+    if cy1 > cy0 and cx1 > cx0:
+        oy, ox = cy0 + cores.y0 - y0, cx0 + cores.x0 - x0
+        own[oy:oy + cy1 - cy0, ox:ox + cx1 - cx0] = cores.labels[cy0:cy1, cx0:cx1] == label - (n - 1)
+    return own
