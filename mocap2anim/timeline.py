@@ -15,7 +15,8 @@ How a value on the grid is made:
   Fritsch-Carlson) for scalars, slerp for rotations (with the quaternion sign made continuous first,
   so rotations through +-180 deg do not flip).
 - **Flags** (blink): true if any source frame in the output frame's interval is true; the nearest
-  source frame when the interval holds none.
+  source frame when the interval holds none. The first and last frames' intervals reach the take's
+  ends (up to one output frame beyond the end keys), so no source frame's flag is lost.
 - **Gaps**: a lost stretch up to ``max_gap_s`` (default 0.25 s) is bridged by the interpolant; a
   longer one either holds the last value (``long_gaps="hold"``) or leaves no key (``"none"``: NaN);
   either way it is reported.
@@ -586,6 +587,13 @@ def resample_flags(time_s: np.ndarray, flags: np.ndarray, grid: OutputGrid, vali
     # The frames' intervals [t_k - h/2, t_k + h/2) from one list of edges, so that they tile time to
     # the last bit: a source frame on an edge belongs to the later frame, never to neither.
     edges = np.searchsorted(t, np.append(grid_t - half, grid_t[-1:] + half), side="left")
+    # The take's own ends: a grid covering the take ends at or before its last source frame, up to an
+    # output frame early, so the frames after the last key's interval (and any before the first's)
+    # belong to the end frames: a blink in a take's last moments is not lost.
+    if t.size and t[0] >= grid_t[0] - grid.interval_s:
+        edges[0] = 0
+    if t.size and t[-1] < grid_t[-1] + grid.interval_s:
+        edges[-1] = t.size
     a, b = edges[:-1], edges[1:]
     counts = np.concatenate([[0], np.cumsum(f)])
     out = (counts[b] - counts[a]) > 0

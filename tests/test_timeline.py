@@ -85,6 +85,24 @@ def test_a_change_lasting_one_source_frame_still_shows():
     assert flags.sum() == 1 and abs(grid.times_s[flags][0] - t[301]) <= grid.interval_s / 2
 
 
+def test_a_blink_in_a_takes_last_moment_is_kept():
+    """A 60 fps take of 601 frames ends at 10 s; at 24 fps its last key is at 10 s too, but a take of 600
+    ends at 9.983 s and its last key at 9.958 s, whose interval ends at 9.979 s: the last source frame
+    lies after every interval, and a blink on it had been lost."""
+    t = np.arange(600) / 60.0
+    grid = OutputGrid.covering(t, Fraction(24))
+    assert t[-1] > grid.times_s[-1] + grid.interval_s / 2
+    for k, where in ((599, -1), (0, 0)):
+        blink = np.zeros(600, bool)
+        blink[k] = True
+        out = resample_flags(t, blink, grid)
+        assert out.sum() == 1 and out[where], (k, np.flatnonzero(out))
+    # A grid that starts later than the take (an export of a part of it) takes nothing from before.
+    late = OutputGrid(Fraction(24), 5.0, 100)
+    blink = (t > 4.9) & (t < 4.95)
+    assert not resample_flags(t, blink, late).any()
+
+
 @pytest.mark.parametrize("fps", [Fraction(24), Fraction(60)])
 def test_rotations_through_180_degrees_do_not_flip(rng, fps):
     t = damage(source_times("29.97", rng, 6.0), rng)
@@ -238,10 +256,10 @@ def test_every_true_source_frame_sets_its_output_frame(t, fps, seed):
     out = resample_flags(t, flags, grid)
     # The output frame whose interval [t_k - h/2, t_k + h/2) holds each true source frame: the last
     # one starting at or before it (a source frame on an edge is the later frame's, not the nearest by
-    # rounding half to even; hypothesis found t = [0, 0.01, 0.02] at 25 fps).
+    # rounding half to even; hypothesis found t = [0, 0.01, 0.02] at 25 fps); a source frame after the
+    # last interval (the grid ends up to a frame before the take) is the last frame's.
     k = np.searchsorted(grid.times_s - grid.interval_s / 2, t[flags], side="right") - 1
-    k = k[(k >= 0) & (k < grid.frame_count) & (t[flags] < grid.times_s[-1] + grid.interval_s / 2)]
-    assert out[k].all()
+    assert out[np.clip(k, 0, grid.frame_count - 1)].all()
     assert grid.frame_count == int(np.floor((t[-1] - t[0]) * float(fps) + 1e-9)) + 1
 
 
