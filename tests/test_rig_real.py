@@ -163,6 +163,37 @@ def test_markers_over_the_crema_are_not_believed_for_their_size_or_place(request
 
 
 @pytest.mark.slow
+def test_a_blob_duller_than_its_surround_does_not_stand_in_for_a_followed_marker(request, tmp_path_factory):
+    """The blurred espresso scene on head path 7 (JPEG 80): the front marker lost for two frames while
+    the head turned back, its prediction carried the old motion onto a blob of the cup's rim, duller
+    than what is around it (contrast -0.04) and centred where the marker was expected, so no size or
+    distance rule refused it; the front marker itself, blurred, 33 px away, stood out by 0.24. The
+    pose drifted 14 -> 65 deg over 8 frames. A followed marker is now more vivid than its surround,
+    wherever it is found."""
+    clip, frames = _clip_and_frames(_cache(request, tmp_path_factory), "blur", 72, quality=80, seed=7)
+    s = score_rig(clip, frames, "markers3")
+    print(s.line())
+    assert s.wrong == 0 and s.posed_rate >= 0.35, s.line()               # measured 38.9 % (was 45.8, 8 wrong)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("condition, quality, measured", [("easy", 40, 0.96), ("skin", 40, 0.75)])
+def test_a_head_that_turned_back_while_the_front_marker_met_a_side_one_is_found_again_by_size(
+        request, tmp_path_factory, condition, quality, measured):
+    """Head path 17: the front marker ran into the left one, and the head turned back while they were
+    merged. Found again, the two futures (the turn carried on, the head turned back) each preferred
+    its own labelling of the same three blobs, and the cheaper in all (the turn carried on, measured
+    from the places it expected) was taken although the sizes said the other: on the plain background
+    52 frames were posed 30-111 deg wrong, on skin 1. When the futures disagree, the sizes choose (the
+    front marker is the nearest, so the largest) or the frame stays lost."""
+    clip, frames = _clip_and_frames(_cache(request, tmp_path_factory), condition, 72, quality=quality,
+                                    seed=17)
+    s = score_rig(clip, frames, "markers3")
+    print(s.line())
+    assert s.wrong == 0 and s.posed_rate >= measured - 0.05, s.line()
+
+
+@pytest.mark.slow
 def test_a_fast_turn_through_merged_markers_is_never_posed_wrong(request, tmp_path_factory):
     """The yaw sweep to +-80 deg in 60 frames, up to 8.4 deg a frame (a quick look over the shoulder):
     the front marker passes a side one at speed. Found again after the merge, the markers keep the

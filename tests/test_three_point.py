@@ -84,6 +84,30 @@ def test_the_seed_y_axis_error_is_the_foreshortened_baseline(angle):
         np.testing.assert_allclose(exact[1], t, atol=1e-5)
 
 
+def test_the_exact_pose_is_among_the_p3p_solutions_at_every_head_pose():
+    """2,000 head poses (yaw +-80, pitch +-20, roll +-30 deg, 1.2-2 m away) and 200 level with the
+    camera (yaw only: the three markers on one image row), projected by OpenCV: the solution nearest
+    the truth is the truth. OpenCV's Gao P3P alone misses it for 43 of the 2,000 (yaw 27-80 deg, median
+    37; its nearest solution up to 4.6 deg off); AP3P alone finds no solution for a level rig."""
+    from mocap2anim.axes import quat_angle_between, quat_from_matrix
+
+    rng = np.random.default_rng(3)
+    worst = 0.0
+    for k in range(2200):
+        level = k >= 2000
+        yaw, pitch, roll = np.deg2rad([rng.uniform(-80, 80), 0.0 if level else rng.uniform(-20, 20),
+                                       0.0 if level else rng.uniform(-30, 30)])
+        R = (cv2.Rodrigues(np.array([pitch, 0.0, 0.0]))[0] @ cv2.Rodrigues(np.array([0.0, 0.0, roll]))[0]
+             @ cv2.Rodrigues(np.array([0.0, yaw, 0.0]))[0])
+        t = np.array([rng.uniform(-0.1, 0.1), 0.0 if level else rng.uniform(-0.1, 0.1),
+                      rng.uniform(1.2, 2.0)])
+        uv = cv2.projectPoints(RIG.points_m, cv2.Rodrigues(R)[0], t, CAMERA.matrix, None)[0].reshape(3, 2)
+        truth = quat_from_matrix(R)
+        found = pose_perspective(uv, RIG, CAMERA, previous_wxyz=truth)
+        worst = max(worst, 180.0 if found is None else float(np.rad2deg(quat_angle_between(found[0], truth))))
+    assert worst < 0.01, worst                        # degrees
+
+
 def test_tracked_correspondence_relaxes_the_seed_assumption():
     """Past 45 deg of yaw (a = 2b) the front marker leaves the L-R interval and the seed's rule mislabels."""
     yaw = 60 * np.sin(np.linspace(0, 2 * np.pi, 400))

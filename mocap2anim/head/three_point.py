@@ -41,8 +41,8 @@ from ..markers.candidates import Candidates, find_candidate_near, find_candidate
 from ..markers.segment import COLOUR_HUES, MarkerClass, MarkerRange, range_mask
 
 __all__ = ["HeadRig", "ThreePointPose", "order_seed_rule", "Correspondence", "pose_approx",
-           "pose_perspective", "RigHypothesis", "RigSearch", "rig_hypotheses", "RigCalibration",
-           "calibrate_rig", "ThreePointTracker", "LABELS"]
+           "pose_perspective", "p3p_solutions", "RigHypothesis", "RigSearch", "rig_hypotheses",
+           "RigCalibration", "calibrate_rig", "ThreePointTracker", "LABELS"]
 
 LABELS = ("left", "right", "front")
 
@@ -191,6 +191,64 @@ def _faces_camera(cam: np.ndarray) -> bool:
     return bool(np.all(z > 0) and z[2] < 0.5 * (z[0] + z[1]))
 
 
+#: P3P solutions must reproject onto the points they were solved for within this (pixels; an exact
+#: solution does to 1e-5).
+P3P_REPROJECTION_PX = 0.01
+
+
+def p3p_solutions(points_px: np.ndarray, rig: HeadRig, camera: Camera) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Every exact perspective pose of the rig from its three labelled image points, as (R (3, 3),
+    t (3,)) of the rig in the camera frame.
+
+    Two solvers together, for neither finds every solution alone: OpenCV's ``SOLVEPNP_P3P`` (Gao et
+    al. 2003) misses the true pose of this rig for 1-2 % of head poses, most around 30-45 deg of yaw,
+    with noise-free points (the nearest solution it returns 0.001-180 deg off), and returns
+    "solutions" that reproject hundreds of pixels from the points; ``SOLVEPNP_AP3P`` (Ke and
+    Roumeliotis 2017) is exact there but finds nothing when the three points are collinear in the
+    image, a rig level with the camera (``tests/test_three_point.py``). A solution that does not
+    reproject onto the points (:data:`P3P_REPROJECTION_PX`) is polished by Levenberg-Marquardt on them
+    and dropped if it still does not; one found by both solvers is kept once.
+
+    Parameters
+    ----------
+    points_px : (3, 2) float array
+        Left, right, front, in pixels (distorted, as seen).
+    rig : HeadRig
+    camera : Camera
+
+    Returns
+    -------
+    list of (R, t), at most four.
+    """
+    pts = np.ascontiguousarray(points_px, dtype=np.float64).reshape(3, 2)
+    seen = cv2.undistortPoints(pts.reshape(-1, 1, 2), camera.matrix, camera.dist_coeffs).reshape(3, 2)
+    f = 0.5 * (camera.fx + camera.fy)
+    def reprojection(R: np.ndarray, t: np.ndarray) -> float:
+        cam = rig.points_m @ R.T + t
+        return f * float(np.abs(cam[:, :2] / cam[:, 2:] - seen).max()) if np.all(cam[:, 2] > 0) else math.inf
+
+    found: list[tuple[float, np.ndarray, np.ndarray]] = []
+    for flag in (cv2.SOLVEPNP_P3P, cv2.SOLVEPNP_AP3P):
+        n, rvecs, tvecs = cv2.solveP3P(rig.points_m, pts, camera.matrix, camera.dist_coeffs, flags=flag)
+        for rvec, tvec in zip(rvecs[:n], tvecs[:n]):
+            R, t = cv2.Rodrigues(rvec)[0], tvec.ravel().astype(np.float64)
+            error = reprojection(R, t)
+            if P3P_REPROJECTION_PX < error < math.inf:
+                # An inexact solution (a level rig turned 35-40 deg, where AP3P finds none and Gao's
+                # solutions are 0.01-70 px off): polished on the three points. Rare, and 0.1-1 ms.
+                rvec, tvec = cv2.solvePnPRefineLM(rig.points_m, pts, camera.matrix, camera.dist_coeffs,
+                                                  rvec.copy(), tvec.copy())
+                R, t = cv2.Rodrigues(rvec)[0], tvec.ravel().astype(np.float64)
+                error = reprojection(R, t)
+            if error <= P3P_REPROJECTION_PX:
+                found.append((error, R, t))
+    out: list[tuple[np.ndarray, np.ndarray]] = []
+    for _, R, t in sorted(found, key=lambda s: s[0]):          # of one solution found twice, the exacter
+        if not any(np.abs(R - R0).max() < 1e-4 and np.abs(t - t0).max() < 1e-4 for R0, t0 in out):
+            out.append((R, t))
+    return out
+
+
 def pose_perspective(points_px: np.ndarray, rig: HeadRig, camera: Camera,
                      previous_wxyz: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray] | None:
     """The exact perspective pose of the rig from its three labelled image points (P3P).
@@ -203,19 +261,16 @@ def pose_perspective(points_px: np.ndarray, rig: HeadRig, camera: Camera,
     -------
     (quat_wxyz (4,), translation_m (3,)) or None when no solution is plausible.
     """
-    n, rvecs, tvecs = cv2.solveP3P(rig.points_m, np.ascontiguousarray(points_px, dtype=np.float64),
-                                   camera.matrix, camera.dist_coeffs, flags=cv2.SOLVEPNP_P3P)
     reference = previous_wxyz if previous_wxyz is not None else np.array([1.0, 0, 0, 0])
     best, best_angle = None, math.inf
-    for rvec, tvec in zip(rvecs[:n], tvecs[:n]):
-        R = cv2.Rodrigues(rvec)[0]
-        cam = rig.points_m @ R.T + tvec.ravel()
+    for R, t in p3p_solutions(points_px, rig, camera):
+        cam = rig.points_m @ R.T + t
         if not _faces_camera(cam):
             continue
         q = quat_from_matrix(R)
         angle = float(quat_angle_between(q, reference))
         if angle < best_angle:
-            best, best_angle = (q, tvec.ravel().astype(np.float64)), angle
+            best, best_angle = (q, t), angle
     return best
 
 
@@ -235,11 +290,20 @@ SIZE_RATIO = (0.55, 1.9)
 SIZE_SPREAD = 0.5
 #: Largest rotation between consecutive frames a head makes (a fast turn is ~500 deg/s at 30 fps).
 MAX_STEP_DEG = 25.0
+#: When the two futures of a re-acquisition prefer different labellings, the sizes choose if their
+#: log-ratio costs (:attr:`RigHypothesis.size_cost`) differ by at least this (three markers 20 % apart in
+#: radius, the front one nearest: 0.03-0.09).
+FUTURE_SIZE_MARGIN = 0.02
 #: After a loss this many frames long the last pose no longer constrains the next (a new acquisition).
 REACQUIRE_FRAMES = 15
 #: A followed marker found farther than its radius from its prediction stands out from its surround by
 #: at least this fraction of an acquisition's contrast.
 TRACK_CONTRAST_SHARE = 0.25
+#: ...and, predicted across lost frames (the markers' motion carried on: a head that turned back meanwhile
+#: is elsewhere), wherever it is found it is more vivid than its surround: a blob there duller than what
+#: is around it is clutter of the markers' hue. (Followed from the frame before, a marker may pass over a
+#: surface as vivid as itself.)
+TRACK_MIN_CONTRAST = 0.0
 #: A marker's size is believed when it stands out from its surround by this fraction of the calibrated
 #: markers' median contrast.
 SIZE_TRUST_CONTRAST = 0.6
@@ -399,18 +463,15 @@ def _head_like_poses(pts: np.ndarray, rig: HeadRig, camera: Camera) -> list[tupl
     t (3,), the rig's camera-frame points (3, 3), turn from facing the camera in degrees): every marker in
     front of the camera, the front one nearer than the midpoint of the others, turned at most
     :data:`MAX_TURN_DEG`, "down" within :data:`MAX_TILT_DEG` of the camera's."""
-    n, rvecs, tvecs = cv2.solveP3P(rig.points_m, pts, camera.matrix, camera.dist_coeffs,
-                                   flags=cv2.SOLVEPNP_P3P)
     out = []
-    for rvec, tvec in zip(rvecs[:n], tvecs[:n]):
-        R = cv2.Rodrigues(rvec)[0]
-        cam = rig.points_m @ R.T + tvec.ravel()
+    for R, t in p3p_solutions(pts, rig, camera):
+        cam = rig.points_m @ R.T + t
         if not _faces_camera(cam):
             continue
         turn = math.degrees(math.acos(np.clip((np.trace(R) - 1) / 2, -1, 1)))
         if turn > MAX_TURN_DEG or R[1, 1] < math.cos(math.radians(MAX_TILT_DEG)):
             continue
-        out.append((R, tvec.ravel(), cam, turn))
+        out.append((R, t, cam, turn))
     return out
 
 
@@ -742,6 +803,12 @@ def _mirror_between(hyp: RigHypothesis, rig: HeadRig, camera: Camera) -> bool:
     return bool(_head_like_poses(np.ascontiguousarray(hyp.points_px[seed], dtype=np.float64), rig, camera))
 
 
+def _different_poses(a: RigHypothesis, b: RigHypothesis) -> bool:
+    """Whether two hypotheses are different poses (not one pose found twice), as :func:`_unambiguous`
+    tells rivals apart."""
+    return math.degrees(float(quat_angle_between(a.quat_wxyz, b.quat_wxyz))) > 5.0
+
+
 def _cheapest_per_labelling(hyps: list[RigHypothesis]) -> list[RigHypothesis]:
     """``hyps`` with one hypothesis per labelled triple and pose (the cheapest), lowest cost first."""
     best: dict[tuple, RigHypothesis] = {}
@@ -989,7 +1056,8 @@ class ThreePointTracker:
                 d, c = off(h), cands.contrast[h.index]
                 like_marker = (c >= self.acquire_contrast) & (cands.roundness[h.index] >= CONFIRM_ROUNDNESS)
                 vivid = c >= TRACK_CONTRAST_SHARE * self.acquire_contrast
-                return bool(np.all(((d <= own) | like_marker) & ((d <= self._radii) | vivid)))
+                return bool(np.all(((d <= own) | like_marker) & ((d <= self._radii) | vivid)
+                                   & ((c > TRACK_MIN_CONTRAST) | (since == 1))))
 
             hyps = [h for h in hyps if placed(h)]
             # Each marker keeps its size from frame to frame: an orange ball or a sliver of a
@@ -1027,15 +1095,28 @@ class ThreePointTracker:
                 heading = pose_perspective(predicted, self.rig, self.camera, self._previous)
                 futures = [(predicted, self._previous if heading is None else heading[0]),
                            (self._points, self._previous)]
-            hyps = []
+            hyps, preferred = [], []
             for expected, rotation in futures:
                 found = rig_hypotheses(cands, self.rig, self.camera, rotation, expected, gate,
                                        position_weight=1.0 / since, max_step_deg=MAX_STEP_DEG * since)
                 # Markers found again keep their labels: each lies nearer its own expected place than
                 # the others' do (a front marker re-found where a side one was heading is a label swap,
                 # a pose 40-90 deg off that the wide gate and turn bound of a re-acquisition let through).
-                hyps.extend(h for h in found if _labels_follow(h.points_px, expected))
-            hyps = self._unambiguous(_cheapest_per_labelling(hyps), cands)
+                kept = [h for h in found if _labels_follow(h.points_px, expected)]
+                hyps.extend(kept)
+                preferred.extend(kept[:1])
+            hyps = _cheapest_per_labelling(hyps)
+            if len(preferred) == 2 and _different_poses(*preferred):
+                # Each future prefers its own labelling of the same blobs: the motion cannot tell which
+                # happened (the place and turn each is measured from favour its own), the sizes can (the
+                # front marker is the nearest, so the largest), or the frame stays lost. Was: the
+                # cheaper in all, and a head that turned back as the front marker met the left one
+                # was posed as the turn carried on, 30-110 deg off for 20 frames on a plain background.
+                by_size = sorted(preferred, key=lambda h: h.size_cost)
+                decisive = by_size[1].size_cost - by_size[0].size_cost >= FUTURE_SIZE_MARGIN
+                hyps = [h for h in hyps if not _different_poses(h, by_size[0])] if (
+                    decisive and self._sizes_tell(by_size[0], cands)) else []
+            hyps = self._unambiguous(hyps, cands)
             # The front marker found outside the other two (the turn carried on past a side marker
             # while they were lost), where the seed's labelling (the head turned back) fits as well:
             # only the sizes tell the two apart, and blobs on a surface of their own hue lie about
