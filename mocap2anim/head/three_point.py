@@ -221,31 +221,43 @@ def p3p_solutions(points_px: np.ndarray, rig: HeadRig, camera: Camera) -> list[t
     list of (R, t), at most four.
     """
     pts = np.ascontiguousarray(points_px, dtype=np.float64).reshape(3, 2)
-    seen = cv2.undistortPoints(pts.reshape(-1, 1, 2), camera.matrix, camera.dist_coeffs).reshape(3, 2)
+    if np.any(camera.dist_coeffs):
+        seen = cv2.undistortPoints(pts.reshape(-1, 1, 2), camera.matrix, camera.dist_coeffs).reshape(3, 2)
+    else:
+        seen = (pts - (camera.cx, camera.cy)) / (camera.fx, camera.fy)
     f = 0.5 * (camera.fx + camera.fy)
-    def reprojection(R: np.ndarray, t: np.ndarray) -> float:
-        cam = rig.points_m @ R.T + t
-        return f * float(np.abs(cam[:, :2] / cam[:, 2:] - seen).max()) if np.all(cam[:, 2] > 0) else math.inf
 
-    found: list[tuple[float, np.ndarray, np.ndarray]] = []
+    def reprojection(R: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """(k,) pixels: each pose's worst reprojection of the rig onto ``pts``; inf behind the camera."""
+        cam = np.einsum("nj,kij->kni", rig.points_m, R) + t[:, None, :]               # (k, 3, 3)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            off = np.abs(cam[..., :2] / cam[..., 2:] - seen).max(axis=(1, 2)) * f
+        return np.where((cam[..., 2] > 0).all(axis=1), off, np.inf)
+
+    rvecs: list[np.ndarray] = []
+    tvecs: list[np.ndarray] = []
     for flag in (cv2.SOLVEPNP_P3P, cv2.SOLVEPNP_AP3P):
-        n, rvecs, tvecs = cv2.solveP3P(rig.points_m, pts, camera.matrix, camera.dist_coeffs, flags=flag)
-        for rvec, tvec in zip(rvecs[:n], tvecs[:n]):
-            R, t = cv2.Rodrigues(rvec)[0], tvec.ravel().astype(np.float64)
-            error = reprojection(R, t)
-            if P3P_REPROJECTION_PX < error < math.inf:
-                # An inexact solution (a level rig turned 35-40 deg, where AP3P finds none and Gao's
-                # solutions are 0.01-70 px off): polished on the three points. Rare, and 0.1-1 ms.
-                rvec, tvec = cv2.solvePnPRefineLM(rig.points_m, pts, camera.matrix, camera.dist_coeffs,
-                                                  rvec.copy(), tvec.copy())
-                R, t = cv2.Rodrigues(rvec)[0], tvec.ravel().astype(np.float64)
-                error = reprojection(R, t)
-            if error <= P3P_REPROJECTION_PX:
-                found.append((error, R, t))
+        n, rv, tv = cv2.solveP3P(rig.points_m, pts, camera.matrix, camera.dist_coeffs, flags=flag)
+        rvecs.extend(rv[:n])
+        tvecs.extend(tv[:n])
+    if not rvecs:
+        return []
+    Rs = np.array([cv2.Rodrigues(r)[0] for r in rvecs])
+    ts = np.array([t.ravel() for t in tvecs], dtype=np.float64)
+    error = reprojection(Rs, ts)
+    for k in np.flatnonzero((error > P3P_REPROJECTION_PX) & np.isfinite(error)):
+        # An inexact solution (a level rig turned 35-40 deg, where AP3P finds none and Gao's
+        # solutions are 0.01-70 px off): polished on the three points. Rare, and 0.1-1 ms.
+        rvec, tvec = cv2.solvePnPRefineLM(rig.points_m, pts, camera.matrix, camera.dist_coeffs,
+                                          rvecs[k].copy(), tvecs[k].copy())
+        Rs[k], ts[k] = cv2.Rodrigues(rvec)[0], tvec.ravel()
+        error[k] = reprojection(Rs[k:k + 1], ts[k:k + 1])[0]
     out: list[tuple[np.ndarray, np.ndarray]] = []
-    for _, R, t in sorted(found, key=lambda s: s[0]):          # of one solution found twice, the exacter
-        if not any(np.abs(R - R0).max() < 1e-4 and np.abs(t - t0).max() < 1e-4 for R0, t0 in out):
-            out.append((R, t))
+    for k in np.argsort(error, kind="stable"):            # of one solution found twice, the exacter
+        if error[k] > P3P_REPROJECTION_PX:
+            break
+        if not any(np.abs(Rs[k] - R0).max() < 1e-4 and np.abs(ts[k] - t0).max() < 1e-4 for R0, t0 in out):
+            out.append((Rs[k], ts[k]))
     return out
 
 
