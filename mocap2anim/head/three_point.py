@@ -741,7 +741,7 @@ def _unambiguous(hyps: list[RigHypothesis], cands: Candidates, min_contrast: flo
     for other in hyps[1:]:
         # A rival: another triple, or the same markers labelled otherwise (a front marker taken for
         # a side one gives a plausible pose too), with a different pose.
-        if math.degrees(float(quat_angle_between(other.quat_wxyz, best.quat_wxyz))) > 5.0:
+        if _different_poses(other, best):
             return [best] if other.cost - best.cost >= ACQUIRE_MARGIN else []
     return [best]
 

@@ -128,8 +128,7 @@ def find_candidates(image: np.ndarray, rng: MarkerRange, mode: str, min_area_px:
     def total(values):
         return np.bincount(lab, weights=values, minlength=total_labels)
 
-    keep = np.flatnonzero((count >= min_area_px) & (count <= max_area_px))
-    keep = keep[keep > 0]
+    keep = np.flatnonzero(count)               # only the blobs of a plausible area have pixels listed
     sx, sy = total(xs_f), total(ys_f)
     mx, my = sx / np.maximum(count, 1), sy / np.maximum(count, 1)
     cxx = total(xs_f * xs_f) / np.maximum(count, 1) - mx ** 2 + 1 / 12.0      # +1/12: a pixel's own spread
@@ -183,8 +182,13 @@ def _vivid_maps(img: np.ndarray, rng: MarkerRange, mode: str, hsv_roi: np.ndarra
     hsv_roi = hsv_roi if hsv_roi is not None else cv2.cvtColor(img, cv2.COLOR_BGR2HSV)
     s = hsv_roi[..., 1].astype(np.float32)
     v = hsv_roi[..., 2].astype(np.float32)
-    weight = np.clip((s - 0.5 * rng.s_min) / max(255.0 - 0.5 * rng.s_min, 1.0), 0.0, 1.0)
-    return (s * v) / (255.0 * 255.0), weight
+    return (s * v) / (255.0 * 255.0), _centroid_weight(s, rng)
+
+
+def _centroid_weight(saturation: np.ndarray, rng: MarkerRange) -> np.ndarray:
+    """float32 centroid weight of in-range pixels from their float32 saturation (colour, uv): 0 at
+    half the range's floor, 1 at full saturation."""
+    return np.clip((saturation - 0.5 * rng.s_min) / max(255.0 - 0.5 * rng.s_min, 1.0), 0.0, 1.0)
 
 
 #: :func:`find_candidate_near` takes a blob whose vividness stands this far above its ring's...
@@ -319,8 +323,7 @@ class _Vividness:
             self.scale = 255
         else:
             assert hsv is not None
-            self.hsv, self.scale = hsv, 255 * 255
-            self.s_floor, self.s_span = 0.5 * rng.s_min, max(255.0 - 0.5 * rng.s_min, 1.0)
+            self.hsv, self.scale, self.rng = hsv, 255 * 255, rng
         self.lut = _vividness_lut(self.scale)
         self.shape = img.shape[:2]
         self._all: np.ndarray | None = None
@@ -356,8 +359,7 @@ class _Vividness:
         """(K,) float32 centroid weights at pixels."""
         if self.intensity:
             return self.pixels(ys, xs)
-        s = self.hsv[ys, xs, 1].astype(np.float32)
-        return np.clip((s - self.s_floor) / self.s_span, 0.0, 1.0)
+        return _centroid_weight(self.hsv[ys, xs, 1].astype(np.float32), self.rng)
 
 
 @dataclass(frozen=True, slots=True)
