@@ -23,6 +23,7 @@ from .mpeg4 import (FapValues, fapus_from_neutral, faps_from_blink, faps_from_ga
                     stabilise_points_with_rotation)
 from .retarget import ShapeKeyMapping, apply_mapping, resolve_mapping
 from .timestamps import TimingWarning, analyse_timestamps
+from .rotation_spline import normalised_precision, spline_quats
 from .timeline import GapReport, OutputGrid, ResampleOptions, parse_smoothing, resample_take
 
 __all__ = ["Animation", "animation_from_take", "animation_for", "warn_out_of_order",
@@ -149,18 +150,42 @@ def smooth_quats(q: np.ndarray, sigma_frames: float, degree: int = SMOOTHING_DEG
     if not robust or finite.sum() <= degree + 2:
         fit, _ = _local_fit(base, finite, sigma_frames, degree, np.ones(len(q)))
     else:
-        predicted, spread = _local_fit(base, finite, sigma_frames, degree, np.ones(len(q)), leave_out=True)
-        # |log(q_i^-1 * prediction)|, radians, over what a frame's own noise and the prediction's
-        # give (a prediction at the end of a take extrapolates, and is noisier).
-        distance = np.linalg.norm(predicted, axis=1) / np.sqrt(1.0 + spread)
-        seen = finite & np.isfinite(distance)
-        scale = _local_median(distance, seen, ROBUST_WINDOW_SIGMAS * sigma_frames)
-        scale = np.maximum(scale, np.deg2rad(ROBUST_MIN_DEG))
-        u = np.where(seen, distance / (ROBUST_MEDIANS * scale), 0.0)
-        weights = np.where(u < 1, (1 - u ** 2) ** 2, 0.0)
+        weights = robust_weights(q, sigma_frames, degree)
         fit, _ = _local_fit(base, finite, sigma_frames, degree, weights, max_spread=ROBUST_MAX_SPREAD)
     out = quat_multiply(base, quat_from_rotvec(np.where(np.isfinite(fit), fit, 0.0)))
     return quat_make_continuous(np.where(finite[:, None], out, np.nan))
+
+
+def robust_weights(q: np.ndarray, sigma_frames: float, degree: int = SMOOTHING_DEGREE,
+                   precision: np.ndarray | None = None) -> np.ndarray:
+    """(T,) the robustness weight of each rotation (T, 4) in :func:`smooth_quats` (0 for NaN rows): the
+    bisquare of its distance from what its neighbours alone predict for it (the local polynomial
+    without the frame), scaled by how noisy that prediction is, in median distances about it.
+
+    With ``precision`` (T, 3, 3), each frame's distance is measured in its own precision's units (the
+    Mahalanobis norm, :func:`mocap2anim.rotation_spline.normalised_precision`): a tag facing the
+    camera is expected to be tenths of a degree off in tilt, and is not an outlier for it."""
+    q = quat_make_continuous(q)
+    finite = np.isfinite(q).all(axis=1)
+    if finite.sum() <= degree + 2:
+        return finite.astype(np.float64)
+    base = np.where(finite[:, None], q, [1.0, 0, 0, 0])
+    predicted, spread = _local_fit(base, finite, sigma_frames, degree, np.ones(len(q)), leave_out=True)
+    # |log(q_i^-1 * prediction)|, radians, over what a frame's own noise and the prediction's
+    # give (a prediction at the end of a take extrapolates, and is noisier).
+    if precision is None:
+        size = np.linalg.norm(predicted, axis=1)
+    else:
+        P = normalised_precision(precision, finite, len(q))
+        p = np.nan_to_num(predicted)
+        size = np.where(np.isfinite(predicted).all(axis=1),
+                        np.sqrt(np.maximum(np.einsum("ki,kij,kj->k", p, P, p), 0.0)), np.nan)
+    distance = size / np.sqrt(1.0 + spread)
+    seen = finite & np.isfinite(distance)
+    scale = _local_median(distance, seen, ROBUST_WINDOW_SIGMAS * sigma_frames)
+    scale = np.maximum(scale, np.deg2rad(ROBUST_MIN_DEG))
+    u = np.where(seen, distance / (ROBUST_MEDIANS * scale), 0.0)
+    return np.where(u < 1, (1 - u ** 2) ** 2, 0.0)
 
 
 def _local_median(values: np.ndarray, ok: np.ndarray, width: float) -> np.ndarray:
@@ -384,7 +409,11 @@ def animation_from_take(take, fps: Fraction | int | str = 24, mapping: str | Sha
             keyed = r.head_quat_wxyz
             smoothing = (HEAD_SMOOTHING_S.get(take.head.method, 0.0) if head_smoothing_s is None
                          else head_smoothing_s)
-            if smoothing > 0:
+            if smoothing > 0 and r.head_precision is not None:
+                frames = smoothing * float(r.grid.fps)
+                weights = robust_weights(keyed, frames, precision=r.head_precision)
+                keyed = spline_quats(keyed, r.head_precision, frames, weights=weights)
+            elif smoothing > 0:
                 keyed = smooth_quats(keyed, smoothing * float(r.grid.fps), robust=True)
             head_rel = relative_rotation(keyed, n)
             if stabilise_with_head:

@@ -159,7 +159,8 @@ def stitch_takes(parts: list[Take], ranges: list[tuple[int, int, int]]) -> Take:
         else:
             quat, euler = cat("quat_wxyz"), cat("euler_deg")
         head = HeadTrack(first.head.method, quat, euler, cat("valid"), cat_optional("translation_m"),
-                         cat_optional("error_px"), first.head.camera_matrix, first.head.tag_board)
+                         cat_optional("error_px"), first.head.camera_matrix, first.head.tag_board,
+                         cat_optional("rotation_precision"))
     if first.markers is not None:
         xy = join(lambda t: _part(t.markers).xy_px)
         vis = join(lambda t: _part(t.markers).visible)

@@ -279,6 +279,11 @@ class HeadTrack:
     tag_board : dict or None
         The board of fiducial tags the pose was measured on (the board file's document,
         ``mocap2anim.tag_board``; docs/tag-board.md); None for one tag and the other methods.
+    rotation_precision : (T, 3, 3) float array or None
+        How well each frame's rotation is determined: its inverse covariance, rad^-2, for one pixel of
+        noise in the points it was solved on, in the head's own axes (a rotation R exp(d)); NaN where
+        lost. The fiducial records it (a tag facing the camera is measured badly about the axes in its
+        plane); the animation path weighs each frame by it (``mocap2anim.rotation_spline``).
     """
 
     method: str
@@ -289,6 +294,7 @@ class HeadTrack:
     error_px: np.ndarray | None = None
     camera_matrix: np.ndarray | None = None
     tag_board: dict | None = None
+    rotation_precision: np.ndarray | None = None
 
     def __post_init__(self):
         if not isinstance(self.method, str) or not self.method:
@@ -316,6 +322,10 @@ class HeadTrack:
             err = _float_array("head.error_px", self.error_px, (T,))
             _check_lost_rows("head.error_px", err, valid, "head.valid")
             object.__setattr__(self, "error_px", err)
+        if self.rotation_precision is not None:
+            prec = _float_array("head.rotation_precision", self.rotation_precision, (T, 3, 3))
+            _check_lost_rows("head.rotation_precision", prec, valid, "head.valid")
+            object.__setattr__(self, "rotation_precision", prec)
         if self.camera_matrix is not None:
             object.__setattr__(self, "camera_matrix",
                                _float_array("head.camera_matrix", self.camera_matrix, (3, 3)))
@@ -547,6 +557,7 @@ def take_to_dict(take: Take, arrays: dict[str, np.ndarray] | None = None) -> dic
             "valid": _encode(h.valid, "head.valid"),
             "camera_matrix": None if h.camera_matrix is None else _json_array(h.camera_matrix),
             "tag_board": h.tag_board,
+            "rotation_precision": _encode(h.rotation_precision, "head.rotation_precision"),
         }
     if take.markers is not None:
         m = take.markers
@@ -676,6 +687,7 @@ def take_from_dict(doc: Any) -> Take:
             error_px=_get(h, "error_px", "head", _ARRAY, optional=True),
             camera_matrix=_get(h, "camera_matrix", "head", list, optional=True),
             tag_board=_get(h, "tag_board", "head", dict, optional=True),
+            rotation_precision=_get(h, "rotation_precision", "head", _ARRAY, optional=True),
         )
     markers = None
     m = _get(doc, "markers", "", dict, optional=True)

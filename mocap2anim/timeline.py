@@ -676,6 +676,8 @@ class ResampledTake:
         Head rotation in the camera frame, resampled (absolute; see :func:`relative_rotation`).
     head_measured : (F,) bool or None
     head_translation_m : (F, 3) or None
+    head_precision : (F, 3, 3) or None
+        Each key's rotation precision (the take's ``head.rotation_precision``, resampled alike).
     markers_xy_px : (F, N, 2) or None
     markers_measured : (F, N) bool or None
     marker_names : tuple of str
@@ -688,6 +690,7 @@ class ResampledTake:
     head_quat_wxyz: np.ndarray | None = None
     head_measured: np.ndarray | None = None
     head_translation_m: np.ndarray | None = None
+    head_precision: np.ndarray | None = None
     markers_xy_px: np.ndarray | None = None
     markers_measured: np.ndarray | None = None
     marker_names: tuple[str, ...] = ()
@@ -739,6 +742,12 @@ def resample_take(take, fps: Fraction | int | str, start_s: float | None = None,
             tr, _, _ = resample_scalars(t, h.translation_m, grid, h.valid[:, None], options,
                                         name="head.translation")
             kw["head_translation_m"] = tr
+        if h.rotation_precision is not None:
+            # Each key's precision is its window's (the same interpolant, averaged): it only weighs the
+            # keys against one another.
+            pr, _, _ = resample_scalars(t, h.rotation_precision.reshape(len(t), 9), grid, h.valid[:, None],
+                                        options, name="head.rotation_precision")
+            kw["head_precision"] = pr.reshape(-1, 3, 3)
     if take.markers is not None:
         mk = take.markers
         T, N = mk.visible.shape

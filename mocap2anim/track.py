@@ -509,7 +509,7 @@ class _HeadRecorder:
         self.tracker = tracker
         self.camera = camera
         # valid, quat (4,), translation (3,) (NaN without one), error; for the fiducial also both IPPE
-        # candidates: quats (2, 4), translations (2, 3), errors (2,).
+        # candidates: quats (2, 4), translations (2, 3), errors (2,), rotation precisions (2, 3, 3).
         self.rows = Columns()
         self.on_pose: Callable[[Any], None] | None = None    # told of every pose as it is recorded
         self.report_calibration = True
@@ -558,11 +558,12 @@ class _HeadRecorder:
         if hasattr(pose, "candidates_quat"):
             row.update(cand_quat=np.asarray(pose.candidates_quat, np.float64).reshape(2, 4),
                        cand_translation=np.asarray(pose.candidates_translation_m, np.float64).reshape(2, 3),
-                       cand_error=np.asarray(pose.candidates_error_px, np.float64).reshape(2))
+                       cand_error=np.asarray(pose.candidates_error_px, np.float64).reshape(2),
+                       cand_precision=np.asarray(pose.candidates_precision, np.float64).reshape(2, 3, 3))
         else:
             self._all_candidates = False
             row.update(cand_quat=np.full((2, 4), np.nan), cand_translation=np.full((2, 3), np.nan),
-                       cand_error=np.full(2, np.nan))
+                       cand_error=np.full(2, np.nan), cand_precision=np.full((2, 3, 3), np.nan))
         return row
 
     def result(self) -> HeadTrack:
@@ -572,19 +573,21 @@ class _HeadRecorder:
         T, spooled = len(r), r.spooled
         quat, valid, error = r.column("quat", (4,)), r.column("valid", (), bool), r.column("error")
         translation = r.column("translation", (3,)) if self._has_translation else None
+        precision = None
         if T and self._all_candidates and self.method == "fiducial":
             # The square's two poses per frame, decided over the whole take.
             from .head.fiducial import choose_branches
 
             cq, ct = r.column("cand_quat", (2, 4)), r.column("cand_translation", (2, 3))
-            ce = r.column("cand_error", (2,))
+            ce, cp = r.column("cand_error", (2,)), r.column("cand_precision", (2, 3, 3))
             pick = choose_branches(cq, ce)
             release(cq)                             # read whole by the Viterbi pass
             release(ce)
             quat = output_like(T, (4,), np.float64, spooled)
             translation = output_like(T, (3,), np.float64, spooled)
             error = output_like(T, (), np.float64, spooled)
-            for out, cand in ((quat, cq), (translation, ct), (error, ce)):
+            precision = output_like(T, (3, 3), np.float64, spooled)
+            for out, cand in ((quat, cq), (translation, ct), (error, ce), (precision, cp)):
                 for _, rows, part, chosen, ok in row_blocks(out, cand, pick, valid):
                     seen = ok.reshape(-1, *[1] * (rows.ndim - 1))
                     rows[...] = np.where(seen, part[np.arange(len(part)), chosen], np.nan)
@@ -594,7 +597,7 @@ class _HeadRecorder:
         return HeadTrack(method=self.method, quat_wxyz=quat, euler_deg=euler, valid=valid,
                          translation_m=translation, error_px=error,
                          camera_matrix=None if self.camera is None else self.camera.matrix,
-                         tag_board=None if board is None else board.to_json())
+                         tag_board=None if board is None else board.to_json(), rotation_precision=precision)
 
 
 def _camera_for(options: TrackOptions, width_px: int, height_px: int) -> Camera:

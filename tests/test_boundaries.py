@@ -16,7 +16,7 @@ NUMPY_ONLY = ["mocap2anim", "mocap2anim.take", "mocap2anim.timestamps", "mocap2a
               "mocap2anim.errors", "mocap2anim.progress", "mocap2anim.axes",
               "mocap2anim.timeline", "mocap2anim.mpeg4", "mocap2anim.retarget", "mocap2anim.animation",
               "mocap2anim.gaze", "mocap2anim.fdp", "mocap2anim.export.take_export", "mocap2anim.rates",
-              "mocap2anim.spool"]
+              "mocap2anim.spool", "mocap2anim.rotation_spline"]
 # Everything else may use cv2/scipy/av, but never bpy or pxr.
 NO_DCC = ["mocap2anim.frames", "mocap2anim.track", "mocap2anim.cli", "mocap2anim.camera",
           "mocap2anim.head.fiducial", "mocap2anim.head.pattern_ecc", "mocap2anim.head.tag_board",

@@ -143,7 +143,8 @@ def test_chunks_loaded_from_disk_stitch_into_a_take_on_disk(tmp_path):
         h, m, p = whole.head, whole.markers, whole.pupils
         parts.append(Take(replace(whole.source, frame_count=hi - lo), whole.time_s[lo:hi],
                           HeadTrack(h.method, h.quat_wxyz[lo:hi], h.euler_deg[lo:hi], h.valid[lo:hi],
-                                    rows(h.translation_m, lo, hi), rows(h.error_px, lo, hi)),
+                                    rows(h.translation_m, lo, hi), rows(h.error_px, lo, hi),
+                                    rotation_precision=rows(h.rotation_precision, lo, hi)),
                           MarkerTracks(m.names, m.xy_px[lo:hi], m.visible[lo:hi]),
                           PupilTracks(*(getattr(p, a)[lo:hi] for a in ("left_px", "right_px", "gaze_left_deg",
                                                                          "gaze_right_deg", "blink"))),

@@ -30,6 +30,9 @@ def make_take(rng, T=50, N=3) -> Take:
     trans[~valid] = np.nan
     err = rng.uniform(0, 2, T)
     err[~valid] = np.nan
+    half = rng.normal(size=(T, 3, 3))
+    precision = half @ half.transpose(0, 2, 1) * 1e4
+    precision[~valid] = np.nan
     visible = rng.random((T, N)) > 0.1
     xy = rng.uniform(0, 640, (T, N, 2))
     xy[~visible] = np.nan
@@ -43,7 +46,7 @@ def make_take(rng, T=50, N=3) -> Take:
                         timing=TimingFindings(vfr=True, gaps=(Gap(7, 0.7, 0.9, 5),), duplicates=(3,),
                                               median_interval_s=0.033))
     return Take(source=source, time_s=time_s,
-                head=HeadTrack("fiducial", quat, euler, valid, trans, err),
+                head=HeadTrack("fiducial", quat, euler, valid, trans, err, rotation_precision=precision),
                 markers=MarkerTracks(("8.4", "8.3", "2.1")[:N], xy, visible),
                 pupils=PupilTracks(left, right, gl, gr, blink),
                 options={"track": {"head": "fiducial"}})
@@ -52,7 +55,8 @@ def make_take(rng, T=50, N=3) -> Take:
 def assert_takes_equal(a: Take, b: Take):
     assert a.source == b.source
     np.testing.assert_array_equal(a.time_s, b.time_s)
-    for block, fields in (("head", ("quat_wxyz", "euler_deg", "valid", "translation_m", "error_px")),
+    for block, fields in (("head", ("quat_wxyz", "euler_deg", "valid", "translation_m", "error_px",
+                                    "rotation_precision")),
                           ("markers", ("xy_px", "visible")),
                           ("pupils", ("left_px", "right_px", "gaze_left_deg", "gaze_right_deg", "blink"))):
         for f in fields:

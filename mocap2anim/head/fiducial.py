@@ -40,7 +40,7 @@ from typing import Iterable
 import cv2
 import numpy as np
 
-from ..axes import euler_seed_from_quat, quat_angle_between, quat_from_matrix
+from ..axes import euler_seed_from_quat, matrix_from_quat, quat_angle_between, quat_from_matrix
 from ..aruco import DICTIONARIES, aruco_dictionary
 from ..camera import Camera
 from ..errors import InputError
@@ -49,7 +49,7 @@ from .tag_board import TagBoard, square_corners
 
 __all__ = ["DICTIONARIES", "aruco_dictionary", "FiducialPose", "FiducialTracker", "choose_branches",
            "TagBoard",
-           "AMBIGUITY_RATIO", "MARKER_TO_HEAD", "align_marker", "REFINEMENTS"]
+           "AMBIGUITY_RATIO", "MARKER_TO_HEAD", "align_marker", "REFINEMENTS", "rotation_precision"]
 
 #: The lower-error IPPE pose wins outright only when the other's error is this many times larger
 #: and at least :data:`AMBIGUITY_MARGIN_PX` larger (corner noise alone can swap two close errors).
@@ -220,6 +220,11 @@ class FiducialPose:
     candidates_error_px : (2,) float array
     tags : int
         How many tags the pose rests on (more than one on a board of tags).
+    rotation_precision : (3, 3) float array
+        How well the rotation is determined (:func:`rotation_precision`: its inverse covariance for one
+        pixel of corner noise, in the head's own axes); NaN when not found.
+    candidates_precision : (2, 3, 3) float array
+        The same for each of ``candidates_quat``.
     """
 
     found: bool
@@ -234,11 +239,55 @@ class FiducialPose:
     candidates_translation_m: np.ndarray = field(default_factory=lambda: np.full((2, 3), np.nan))
     candidates_error_px: np.ndarray = field(default_factory=lambda: np.full(2, np.nan))
     tags: int = 1
+    rotation_precision: np.ndarray = field(default_factory=lambda: np.full((3, 3), np.nan))
+    candidates_precision: np.ndarray = field(default_factory=lambda: np.full((2, 3, 3), np.nan))
 
     @property
     def euler_deg(self) -> np.ndarray:
         """The seed's (alpha, beta, gamma), degrees."""
         return euler_seed_from_quat(self.quat_wxyz)
+
+
+def rotation_precision(object_m: np.ndarray, quat_wxyz: np.ndarray, translation_m: np.ndarray,
+                       camera_matrix: np.ndarray) -> np.ndarray:
+    """(3, 3) the precision (inverse covariance) of a pose's rotation for corners measured with one
+    pixel of noise in each coordinate, in rad^-2: the Fisher information of the corners' pinhole
+    projection, its translation marginalised out (the Schur complement), for a rotation perturbed in
+    the head's own axes (R exp(d)).
+
+    A square facing the camera has most of it about its normal and little about the axes in its plane
+    (there a degree of tilt moves its corners by hundredths of a pixel); the animation path weighs each
+    frame's rotation by it (:func:`mocap2anim.rotation_spline.spline_quats`). Lens distortion is left
+    out: it changes the precision by a few percent, not its shape.
+
+    Parameters
+    ----------
+    object_m : (N, 3) float array
+        The corners the pose was solved on, in the tag's (or board's) frame, metres.
+    quat_wxyz : (4,) float array
+        The head's rotation in the camera frame (the tag's frame turned by :data:`MARKER_TO_HEAD`).
+    translation_m : (3,) float array
+        The tag's (board's) origin in the camera frame.
+    camera_matrix : (3, 3) float array
+    """
+    R = matrix_from_quat(np.asarray(quat_wxyz, np.float64)) @ MARKER_TO_HEAD     # the tag's frame
+    P = np.asarray(object_m, np.float64).reshape(-1, 3)
+    X = P @ R.T + np.asarray(translation_m, np.float64).reshape(3)                 # (N, 3) camera frame
+    fx, fy = float(camera_matrix[0, 0]), float(camera_matrix[1, 1])
+    z = X[:, 2]
+    D = np.zeros((len(P), 2, 3))                                # d(u, v) / dX
+    D[:, 0, 0], D[:, 0, 2] = fx / z, -fx * X[:, 0] / z ** 2
+    D[:, 1, 1], D[:, 1, 2] = fy / z, -fy * X[:, 1] / z ** 2
+    # dX/dd for R exp([d]x) (d in the tag's axes) is -R [P]x; dX/dt is the identity.
+    skew = np.zeros((len(P), 3, 3))
+    skew[:, 0, 1], skew[:, 0, 2], skew[:, 1, 2] = -P[:, 2], P[:, 1], -P[:, 0]
+    skew -= skew.transpose(0, 2, 1)
+    J = np.concatenate([D @ (-R @ skew), D], axis=2).reshape(-1, 6)      # (2N, 6)
+    F = J.T @ J
+    F_rr, F_rt, F_tt = F[:3, :3], F[:3, 3:], F[3:, 3:]
+    tag_axes = F_rr - F_rt @ np.linalg.solve(F_tt, F_rt.T)
+    # The head's axes: R_head exp(d_h) = R_tag exp(M d_h) M, so d_tag = M d_h.
+    return MARKER_TO_HEAD.T @ tag_axes @ MARKER_TO_HEAD
 
 
 #: :func:`choose_branches`: the reprojection noise (px) and the frame-to-frame turn (deg) that cost one unit.
@@ -458,23 +507,27 @@ class FiducialTracker:
             return _lost("pose could not be solved")
         errors = np.ravel(errors) if errors is not None else np.zeros(n)
         quats = list(quat_from_matrix(np.array([cv2.Rodrigues(r)[0] @ MARKER_TO_HEAD for r in rvecs])))
-        return self._pose(quats, [np.ravel(t) for t in tvecs], errors, corners, mid)
+        return self._pose(quats, [np.ravel(t) for t in tvecs], errors, corners, mid, self._object)
 
     def _pose(self, quats: list[np.ndarray], translations: list[np.ndarray], errors: np.ndarray,
-              corners: np.ndarray, marker_id: int, tags: int = 1) -> FiducialPose:
-        """The frame's result from its candidate poses (at most two are kept)."""
+              corners: np.ndarray, marker_id: int, object_m: np.ndarray, tags: int = 1) -> FiducialPose:
+        """The frame's result from its candidate poses (at most two are kept); ``object_m`` (N, 3) are
+        the corners they were solved on, in the tag's (board's) frame."""
         best = self._choose(quats, errors)
         q = quats[best]
         if self._previous is not None and np.dot(q, self._previous) < 0:
             q = -q   # keep the sign continuous through the sequence
         self._previous = q
         cq, ct, ce = np.full((2, 4), np.nan), np.full((2, 3), np.nan), np.full(2, np.nan)
+        cp = np.full((2, 3, 3), np.nan)
         for slot, k in enumerate([best] + [k for k in range(min(len(quats), 2)) if k != best]):
             qk = quats[k] if np.dot(quats[k], q) >= 0 else -quats[k]
             cq[slot], ct[slot], ce[slot] = qk, translations[k], errors[k]
-        return FiducialPose(True, q, np.asarray(translations[best], np.float64), float(errors[best]), corners,
+            cp[slot] = rotation_precision(object_m, qk, ct[slot], self.camera.matrix)
+        return FiducialPose(True, q, ct[0].copy(), float(errors[best]), corners,
                             marker_id, self._ambiguous, candidates_quat=cq, candidates_translation_m=ct,
-                            candidates_error_px=ce, tags=tags)
+                            candidates_error_px=ce, tags=tags, rotation_precision=cp[0].copy(),
+                            candidates_precision=cp)
 
     def _board_pose(self, grey: np.ndarray) -> FiducialPose:
         """One pose from every tag of the board that is seen.
@@ -552,7 +605,9 @@ class FiducialTracker:
         quats = list(quat_from_matrix(np.array([k[1] @ MARKER_TO_HEAD for k in kept])))
         largest = max(corners_by_tag, key=lambda kc: sides[kc[0]])
         return self._pose(quats, [k[2] for k in kept], np.array([k[0] for k in kept]),
-                          largest[1], board.ids[largest[0]], tags=len(corners_by_tag))
+                          largest[1], board.ids[largest[0]],
+                          np.concatenate([board.corners_m[k] for k, _ in corners_by_tag]),
+                          tags=len(corners_by_tag))
 
     def _refine_board(self, seeds: Iterable, corners_by_tag, first_good_fit: bool = False
                       ) -> list[tuple[float, np.ndarray, np.ndarray, np.ndarray]]:

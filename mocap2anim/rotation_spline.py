@@ -1,0 +1,219 @@
+"""A smoothing spline on the rotation group, each frame weighted by how well it was measured.
+
+A square fiducial measures its rotation well about the axis it faces the camera along and badly about
+the two in its plane while it faces the camera (a tilt of a degree moves its corners by a hundredth of a
+pixel there), and those two are the axes a performer turns the head about. A smoother that weighs
+every frame alike must either leave the near-frontal frames' tenths of a degree in the keys or smooth
+the well-measured turns away with them. :func:`spline_quats` takes each frame's precision (the inverse
+covariance of its rotation, ``head.rotation_precision`` of a take) and fits one trajectory to all of
+them: where a frame is well measured the trajectory follows it, where it is not the trajectory is
+carried by its neighbours, through the frames that saw the turn well.
+
+The fit is the rotation analogue of a cubic smoothing spline (Reinsch 1967): it minimises
+
+    sum_k e_k' P_k e_k + lam * sum_k |a_{k+1} - a_k|^2
+
+over the trajectory x, with e_k = log(x_k^-1 q_k) each frame's residual in its own axes, P_k its
+precision and a_k = log(x_k^-1 x_{k+1}) the turn from one frame to the next: the change of angular
+velocity is penalised, as a spline penalises curvature. Its equivalent kernel is symmetric (zero phase)
+and of fourth order inside a take, and at the ends of a take (or of a run between gaps) it follows the
+frames near the end with a straight line, not a polynomial extrapolated from one side: that is where a
+local polynomial fit is noisiest, and an animator measures every key from a take's first one.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .axes import (matrix_from_quat, quat_conjugate, quat_from_rotvec, quat_make_continuous,
+                   quat_multiply, rotvec_from_quat)
+
+#: Gauss-Newton steps of the fit, at most (each one linearises about the last trajectory), and the
+#: step (degrees) after which the fit stops: the turns between frames are a few degrees, so the second
+#: step is about a hundredth of a degree and the third ten thousandths.
+ITERATIONS = 3
+STEP_TOLERANCE_DEG = 0.02
+#: The difference of the turns between frames that is penalised, as its coefficients on the corrections
+#: of consecutive frames: (1, -2, 1) the change of angular velocity (a cubic spline, straight at the
+#: ends), (-1, 3, -3, 1) the change of angular acceleration (a quintic one, bending at the ends as the
+#: frames near them do).
+PENALTY = (1.0, -2.0, 1.0)
+#: No frame weighs less in any direction than this fraction of a typical frame's worst-measured one, so
+#: the spline reaches at most 1/0.25 ** 1/4 = 1.4 bandwidths from a frame. A tag facing the camera at a
+#: take's first frame is measured ten times worse than a typical frame; carried by frames that far off
+#: the end of a take, a turn's curvature biases it (a noise-free sway's first key by 0.41 deg without
+#: the floor, 0.21 with it; on rendered sways the keys are as good either way).
+PRECISION_FLOOR = 0.25
+
+
+
+def spline_quats(q: np.ndarray, precision: np.ndarray | None, bandwidth_frames: float,
+                 weights: np.ndarray | None = None) -> np.ndarray:
+    """Rotations smoothed by a precision-weighted smoothing spline (zero phase).
+
+    Parameters
+    ----------
+    q : (T, 4) float array
+        Unit quaternions (w, x, y, z), NaN rows where lost. Each run of finite rows between NaN rows is
+        fitted on its own; NaN rows stay NaN, and a run with fewer than two weighted frames (or three
+        frames) is returned as it is.
+    precision : (T, 3, 3) float array or None
+        Each frame's precision (inverse covariance) of its rotation, in the rotation's own axes (a
+        perturbation q exp(d)); any common scale. None: the same in every direction and frame.
+        Rows that are not finite, or not positive definite, weigh nothing.
+    bandwidth_frames : float
+        How far the spline reaches, in frames, for a direction measured with the take's typical
+        precision in its worst-measured direction (the median over frames of the smallest eigenvalue):
+        the penalty is ``bandwidth_frames ** 4`` times that precision. A direction measured n times
+        better is smoothed over n ** -1/4 of it, one measured n times worse over n ** 1/4 of it.
+        <= 0 returns a copy.
+    weights : (T,) float array, optional
+        Each frame's weight besides its precision, in [0, 1]: a robustness weight
+        (:func:`mocap2anim.animation.robust_weights`), so that a frame unlike its neighbours (a take's
+        first frame is an I-frame, coded unlike the frames after it) does not pull its key.
+
+    Returns
+    -------
+    (T, 4) float array
+    """
+    q = quat_make_continuous(np.asarray(q, np.float64))
+    if bandwidth_frames <= 0:
+        return q
+    T = len(q)
+    finite = np.isfinite(q).all(axis=1)
+    P = normalised_precision(precision, finite, T)
+    if weights is not None:
+        P = P * np.clip(np.nan_to_num(np.asarray(weights, np.float64)), 0.0, 1.0)[:, None, None]
+    lam = float(bandwidth_frames) ** (2 * (len(PENALTY) - 1))
+    out = q.copy()
+    weighted = np.trace(P, axis1=1, axis2=2) > 0
+    for start, stop in _runs(finite):
+        if stop - start < len(PENALTY) or weighted[start:stop].sum() < 2:
+            continue
+        out[start:stop] = _fit(q[start:stop], P[start:stop], lam)
+    return quat_make_continuous(out)
+
+
+def normalised_precision(precision: np.ndarray | None, finite: np.ndarray, T: int) -> np.ndarray:
+    """(T, 3, 3) precisions over the median of their smallest eigenvalue, none below
+    :data:`PRECISION_FLOOR` in any direction (identity rows for None; zero rows where a precision is
+    missing or not positive definite)."""
+    if precision is None:
+        return np.broadcast_to(np.eye(3), (T, 3, 3)).copy()
+    P = np.asarray(precision, np.float64).reshape(T, 3, 3)
+    P = 0.5 * (P + P.transpose(0, 2, 1))
+    ok = finite & np.isfinite(P).all(axis=(1, 2))
+    smallest = np.full(T, np.nan)
+    if ok.any():
+        smallest[ok] = np.linalg.eigvalsh(P[ok])[:, 0]
+    ok &= smallest > 0
+    if not ok.any():
+        return np.broadcast_to(np.eye(3), (T, 3, 3)).copy()
+    scale = float(np.median(smallest[ok]))
+    P = np.where(ok[:, None, None], P / scale, 0.0)
+    w, v = np.linalg.eigh(P[ok])
+    P[ok] = (v * np.maximum(w, PRECISION_FLOOR)[:, None, :]) @ v.transpose(0, 2, 1)
+    return P
+
+
+def _runs(finite: np.ndarray) -> list[tuple[int, int]]:
+    """[start, stop) of each run of True."""
+    edges = np.diff(np.concatenate([[0], finite.astype(np.int8), [0]]))
+    return list(zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)))
+
+
+def _fit(meas: np.ndarray, P: np.ndarray, lam: float) -> np.ndarray:
+    """(n, 4) the spline through one run of measurements (n, 4) with precisions (n, 3, 3): Gauss-Newton
+    on the corrections d_k of the trajectory x_k exp(d_k), from the measurements themselves."""
+    n = len(meas)
+    x = meas.copy()
+    c = np.array(PENALTY)
+    m = len(c)
+    for _ in range(ITERATIONS):
+        rel = quat_multiply(quat_conjugate(x), meas)            # x_k^-1 q_k
+        e = rotvec_from_quat(rel)                               # (n, 3) residuals, x_k's axes
+        A = matrix_from_quat(rel)
+        W = A @ P @ A.transpose(0, 2, 1)                        # each precision in x_k's axes
+        turns = rotvec_from_quat(quat_multiply(quat_conjugate(x[:-1]), x[1:]))    # (n-1, 3)
+        b = np.diff(turns, n=m - 2, axis=0)                     # (n-m+1, 3) the penalised differences
+        # Normal equations (W + lam D'D) d = W e - lam D' b, D the differences of order len(PENALTY) - 1
+        # of the d_k (to first order a turn moves by d_{k+1} - d_k).
+        rhs = np.einsum("kij,kj->ki", W, e)
+        for j, cj in enumerate(c):
+            rhs[j: n - m + 1 + j] -= lam * cj * b
+        d = _solve_banded_system(W, lam, c, rhs.ravel()).reshape(n, 3)
+        x = quat_multiply(x, quat_from_rotvec(d))
+        if np.abs(d).max() < np.deg2rad(STEP_TOLERANCE_DEG):
+            break
+    return x
+
+
+def _solve_banded_system(W: np.ndarray, lam: float, c: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """Solve (blockdiag(W) + lam * kron(D'D, I3)) d = rhs, W (n, 3, 3), D the (n-m+1, n) difference
+    whose rows are ``c`` (m,), as a symmetric band: frames k and k+m-1 are 3(m-1) unknowns apart."""
+    n, m = len(W), len(c)
+    u = 3 * (m - 1) + 2
+    ab = np.zeros((u + 1, 3 * n))                   # upper form: ab[u + i - j, j] = M[i, j], i <= j
+    for i in range(3):                              # each frame's own precision
+        for j in range(i, 3):
+            ab[u - (j - i), np.arange(n) * 3 + j] += W[:, i, j]
+    # D'D by frames: row k of D is c at frames k .. k+m-1; dtd[off, j] = (D'D)[j - off, j].
+    dtd = np.zeros((m, n))
+    rows = np.arange(n - m + 1)
+    for r in range(m):
+        for s in range(r, m):
+            dtd[s - r, rows + s] += c[r] * c[s]
+    for off in range(m):
+        for axis in range(3):
+            ab[u - 3 * off, np.arange(off, n) * 3 + axis] += lam * dtd[off, off:]
+    ab[u] += 1e-12 * max(1.0, float(ab[u].max()))
+    return solve_symmetric_band(ab, rhs)
+
+
+def solve_symmetric_band(ab: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """x with M x = rhs for a symmetric positive definite band matrix M in LAPACK's upper form
+    (``ab[u + i - j, j] = M[i, j]``, (u + 1, N)): ``scipy.linalg.solveh_banded`` where scipy is
+    installed, else :func:`_solve_band_numpy` (the take path needs numpy only: Blender's Python)."""
+    try:
+        from scipy.linalg import solveh_banded
+    except ImportError:
+        return _solve_band_numpy(ab, rhs)
+    return solveh_banded(ab, rhs, lower=False, check_finite=False)
+
+
+def _solve_band_numpy(ab: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """:func:`solve_symmetric_band` by a band Cholesky factorisation, column by column in plain Python
+    floats (a band this narrow is a few dozen multiply-adds per unknown: numpy's per-call cost would
+    be most of the time)."""
+    u, N = ab.shape[0] - 1, ab.shape[1]
+    # cols[j][d] = M[j + d, j] (lower form), becoming L[j + d, j]; zero-padded past the end.
+    lower = np.zeros((N + u, u + 1))
+    for d in range(min(u, N - 1) + 1):
+        lower[: N - d, d] = ab[u - d, d:]
+    cols = lower.tolist()
+    for j in range(N):
+        c = cols[j]
+        root = c[0] ** 0.5
+        c[0] = root
+        for d in range(1, u + 1):
+            c[d] /= root
+        for p in range(1, u + 1):              # the trailing band loses column j's outer product
+            cp = c[p]
+            if cp != 0.0:
+                target = cols[j + p]
+                for q in range(u + 1 - p):
+                    target[q] -= c[p + q] * cp
+    y = [float(v) for v in rhs]
+    for j in range(N):                          # L y = rhs
+        c = cols[j]
+        y[j] /= c[0]
+        yj = y[j]
+        for d in range(1, min(u, N - 1 - j) + 1):
+            y[j + d] -= c[d] * yj
+    for j in range(N - 1, -1, -1):              # L' x = y
+        c = cols[j]
+        acc = y[j]
+        for d in range(1, min(u, N - 1 - j) + 1):
+            acc -= c[d] * y[j + d]
+        y[j] = acc / c[0]
+    return np.array(y)
