@@ -97,9 +97,11 @@ def warn_out_of_order(take) -> bool:
 
 #: Gaussian sigma (seconds) of the head pose that is taken out of the facial markers.
 POSE_SMOOTHING_S = 0.067
-#: Gaussian sigma (seconds, zero phase, :func:`smooth_quats`) of the keyed head rotation, per head
-#: tracker. A square fiducial's frames jitter by tenths of a degree (its corners' noise, most near
-#: frontal): 0.05 s takes the rendered performer's frame-to-frame jitter from 0.19 to 0.06 deg median.
+#: Smoothing of the keyed head rotation (seconds, zero phase), per head tracker: the reach of the
+#: precision-weighted spline (:func:`mocap2anim.rotation_spline.spline_quats`) where the take has
+#: precisions, else the Gaussian sigma of :func:`smooth_quats`. A square fiducial's frames jitter by
+#: tenths of a degree (its corners' noise, most near frontal): 0.05 s takes the rendered performer's
+#: frame-to-frame jitter from 0.19 to 0.04 deg median (0.06 with the local quadratic).
 HEAD_SMOOTHING_S = {"fiducial": 0.05}
 
 
@@ -381,8 +383,10 @@ def animation_from_take(take, fps: Fraction | int | str = 24, mapping: str | Sha
         (:func:`mocap2anim.gaze.gaze_from_pose`); else, and where the head is lost, a 2D similarity on
         the rigid markers (:func:`mocap2anim.mpeg4.stabilise_points`).
     head_smoothing_s : float, optional
-        Gaussian sigma (seconds, zero phase) of the keyed head rotation; default per head tracker
-        (:data:`HEAD_SMOOTHING_S`: a fiducial's near-frontal frames jitter by degrees), 0 for none.
+        Smoothing (seconds, zero phase) of the keyed head rotation: the reach of the precision-weighted
+        spline where the take records each frame's rotation precision (a fiducial's), else the sigma of
+        :func:`smooth_quats`; default per head tracker (:data:`HEAD_SMOOTHING_S`: a fiducial's
+        near-frontal frames jitter by degrees), 0 for none.
 
     Returns
     -------

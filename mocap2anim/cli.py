@@ -116,8 +116,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="zero-phase One-Euro smoothing: cut-off at rest in Hz (e.g. 1.5), optional speed "
                         "coefficient")
     e.add_argument("--head-smoothing", metavar="S", type=_seconds,
-                   help="zero-phase smoothing of the keyed head rotation, Gaussian sigma in seconds (default "
-                        "0.05 for --head fiducial takes, else 0; 0 turns it off)")
+                   help="zero-phase smoothing of the keyed head rotation, seconds: the reach of a spline "
+                        "that weighs each frame by its measured precision (a fiducial take's), else a "
+                        "Gaussian sigma (default 0.05 for --head fiducial takes, else 0; 0 turns it off)")
     e.add_argument("--no-sound", dest="sound", action="store_false",
                    help="leave the source's sound out (default: OUT.wav beside the output, in the .blend's "
                         "sequencer or the USD's SpatialAudio prim, on the keys' clock)")

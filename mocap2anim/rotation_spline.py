@@ -33,11 +33,12 @@ from .axes import (matrix_from_quat, quat_conjugate, quat_from_rotvec, quat_make
 #: step is about a hundredth of a degree and the third ten thousandths.
 ITERATIONS = 3
 STEP_TOLERANCE_DEG = 0.02
-#: The difference of the turns between frames that is penalised, as its coefficients on the corrections
-#: of consecutive frames: (1, -2, 1) the change of angular velocity (a cubic spline, straight at the
-#: ends), (-1, 3, -3, 1) the change of angular acceleration (a quintic one, bending at the ends as the
-#: frames near them do).
-PENALTY = (1.0, -2.0, 1.0)
+#: :func:`_penalty_rows`: an end of a run bends (its last ``END_FRAMES`` bandwidths penalise the change of
+#: angular acceleration, not of velocity) where its frames' median worst-direction precision is at least
+#: this, in a typical frame's (a tag facing the camera has 0.1; a board of tags, or a tag turned 30
+#: deg, about 1).
+END_FRAMES = 2.0
+END_BEND_PRECISION = 0.5
 #: No frame weighs less in any direction than this fraction of a typical frame's worst-measured one, so
 #: the spline reaches at most 1/0.25 ** 1/4 = 1.4 bandwidths from a frame. A tag facing the camera at a
 #: take's first frame is measured ten times worse than a typical frame; carried by frames that far off
@@ -84,13 +85,12 @@ def spline_quats(q: np.ndarray, precision: np.ndarray | None, bandwidth_frames: 
     P = normalised_precision(precision, finite, T)
     if weights is not None:
         P = P * np.clip(np.nan_to_num(np.asarray(weights, np.float64)), 0.0, 1.0)[:, None, None]
-    lam = float(bandwidth_frames) ** (2 * (len(PENALTY) - 1))
     out = q.copy()
     weighted = np.trace(P, axis1=1, axis2=2) > 0
     for start, stop in _runs(finite):
-        if stop - start < len(PENALTY) or weighted[start:stop].sum() < 2:
+        if stop - start < 3 or weighted[start:stop].sum() < 2:
             continue
-        out[start:stop] = _fit(q[start:stop], P[start:stop], lam)
+        out[start:stop] = _fit(q[start:stop], P[start:stop], float(bandwidth_frames))
     return quat_make_continuous(out)
 
 
@@ -122,50 +122,89 @@ def _runs(finite: np.ndarray) -> list[tuple[int, int]]:
     return list(zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)))
 
 
-def _fit(meas: np.ndarray, P: np.ndarray, lam: float) -> np.ndarray:
+def _penalty_rows(P: np.ndarray, bandwidth_frames: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The penalised differences of one run of n frames (precisions P (n, 3, 3)): (first frame (R,),
+    coefficients on the corrections of frames k .. k+3 (R, 4), weights (R,)).
+
+    The change of angular velocity ((1, -2, 1), weight bandwidth^4) everywhere, except at an end whose
+    frames are measured well (their median worst-direction precision at least :data:`END_BEND_PRECISION`):
+    there, over the last :data:`END_FRAMES` bandwidths, the change of angular acceleration ((-1, 3, -3,
+    1), weight bandwidth^6), so that the fit bends there as the frames do (a sway cut off mid-swing) rather
+    than go straight. At an end measured badly (a tag facing the camera) it goes straight: a curve
+    through one side's noisy frames would swing."""
+    n = len(P)
+    second = np.arange(n - 2)
+    ends = max(2, int(np.ceil(END_FRAMES * bandwidth_frames)))
+    worst = np.linalg.eigvalsh(P)[:, 0]
+    bend_start = bend_end = False
+    if n >= 2 * ends + 6:
+        bend_start = bool(np.median(worst[: ends + 3]) >= END_BEND_PRECISION)
+        bend_end = bool(np.median(worst[-(ends + 3):]) >= END_BEND_PRECISION)
+    third = []
+    if bend_start:
+        second = second[second >= ends]
+        third.append(np.arange(ends))
+    if bend_end:
+        second = second[second <= n - 3 - ends]
+        third.append(np.arange(n - 3 - ends, n - 3))
+    k3 = np.concatenate(third) if third else np.zeros(0, int)
+    first = np.concatenate([second, k3])
+    coeffs = np.concatenate([np.tile([1.0, -2.0, 1.0, 0.0], (len(second), 1)),
+                             np.tile([-1.0, 3.0, -3.0, 1.0], (len(k3), 1))])
+    weights = np.concatenate([np.full(len(second), float(bandwidth_frames) ** 4),
+                              np.full(len(k3), float(bandwidth_frames) ** 6)])
+    return first, coeffs, weights
+
+
+def _fit(meas: np.ndarray, P: np.ndarray, bandwidth_frames: float) -> np.ndarray:
     """(n, 4) the spline through one run of measurements (n, 4) with precisions (n, 3, 3): Gauss-Newton
     on the corrections d_k of the trajectory x_k exp(d_k), from the measurements themselves."""
     n = len(meas)
     x = meas.copy()
-    c = np.array(PENALTY)
-    m = len(c)
+    first, coeffs, weights = _penalty_rows(P, bandwidth_frames)
+    # A row's coefficients on the turns between frames (g with c_j = g_{j-1} - g_j): (-1, 1, 0) for the
+    # change of angular velocity, (1, -2, 1) for the change of acceleration.
+    g = -np.cumsum(coeffs[:, :3], axis=1)
+    frames = first[:, None] + np.arange(4)[None, :]
     for _ in range(ITERATIONS):
         rel = quat_multiply(quat_conjugate(x), meas)            # x_k^-1 q_k
         e = rotvec_from_quat(rel)                               # (n, 3) residuals, x_k's axes
         A = matrix_from_quat(rel)
         W = A @ P @ A.transpose(0, 2, 1)                        # each precision in x_k's axes
-        turns = rotvec_from_quat(quat_multiply(quat_conjugate(x[:-1]), x[1:]))    # (n-1, 3)
-        b = np.diff(turns, n=m - 2, axis=0)                     # (n-m+1, 3) the penalised differences
-        # Normal equations (W + lam D'D) d = W e - lam D' b, D the differences of order len(PENALTY) - 1
-        # of the d_k (to first order a turn moves by d_{k+1} - d_k).
-        rhs = np.einsum("kij,kj->ki", W, e)
-        for j, cj in enumerate(c):
-            rhs[j: n - m + 1 + j] -= lam * cj * b
-        d = _solve_banded_system(W, lam, c, rhs.ravel()).reshape(n, 3)
+        turns = np.vstack([rotvec_from_quat(quat_multiply(quat_conjugate(x[:-1]), x[1:])), np.zeros((2, 3))])
+        b = np.einsum("rj,rjk->rk", g, turns[frames[:, :3]])   # (R, 3) the penalised differences
+        # Normal equations (W + D' L D) d = W e - D' L b, L the rows' weights (to first order a turn
+        # moves by d_{k+1} - d_k).
+        rhs = np.zeros((n + 1, 3))
+        rhs[:n] = np.einsum("kij,kj->ki", W, e)
+        for j in range(4):
+            np.add.at(rhs, np.minimum(frames[:, j], n), -(weights * coeffs[:, j])[:, None] * b)
+        d = _solve_banded_system(W, first, coeffs, weights, rhs[:n].ravel()).reshape(n, 3)
         x = quat_multiply(x, quat_from_rotvec(d))
         if np.abs(d).max() < np.deg2rad(STEP_TOLERANCE_DEG):
             break
     return x
 
 
-def _solve_banded_system(W: np.ndarray, lam: float, c: np.ndarray, rhs: np.ndarray) -> np.ndarray:
-    """Solve (blockdiag(W) + lam * kron(D'D, I3)) d = rhs, W (n, 3, 3), D the (n-m+1, n) difference
-    whose rows are ``c`` (m,), as a symmetric band: frames k and k+m-1 are 3(m-1) unknowns apart."""
-    n, m = len(W), len(c)
-    u = 3 * (m - 1) + 2
+def _solve_banded_system(W: np.ndarray, first: np.ndarray, coeffs: np.ndarray, weights: np.ndarray,
+                         rhs: np.ndarray) -> np.ndarray:
+    """Solve (blockdiag(W) + kron(D' L D, I3)) d = rhs, W (n, 3, 3), D's rows ``coeffs`` (R, 4) on frames
+    ``first`` .. ``first`` + 3 weighted by ``weights`` (R,), as a symmetric band: frames k and k+3 are
+    nine unknowns apart."""
+    n = len(W)
+    u = 11
     ab = np.zeros((u + 1, 3 * n))                   # upper form: ab[u + i - j, j] = M[i, j], i <= j
     for i in range(3):                              # each frame's own precision
         for j in range(i, 3):
             ab[u - (j - i), np.arange(n) * 3 + j] += W[:, i, j]
-    # D'D by frames: row k of D is c at frames k .. k+m-1; dtd[off, j] = (D'D)[j - off, j].
-    dtd = np.zeros((m, n))
-    rows = np.arange(n - m + 1)
-    for r in range(m):
-        for s in range(r, m):
-            dtd[s - r, rows + s] += c[r] * c[s]
-    for off in range(m):
+    # D'LD by frames: dtd[off, j] = (D'LD)[j - off, j] (zero-padded past the last frame).
+    dtd = np.zeros((4, n + 3))
+    for r in range(4):
+        for s_ in range(r, 4):
+            np.add.at(dtd[s_ - r], first + s_, weights * coeffs[:, r] * coeffs[:, s_])
+    for off in range(4):
         for axis in range(3):
-            ab[u - 3 * off, np.arange(off, n) * 3 + axis] += lam * dtd[off, off:]
+            ab[u - 3 * off, np.arange(off, n) * 3 + axis] += dtd[off, off:n]
     ab[u] += 1e-12 * max(1.0, float(ab[u].max()))
     return solve_symmetric_band(ab, rhs)
 

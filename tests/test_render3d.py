@@ -315,7 +315,8 @@ def test_fiducial_head_keys_are_smoothed_without_lag(performer):
         errs[label] = np.rad2deg(quat_angle_between(q, rel_truth))
         off = quat_multiply(quat_conjugate(rel_truth), q)              # the error rotation per frame
         jitter[label] = np.rad2deg(quat_angle_between(off[1:], off[:-1]))
-    # Measured: jitter median 0.19 -> 0.06 deg, worst frame 1.2 -> 0.89 deg, median error 0.37 both.
+    # Measured: jitter median 0.19 -> 0.04 deg, worst frame 1.2 -> 1.0 deg, median error 0.37 -> 0.38 (the
+    # local quadratic fit before the precision-weighted spline: 0.05, 0.88, 0.37).
     assert np.median(jitter["smoothed"]) < 0.5 * np.median(jitter["raw"]), (np.median(jitter["raw"]),
                                                                             np.median(jitter["smoothed"]))
     assert errs["smoothed"].max() < errs["raw"].max(), (errs["raw"].max(), errs["smoothed"].max())
@@ -336,7 +337,7 @@ def swaying(request):
 
 @pytest.mark.xfail(strict=True, reason="the first frame faces the camera exactly, where the tag's tilt is "
                                        "least determined (0.8 deg off), and its neighbours are near frontal "
-                   "too: keys measured from the first one are 0.35 deg off (median, max 0.47) where the "
+                   "too: keys measured from the first one are 0.35 deg off (median, max 0.44) where the "
                    "aim is 0.3 (max 1.5 is met); on five renders of the sway 0.15-0.40, met on two "
                    "(README, where it breaks). A head band of three tags meets it (the band test below)")
 def test_fiducial_export_of_a_vfr_sway_follows_the_head(swaying):
@@ -347,7 +348,7 @@ def test_fiducial_export_of_a_vfr_sway_follows_the_head(swaying):
     np.testing.assert_allclose(take.time_s, clip.truth["time_s"], atol=1e-4)        # the source's clock
     err = _sway_export_errors(clip, take)
     print(f"sway export: {len(err)} keys, error median {np.median(err):.2f} deg, max {err.max():.2f} deg")
-    # The aim (#20): 0.3 deg median, 1.5 deg at worst. Measured now: 0.35 / 0.47 with the precision-weighted
+    # The aim (#20): 0.3 deg median, 1.5 deg at worst. Measured now: 0.35 / 0.44 with the precision-weighted
     # spline (0.71 / 0.95 with the local quadratic before it; the per-frame tracking error is 0.17 deg
     # median, 0.77 at worst, and the first frame's error is in every key).
     assert np.median(err) <= 0.3 and err.max() <= 1.5, (np.median(err), err.max())
@@ -387,8 +388,8 @@ def swaying_band(request):
 
 def test_a_head_band_of_tags_keeps_a_sway_through_frontal_steady_per_frame_and_exported(swaying_band):
     """#20's targets on the band: per frame median <= 0.25 deg and p95 <= 2, every frame found; exported
-    at 24 fps and measured from the first key, median <= 0.3 deg and max <= 1.5 (one tag: 0.35 / 0.47,
-    the strict xfail above). Measured: per frame 0.07 / 0.21 deg, exported 0.12 / 0.18."""
+    at 24 fps and measured from the first key, median <= 0.3 deg and max <= 1.5 (one tag: 0.35 / 0.44,
+    the strict xfail above). Measured: per frame 0.07 / 0.21 deg, exported 0.10 / 0.23."""
     clip, take = swaying_band
     h = take.head
     assert h.valid.all()

@@ -204,3 +204,17 @@ def test_the_numpy_band_solver_solves_the_system(n):
         ab[u - d, d:] = np.diag(M, d)
     b = rng.normal(size=n)
     np.testing.assert_allclose(_solve_band_numpy(ab, b), np.linalg.solve(M, b), atol=1e-12)
+
+
+def test_a_well_measured_take_cut_off_mid_swing_keeps_its_last_key(monkeypatch):
+    """A sway that ends mid-swing (its last frame 35 deg out and turning back hard), measured equally
+    well in every direction (a board of tags): the fit bends at that end as the frames do. Without the
+    bend (the change of angular velocity penalised up to the end) the last key is cut short."""
+    from mocap2anim import rotation_spline
+
+    truth, _, _ = _sway(0, n=72, noise_px=0.0)
+    bent = _errors_deg(spline_quats(truth, None, 1.2), truth)
+    monkeypatch.setattr(rotation_spline, "END_BEND_PRECISION", np.inf)
+    straight = _errors_deg(spline_quats(truth, None, 1.2), truth)
+    assert bent.max() < 0.12, bent[-3:]
+    assert straight[-1] > 0.25, straight[-3:]
