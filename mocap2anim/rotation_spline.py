@@ -16,9 +16,11 @@ The fit is the rotation analogue of a cubic smoothing spline (Reinsch 1967): it 
 over the trajectory x, with e_k = log(x_k^-1 q_k) each frame's residual in its own axes, P_k its
 precision and a_k = log(x_k^-1 x_{k+1}) the turn from one frame to the next: the change of angular
 velocity is penalised, as a spline penalises curvature. Its equivalent kernel is symmetric (zero phase)
-and of fourth order inside a take, and at the ends of a take (or of a run between gaps) it follows the
-frames near the end with a straight line, not a polynomial extrapolated from one side: that is where a
-local polynomial fit is noisiest, and an animator measures every key from a take's first one.
+and of fourth order inside a take. At an end of a take (or of a run between gaps) measured badly it
+follows the frames near the end with a straight line, not a polynomial extrapolated from one side:
+that is where a local polynomial fit is noisiest, and an animator measures every key from a take's
+first one. At an end measured well the change of angular acceleration is penalised instead, so that
+a take cut off mid-swing keeps its last keys (:func:`_penalty_rows`).
 """
 
 from __future__ import annotations
@@ -47,7 +49,6 @@ END_BEND_PRECISION = 0.5
 PRECISION_FLOOR = 0.25
 
 
-
 def spline_quats(q: np.ndarray, precision: np.ndarray | None, bandwidth_frames: float,
                  weights: np.ndarray | None = None) -> np.ndarray:
     """Rotations smoothed by a precision-weighted smoothing spline (zero phase).
@@ -65,9 +66,9 @@ def spline_quats(q: np.ndarray, precision: np.ndarray | None, bandwidth_frames: 
     bandwidth_frames : float
         How far the spline reaches, in frames, for a direction measured with the take's typical
         precision in its worst-measured direction (the median over frames of the smallest eigenvalue):
-        the penalty is ``bandwidth_frames ** 4`` times that precision. A direction measured n times
-        better is smoothed over n ** -1/4 of it, one measured n times worse over n ** 1/4 of it.
-        <= 0 returns a copy.
+        the penalty is ``bandwidth_frames ** 4`` times that precision (``** 6`` at an end that bends). A
+        direction measured n times better is smoothed over n ** -1/4 of it, one measured n times worse
+        over n ** 1/4 of it (at most :data:`PRECISION_FLOOR` ** -1/4). <= 0 returns a copy.
     weights : (T,) float array, optional
         Each frame's weight besides its precision, in [0, 1]: a robustness weight
         (:func:`mocap2anim.animation.robust_weights`), so that a frame unlike its neighbours (a take's
