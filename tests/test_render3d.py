@@ -338,7 +338,7 @@ def swaying(request):
 @pytest.mark.xfail(strict=True, reason="the first frame faces the camera exactly, where the tag's tilt is "
                                        "least determined (0.8 deg off), and its neighbours are near frontal "
                    "too: keys measured from the first one are 0.35 deg off (median, max 0.44) where the "
-                   "aim is 0.3 (max 1.5 is met); on five renders of the sway 0.15-0.40, met on two "
+                   "aim is 0.3 (max 1.5 is met); on seven renders of the sway 0.15-0.46, met on two "
                    "(README, where it breaks). A head band of three tags meets it (the band test below)")
 def test_fiducial_export_of_a_vfr_sway_follows_the_head(swaying):
     """A tag swaying +-35 deg in yaw through frontal, filmed at a variable rate, exported at 24 fps: every
