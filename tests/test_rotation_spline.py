@@ -41,13 +41,13 @@ def _sway(seed: int, n: int = 72, fps: float = 24.0, noise_px: float = 0.06):
         X = TAG @ R_tag.T + CENTRE
         corners = X[:, :2] / X[:, 2:] * K[0, 0] + K[:2, 2] + rng.normal(0, noise_px, (4, 2))
         _, rvecs, tvecs, _ = cv2.solvePnPGeneric(TAG, corners, K, None, flags=cv2.SOLVEPNP_IPPE_SQUARE)
-        poses = [(quat_from_matrix(cv2.Rodrigues(r)[0] @ MARKER_TO_HEAD), np.ravel(t))
+        poses = [(quat_from_matrix(cv2.Rodrigues(r)[0] @ MARKER_TO_HEAD), np.ravel(t), cv2.Rodrigues(r)[0])
                  for r, t in zip(rvecs, tvecs)]
-        q, t = min(poses, key=lambda p: quat_angle_between(p[0], q_true))
+        q, t, R_solved = min(poses, key=lambda p: quat_angle_between(p[0], q_true))
         q = q if np.dot(q, q_true) >= 0 else -q
         truth.append(q_true)
         measured.append(q)
-        precision.append(rotation_precision(TAG, q, t, K))
+        precision.append(rotation_precision(TAG, R_solved, t, K))
     return np.array(truth), np.array(measured), np.array(precision)
 
 
@@ -75,7 +75,7 @@ def test_the_precision_is_the_covariance_ippe_poses_scatter_with():
             off = off if off[0] >= 0 else -off
             offsets.append(2 * off[1:])                           # the rotation vector, small angles
         measured = np.sqrt(np.diag(np.cov(np.array(offsets).T)))
-        predicted = np.sqrt(np.diag(np.linalg.inv(rotation_precision(TAG, q_true, CENTRE, K))) * 0.1 ** 2)
+        predicted = np.sqrt(np.diag(np.linalg.inv(rotation_precision(TAG, R_tag, CENTRE, K))) * 0.1 ** 2)
         np.testing.assert_allclose(measured, predicted, rtol=0.1)
         if yaw_deg == 0.0:
             assert predicted[:2].min() > 8 * predicted[2], predicted
@@ -167,7 +167,7 @@ def test_a_first_frame_unlike_the_others_does_not_pull_its_key():
     (``animation.robust_weights``, as the export path does), it is keyed where the other frames are."""
     rng = np.random.default_rng(6)
     still = np.tile([1.0, 0, 0, 0], (40, 1))
-    precision = rotation_precision(TAG, still[0], CENTRE, K)                     # frontal
+    precision = rotation_precision(TAG, MARKER_TO_HEAD, CENTRE, K)           # facing the camera
     cov = np.linalg.inv(precision)
     cov *= np.deg2rad(0.02) ** 2 / np.linalg.eigvalsh(cov)[-1]
     q = quat_from_rotvec(rng.multivariate_normal(np.zeros(3), cov, 40))

@@ -40,7 +40,7 @@ from typing import Iterable
 import cv2
 import numpy as np
 
-from ..axes import euler_seed_from_quat, matrix_from_quat, quat_angle_between, quat_from_matrix
+from ..axes import euler_seed_from_quat, quat_angle_between, quat_from_matrix
 from ..aruco import DICTIONARIES, aruco_dictionary
 from ..camera import Camera
 from ..errors import InputError
@@ -248,12 +248,12 @@ class FiducialPose:
         return euler_seed_from_quat(self.quat_wxyz)
 
 
-def rotation_precision(object_m: np.ndarray, quat_wxyz: np.ndarray, translation_m: np.ndarray,
+def rotation_precision(object_m: np.ndarray, rotation_tag: np.ndarray, translation_m: np.ndarray,
                        camera_matrix: np.ndarray) -> np.ndarray:
-    """(3, 3) the precision (inverse covariance) of a pose's rotation for corners measured with one
+    """(..., 3, 3) the precision (inverse covariance) of a pose's rotation for corners measured with one
     pixel of noise in each coordinate, in rad^-2: the Fisher information of the corners' pinhole
-    projection, its translation marginalised out (the Schur complement), for a rotation perturbed in
-    the head's own axes (R exp(d)).
+    projection, its translation marginalised out (the Schur complement), for the head's rotation
+    perturbed in its own axes (R_head exp(d)).
 
     A square facing the camera has most of it about its normal and little about the axes in its plane
     (there a degree of tilt moves its corners by hundredths of a pixel); the animation path weighs each
@@ -264,30 +264,35 @@ def rotation_precision(object_m: np.ndarray, quat_wxyz: np.ndarray, translation_
     ----------
     object_m : (N, 3) float array
         The corners the pose was solved on, in the tag's (or board's) frame, metres.
-    quat_wxyz : (4,) float array
-        The head's rotation in the camera frame (the tag's frame turned by :data:`MARKER_TO_HEAD`).
-    translation_m : (3,) float array
+    rotation_tag : (..., 3, 3) float array
+        The tag's (board's) rotation in the camera frame, as OpenCV solves it (R_head is
+        ``rotation_tag @ MARKER_TO_HEAD``); several poses at once along the leading axes.
+    translation_m : (..., 3) float array
         The tag's (board's) origin in the camera frame.
     camera_matrix : (3, 3) float array
     """
-    R = matrix_from_quat(np.asarray(quat_wxyz, np.float64)) @ MARKER_TO_HEAD     # the tag's frame
+    R = np.asarray(rotation_tag, np.float64)
     P = np.asarray(object_m, np.float64).reshape(-1, 3)
-    X = P @ R.T + np.asarray(translation_m, np.float64).reshape(3)                 # (N, 3) camera frame
+    X = P @ np.swapaxes(R, -1, -2) + np.asarray(translation_m, np.float64)[..., None, :]   # (..., N, 3)
     fx, fy = float(camera_matrix[0, 0]), float(camera_matrix[1, 1])
-    z = X[:, 2]
-    D = np.zeros((len(P), 2, 3))                                # d(u, v) / dX
-    D[:, 0, 0], D[:, 0, 2] = fx / z, -fx * X[:, 0] / z ** 2
-    D[:, 1, 1], D[:, 1, 2] = fy / z, -fy * X[:, 1] / z ** 2
-    # dX/dd for R exp([d]x) (d in the tag's axes) is -R [P]x; dX/dt is the identity.
-    skew = np.zeros((len(P), 3, 3))
-    skew[:, 0, 1], skew[:, 0, 2], skew[:, 1, 2] = -P[:, 2], P[:, 1], -P[:, 0]
-    skew -= skew.transpose(0, 2, 1)
-    J = np.concatenate([D @ (-R @ skew), D], axis=2).reshape(-1, 6)      # (2N, 6)
-    F = J.T @ J
-    F_rr, F_rt, F_tt = F[:3, :3], F[:3, 3:], F[3:, 3:]
-    tag_axes = F_rr - F_rt @ np.linalg.solve(F_tt, F_rt.T)
-    # The head's axes: R_head exp(d_h) = R_tag exp(M d_h) M, so d_tag = M d_h.
-    return MARKER_TO_HEAD.T @ tag_axes @ MARKER_TO_HEAD
+    iz = 1.0 / X[..., 2]
+    # Rows of d(u, v)/dX per point: (fx/z, 0, -fx x/z^2) and (0, fy/z, -fy y/z^2); the rotation's
+    # columns are (R' g) x P for each row g (dX/dd = -R [P]x for R exp([d]x), d in the tag's axes).
+    G = np.zeros(X.shape[:-1] + (2, 3))                       # (..., N, 2, 3)
+    G[..., 0, 0], G[..., 0, 2] = fx * iz, -fx * X[..., 0] * iz * iz
+    G[..., 1, 1], G[..., 1, 2] = fy * iz, -fy * X[..., 1] * iz * iz
+    g = G @ R[..., None, :, :]                                # (..., N, 2, 3): R' g, as rows
+    p = P[:, None, :]
+    rot = np.stack([g[..., 1] * p[..., 2] - g[..., 2] * p[..., 1],
+                    g[..., 2] * p[..., 0] - g[..., 0] * p[..., 2],
+                    g[..., 0] * p[..., 1] - g[..., 1] * p[..., 0]], axis=-1)
+    J = np.concatenate([rot, G], axis=-1).reshape(X.shape[:-2] + (-1, 6))        # (..., 2N, 6)
+    F = np.swapaxes(J, -1, -2) @ J
+    F_rr, F_rt, F_tt = F[..., :3, :3], F[..., :3, 3:], F[..., 3:, 3:]
+    tag_axes = F_rr - F_rt @ np.linalg.solve(F_tt, np.swapaxes(F_rt, -1, -2))
+    # The head's axes: R_head exp(d_h) = R_tag exp(M d_h) M, so d_tag = M d_h, M = diag(1, -1, -1).
+    flip = np.array([1.0, -1.0, -1.0])
+    return tag_axes * flip[:, None] * flip[None, :]
 
 
 #: :func:`choose_branches`: the reprojection noise (px) and the frame-to-frame turn (deg) that cost one unit.
@@ -506,13 +511,16 @@ class FiducialTracker:
         if n == 0:
             return _lost("pose could not be solved")
         errors = np.ravel(errors) if errors is not None else np.zeros(n)
-        quats = list(quat_from_matrix(np.array([cv2.Rodrigues(r)[0] @ MARKER_TO_HEAD for r in rvecs])))
-        return self._pose(quats, [np.ravel(t) for t in tvecs], errors, corners, mid, self._object)
+        rotations = np.array([cv2.Rodrigues(r)[0] for r in rvecs])
+        quats = list(quat_from_matrix(rotations @ MARKER_TO_HEAD))
+        return self._pose(quats, [np.ravel(t) for t in tvecs], errors, corners, mid, self._object, rotations)
 
     def _pose(self, quats: list[np.ndarray], translations: list[np.ndarray], errors: np.ndarray,
-              corners: np.ndarray, marker_id: int, object_m: np.ndarray, tags: int = 1) -> FiducialPose:
+              corners: np.ndarray, marker_id: int, object_m: np.ndarray, rotations: np.ndarray,
+              tags: int = 1) -> FiducialPose:
         """The frame's result from its candidate poses (at most two are kept); ``object_m`` (N, 3) are
-        the corners they were solved on, in the tag's (board's) frame."""
+        the corners they were solved on, in the tag's (board's) frame, ``rotations`` (K, 3, 3) the
+        tag's (board's) rotation of each pose."""
         best = self._choose(quats, errors)
         q = quats[best]
         if self._previous is not None and np.dot(q, self._previous) < 0:
@@ -520,10 +528,12 @@ class FiducialTracker:
         self._previous = q
         cq, ct, ce = np.full((2, 4), np.nan), np.full((2, 3), np.nan), np.full(2, np.nan)
         cp = np.full((2, 3, 3), np.nan)
-        for slot, k in enumerate([best] + [k for k in range(min(len(quats), 2)) if k != best]):
+        order = [best] + [k for k in range(min(len(quats), 2)) if k != best]
+        for slot, k in enumerate(order):
             qk = quats[k] if np.dot(quats[k], q) >= 0 else -quats[k]
             cq[slot], ct[slot], ce[slot] = qk, translations[k], errors[k]
-            cp[slot] = rotation_precision(object_m, qk, ct[slot], self.camera.matrix)
+        cp[: len(order)] = rotation_precision(object_m, np.asarray(rotations)[order], ct[: len(order)],
+                                              self.camera.matrix)
         return FiducialPose(True, q, ct[0].copy(), float(errors[best]), corners,
                             marker_id, self._ambiguous, candidates_quat=cq, candidates_translation_m=ct,
                             candidates_error_px=ce, tags=tags, rotation_precision=cp[0].copy(),
@@ -602,11 +612,12 @@ class FiducialTracker:
             if len(kept) == 2:
                 break
         self._board_rt = (kept[0][3], kept[0][2])
-        quats = list(quat_from_matrix(np.array([k[1] @ MARKER_TO_HEAD for k in kept])))
+        rotations = np.array([k[1] for k in kept])
+        quats = list(quat_from_matrix(rotations @ MARKER_TO_HEAD))
         largest = max(corners_by_tag, key=lambda kc: sides[kc[0]])
         return self._pose(quats, [k[2] for k in kept], np.array([k[0] for k in kept]),
                           largest[1], board.ids[largest[0]],
-                          np.concatenate([board.corners_m[k] for k, _ in corners_by_tag]),
+                          np.concatenate([board.corners_m[k] for k, _ in corners_by_tag]), rotations,
                           tags=len(corners_by_tag))
 
     def _refine_board(self, seeds: Iterable, corners_by_tag, first_good_fit: bool = False
