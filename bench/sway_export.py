@@ -28,7 +28,6 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 from mocap2anim.animation import animation_from_take  # noqa: E402
-from mocap2anim.axes import quat_angle_between, quat_conjugate, quat_from_matrix, quat_multiply  # noqa: E402
 from mocap2anim.landmarks.facemesh import quiet_descriptor  # noqa: E402
 from mocap2anim.track import TrackOptions, track  # noqa: E402
 
@@ -40,11 +39,7 @@ WIDTHS = (16, 18, 14)
 def key_errors(take, render3d, **kw) -> np.ndarray:
     """Degrees per 24 fps key, measured from the first key (as ``tests/test_render3d.py`` does)."""
     anim = animation_from_take(take, 24, "fap", **kw)
-    q = anim.head_quat_wxyz
-    keyed = quat_multiply(quat_conjugate(q[:1]), q)
-    R = render3d.sway_rotation(anim.grid.times_s)
-    truth = np.array([quat_from_matrix(R[0].T @ Rk) for Rk in R])
-    return np.rad2deg(quat_angle_between(keyed, truth))
+    return render3d.sway_key_errors(anim.grid.times_s, anim.head_quat_wxyz)
 
 
 def main() -> None:

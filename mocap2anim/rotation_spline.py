@@ -103,18 +103,16 @@ def normalised_precision(precision: np.ndarray | None, finite: np.ndarray, T: in
         return np.broadcast_to(np.eye(3), (T, 3, 3)).copy()
     P = np.asarray(precision, np.float64).reshape(T, 3, 3)
     P = 0.5 * (P + P.transpose(0, 2, 1))
-    ok = finite & np.isfinite(P).all(axis=(1, 2))
-    smallest = np.full(T, np.nan)
-    if ok.any():
-        smallest[ok] = np.linalg.eigvalsh(P[ok])[:, 0]
-    ok &= smallest > 0
-    if not ok.any():
+    rows = np.flatnonzero(finite & np.isfinite(P).all(axis=(1, 2)))
+    w, v = np.linalg.eigh(P[rows])                              # ascending eigenvalues
+    keep = w[:, 0] > 0                                          # positive definite
+    rows, w, v = rows[keep], w[keep], v[keep]
+    if not rows.size:
         return np.broadcast_to(np.eye(3), (T, 3, 3)).copy()
-    scale = float(np.median(smallest[ok]))
-    P = np.where(ok[:, None, None], P / scale, 0.0)
-    w, v = np.linalg.eigh(P[ok])
-    P[ok] = (v * np.maximum(w, PRECISION_FLOOR)[:, None, :]) @ v.transpose(0, 2, 1)
-    return P
+    w = np.maximum(w / float(np.median(w[:, 0])), PRECISION_FLOOR)
+    out = np.zeros((T, 3, 3))
+    out[rows] = (v * w[:, None, :]) @ v.transpose(0, 2, 1)
+    return out
 
 
 def _runs(finite: np.ndarray) -> list[tuple[int, int]]:

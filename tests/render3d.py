@@ -232,6 +232,19 @@ def sway_rotation(t: np.ndarray) -> np.ndarray:
     return np.array([BLENDER_TO_CV @ head_matrix(np.array([y, 0, 0])) @ BLENDER_TO_CV.T for y in yaw])
 
 
+def sway_key_errors(times_s: np.ndarray, head_quat_wxyz: np.ndarray) -> np.ndarray:
+    """Degrees, per key (F,): a sway's keyed head rotations (F, 4) at ``times_s`` (F,), relative to the
+    first key, against the sway's true rotation at each key's own time relative to the true first key
+    (what an animator measures from)."""
+    from mocap2anim.axes import quat_angle_between, quat_conjugate, quat_from_matrix, quat_multiply
+
+    q = np.asarray(head_quat_wxyz, np.float64)
+    keyed = quat_multiply(quat_conjugate(q[:1]), q)
+    R = sway_rotation(times_s)
+    truth = np.array([quat_from_matrix(R[0].T @ Rk) for Rk in R])
+    return np.rad2deg(quat_angle_between(keyed, truth))
+
+
 # --------------------------------------------------------------------------------------------------
 # Geometry helpers (no bpy).
 

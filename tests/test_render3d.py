@@ -358,12 +358,8 @@ def _sway_export_errors(clip, take) -> np.ndarray:
     """Degrees, per 24 fps key: the exported head rotation, relative to the first key, against the
     sway's true rotation at the key's own time relative to the true first key."""
     anim = animation_from_take(take, 24, "fap")
-    q = anim.head_quat_wxyz
-    assert np.isfinite(q).all()
-    keyed = quat_multiply(quat_conjugate(q[:1]), q)
-    R = render3d.sway_rotation(anim.grid.times_s)
-    truth = np.array([quat_from_matrix(R[0].T @ Rk) for Rk in R])
-    return np.rad2deg(quat_angle_between(keyed, truth))
+    assert np.isfinite(anim.head_quat_wxyz).all()
+    return render3d.sway_key_errors(anim.grid.times_s, anim.head_quat_wxyz)
 
 
 def _track_band(clip, board_doc: dict, name: str):
