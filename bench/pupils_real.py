@@ -4,54 +4,86 @@
     python bench/pupils_real.py [--data ../shared/data/real_faces/dlib-examples]
 
 Each of the 43 faces (11-43 px between the eyes, varied pose and light) is cut out with a margin of 0.6
-box widths and scaled to 240 px wide, so the face finder sees one face; the pupils are compared with the
-eye centres from the landmarks (the mean of each eye's six contour points: model-made, good to a few
-pixels, so e <= 0.1 is the fairer mark at these sizes). Prints how many faces are found and the share
-within e <= 0.05 / 0.1 / 0.25 (BioID's e: the worse eye's error over the eye separation).
+box widths and scaled to 240 px wide (``tests/group_photos.py``), so the face finder sees one face; the
+pupils are compared with the eye centres from the landmarks (the mean of each eye's six contour points:
+model-made, good to a few pixels, so e <= 0.1 is the fairer mark at these sizes). Prints how many faces
+are found and the share within e <= 0.05 / 0.1 / 0.25 (BioID's e: the worse eye's error over the eye
+separation).
+
+Where MediaPipe is installed (the landmarks extra), the same crops are also measured against the centres
+of the irises its FaceMesh finds (``refine_landmarks=True``), a second and independent opinion that
+looks at the iris itself rather than the lids: the contour centres and MediaPipe's irises agree within
+e <= 0.05 on only about a third of these faces, within 0.1 on most.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
+import sys
 import warnings
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-from mocap2anim.eyes.pupils import PupilTracker
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
-DEFAULT = Path(__file__).resolve().parents[2] / "shared" / "data" / "real_faces" / "dlib-examples"
+from group_photos import ROOT, available, face_crops  # noqa: E402
+
+from mocap2anim.errors import NotAvailableError  # noqa: E402
+from mocap2anim.eyes.pupils import PupilTracker  # noqa: E402
+
+
+def _shares(e: np.ndarray) -> str:
+    return ", ".join(f"e <= {t}: {np.mean(e <= t):.0%}" for t in (0.05, 0.1, 0.25))
+
+
+def _irises():
+    """A function of an RGB picture giving MediaPipe's iris centres (left, right) (2, 2), or None."""
+    try:
+        from mocap2anim.landmarks.facemesh import FaceMesh
+        from mocap2anim.landmarks.table import IRIS_CENTRES
+
+        mesh = FaceMesh(video=False)
+    except NotAvailableError:
+        return None
+
+    def irises(rgb: np.ndarray) -> np.ndarray | None:
+        points = mesh(rgb)
+        return None if points is None else points[list(IRIS_CENTRES), :2]
+    return irises
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--data", default=str(DEFAULT))
+    parser.add_argument("--data", default=str(ROOT))
     args = parser.parse_args()
     root = Path(args.data)
-    if not (root / "faces.json").is_file():
+    if not available(root):
         raise SystemExit(f"error: {root / 'faces.json'} not found (use --data)")
-    faces = json.loads((root / "faces.json").read_text())["faces"]
-    errors, found_face = [], 0
-    for f in faces:
-        img = cv2.imread(str(root / f["file"]))
-        left, right = np.array(f["left_eye_centre_px"]), np.array(f["right_eye_centre_px"])
+    irises = _irises()
+    errors, against_mesh, mesh_vs_contours, found_face = [], [], [], 0
+    for crop, left, right in face_crops(root):
         es = np.linalg.norm(left - right)
-        x, y, w, h = f["box_xywh"]
-        m = 0.6 * w
-        x0, y0 = int(max(x - m, 0)), int(max(y - m, 0))
-        crop = img[y0:int(min(y + h + m, img.shape[0])), x0:int(min(x + w + m, img.shape[1]))]
-        s = 240 / crop.shape[1]
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            r = PupilTracker()(cv2.resize(crop, None, fx=s, fy=s, interpolation=cv2.INTER_CUBIC))
+            r = PupilTracker()(crop)
         found_face += bool(np.isfinite(r.face).all())
-        pl, pr = r.left_px / s + [x0, y0], r.right_px / s + [x0, y0]
-        errors.append(max(np.linalg.norm(pl - left), np.linalg.norm(pr - right)) / es)
+        errors.append(max(np.linalg.norm(r.left_px - left), np.linalg.norm(r.right_px - right)) / es)
+        seen = None if irises is None else irises(cv2.cvtColor(crop, cv2.COLOR_BGR2RGB))
+        if seen is not None:
+            ml, mr = seen
+            against_mesh.append(max(np.linalg.norm(r.left_px - ml), np.linalg.norm(r.right_px - mr)) / es)
+            mesh_vs_contours.append(max(np.linalg.norm(ml - left), np.linalg.norm(mr - right)) / es)
     e = np.array(errors)
-    print(f"{len(faces)} faces: face found {found_face}, pupils reported {np.isfinite(e).sum()}; "
-          + ", ".join(f"e <= {t}: {np.mean(e <= t):.0%}" for t in (0.05, 0.1, 0.25)))
+    print(f"{len(e)} faces: face found {found_face}, pupils reported {np.isfinite(e).sum()}; "
+          f"against the landmarks' eye centres {_shares(e)}")
+    if irises is None:
+        print("(MediaPipe is not installed: pip install '.[landmarks]' to measure against its irises too)")
+        return
+    print(f"against MediaPipe's irises ({len(against_mesh)} faces it found): "
+          f"{_shares(np.array(against_mesh))}; MediaPipe's irises against the landmarks' eye centres: "
+          f"{_shares(np.array(mesh_vs_contours))}")
 
 
 if __name__ == "__main__":

@@ -3,6 +3,8 @@ blinks."""
 
 from __future__ import annotations
 
+import warnings
+
 import cv2
 import numpy as np
 import pytest
@@ -10,6 +12,7 @@ import pytest
 from mocap2anim.cli import main
 from mocap2anim.eyes.pupils import PupilTracker, eye_regions, match_eye
 from mocap2anim.take import load_take
+import group_photos
 from synth_eyes import real_faces, render_gaze_clip, warp_frames
 
 
@@ -78,6 +81,26 @@ def test_a_face_followed_turned_is_reported_in_the_frames_own_pixels(faces):
         x, y, fw, fh = result.face
         eyes = np.array([l, r])
         assert (eyes >= [x, y]).all() and (eyes <= [x + fw, y + fh]).all(), (result.face, eyes)
+
+
+@pytest.mark.skipif(not group_photos.available(), reason="dlib's group photographs are not here "
+                    "(../shared/data/real_faces; or set MOCAP2ANIM_REAL_FACES)")
+def test_small_faces_in_real_group_photos_keep_their_eyes_not_hair_brows_or_a_glasses_frame():
+    """dlib's 43 example faces (11-43 px between the eyes, glasses, turned and tilted heads, dark hair and
+    backgrounds beside the eyes), each cut out: the eye pair must be the eyes. Before the eye cascade's
+    opinion, the surround-relative darkness and the pair's width and centring, 37 % were within e <= 0.1
+    of the landmarks' eye centres and 56 % within 0.25 (a dark temple, a lock of hair or a glasses hinge
+    taken for one eye, the pair a face and a half wide); now 51 % and 70 %."""
+    errors = []
+    for crop, left, right in group_photos.face_crops():
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            errors.append(normalised_error(PupilTracker()(crop), left, right))
+    errors = np.array(errors)
+    print(f"\ngroup photos: e <= 0.1 on {np.mean(errors <= 0.1):.0%}, "
+          f"e <= 0.25 on {np.mean(errors <= 0.25):.0%}")
+    assert np.mean(errors <= 0.1) >= 0.48
+    assert np.mean(errors <= 0.25) >= 0.67
 
 
 def test_photos_without_a_face_report_no_pupils_not_even_turned():

@@ -152,10 +152,24 @@ PATTERN_FLOOR = 0.2
 #: Two eyes of one face (in face-box widths): about PAIR_SEPARATION apart, level within PAIR_LEVEL_SIGMA
 #: (a head rolled by 25 deg; at 0.05, a rolled head's eye lost to the brow beside its partner's level).
 PAIR_SEPARATION, PAIR_SEPARATION_SIGMA, PAIR_LEVEL_SIGMA = 0.38, 0.1, 0.16
+#: ... but seldom wider (a turned head's eyes come closer in the picture, never further apart: real
+#: pairs in group photos are 0.28-0.40 of Haar's box, 5th-95th percentile), and about centred in the
+#: box (their midpoint within PAIR_MIDDLE_SIGMA of its middle; a dark temple, hair or a glasses
+#: frame's hinge at the box's side pairs with the true eye only off-centre).
+PAIR_WIDER_SIGMA, PAIR_MIDDLE_SIGMA = 0.05, 0.1
+#: An iris candidate inside the middle EYE_CASCADE_REACH (of its width each way) of an eye that
+#: OpenCV's Haar eye cascade finds counts 1 + EYE_CASCADE_BONUS times (a second, learnt opinion of
+#: what an eye looks like: lids, lashes and both corners, where the gradients see only a dark disc).
+EYE_CASCADE_BONUS, EYE_CASCADE_REACH = 4.0, 0.25
+#: The eye cascade's window is 20 px: a face box narrower than this is scaled up for it.
+EYE_CASCADE_FACE_PX = 170
+#: An iris is darker than its surround (a Gaussian of this fraction of the working width), not only
+#: dark: dark hair, a shadowed background or a dark skin beside the eye may be darker, but evenly.
+DARK_SURROUND = 0.2
 
 
 def eye_centre_by_gradients(grey: np.ndarray, width: int = GRADIENT_WIDTH,
-                            prior: np.ndarray | None = None, candidates: int = 1):
+                            prior: np.ndarray | None = None, candidates: int = 1, surround: bool = False):
     """The centre of the most circular dark thing in ``grey``: the point that most image gradients point
     away from (Timm & Barth 2011, "Accurate eye centre localisation by means of gradients"), weighted
     by darkness.
@@ -177,6 +191,10 @@ def eye_centre_by_gradients(grey: np.ndarray, width: int = GRADIENT_WIDTH,
     candidates : int
         With more than 1, the best few separate peaks (a list of the triples below, best first), for a
         choice made with more evidence (the other eye).
+    surround : bool
+        Candidates darker than their surround (:data:`DARK_SURROUND`) rather than simply dark: for a
+        region that may hold dark hair, a shadowed background or a dark skin beside the eye (the halves
+        of the eye band); a window around a followed eye does not need it.
 
     Returns
     -------
@@ -203,7 +221,8 @@ def eye_centre_by_gradients(grey: np.ndarray, width: int = GRADIENT_WIDTH,
     ux, uy = gx[ys, xs] / mag[ys, xs], gy[ys, xs] / mag[ys, xs]
     dark = cv2.GaussianBlur(255.0 - g, (0, 0), 2.0)                  # dark centres: iris and pupil
     # Only the darker part of the region can hold the iris's centre: a third of the candidates.
-    darker = dark >= _percentile(np.sort(dark, axis=None), 65)
+    local = dark - cv2.GaussianBlur(dark, (0, 0), DARK_SURROUND * width) if surround else dark
+    darker = local >= _percentile(np.sort(local, axis=None), 65)
     xs32, ys32 = xs.astype(np.float32), ys.astype(np.float32)
 
     def vote(cy: np.ndarray, cx: np.ndarray) -> np.ndarray:
@@ -301,29 +320,73 @@ def _eye_prior(roi: np.ndarray, pattern: np.ndarray) -> np.ndarray:
 def find_eye_pair(grey: np.ndarray, face: np.ndarray, eye_w: float,
                   candidates: int = 4) -> list[tuple[int, int, int, int]]:
     """Both eye boxes at once (image-left first): the best few iris candidates in each half of the eye
-    band, then the pair that is most like two eyes of one face (level, about half a face apart) times
-    their own evidence. One eye alone can lose to a brow or a shadow; the two together rarely do."""
+    band (those the eye cascade also sees as eyes weighed up), then the pair that is most like two eyes
+    of one face (level, about 0.38 of the box apart and seldom wider, about centred) times their own
+    evidence. One eye alone can lose to a brow or a shadow; the two together rarely do."""
     pw, ph = max(8, int(round(eye_w))), max(4, int(round(eye_w / 2)))
     pattern = cv2.resize(EYE_PATTERN, (pw, ph), interpolation=cv2.INTER_AREA).astype(np.float32)
     found = []
+    seen = eyes_by_cascade(grey, face)
     for x, y, w, h in eye_regions(face):
         x0, y0 = max(x, 0), max(y, 0)
         roi = grey[y0:y + h, x0:x + w].astype(np.float32)
         if roi.shape[0] < ph or roi.shape[1] < pw:
             return [match_eye(grey, r, eye_w) for r in eye_regions(face)]
-        peaks = eye_centre_by_gradients(roi, GRADIENT_WIDTH, _eye_prior(roi, pattern), candidates=candidates)
+        prior = _eye_prior(roi, pattern)
+        seen_here = np.zeros(roi.shape, bool)
+        for cx, cy, cw in seen - [x0, y0, 0]:
+            r = EYE_CASCADE_REACH * cw
+            r0, r1, c0, c1 = (max(int(v), 0) for v in (cy - r, cy + r + 1, cx - r, cx + r + 1))
+            seen_here[r0:r1, c0:c1] = True
+        prior[seen_here] *= 1 + EYE_CASCADE_BONUS
+        peaks = eye_centre_by_gradients(roi, GRADIENT_WIDTH, prior, candidates=candidates, surround=True)
         found.append([(x0 + px, y0 + py, sc) for px, py, sc in peaks])
-    fw = float(face[2])
+    fx, fw = float(face[0]), float(face[2])
     best, pair = -1.0, ((0.0, 0.0), (0.0, 0.0))
     for lx, ly, ls in found[0]:
         for rx, ry, rs in found[1]:
             d = rx - lx
             level = np.exp(-0.5 * ((ry - ly) / (PAIR_LEVEL_SIGMA * fw)) ** 2)
-            apart = np.exp(-0.5 * ((d / fw - PAIR_SEPARATION) / PAIR_SEPARATION_SIGMA) ** 2) if d > 0 else 0.0
-            score = ls * rs * level * apart
+            sep = d / fw - PAIR_SEPARATION
+            sigma = PAIR_SEPARATION_SIGMA if sep < 0 else PAIR_WIDER_SIGMA
+            apart = np.exp(-0.5 * (sep / sigma) ** 2) if d > 0 else 0.0
+            middle = np.exp(-0.5 * (((lx + rx) / 2 - fx - fw / 2) / (PAIR_MIDDLE_SIGMA * fw)) ** 2)
+            score = ls * rs * level * apart * middle
             if score > best:
                 best, pair = score, ((lx, ly), (rx, ry))
     return [(int(round(cx - pw / 2)), int(round(cy - ph / 2)), pw, ph) for cx, cy in pair]
+
+
+_EYE_CASCADE = None
+
+
+def eyes_by_cascade(grey: np.ndarray, face: np.ndarray) -> np.ndarray:
+    """The eyes OpenCV's Haar eye cascade finds in the upper part of a face box (x, y, w, h).
+
+    Returns
+    -------
+    (K, 3) float array
+        Each eye's centre x, y and its width, in ``grey``'s pixels.
+    """
+    global _EYE_CASCADE
+    if _EYE_CASCADE is None:
+        _EYE_CASCADE = cv2.CascadeClassifier(cv2.data.haarcascades  # type: ignore[attr-defined]
+                                             + "haarcascade_eye.xml")
+    x, y, w, h = (float(v) for v in face)
+    x0, x1 = int(max(x, 0)), int(min(x + w, grey.shape[1]))
+    y0, y1 = int(max(y + 0.15 * h, 0)), int(min(y + 0.6 * h, grey.shape[0]))
+    if x1 - x0 < 8 or y1 - y0 < 8:
+        return np.zeros((0, 3))
+    k = max(1.0, EYE_CASCADE_FACE_PX / w)
+    band = grey[y0:y1, x0:x1]
+    if k > 1:
+        band = cv2.resize(band, None, fx=k, fy=k, interpolation=cv2.INTER_LINEAR)
+    lo, hi = max(int(0.12 * w * k), 20), max(int(0.4 * w * k), 21)
+    eyes = _EYE_CASCADE.detectMultiScale(band, 1.05, 3, minSize=(lo, lo), maxSize=(hi, hi))
+    if len(eyes) == 0:
+        return np.zeros((0, 3))
+    e = np.asarray(eyes, float) / k
+    return np.column_stack([e[:, 0] + e[:, 2] / 2 + x0, e[:, 1] + e[:, 3] / 2 + y0, e[:, 2]])
 
 
 def locate_pupil_seed(eye: np.ndarray, threshold: float) -> tuple[float, float]:

@@ -1,0 +1,45 @@
+"""dlib's example group photographs with 68-point landmarks (``../shared/data/real_faces``, outside the
+repository: its README says what they are), as face crops for the pupil tracker."""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Iterator
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+#: Where the photographs are: $MOCAP2ANIM_REAL_FACES, else beside the repository's folder.
+ROOT = Path(os.environ.get("MOCAP2ANIM_REAL_FACES", Path(__file__).resolve().parents[2] / "shared" / "data"
+                           / "real_faces" / "dlib-examples"))
+
+
+def available(root: Path = ROOT) -> bool:
+    return (root / "faces.json").is_file()
+
+
+def face_crops(root: Path = ROOT, width: int = 240) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Each of the 43 faces (11-43 px between the eyes) cut out with a margin of 0.6 box widths and scaled
+    to ``width`` px wide, so a face finder sees one face.
+
+    Yields
+    ------
+    crop : (h, width, 3) uint8 BGR
+    left, right : (2,) float
+        The subject's left and right eye centres in the crop's pixels: the mean of each eye's six
+        contour landmarks (model-made, good to a few pixels of the photograph).
+    """
+    for f in json.loads((root / "faces.json").read_text())["faces"]:
+        img = cv2.imread(str(root / f["file"]))
+        x, y, w, h = f["box_xywh"]
+        m = 0.6 * w
+        x0, y0 = int(max(x - m, 0)), int(max(y - m, 0))
+        crop = img[y0:int(min(y + h + m, img.shape[0])), x0:int(min(x + w + m, img.shape[1]))]
+        s = width / crop.shape[1]
+        scaled = cv2.resize(crop, None, fx=s, fy=s, interpolation=cv2.INTER_CUBIC)
+        # Pixel centres: a point p of the photograph is at (p - origin + 0.5) * s - 0.5 in the crop.
+        left, right = ((np.array(f[k]) - [x0, y0] + 0.5) * s - 0.5
+                       for k in ("left_eye_centre_px", "right_eye_centre_px"))
+        yield scaled, left, right
