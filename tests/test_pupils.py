@@ -103,6 +103,25 @@ def test_small_faces_in_real_group_photos_keep_their_eyes_not_hair_brows_or_a_gl
     assert np.mean(errors <= 0.25) >= 0.67
 
 
+@pytest.mark.parametrize("scale", [1.0, 0.4])
+def test_followed_eyes_that_came_together_on_one_eye_or_the_bridge_are_found_again(faces, scale):
+    """Followed eyes that have drifted together (both on one eye, or on the bridge of the nose: what a CG
+    character's glasses and a stage video's small faces did) are not two eyes: the next frame finds the
+    pair again from the whole eye band. Before, the tracker followed both on one eye for good (e = 1.0 on
+    every later frame), or on the bridge until they slid onto one eye."""
+    for image, left, right in faces:
+        im = cv2.resize(image, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+        left, right = left * scale, right * scale
+        for drifted in ([right - [2, 0], right + [2, 0]],               # image-left first: both on one eye
+                        [(left + right) / 2 - [2, 0], (left + right) / 2 + [2, 0]]):    # on the bridge
+            tracker = PupilTracker()
+            for _ in range(5):
+                assert normalised_error(tracker(im), left, right) <= 0.07
+            tracker._last_eyes, tracker._band = np.array(drifted, float), None
+            errors = [normalised_error(tracker(im), left, right) for _ in range(6)]
+            assert max(errors) <= 0.07, errors
+
+
 def test_photos_without_a_face_report_no_pupils_not_even_turned():
     """Photographs with no face (a cup of coffee, a cat, text, a micrograph): the cascade finds "faces"
     in them once they are turned by 25 deg (5-11 overlapping detections where a real face has 22-44),

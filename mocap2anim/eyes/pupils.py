@@ -157,6 +157,11 @@ PAIR_SEPARATION, PAIR_SEPARATION_SIGMA, PAIR_LEVEL_SIGMA = 0.38, 0.1, 0.16
 #: box (their midpoint within PAIR_MIDDLE_SIGMA of its middle; a dark temple, hair or a glasses
 #: frame's hinge at the box's side pairs with the true eye only off-centre).
 PAIR_WIDER_SIGMA, PAIR_MIDDLE_SIGMA = 0.05, 0.1
+#: Followed eyes closer together than this (in face widths: the performer's neutral one once known, not
+#: this frame's Haar box, which may be something in the background), or further from level, are found
+#: again from the whole eye band (both had come together on one eye or the bridge of the nose, and
+#: stayed there).
+FOLLOWED_SEPARATION, FOLLOWED_LEVEL = 0.18, 0.3
 #: An iris candidate inside the middle EYE_CASCADE_REACH (of its width each way) of an eye that
 #: OpenCV's Haar eye cascade finds counts 1 + EYE_CASCADE_BONUS times (a second, learnt opinion of
 #: what an eye looks like: lids, lashes and both corners, where the gradients see only a dark disc).
@@ -800,6 +805,11 @@ class PupilTracker:
             for i, ((cx, cy), (bx, by, bw, bh)) in enumerate(zip(last, boxes)):
                 if np.hypot(bx + bw / 2 - cx, by + bh / 2 - cy) > MAX_JUMP * eye_w:
                     boxes[i] = (int(round(cx - bw / 2)), int(round(cy - bh / 2)), bw, bh)
+            if not _a_pair(boxes, eye_w / EYE_WIDTH_OF_FACE):
+                # Two followed eyes that have come together (on one eye, the bridge of the nose or of a
+                # pair of glasses) or drifted apart are no longer two eyes: they are found again.
+                self._acquiring, self._expected = True, None
+                return find_eye_pair(grey, face, eye_w)
         return boxes
 
     def _predicted_eyes(self, grey: np.ndarray, eye_w: float) -> np.ndarray | None:
@@ -1076,6 +1086,14 @@ class PupilTracker:
         # Image x right is the subject's left: yaw (to the subject's left) follows +x; pitch down, +y.
         angles = np.rad2deg(np.arcsin(np.clip(d, -1, 1)))
         return angles[0], angles[1]
+
+
+def _a_pair(boxes: list[tuple[int, int, int, int]], face_w: float) -> bool:
+    """Whether two eye boxes (image-left first) could be the two eyes of a face ``face_w`` pixels wide: the
+    image-left one on the left by at least :data:`FOLLOWED_SEPARATION` of that width (a head turned by
+    60 deg still shows its eyes 0.19 apart), and level within :data:`FOLLOWED_LEVEL`."""
+    (lx, ly), (rx, ry) = ((bx + bw / 2, by + bh / 2) for bx, by, bw, bh in boxes)
+    return rx - lx >= FOLLOWED_SEPARATION * face_w and abs(ry - ly) <= FOLLOWED_LEVEL * face_w
 
 
 def _turn_matrix(shape: tuple[int, ...], angle: float) -> np.ndarray:
