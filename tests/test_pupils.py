@@ -90,7 +90,8 @@ def test_small_faces_in_real_group_photos_keep_their_eyes_not_hair_brows_or_a_gl
     backgrounds beside the eyes), each cut out: the eye pair must be the eyes. Before the eye cascade's
     opinion, the surround-relative darkness and the pair's width and centring, 37 % were within e <= 0.1
     of the landmarks' eye centres and 56 % within 0.25 (a dark temple, a lock of hair or a glasses hinge
-    taken for one eye, the pair a face and a half wide); now 51 % and 70 %."""
+    taken for one eye, the pair a face and a half wide; of several face boxes, a neighbour's chin or the
+    background chosen by its eye-like patches); now 51 % and 74 %."""
     errors = []
     for crop, left, right in group_photos.face_crops():
         with warnings.catch_warnings():
@@ -100,7 +101,7 @@ def test_small_faces_in_real_group_photos_keep_their_eyes_not_hair_brows_or_a_gl
     print(f"\ngroup photos: e <= 0.1 on {np.mean(errors <= 0.1):.0%}, "
           f"e <= 0.25 on {np.mean(errors <= 0.25):.0%}")
     assert np.mean(errors <= 0.1) >= 0.48
-    assert np.mean(errors <= 0.25) >= 0.67
+    assert np.mean(errors <= 0.25) >= 0.7
 
 
 @pytest.mark.parametrize("scale", [1.0, 0.4])

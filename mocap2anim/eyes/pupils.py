@@ -166,6 +166,9 @@ FOLLOWED_SEPARATION, FOLLOWED_LEVEL = 0.18, 0.3
 #: OpenCV's Haar eye cascade finds counts 1 + EYE_CASCADE_BONUS times (a second, learnt opinion of
 #: what an eye looks like: lids, lashes and both corners, where the gradients see only a dark disc).
 EYE_CASCADE_BONUS, EYE_CASCADE_REACH = 4.0, 0.25
+#: Each eye the eye cascade finds in a face box adds this to the box's evidence when several boxes are
+#: found at first (:func:`_face_evidence`; the eye band's pattern correlations sum to about 1-1.4).
+EYE_CASCADE_FACE_WEIGHT = 0.5
 #: The eye cascade's window is 20 px: a face box narrower than this is scaled up for it.
 EYE_CASCADE_FACE_PX = 170
 #: An iris is darker than its surround (a Gaussian of this fraction of the working width), not only
@@ -770,7 +773,7 @@ class PupilTracker:
             centre = self._box[:2] + self._box[2:] / 2
             faces.sort(key=lambda f: float(np.linalg.norm(f[:2] + f[2:] / 2 - centre)))
         elif len(faces) > 1:            # else the one whose eye band looks most like two eyes
-            faces.sort(key=lambda f: -_eyes_score(grey, f))
+            faces.sort(key=lambda f: -_face_evidence(grey, f))
         self._box = faces[0].astype(np.float64)
         self._misses = 0
         return self._box
@@ -1128,6 +1131,13 @@ def _eyes_score(grey: np.ndarray, face: np.ndarray) -> float:
             return -1.0
         total += float(cv2.matchTemplate(roi, pattern, cv2.TM_CCOEFF_NORMED).max())
     return total
+
+
+def _face_evidence(grey: np.ndarray, face: np.ndarray) -> float:
+    """How much a face box holds a face: :func:`_eyes_score` and, for each of up to two eyes the eye
+    cascade finds in it, :data:`EYE_CASCADE_FACE_WEIGHT` (a chin, a collar or a patterned background that
+    Haar takes for a face has eye-like patches where the eyes belong, but rarely eyes)."""
+    return _eyes_score(grey, face) + EYE_CASCADE_FACE_WEIGHT * min(len(eyes_by_cascade(grey, face)), 2)
 
 
 def _parabola(v: np.ndarray) -> float:
