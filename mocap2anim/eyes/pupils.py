@@ -39,7 +39,7 @@ __all__ = ["detect_faces", "eye_regions", "match_eye", "eye_centre_by_gradients"
            "locate_pupil_seed", "locate_pupil", "PupilResult",
            "PupilTracker", "EYE_PATTERN", "EYEBALL_RADIUS_OF_FACE"]
 
-_CASCADE = None
+_CASCADES: dict[str, cv2.CascadeClassifier] = {}
 EYE_PATTERN = cv2.imread(str(Path(__file__).with_name("data") / "eye_pattern.png"), cv2.IMREAD_GRAYSCALE)
 #: Eye width relative to the Haar face-box width, and the eyeball radius relative to it (adults).
 EYE_WIDTH_OF_FACE = 0.24
@@ -107,12 +107,11 @@ FACE_SIZE_CHANGE = (0.6, 1.7)
 WIDTH_HINT_FRAMES = 60
 
 
-def _cascade():
-    global _CASCADE
-    if _CASCADE is None:
-        _CASCADE = cv2.CascadeClassifier(cv2.data.haarcascades  # type: ignore[attr-defined]
-                                         + "haarcascade_frontalface_default.xml")
-    return _CASCADE
+def _cascade(name: str = "haarcascade_frontalface_default.xml"):
+    """One of the Haar cascades that ship with OpenCV, loaded once."""
+    if name not in _CASCADES:
+        _CASCADES[name] = cv2.CascadeClassifier(cv2.data.haarcascades + name)  # type: ignore[attr-defined]
+    return _CASCADES[name]
 
 
 #: Haar's scale step, and the smallest face looked for in a whole frame (pixels).
@@ -365,9 +364,6 @@ def find_eye_pair(grey: np.ndarray, face: np.ndarray, eye_w: float,
     return [(int(round(cx - pw / 2)), int(round(cy - ph / 2)), pw, ph) for cx, cy in pair]
 
 
-_EYE_CASCADE = None
-
-
 def eyes_by_cascade(grey: np.ndarray, face: np.ndarray) -> np.ndarray:
     """The eyes OpenCV's Haar eye cascade finds in the upper part of a face box (x, y, w, h).
 
@@ -376,10 +372,6 @@ def eyes_by_cascade(grey: np.ndarray, face: np.ndarray) -> np.ndarray:
     (K, 3) float array
         Each eye's centre x, y and its width, in ``grey``'s pixels.
     """
-    global _EYE_CASCADE
-    if _EYE_CASCADE is None:
-        _EYE_CASCADE = cv2.CascadeClassifier(cv2.data.haarcascades  # type: ignore[attr-defined]
-                                             + "haarcascade_eye.xml")
     x, y, w, h = (float(v) for v in face)
     x0, x1 = int(max(x, 0)), int(min(x + w, grey.shape[1]))
     y0, y1 = int(max(y + 0.15 * h, 0)), int(min(y + 0.6 * h, grey.shape[0]))
@@ -390,7 +382,7 @@ def eyes_by_cascade(grey: np.ndarray, face: np.ndarray) -> np.ndarray:
     if k > 1:
         band = cv2.resize(band, None, fx=k, fy=k, interpolation=cv2.INTER_LINEAR)
     lo, hi = max(int(0.12 * w * k), 20), max(int(0.4 * w * k), 21)
-    eyes = _EYE_CASCADE.detectMultiScale(band, 1.05, 3, minSize=(lo, lo), maxSize=(hi, hi))
+    eyes = _cascade("haarcascade_eye.xml").detectMultiScale(band, 1.05, 3, minSize=(lo, lo), maxSize=(hi, hi))
     if len(eyes) == 0:
         return np.zeros((0, 3))
     e = np.asarray(eyes, float) / k
@@ -810,7 +802,7 @@ class PupilTracker:
                     boxes[i] = (int(round(cx - bw / 2)), int(round(cy - bh / 2)), bw, bh)
             if not _a_pair(boxes, eye_w / EYE_WIDTH_OF_FACE):
                 # Two followed eyes that have come together (on one eye, the bridge of the nose or of a
-                # pair of glasses) or drifted apart are no longer two eyes: they are found again.
+                # pair of glasses) are no longer two eyes: they are found again.
                 self._acquiring, self._expected = True, None
                 return find_eye_pair(grey, face, eye_w)
         return boxes
