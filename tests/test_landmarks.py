@@ -214,10 +214,12 @@ def test_rendered_performer_head_rotation(bare_take):
     assert take.head.method == "landmarks" and take.head.valid.all()
     err = np.degrees(quat_angle_between(_relative(take.head.quat_wxyz),
                                         _relative(np.array(truth["head_quat_wxyz"]))))
-    # Measured 2.1 median, 5.6 at p95 (issue #17 asks 2.0): the painted portrait is a face photographed
-    # slightly pitched, which the model reads as a face whose chin lies 2-3 cm behind its brows, on a
-    # surface that has no such relief; the lifted shape then turns a little unlike the surface does.
-    assert np.median(err) <= 2.4 and np.percentile(err, 95) <= 6.0, (np.median(err), np.percentile(err, 95))
+    # Measured 1.7 median, 5.6 at p95 (issue #17 asks 2.0); 2.1 while the pose was also fitted to the
+    # face's outline at the cheeks (127, 356, 234, 454), which the model keeps on the silhouette as the
+    # head turns. The rest: the painted portrait is a face photographed slightly pitched, which the
+    # model reads as a face whose chin lies 2-3 cm behind its brows, on a surface that has no such
+    # relief; the lifted shape then turns a little unlike the surface does.
+    assert np.median(err) <= 2.0 and np.percentile(err, 95) <= 6.0, (np.median(err), np.percentile(err, 95))
 
 
 @needs_model
@@ -263,7 +265,7 @@ def test_rendered_performer_faps_that_hold(bare_take):
 @needs_model
 @pytest.mark.xfail(strict=True, reason="issue #17's target, not met: on the rendered performer (a "
                                        "portrait on an ellipsoid) FaceMesh barely follows the left brow "
-                                       "(r 0.0-0.47) and the jaw (0.64)")
+                                       "(r -0.05-0.41) and the jaw (0.74)")
 def test_rendered_performer_jaw_lip_and_brow_faps_reach_the_target(bare_take):
     r = _fap_correlations(*bare_take)
     names = ["open_jaw", "stretch_l_cornerlip_o", "stretch_r_cornerlip_o", "raise_l_i_eyebrow",
