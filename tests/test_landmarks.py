@@ -24,7 +24,7 @@ from mocap2anim.errors import InputError
 from mocap2anim.fdp import FDP_IDS
 from mocap2anim.gaze import EYEBALL_RADIUS_M
 from mocap2anim.landmarks.table import (EYE_CORNERS, EYELIDS, FDP_FROM_MESH, IRIS_CENTRES, MESH_POINTS,
-                                        RIGID_MESH)
+                                        ORIGIN_MESH, RIGID_MESH)
 from mocap2anim.landmarks.tracker import (EYE_WIDTH_M, LandmarkTracker, blinks_from_openness,
                                           gaze_from_iris_offsets)
 from mocap2anim.track import TrackOptions
@@ -36,7 +36,7 @@ DATA = Path(__file__).with_name("data")
 
 def test_table_names_standard_points_and_real_landmarks():
     assert set(FDP_FROM_MESH) <= set(FDP_IDS)
-    used = [i for v in FDP_FROM_MESH.values() for i in v] + list(RIGID_MESH) + list(IRIS_CENTRES)
+    used = [i for v in FDP_FROM_MESH.values() for i in v] + list(ORIGIN_MESH) + list(IRIS_CENTRES)
     used += [i for pair in EYE_CORNERS + EYELIDS for i in pair]
     assert all(0 <= i < MESH_POINTS for i in used)
     # The subject's left is one side of the mesh: each left/right pair uses mirrored landmarks, never one.
@@ -93,8 +93,8 @@ def test_head_pose_from_synthetic_landmarks_follows_the_true_rotation():
     # Perspective is undone (a head 8 cm off the axis is seen from the side): the same rotation.
     assert err.max() < 0.05, err
     for r, t, R in zip(results, ts, Rs):
-        # The origin is the rigid landmarks' centroid (the cloud's true eye span is the assumed one).
-        centroid = pts[list(RIGID_MESH)].mean(axis=0)
+        # The origin is the centroid of ORIGIN_MESH (the cloud's true eye span is the assumed one).
+        centroid = pts[list(ORIGIN_MESH)].mean(axis=0)
         assert np.linalg.norm(r.translation_m - (R @ centroid + t)) < 0.002
 
 
@@ -250,10 +250,12 @@ def _fap_correlations(take, truth) -> dict[str, float]:
 
 
 #: What the model follows on the rendered performer (r with the true FAP), measured; the lower limits
-#: are a little under the measured values, so a regression fails.
-HOLDS = {"stretch_l_cornerlip_o": 0.78, "stretch_r_cornerlip_o": 0.76, "raise_r_cornerlip_o": 0.76,
-         "raise_l_cornerlip_o": 0.72, "raise_b_midlip_o": 0.85, "raise_r_i_eyebrow": 0.74,
-         "raise_r_o_eyebrow": 0.78, "open_jaw": 0.55}
+#: are a little under the measured values, so a regression fails. The head's pose without the cheeks'
+#: outline and its origin among them (landmarks.table) moved them: open_jaw 0.64 -> 0.73, the lips
+#: up by 0.02-0.09, the right brow down by 0.03-0.06 (inner 0.78 -> 0.75, outer 0.83 -> 0.77).
+HOLDS = {"stretch_l_cornerlip_o": 0.8, "stretch_r_cornerlip_o": 0.78, "raise_r_cornerlip_o": 0.76,
+         "raise_l_cornerlip_o": 0.72, "raise_b_midlip_o": 0.87, "raise_r_i_eyebrow": 0.72,
+         "raise_r_o_eyebrow": 0.74, "open_jaw": 0.68}
 
 
 @needs_model

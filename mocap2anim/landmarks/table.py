@@ -12,7 +12,8 @@ ISO/IEC 14496-2 Annex C (e.g. 4.1 "right corner of left eyebrow" is the inner en
 
 from __future__ import annotations
 
-__all__ = ["FDP_FROM_MESH", "RIGID_MESH", "EYE_CORNERS", "EYELIDS", "IRIS_CENTRES", "MESH_POINTS"]
+__all__ = ["FDP_FROM_MESH", "RIGID_MESH", "ORIGIN_MESH", "EYE_CORNERS", "EYELIDS", "IRIS_CENTRES",
+           "MESH_POINTS"]
 
 #: FDP id -> mesh landmark indices (their mean is the point).
 FDP_FROM_MESH: dict[str, tuple[int, ...]] = {
@@ -78,6 +79,12 @@ RIGID_MESH: tuple[int, ...] = (
     162, 389,                                                        # upper temples
     33, 133, 362, 263,                                               # eye corners
 )
+
+#: The head's origin is the centroid of these: the rigid landmarks and the cheeks' outline. It sets
+#: the depth at which :func:`mocap2anim.gaze.gaze_from_pose` carries the eyeballs, which the cheeks
+#: bring near the eyeballs' centres (the exported gaze of the rendered performer: 3.1 deg median, 4.3
+#: with the origin among the rigid landmarks alone, in front of the eyes).
+ORIGIN_MESH: tuple[int, ...] = RIGID_MESH + (127, 356, 234, 454)
 
 #: (outer, inner) eye corners per eye, the subject's left then right.
 EYE_CORNERS: tuple[tuple[int, int], tuple[int, int]] = ((263, 362), (33, 133))

@@ -26,7 +26,7 @@ import numpy as np
 from ..axes import quat_from_matrix
 from ..camera import Camera
 from ..gaze import EYEBALL_RADIUS_M
-from .table import EYE_CORNERS, EYELIDS, FDP_FROM_MESH, IRIS_CENTRES, RIGID_MESH
+from .table import EYE_CORNERS, EYELIDS, FDP_FROM_MESH, IRIS_CENTRES, ORIGIN_MESH, RIGID_MESH
 
 __all__ = ["LandmarkResult", "LandmarkTracker", "head_model_from_landmarks", "blinks_from_openness",
            "gaze_from_iris_offsets", "EYE_SPAN_M", "EYE_WIDTH_M"]
@@ -64,7 +64,7 @@ class LandmarkResult:
     quat_wxyz : (4,) float array
         Head rotation in the camera frame, NaN when not posed.
     translation_m : (3,) float array
-        Head origin (the rigid landmarks' centroid) in the camera frame, NaN when not posed.
+        Head origin (the centroid of ``ORIGIN_MESH``) in the camera frame, NaN when not posed.
     error_px : float
         Rms reprojection error of the rigid landmarks, NaN when not posed.
     pupils_px : (2, 2) float array
@@ -103,7 +103,8 @@ def head_model_from_landmarks(landmarks: np.ndarray, camera_matrix: np.ndarray) 
     -------
     (478, 3) float array
         The landmarks lifted into 3D (:func:`lift_landmarks`) at the distance where the outer eye
-        corners are :data:`EYE_SPAN_M` apart, in metres, origin at the rigid landmarks' centroid, on
+        corners are :data:`EYE_SPAN_M` apart, in metres, origin at the centroid of
+        :data:`~mocap2anim.landmarks.table.ORIGIN_MESH` (about the eyeballs' depth), on
         the axes of the frame they came from (x right, y down, z away from the camera, as OpenCV's
         camera): the head frame is the camera's frame at that moment, so a take that starts at the
         neutral pose (the performer facing the camera, as every tracker's neutral assumes) has the
@@ -119,7 +120,7 @@ def head_model_from_landmarks(landmarks: np.ndarray, camera_matrix: np.ndarray) 
     # ... is the corners' distance; the depth channel's zero lies their relief behind them.
     depth = corners_m / (1.0 + 0.5 * (lm[left_outer, 2] + lm[right_outer, 2]) / f)
     X = lift_landmarks(lm, camera_matrix, depth)
-    return X - X[_RIGID].mean(axis=0)
+    return X - X[list(ORIGIN_MESH)].mean(axis=0)
 
 
 class LandmarkTracker:
