@@ -88,8 +88,8 @@ def test_a_face_followed_turned_is_reported_in_the_frames_own_pixels(faces):
 def test_small_faces_in_real_group_photos_keep_their_eyes_not_hair_brows_or_a_glasses_frame():
     """dlib's 43 example faces (11-43 px between the eyes, glasses, turned and tilted heads, dark hair and
     backgrounds beside the eyes), each cut out: the eye pair must be the eyes. Before the eye cascade's
-    opinion, the surround-relative darkness and the pair's width and centring, 37 % were within e <= 0.1
-    of the landmarks' eye centres and 56 % within 0.25 (a dark temple, a lock of hair or a glasses hinge
+    opinion, the surround-relative darkness and the pair's width and centring, 35 % were within e <= 0.1
+    of the landmarks' eye centres and 53 % within 0.25 (a dark temple, a lock of hair or a glasses hinge
     taken for one eye, the pair a face and a half wide; of several face boxes, a neighbour's chin or the
     background chosen by its eye-like patches); now 51 % and 74 %."""
     errors = []
@@ -106,10 +106,10 @@ def test_small_faces_in_real_group_photos_keep_their_eyes_not_hair_brows_or_a_gl
 
 @pytest.mark.parametrize("scale", [1.0, 0.4])
 def test_followed_eyes_that_came_together_on_one_eye_or_the_bridge_are_found_again(faces, scale):
-    """Followed eyes that have drifted together (both on one eye, or on the bridge of the nose: what a CG
-    character's glasses and a stage video's small faces did) are not two eyes: the next frame finds the
-    pair again from the whole eye band. Before, the tracker followed both on one eye for good (e = 1.0 on
-    every later frame), or on the bridge until they slid onto one eye."""
+    """Followed eyes that have drifted together (both on one eye, or on the bridge of the nose, as reported
+    on a CG character with glasses and a stage video's small faces; put there by hand here) are not two
+    eyes: the same frame finds the pair again from the whole eye band. Before, the tracker followed both
+    on one eye for good (e = 1.0 on every later frame), or on the bridge until they slid onto one eye."""
     for image, left, right in faces:
         im = cv2.resize(image, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
         left, right = left * scale, right * scale

@@ -776,7 +776,8 @@ class PupilTracker:
         (and again after :data:`REACQUIRE_EYES_AFTER` frames without them), else in a window around
         where each was last seen open. Not moved with the face box: Haar's box on a turning head jumps
         by a sixth of its size between frames, the eyes do not."""
-        eye_w = EYE_WIDTH_OF_FACE * (self._neutral_width or face[2])
+        face_w = self._neutral_width or face[2]
+        eye_w = EYE_WIDTH_OF_FACE * face_w
         last = self._predicted_eyes(grey, eye_w)
         following = last is not None and not self.seed_method and self._eyes_age <= REACQUIRE_EYES_AFTER
         self._acquiring = not following and not self.seed_method
@@ -800,7 +801,7 @@ class PupilTracker:
             for i, ((cx, cy), (bx, by, bw, bh)) in enumerate(zip(last, boxes)):
                 if np.hypot(bx + bw / 2 - cx, by + bh / 2 - cy) > MAX_JUMP * eye_w:
                     boxes[i] = (int(round(cx - bw / 2)), int(round(cy - bh / 2)), bw, bh)
-            if not _a_pair(boxes, eye_w / EYE_WIDTH_OF_FACE):
+            if not _a_pair(boxes, face_w):
                 # Two followed eyes that have come together (on one eye, the bridge of the nose or of a
                 # pair of glasses) are no longer two eyes: they are found again.
                 self._acquiring, self._expected = True, None

@@ -72,7 +72,7 @@ FDP_FROM_MESH: dict[str, tuple[int, ...]] = {
 #: Landmarks on rigid parts of the face (forehead, nose bridge and tip, eye corners, upper temples): the
 #: head pose is fitted to these; expressions barely move them. Not the face's outline at the cheeks
 #: (127, 356, 234, 454): the model puts those on the silhouette, which moves over the head as it turns
-#: (on the rendered performer: head 2.1 -> 1.7 deg median, open_jaw's correlation 0.64 -> 0.74).
+#: (on the rendered performer: head 2.1 -> 1.7 deg median, open_jaw's correlation 0.64 -> 0.73).
 RIGID_MESH: tuple[int, ...] = (
     10, 151, 9, 8, 168, 6, 197, 195, 5, 4, 1, 2, 98, 327,           # the face's midline and nostrils
     109, 338, 67, 297, 103, 332, 54, 284, 21, 251,                   # forehead

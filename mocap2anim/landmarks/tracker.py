@@ -50,6 +50,7 @@ GAZE_NEUTRAL_FRAMES = 10
 
 _FDP_NAMES = tuple(FDP_FROM_MESH)
 _RIGID = np.array(RIGID_MESH)
+_ORIGIN = np.array(ORIGIN_MESH)
 
 
 @dataclass(frozen=True, slots=True)
@@ -120,7 +121,7 @@ def head_model_from_landmarks(landmarks: np.ndarray, camera_matrix: np.ndarray) 
     # ... is the corners' distance; the depth channel's zero lies their relief behind them.
     depth = corners_m / (1.0 + 0.5 * (lm[left_outer, 2] + lm[right_outer, 2]) / f)
     X = lift_landmarks(lm, camera_matrix, depth)
-    return X - X[list(ORIGIN_MESH)].mean(axis=0)
+    return X - X[_ORIGIN].mean(axis=0)
 
 
 class LandmarkTracker:
