@@ -11,6 +11,8 @@ decode-only, tracking alone (on decoded frames) and decode + tracking on the sam
 photographs with skin, an orange ball, a hand, a light dip, blur, extreme yaw, lens distortion),
 through H.264; per condition the share of eligible frames posed, the frames posed wrong (> 5 deg),
 the per-axis error against 3D truth and segmentation + pose frames per second, easy scene first.
+Each clip's range is calibrated as ``track`` calibrates it (its first 10 frames, or the next 10 when no
+rig is found there; the line then says which).
 ``--jpeg Q1,Q2``: each frame JPEG-compressed at those qualities instead (deterministic, where x264's
 output and with it the tracker's luck differ from run to run; 40 is heavy).
 """
@@ -35,7 +37,7 @@ from mocap2anim.head.three_point import ThreePointTracker, follow  # noqa: E402
 
 def scenes(frames: int, seed: int, jpeg: list[int]) -> None:
     import cv2
-    from rig_eval import score_rig
+    from rig_eval import score_rig, warm_up_as_track_does
     from synth_rig_scenes import CONDITIONS, render_rig_clip
 
     from mocap2anim.errors import InputError
@@ -57,14 +59,15 @@ def scenes(frames: int, seed: int, jpeg: list[int]) -> None:
                 for method in ("markers3", "markers3-approx"):
                     tracker = Tracker(clip.camera, approx=method == "markers3-approx")
                     try:
-                        tracker.warm_up(decoded[:10])
+                        calibrated = warm_up_as_track_does(tracker, decoded)
                     except InputError as e:
                         print(f"{condition:12s} {method:16s} {label}: {e}")
                         continue
                     start = time.perf_counter()
                     s = score_rig(clip, decoded, method, tracker)
                     fps = len(decoded) / (time.perf_counter() - start)
-                    print(f"{s.line()}  {fps:6.0f} fps  {label}")
+                    note = "" if calibrated.startswith("from the first") else f"  (calibrated {calibrated})"
+                    print(f"{s.line()}  {fps:6.0f} fps  {label}{note}")
 
 
 def main() -> None:

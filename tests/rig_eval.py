@@ -8,6 +8,7 @@ import numpy as np
 
 from mocap2anim.axes import euler_seed_from_quat, quat_angle_between
 from mocap2anim.head.three_point import ThreePointTracker, follow
+from mocap2anim.track import Warmup
 
 
 @dataclass
@@ -32,10 +33,22 @@ def angle_errors(est_deg, true_deg):
     return np.abs((est_deg - true_deg + 180) % 360 - 180)
 
 
+def warm_up_as_track_does(tracker: ThreePointTracker, frames) -> str:
+    """Calibrate ``tracker`` as ``track`` does (:class:`mocap2anim.track.Warmup`: the first frames, or
+    the next ones when no rig is found there); which frames it used, in words. Raises InputError as
+    ``track`` does when no try finds the rig."""
+    warmup = Warmup(tracker)
+    for image in frames:
+        if warmup.add(image, image) is not None:
+            return warmup.text()
+    warmup.finish()
+    return warmup.text()
+
+
 def score_rig(clip, frames, method: str = "markers3", tracker: ThreePointTracker | None = None) -> RigScore:
     tracker = tracker or ThreePointTracker(clip.camera, approx=method == "markers3-approx")
     if tracker.needs_warmup:
-        tracker.warm_up(frames[:tracker.warmup_frames])
+        warm_up_as_track_does(tracker, frames)
     poses = follow(tracker, frames)
     found = np.array([p.found for p in poses])
     q = np.array([p.quat_wxyz for p in poses])
