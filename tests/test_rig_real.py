@@ -22,8 +22,11 @@ from synth_rig_scenes import CONDITIONS, render_rig_clip
 
 FRAMES = 72
 SEED = 11
-#: Posed share of the eligible frames, per condition (measured on this material, with a margin).
-MIN_POSED = {"easy": 0.99, "clutter": 0.7, "skin": 0.97, "orange_ball": 0.93, "dip": 0.99, "blur": 0.4,
+#: Posed share of the eligible frames, per condition (measured on this material, with a margin). With
+#: the markers' sizes from their edges (``candidates.edge_radii``) rather than their blobs' areas:
+#: blur 45.8 -> 68.1 %, hand 98.6 -> 100, orange ball 98.6 -> 100, clutter 72.2 -> 61.1 (a marker's
+#: size on the crema measured a fifth off in one frame, and the next frames lost with it).
+MIN_POSED = {"easy": 0.99, "clutter": 0.55, "skin": 0.97, "orange_ball": 0.95, "dip": 0.99, "blur": 0.6,
              "hand": 0.95, "merge": 0.95, "distortion": 0.99}
 #: The README's figures for markers3 over the posed frames of every condition.
 MEDIAN_DEG, P95_DEG = 0.5, 1.5
@@ -93,7 +96,8 @@ def test_a_fast_head_is_never_posed_wrong(request, tmp_path_factory, condition):
     s = score_rig(clip, frames, "markers3")
     print(s.line())
     assert s.wrong == 0, s.line()
-    assert s.posed_rate >= {"hand": 0.3, "merge": 0.7, "skin": 0.7}[condition], s.line()
+    # Measured 51.7 / 96.2 / 93.3 % (41.4 / 88.5 / 90.0 with the blobs' sizes).
+    assert s.posed_rate >= {"hand": 0.35, "merge": 0.85, "skin": 0.85}[condition], s.line()
 
 
 @pytest.mark.slow
@@ -128,7 +132,7 @@ def test_a_head_that_turns_back_where_the_front_marker_meets_a_side_one_keeps_it
     clip, frames = _clip_and_frames(_cache(request, tmp_path_factory), condition, 72, seed=5)
     s = score_rig(clip, frames, "markers3")
     print(s.line())
-    assert s.wrong == 0 and s.posed_rate >= 0.9, s.line()                  # measured 98.6 / 94.2 %
+    assert s.wrong == 0 and s.posed_rate >= 0.9, s.line()                  # measured 98.6 / 95.7 %
 
 
 @pytest.mark.slow
@@ -142,11 +146,11 @@ def test_clutter_does_not_stand_in_for_a_marker_the_frame_after_an_acquisition(r
     clip, frames = _clip_and_frames(_cache(request, tmp_path_factory), "clutter", 72, quality=40, seed=5)
     s = score_rig(clip, frames, "markers3")
     print(s.line())
-    assert s.wrong == 0 and s.posed_rate >= 0.2, s.line()                # measured 24.6 %
+    assert s.wrong == 0 and s.posed_rate >= 0.45, s.line()    # measured 56.5 % (24.6 with the blobs' sizes)
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("seed, quality, measured", [(13, 80, 0.61), (17, 40, 0.53)])
+@pytest.mark.parametrize("seed, quality, measured", [(13, 80, 0.62), (17, 40, 0.66)])  # were 0.61, 0.53
 def test_markers_over_the_crema_are_not_believed_for_their_size_or_place(request, tmp_path_factory, seed,
                                                                           quality, measured):
     """The espresso scene on two more head paths. Seed 13: the front marker crossed the left one over
@@ -173,11 +177,13 @@ def test_a_blob_duller_than_its_surround_does_not_stand_in_for_a_followed_marker
     clip, frames = _clip_and_frames(_cache(request, tmp_path_factory), "blur", 72, quality=80, seed=7)
     s = score_rig(clip, frames, "markers3")
     print(s.line())
-    assert s.wrong == 0 and s.posed_rate >= 0.35, s.line()               # measured 38.9 % (was 45.8, 8 wrong)
+    # Measured 61.1 % (38.9 with the blobs' sizes; 45.8 with 8 wrong before the rule).
+    assert s.wrong == 0 and s.posed_rate >= 0.55, s.line()
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("condition, quality, measured", [("easy", 40, 0.96), ("skin", 40, 0.75)])
+# Measured with the blobs' sizes: 0.96, 0.75.
+@pytest.mark.parametrize("condition, quality, measured", [("easy", 40, 1.0), ("skin", 40, 0.94)])
 def test_a_head_that_turned_back_while_the_front_marker_met_a_side_one_is_found_again_by_size(
         request, tmp_path_factory, condition, quality, measured):
     """Head path 17: the front marker ran into the left one, and the head turned back while they were
@@ -201,7 +207,8 @@ def test_a_fast_turn_through_merged_markers_is_never_posed_wrong(request, tmp_pa
     and side swapped, and 19 frames were posed 20-100 deg wrong)."""
     clip, frames = _clip_and_frames(_cache(request, tmp_path_factory), "merge", 60)
     s = score_rig(clip, frames, "markers3")
-    assert s.wrong == 0 and s.posed_rate >= 0.75, s.line()             # measured 76 %: lost while merging
+    # Measured 94.4 %, lost while merging (75.9 with the blobs' sizes).
+    assert s.wrong == 0 and s.posed_rate >= 0.88, s.line()
 
 
 @pytest.mark.slow

@@ -603,13 +603,21 @@ def calibrate_rig(frames: list[np.ndarray], rig: HeadRig, camera: Camera, mode: 
 NEAR_HUE = 8
 
 
+def _blob_sized(cands: Candidates) -> Candidates:
+    """``cands`` with each radius its blob's (``sqrt(area / pi)``) rather than its edge's."""
+    return dataclasses.replace(cands, radius_px=np.sqrt(cands.area_px / np.pi))
+
+
 def _best_range(frames, hsvs, mode, ranges, rig, camera, prior, all_three: bool):
     """(score, range, chosen [(frame index, Candidates of the triple)], frames with a rig) or None."""
     best = None
     for rng in ranges:
         chosen, points = [], []
         for k, frame in enumerate(frames):
-            cands = find_candidates(frame, rng, mode, hsv=None if hsvs is None else hsvs[k])
+            # The blobs' sizes as the trial range cuts them, not their edges: a range that takes in
+            # a surround of a near hue (a red object beside the markers) makes blobs that are not the
+            # markers' size, and is not chosen; the markers' edges would still look like a rig.
+            cands = _blob_sized(find_candidates(frame, rng, mode, hsv=None if hsvs is None else hsvs[k]))
             hyps = _unambiguous(rig_hypotheses(cands, rig, camera), cands, DEFAULT_ACQUIRE_CONTRAST,
                                 all_three=all_three)
             if hyps:

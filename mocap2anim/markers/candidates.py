@@ -32,8 +32,13 @@ class Candidates:
         Centroid weighted by in-range saturation (colour, uv) or brightness (intensity) over the blob
         and a one-pixel rim, so that a shaded side counts as much as the lit one.
     area_px : (K,) int array
+        The blob's pixels in the range.
     radius_px : (K,) float array
-        ``sqrt(area / pi)``.
+        The marker's radius: where the picture's vividness falls most steeply around the centroid
+        (:func:`edge_radii`), not the blob's ``sqrt(area / pi)``, which is not the marker's size where
+        the range holds only part of it (its shaded side, its core on a surface of its own hue, a
+        blurred streak) or more (merged with that surface). On the rendered rig scenes the blob's is
+        3-23 % off (median per condition), the edge's 1-6 %.
     roundness : (K,) float array in [0, 1]
         Minor/major axis ratio times the fill of the moment ellipse (1 for a disc, ~0.5 for two
         touching discs, low for ragged clutter).
@@ -158,9 +163,10 @@ def find_candidates(image: np.ndarray, rng: MarkerRange, mode: str, min_area_px:
         contrast[label] = vivid[label] - (vivid_at.median(ay0, ay1, ax0, ax1, ring) if ring.any() else 0.0)
     score = roundness * (vivid + np.clip(contrast, 0.0, None)) / 2.0
     order = first[np.argsort(-score[first], kind="stable")[:max_count]]
-    return Candidates(np.stack([cx[order] + x0, cy[order] + y0], axis=1), count[order].astype(np.int64),
-                      np.sqrt(count[order] / np.pi), roundness[order], vivid[order], contrast[order],
-                      score[order])
+    centres = np.stack([cx[order], cy[order]], axis=1)
+    return Candidates(centres + [x0, y0], count[order].astype(np.int64),
+                      edge_radii(vivid_at, centres, np.sqrt(count[order] / np.pi)), roundness[order],
+                      vivid[order], contrast[order], score[order])
 
 
 def _roundness(count, cxx, cyy, cxy):
@@ -291,9 +297,77 @@ def find_candidate_near(image: np.ndarray, rng: MarkerRange, mode: str, xy_px: n
     vividness = float(vivid[ys, xs].mean())
     contrast = vividness - float(ring[py, px])
     score = roundness * (vividness + max(contrast, 0.0)) / 2.0
-    return Candidates(np.array([[mx + x0, my + y0]]), np.array([int(count)]),
-                      np.array([np.sqrt(count / np.pi)]), np.array([roundness]), np.array([vividness]),
-                      np.array([contrast]), np.array([score]))
+    edge = _edge_radius(image, rng, mode, hsv, (mx + x0, my + y0), float(np.sqrt(count / np.pi)))
+    return Candidates(np.array([[mx + x0, my + y0]]), np.array([int(count)]), np.array([edge]),
+                      np.array([roundness]), np.array([vividness]), np.array([contrast]), np.array([score]))
+
+
+#: :func:`edge_radii` keeps a blob's own radius where the fall is more than this many times farther out
+#: or nearer in: a speck of the range beside a marker hidden in a surface of its hue has the marker's
+#: edge around it, a marker beside a vivid object of a near hue that object's (on the rendered scenes a
+#: marker's blob radius is 0.72-1.27 times its edge's, 1st-99th percentile).
+EDGE_REACH = 1.8
+
+
+def edge_radii(vivid: "_Vividness", centres: np.ndarray, radius: np.ndarray) -> np.ndarray:
+    """(K,) the radius at which the vividness (saturation x value, or grey) falls most steeply around
+    each centre (K, 2), pixels: the mean vividness in one-pixel rings about the centre, out to 2.5
+    blob radii (``radius`` (K,), at least 4 px), and the boundary between the two neighbouring rings
+    whose means differ most, to a fraction of a pixel (a parabola through the differences). Where the
+    rings are cut by the picture's border, the vividness never falls, or the fall is more than
+    :data:`EDGE_REACH` times farther out or nearer in than the blob's radius, the blob's radius is
+    kept.
+
+    ``vivid``: a :class:`_Vividness` in the centres' pixels."""
+    out = np.array(radius, dtype=np.float64, copy=True)
+    shape = vivid.shape
+    for k, ((x, y), r0) in enumerate(zip(centres, radius)):
+        reach = int(np.ceil(2.5 * max(float(r0), 4.0))) + 3
+        xi, yi = int(round(x)), int(round(y))
+        x0, y0, x1, y1 = xi - reach, yi - reach, xi + reach + 1, yi + reach + 1
+        if x0 < 0 or y0 < 0 or x1 > shape[1] or y1 > shape[0]:
+            continue
+        patch = vivid.numerators(y0, y1, x0, x1).astype(np.float64).ravel()
+        ring = _ring_index(reach, x - xi, y - yi)
+        inside = ring < reach
+        profile = (np.bincount(ring[inside], weights=patch[inside], minlength=reach)
+                   / np.maximum(np.bincount(ring[inside], minlength=reach), 1))
+        fall = profile[1:-1] - profile[2:]            # fall[j]: from ring j + 1 to ring j + 2
+        j = int(np.argmax(fall))
+        if fall[j] <= 0:
+            continue
+        offset = 0.0
+        if 0 < j < len(fall) - 1:
+            den = fall[j - 1] - 2 * fall[j] + fall[j + 1]
+            if den < 0:
+                offset = float(np.clip(0.5 * (fall[j - 1] - fall[j + 1]) / den, -0.5, 0.5))
+        edge = j + 2 + offset
+        if float(r0) / EDGE_REACH <= edge <= EDGE_REACH * float(r0):
+            out[k] = edge
+    return out
+
+
+def _edge_radius(image: np.ndarray, rng: MarkerRange, mode: str, hsv: np.ndarray | None,
+                 xy: tuple[float, float], radius: float) -> float:
+    """:func:`edge_radii` of one centre ``xy`` in the whole ``image`` (the vividness of a window
+    around it alone)."""
+    reach = int(np.ceil(2.5 * max(float(radius), 4.0))) + 3
+    xi, yi = int(round(xy[0])), int(round(xy[1]))
+    x0, y0, x1, y1 = xi - reach, yi - reach, xi + reach + 1, yi + reach + 1
+    if x0 < 0 or y0 < 0 or x1 > image.shape[1] or y1 > image.shape[0]:
+        return float(radius)
+    img = image[y0:y1, x0:x1]
+    hsv_roi = None if mode == "intensity" else (hsv[y0:y1, x0:x1] if hsv is not None
+                                               else cv2.cvtColor(img, cv2.COLOR_BGR2HSV))
+    return float(edge_radii(_Vividness(img, rng, mode, hsv_roi), np.array([[xy[0] - x0, xy[1] - y0]]),
+                            np.array([radius]))[0])
+
+
+def _ring_index(reach: int, dx: float, dy: float) -> np.ndarray:
+    """((2 reach + 1) ** 2,) int: each pixel's whole distance from a centre (dx, dy) off the middle of
+    a square of side 2 reach + 1."""
+    g = np.arange(-reach, reach + 1, dtype=np.float64)
+    return np.hypot(g[None, :] - dx, g[:, None] - dy).astype(np.int64).ravel()
 
 
 @lru_cache(maxsize=4)
