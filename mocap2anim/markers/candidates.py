@@ -309,7 +309,7 @@ def find_candidate_near(image: np.ndarray, rng: MarkerRange, mode: str, xy_px: n
 EDGE_REACH = 1.8
 
 
-def edge_radii(vivid: "_Vividness", centres: np.ndarray, radius: np.ndarray) -> np.ndarray:
+def edge_radii(vivid: _Vividness, centres: np.ndarray, radius: np.ndarray) -> np.ndarray:
     """(K,) the radius at which the vividness (saturation x value, or grey) falls most steeply around
     each centre (K, 2), pixels: the mean vividness in one-pixel rings about the centre, out to 2.5
     blob radii (``radius`` (K,), at least 4 px), and the boundary between the two neighbouring rings
@@ -320,15 +320,13 @@ def edge_radii(vivid: "_Vividness", centres: np.ndarray, radius: np.ndarray) -> 
 
     ``vivid``: a :class:`_Vividness` in the centres' pixels."""
     out = np.array(radius, dtype=np.float64, copy=True)
-    shape = vivid.shape
     for k, ((x, y), r0) in enumerate(zip(centres, radius)):
-        reach = int(np.ceil(2.5 * max(float(r0), 4.0))) + 3
-        xi, yi = int(round(x)), int(round(y))
-        x0, y0, x1, y1 = xi - reach, yi - reach, xi + reach + 1, yi + reach + 1
-        if x0 < 0 or y0 < 0 or x1 > shape[1] or y1 > shape[0]:
+        window = _edge_window(x, y, float(r0), vivid.shape)
+        if window is None:
             continue
+        reach, x0, y0, x1, y1 = window
         patch = vivid.numerators(y0, y1, x0, x1).astype(np.float64).ravel()
-        ring = _ring_index(reach, x - xi, y - yi)
+        ring = _ring_index(reach, x - (x0 + reach), y - (y0 + reach))
         inside = ring < reach
         profile = (np.bincount(ring[inside], weights=patch[inside], minlength=reach)
                    / np.maximum(np.bincount(ring[inside], minlength=reach), 1))
@@ -351,16 +349,28 @@ def _edge_radius(image: np.ndarray, rng: MarkerRange, mode: str, hsv: np.ndarray
                  xy: tuple[float, float], radius: float) -> float:
     """:func:`edge_radii` of one centre ``xy`` in the whole ``image`` (the vividness of a window
     around it alone)."""
-    reach = int(np.ceil(2.5 * max(float(radius), 4.0))) + 3
-    xi, yi = int(round(xy[0])), int(round(xy[1]))
-    x0, y0, x1, y1 = xi - reach, yi - reach, xi + reach + 1, yi + reach + 1
-    if x0 < 0 or y0 < 0 or x1 > image.shape[1] or y1 > image.shape[0]:
+    window = _edge_window(xy[0], xy[1], radius, image.shape[:2])
+    if window is None:
         return float(radius)
+    _, x0, y0, x1, y1 = window
     img = image[y0:y1, x0:x1]
     hsv_roi = None if mode == "intensity" else (hsv[y0:y1, x0:x1] if hsv is not None
                                                else cv2.cvtColor(img, cv2.COLOR_BGR2HSV))
     return float(edge_radii(_Vividness(img, rng, mode, hsv_roi), np.array([[xy[0] - x0, xy[1] - y0]]),
                             np.array([radius]))[0])
+
+
+def _edge_window(x: float, y: float, radius: float,
+                 shape: tuple[int, ...]) -> tuple[int, int, int, int, int] | None:
+    """(reach, x0, y0, x1, y1): the square :func:`edge_radii` looks at around (x, y), 2 reach + 1 wide
+    about the nearest pixel (reach 2.5 blob radii, at least 4 px, and 3 more), or None where it leaves
+    a picture of ``shape`` (H, W)."""
+    reach = int(np.ceil(2.5 * max(radius, 4.0))) + 3
+    xi, yi = int(round(x)), int(round(y))
+    x0, y0, x1, y1 = xi - reach, yi - reach, xi + reach + 1, yi + reach + 1
+    if x0 < 0 or y0 < 0 or x1 > shape[1] or y1 > shape[0]:
+        return None
+    return reach, x0, y0, x1, y1
 
 
 def _ring_index(reach: int, dx: float, dy: float) -> np.ndarray:
