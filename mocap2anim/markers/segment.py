@@ -190,8 +190,8 @@ def segment(image: np.ndarray, cls: MarkerClass, mode: str, hsv: np.ndarray | No
         if total <= 0:
             patch = (labels[y0:y0 + h, x0:x0 + w] == label).astype(np.float64)
             total = patch.sum()
-        ys, xs = np.mgrid[y0:y0 + h, x0:x0 + w]
-        xy[k] = (patch * xs).sum() / total, (patch * ys).sum() / total
+        xy[k] = (x0 + patch.sum(axis=0) @ np.arange(w) / total,
+                 y0 + patch.sum(axis=1) @ np.arange(h) / total)
         area[k] = a
         fill = a / (np.pi / 4 * w * h)     # 1 for a disc, lower for ragged or elongated blobs
         conf[k] = float(np.clip(min(fill, 1 / fill), 0, 1))
