@@ -91,8 +91,13 @@ BAND_SIZE = (0.7, 0.6, 0.4)
 BAND_SEARCH, BAND_MIN_SCORE = 0.4, 0.6
 #: The part of the band left out around each eye (half width, half height, eye widths).
 BAND_EYE_MASK = (0.55, 0.3)
-#: While the eyes are followed, Haar looks for the face near its box every this many frames.
+#: While the eyes are followed, Haar looks for the face near its box every this many frames, in the box
+#: grown by NEAR_PAD of its width on each side, for faces NEAR_SIZE times its width.
 HAAR_EVERY = 2
+NEAR_PAD, NEAR_SIZE = 0.35, (0.8, 1.25)
+#: ... and only every HAAR_EVERY_STILL frames while the followed eyes have moved less than STILL_OF_FACE
+#: of the box's width since the last look (a face held still: Haar would find the box it has).
+HAAR_EVERY_STILL, STILL_OF_FACE = 8, 0.02
 #: When no face is found in a frame, every ROLLED_SEARCH_EVERY such frames the frame is also searched
 #: turned by these angles (degrees, in the picture's plane: a head tilted 16-45 deg to one side), for a
 #: face the cascade finds at least ROLLED_MIN_NEIGHBOURS times over.
@@ -655,6 +660,7 @@ class PupilTracker:
         self._recent_whites: deque[float] = deque(maxlen=RECENT_WHITES)   # the last open frames' whites
         self._acquiring = True                           # this frame's eye boxes come from find_eye_pair
         self._box_eyes: np.ndarray | None = None         # the eyes' mean when the face box was last moved
+        self._last_look: tuple[int, np.ndarray | None] | None = None   # frame and eyes of the last near look
         self._misses = 0
 
     def _start_over(self) -> None:
@@ -685,6 +691,15 @@ class PupilTracker:
         self._box = self._box + np.r_[self._carried.mean(axis=0) - self._box_eyes, 0, 0]
         self._box_eyes = self._carried.mean(axis=0)
         return True
+
+    def _held_still(self) -> bool:
+        """Whether the followed eyes have stayed where they were at the last look near the box, and that
+        look was less than :data:`HAAR_EVERY_STILL` frames ago."""
+        if self._box is None or self._carried is None or self._last_look is None:
+            return False
+        frame, eyes = self._last_look
+        return (eyes is not None and self._frame - frame < HAAR_EVERY_STILL
+                and float(np.abs(self._carried.mean(axis=0) - eyes).max()) < STILL_OF_FACE * self._box[2])
 
     def _larger_face(self, grey: np.ndarray) -> np.ndarray | None:
         """A face :data:`LARGER_FACE_SIZE` times the box's size around it that holds the box's centre and
@@ -717,15 +732,18 @@ class PupilTracker:
                 self._start_over()
                 self._box = larger
                 return self._box
-        if self._box is not None and self._frame % HAAR_EVERY and self._box_follows_eyes():
-            return self._box            # between two looks (Haar costs ~2 ms a look)
+        if (self._box is not None and (self._frame % HAAR_EVERY or self._held_still())
+                and self._box_follows_eyes()):
+            return self._box            # between two looks (Haar costs 1-4 ms a look)
         if self._box is not None:
+            self._last_look = (self._frame, None if self._carried is None else self._carried.mean(axis=0))
             x, y, w, h = self._box
-            pad = 0.35 * w
+            pad = NEAR_PAD * w
             x0, y0 = int(max(0, x - pad)), int(max(0, y - pad))
             x1, y1 = int(min(grey.shape[1], x + w + pad)), int(min(grey.shape[0], y + h + pad))
             self.haar_local += 1
-            near = detect_faces(grey[y0:y1, x0:x1], min_size=int(0.8 * w), max_size=int(1.25 * w) + 1)
+            near = detect_faces(grey[y0:y1, x0:x1], min_size=int(NEAR_SIZE[0] * w),
+                                max_size=int(NEAR_SIZE[1] * w) + 1)
             if len(near):
                 f = near[0].astype(np.float64) + [x0, y0, 0, 0]
                 self._box = 0.6 * self._box + 0.4 * f           # the box jitters by a pixel or two
