@@ -269,6 +269,8 @@ def track(uri: str, options: TrackOptions | None = None, progress: bool | None =
         face = _face_recorder(options)
         pupils = _PupilRecorder() if options.pupils else None
         marks = _landmark_recorder(options, source.width_px, source.height_px)
+        to_grey = (_grey_converter() if head is not None and head.method == "fiducial" and pupils is not None
+                   else None)
         if frames is not None and frames[0] > 0:
             if pupils is not None:
                 _calibrate_on_the_first_frames(uri, options, pupils.tracker)
@@ -281,12 +283,14 @@ def track(uri: str, options: TrackOptions | None = None, progress: bool | None =
                     if frame.index >= frames[1]:
                         break
                 times.add(t=float(frame.time_s))
+                # The fiducial and the pupils both work in grey: one conversion for both.
+                grey = to_grey(frame.image) if to_grey is not None and frame.image.ndim == 3 else None
                 if head is not None:
-                    head.add(frame.image)
+                    head.add(frame.image if grey is None else grey)
                 if face is not None:
                     face.add(frame.image, frame.time_s)
                 if pupils is not None:
-                    pupils.add(frame.image)
+                    pupils.add(frame.image, grey)
                 if marks is not None:
                     marks.add(frame.image, float(frame.time_s))
                 if on_frame is not None:
@@ -323,6 +327,13 @@ def track(uri: str, options: TrackOptions | None = None, progress: bool | None =
         pupil_tracks = pupil_tracks or marks.pupils()
     return Take(source=info, time_s=time_s, head=head_track, markers=marker_tracks, pupils=pupil_tracks,
                 options={"track": options.to_json(), "run": run})
+
+
+def _grey_converter() -> Callable[[np.ndarray], np.ndarray]:
+    """BGR (H, W, 3) -> grey (H, W), uint8 (OpenCV is imported where it is needed)."""
+    import cv2
+
+    return lambda image: cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
 
 
 def head_rig_search(uri: str | os.PathLike, options: TrackOptions) -> Iterator[tuple[Any, Any, Any]]:
@@ -369,8 +380,8 @@ class _PupilRecorder:
         self.tracker = PupilTracker()
         self.rows = Columns()
 
-    def add(self, image: np.ndarray) -> None:
-        r = self.tracker(image)
+    def add(self, image: np.ndarray, grey: np.ndarray | None = None) -> None:
+        r = self.tracker(image, grey)
         self.rows.add(left=np.asarray(r.left_px, np.float64), right=np.asarray(r.right_px, np.float64),
                       gaze_left=np.asarray(r.gaze_left_deg, np.float64),
                       gaze_right=np.asarray(r.gaze_right_deg, np.float64), blink=bool(r.blink))

@@ -868,9 +868,11 @@ class PupilTracker:
             ax, ay = BAND_EYE_MASK[0] * eye_w, BAND_EYE_MASK[1] * eye_w
             self._band_mask[max(int(cy - ay), 0):int(cy + ay) + 1, max(int(cx - ax), 0):int(cx + ax) + 1] = 0
 
-    def __call__(self, image: np.ndarray) -> PupilResult:
-        """Pupils, gaze and blink in one BGR or grey frame, (H, W[, 3]) uint8."""
-        grey = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+    def __call__(self, image: np.ndarray, grey: np.ndarray | None = None) -> PupilResult:
+        """Pupils, gaze and blink in one BGR or grey frame, (H, W[, 3]) uint8 (``grey``: the frame already
+        converted to grey, (H, W) uint8, when another tracker needed it too)."""
+        if grey is None:
+            grey = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
         colour = image if image.ndim == 3 else None
         result = self._track(*self._turned(grey, colour))
         if np.isfinite(result.face).all():
