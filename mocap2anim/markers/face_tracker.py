@@ -34,9 +34,11 @@ MEASURE_PX = 0.7
 COAST_FRAMES = 3
 #: Extra candidates kept per class beyond the number of markers (clutter, glints).
 EXTRA_CANDIDATES = 4
-#: While the markers are followed, they are looked for in the box around them grown by this share of
-#: its size on each side, and at least SEARCH_MARGIN_PX (a face moves less than that between frames).
-SEARCH_MARGIN, SEARCH_MARGIN_PX = 0.5, 48
+#: While the markers are followed, each colour is looked for in the box around its own markers' gates
+#: (where a detection can be matched to one of them: GATE_CHI2 of its predicted spread), each at least
+#: SEARCH_MARGIN_PX in every direction from where the marker is predicted (a face moves less than that
+#: between frames).
+SEARCH_MARGIN_PX = 48
 #: The followed markers are checked against the layout every frame: where the layout fitted to them
 #: (a similarity) misses them by more than RELABEL_RESIDUAL (RMS, eye separations) and a labelling
 #: afresh fits RELABEL_GAIN times better, labels were lost (a jump of the face: a cut, a gap in the
@@ -227,35 +229,62 @@ class FaceMarkerTracker:
         self.classes = {c.name: c for c in classes}
         return classes[0]
 
-    def _detect(self, image: np.ndarray) -> dict[str, np.ndarray]:
+    def _detect(self, image: np.ndarray,
+                boxes: dict[str, tuple[int, int, int, int]] | None = None) -> dict[str, np.ndarray]:
+        """Each colour's candidates (K, 2) in the image: in its box (x0, y0, x1, y1) of ``boxes``, or in the
+        whole frame without them."""
         import cv2
 
         if self.classes is None:
             raise InputError("facial marker ranges are not set: give them in the layout or call warm_up() "
                              "first")
-        x0, y0, x1, y1 = self._search_box(image.shape[1], image.shape[0])
-        view = image[y0:y1, x0:x1]
+        h, w = image.shape[:2]
+        if boxes is None:
+            boxes = {colour: (0, 0, w, h) for colour in self.classes}
+        # One colour conversion over the box that holds them all.
+        corners = np.array(list(boxes.values()))
+        ux0, uy0 = corners[:, :2].min(axis=0)
+        ux1, uy1 = corners[:, 2:].max(axis=0)
+        view = image[uy0:uy1, ux0:ux1]
         hsv = None if self.mode == "intensity" else cv2.cvtColor(view, cv2.COLOR_BGR2HSV)
         out = {}
         for colour, cls in self.classes.items():
+            x0, y0, x1, y1 = boxes.get(colour, (0, 0, 0, 0))
+            if x1 <= x0 or y1 <= y0:
+                out[colour] = np.zeros((0, 2))
+                continue
+            part = np.s_[y0 - uy0:y1 - uy0, x0 - ux0:x1 - ux0]
             wide = MarkerClass(cls.name, cls.count + EXTRA_CANDIDATES, cls.range, cls.min_area_px,
                                cls.max_area_px)
-            b = segment(view, wide, self.mode, hsv)
+            b = segment(view[part], wide, self.mode, None if hsv is None else hsv[part])
             out[colour] = b.xy_px[b.found] + (x0, y0)
         return out
 
-    def _search_box(self, width: int, height: int) -> tuple[int, int, int, int]:
-        """(x0, y0, x1, y1): around the markers while most were seen in the last frame, else the whole
-        frame (labelling, or the face lost)."""
+    def _search_boxes(self, S_inv: np.ndarray, width: int,
+                      height: int) -> dict[str, tuple[int, int, int, int]] | None:
+        """Per colour, (x0, y0, x1, y1): around its markers' gates (predicted positions, inverse innovation
+        covariances ``S_inv`` (N, 2, 2) from the filters' prediction) while most markers were seen in the
+        last frame; None (the whole frame) when they were not (labelling, or the face lost)."""
         followed = self._missed < COAST_FRAMES
         if not self._labelled or followed.sum() < max(2, len(followed) // 2):
-            return 0, 0, width, height
+            return None
+        # The gate's half extent along x and y: sqrt(chi2 * S_xx), sqrt(chi2 * S_yy).
+        S = np.linalg.inv(S_inv)
+        reach = np.maximum(np.sqrt(GATE_CHI2 * np.stack([S[:, 0, 0], S[:, 1, 1]], axis=1)), SEARCH_MARGIN_PX)
+        p = self._filters.positions
         # Hidden markers too: each waits where it was last seen, near where it will show again.
-        p = self._filters.positions[self._missed < 10 ** 6]
-        lo, hi = p.min(axis=0), p.max(axis=0)
-        grow = np.maximum(SEARCH_MARGIN * (hi - lo), SEARCH_MARGIN_PX)
-        lo, hi = np.floor(lo - grow), np.ceil(hi + grow)
-        return (int(max(lo[0], 0)), int(max(lo[1], 0)), int(min(hi[0], width)), int(min(hi[1], height)))
+        known = self._missed < 10 ** 6
+        boxes = {}
+        for colour in self.classes or {}:
+            rows = known & (np.array(self.colours) == colour)
+            if not rows.any():
+                boxes[colour] = (0, 0, 0, 0)
+                continue
+            lo = np.floor((p[rows] - reach[rows]).min(axis=0))
+            hi = np.ceil((p[rows] + reach[rows]).max(axis=0))
+            boxes[colour] = (int(min(max(lo[0], 0), width)), int(min(max(lo[1], 0), height)),
+                             int(max(min(hi[0], width), 0)), int(max(min(hi[1], height), 0)))
+        return boxes
 
     def _initialise(self, detections: dict[str, np.ndarray],
                     labelled: tuple[np.ndarray, np.ndarray] | None = None) -> None:
@@ -293,17 +322,19 @@ class FaceMarkerTracker:
 
     def __call__(self, image: np.ndarray, time_s: float | None = None) -> FaceMarkers:
         N = len(self.layout.markers)
-        detections = self._detect(image)
         dt = 1 / 30 if (self._last_t is None or time_s is None) else max(time_s - self._last_t, 1e-4)
         self._last_t = time_s
         if not self._labelled:
+            detections = self._detect(image)
             self._initialise(detections)
             if not self._labelled:
                 return FaceMarkers(np.full((N, 2), np.nan), np.zeros(N, bool))
             return self._labelled_now()
-        # Predict (constant velocity; a marker unseen for a while stops coasting).
+        # Predict (constant velocity; a marker unseen for a while stops coasting), then look around the
+        # predictions.
         f = self._filters
         S_inv = f.predict(dt, stop=self._missed >= COAST_FRAMES)
+        detections = self._detect(image, self._search_boxes(S_inv, image.shape[1], image.shape[0]))
         matched = np.zeros(N, bool)
         for colour, det in detections.items():
             idx = np.array([i for i, c in enumerate(self.colours) if c == colour
