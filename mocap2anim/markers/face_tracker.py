@@ -241,10 +241,13 @@ class FaceMarkerTracker:
         h, w = image.shape[:2]
         if boxes is None:
             boxes = {colour: (0, 0, w, h) for colour in self.classes}
-        # One colour conversion over the box that holds them all.
-        corners = np.array(list(boxes.values()))
+        # One colour conversion over the box that holds them all (a colour with none of its markers
+        # seen yet has an empty box).
+        corners = np.array([b for b in boxes.values() if b[2] > b[0] and b[3] > b[1]] or [(0, 0, 0, 0)])
         ux0, uy0 = corners[:, :2].min(axis=0)
         ux1, uy1 = corners[:, 2:].max(axis=0)
+        if ux1 <= ux0 or uy1 <= uy0:
+            return {colour: np.zeros((0, 2)) for colour in self.classes}
         view = image[uy0:uy1, ux0:ux1]
         hsv = None if self.mode == "intensity" else cv2.cvtColor(view, cv2.COLOR_BGR2HSV)
         out = {}
