@@ -87,6 +87,20 @@ def test_no_frame_is_posed_wrong_under_heavy_compression(request, tmp_path_facto
 
 
 @pytest.mark.slow
+def test_an_orange_ball_passing_over_the_front_marker_does_not_take_its_place(request, tmp_path_factory):
+    """The orange-ball scene over 120 frames at JPEG 40: the ball passes over the front marker at frame
+    65. Their merged blob (ragged, 15 px off the prediction, a third larger) stood for the marker for a
+    frame and became the size it was expected to keep; the ball, of that size, was then followed away
+    from it: 14 frames posed 5-77 deg wrong. None may be (a marker keeps the median of its last sizes, a
+    ragged blob stands for it only centred on its prediction); measured posed 89 %."""
+    clip, frames = _clip_and_frames(_cache(request, tmp_path_factory), "orange_ball", 120, quality=40)
+    s = score_rig(clip, frames, "markers3")
+    print(s.line())
+    assert s.wrong == 0, s.line()
+    assert s.posed_rate >= 0.8, s.line()
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("condition", ["hand", "merge", "skin"])
 def test_a_fast_head_is_never_posed_wrong(request, tmp_path_factory, condition):
     """The same head path in 30 frames instead of 72 (10-16 deg and 20-45 px a frame): a hand over a

@@ -340,6 +340,8 @@ FILL_IN_ROUNDNESS = 0.5
 #: for acquisitions) when each blob is centred where predicted (:data:`TRACK_CENTRED`, plus a pixel):
 #: blur and partial cover change a blob's size, the prediction vouches for its place.
 TRACK_SIZE_SPREAD = 0.8
+#: A followed marker is expected to keep the median of its last this many sizes (its labels kept).
+RADIUS_MEMORY = 5
 #: A re-acquisition this many frames after the last sighting or fewer carries the markers' velocity.
 VELOCITY_GAP_FRAMES = 4
 #: Two markers predicted closer than this many radii, edge to edge, are merging: the frame is lost.
@@ -900,7 +902,8 @@ class ThreePointTracker:
         self._points: np.ndarray | None = None          # last labelled points (3, 2)
         self._velocity = np.zeros((3, 2))
         self._velocity_measured = False
-        self._radii = np.ones(3)                        # last radii of the labelled markers, px
+        self._radii = np.ones(3)                        # the labelled markers' radii, px (RADIUS_MEMORY)
+        self._recent_radii: list[np.ndarray] = []        # their last few measurements, (3,) each
         self._since_seen = 10 ** 6
         self._marker_v: list[float] = []
         self.acquire_contrast = DEFAULT_ACQUIRE_CONTRAST
@@ -976,9 +979,11 @@ class ThreePointTracker:
         best = hyps[0]
         points = best.points_px
         residual = 0.0
-        # Whether the velocity was measured between this frame and the one before (a fill-in trusts
-        # only such a prediction: carried over a gap, it can be a marker radius or more off).
-        self._velocity_measured = self._points is not None and self._since_seen == 1
+        # Whether the velocity was measured between this frame and one at most FILL_IN_GAP frames before,
+        # both tracked (a fill-in trusts only such a prediction: carried further, or over a
+        # re-acquisition, it can be a marker radius or more off).
+        self._velocity_measured = (self._points is not None and self._since_seen <= FILL_IN_GAP
+                                   and how == "tracked")
         if self._points is not None and self._since_seen <= TRACK_FRAMES:
             predicted = self._points + self._velocity * self._since_seen
             residual = float(np.sqrt(np.mean(np.sum((points - predicted) ** 2, axis=1))))
@@ -993,7 +998,11 @@ class ThreePointTracker:
             self._velocity = points - confirms.points_px
             self._velocity_measured = True
         self._points, self._since_seen = points, 1
-        self._radii = cands.radius_px[best.index].astype(np.float64)
+        # A marker's size is the median of its last few: a blob that merges with it for a frame (an
+        # orange ball passing) does not become the size it is expected to keep.
+        self._recent_radii = ([] if how == "acquired" else self._recent_radii[-(RADIUS_MEMORY - 1):]) + [
+            cands.radius_px[best.index].astype(np.float64)]
+        self._radii = np.median(np.array(self._recent_radii), axis=0)
         self._remember_brightness(image, points)
         pose = self._posed(best, residual, how)
         return dataclasses.replace(pose, confirms=confirms) if confirms is not None else pose
@@ -1073,11 +1082,15 @@ class ThreePointTracker:
 
             def placed(h: RigHypothesis) -> bool:
                 """Whether each marker of ``h`` may be where it is found, looking as it does."""
-                d, c = off(h), cands.contrast[h.index]
-                like_marker = (c >= self.acquire_contrast) & (cands.roundness[h.index] >= CONFIRM_ROUNDNESS)
+                d, c, roundness = off(h), cands.contrast[h.index], cands.roundness[h.index]
+                like_marker = (c >= self.acquire_contrast) & (roundness >= CONFIRM_ROUNDNESS)
                 vivid = c >= TRACK_CONTRAST_SHARE * self.acquire_contrast
+                # A ragged blob away from the prediction is the marker merged with something of its hue
+                # (an orange ball passing over it), its centroid pulled off the marker.
+                centred = d <= TRACK_CENTRED * self._radii + 1.0
                 return bool(np.all(((d <= own) | like_marker) & ((d <= self._radii) | vivid)
-                                   & ((c > TRACK_MIN_CONTRAST) | (since == 1))))
+                                   & ((c > TRACK_MIN_CONTRAST) | (since == 1))
+                                   & (centred | (roundness >= FILL_IN_ROUNDNESS))))
 
             hyps = [h for h in hyps if placed(h)]
             # Each marker keeps its size from frame to frame: an orange ball or a sliver of a
