@@ -1093,11 +1093,14 @@ class ThreePointTracker:
                                    & (centred | (roundness >= FILL_IN_ROUNDNESS))))
 
             hyps = [h for h in hyps if placed(h)]
-            # Each marker keeps its size from frame to frame: an orange ball or a sliver of a
-            # half-hidden marker near the prediction is not it. When the triple that fits best
+            # Each marker keeps its size from frame to frame (its recent median's, or its last one's: a
+            # highlight or the crema throws single measurements off by a third): an orange ball or a
+            # sliver of a half-hidden marker near the prediction is not it. When the triple that fits best
             # fails that, the frame is lost: the next best is then often clutter standing in for it.
+            last = self._recent_radii[-1] if self._recent_radii else self._radii
             keeps = [bool(np.all(
                 (np.abs(np.log(cands.radius_px[h.index] / self._radii)) < TRACK_SIZE_LOG)
+                | (np.abs(np.log(cands.radius_px[h.index] / last)) < TRACK_SIZE_LOG)
                 | (off(h) <= TRACK_CENTRED * self._radii)))
                 for h in hyps]
             kept = [h for h, k in zip(hyps, keeps) if k]
