@@ -176,7 +176,12 @@ class PointFilters:
         self.x[stop, 2:] = 0
         self.x = self.x @ F.T
         self.P = F @ self.P @ F.T + Q
-        return np.linalg.inv(self.P[:, :2, :2] + np.eye(2) * MEASURE_PX ** 2)
+        return np.linalg.inv(self.innovation_covariances())
+
+    def innovation_covariances(self) -> np.ndarray:
+        """(N, 2, 2): the spread of a measurement about each predicted position (px^2): the position's
+        own and the measurement noise's."""
+        return self.P[:, :2, :2] + np.eye(2) * MEASURE_PX ** 2
 
     def update(self, i: int, z: np.ndarray, S_inv: np.ndarray) -> None:
         """Point ``i`` measured at ``z`` (its inverse innovation covariance from :meth:`predict`)."""
@@ -243,11 +248,10 @@ class FaceMarkerTracker:
             boxes = {colour: (0, 0, w, h) for colour in self.classes}
         # One colour conversion over the box that holds them all (a colour with none of its markers
         # seen yet has an empty box).
-        corners = np.array([b for b in boxes.values() if b[2] > b[0] and b[3] > b[1]] or [(0, 0, 0, 0)])
-        ux0, uy0 = corners[:, :2].min(axis=0)
-        ux1, uy1 = corners[:, 2:].max(axis=0)
-        if ux1 <= ux0 or uy1 <= uy0:
+        used = np.array([b for b in boxes.values() if b[2] > b[0] and b[3] > b[1]]).reshape(-1, 4)
+        if not len(used):
             return {colour: np.zeros((0, 2)) for colour in self.classes}
+        (ux0, uy0), (ux1, uy1) = used[:, :2].min(axis=0), used[:, 2:].max(axis=0)
         view = image[uy0:uy1, ux0:ux1]
         hsv = None if self.mode == "intensity" else cv2.cvtColor(view, cv2.COLOR_BGR2HSV)
         out = {}
@@ -263,16 +267,15 @@ class FaceMarkerTracker:
             out[colour] = b.xy_px[b.found] + (x0, y0)
         return out
 
-    def _search_boxes(self, S_inv: np.ndarray, width: int,
-                      height: int) -> dict[str, tuple[int, int, int, int]] | None:
-        """Per colour, (x0, y0, x1, y1): around its markers' gates (predicted positions, inverse innovation
-        covariances ``S_inv`` (N, 2, 2) from the filters' prediction) while most markers were seen in the
-        last frame; None (the whole frame) when they were not (labelling, or the face lost)."""
+    def _search_boxes(self, width: int, height: int) -> dict[str, tuple[int, int, int, int]] | None:
+        """Per colour, (x0, y0, x1, y1): around its markers' gates (the filters' predicted positions and
+        innovation covariances, once predicted for this frame) while most markers were seen in the last
+        frame; None (the whole frame) when they were not (labelling, or the face lost)."""
         followed = self._missed < COAST_FRAMES
         if not self._labelled or followed.sum() < max(2, len(followed) // 2):
             return None
         # The gate's half extent along x and y: sqrt(chi2 * S_xx), sqrt(chi2 * S_yy).
-        S = np.linalg.inv(S_inv)
+        S = self._filters.innovation_covariances()
         reach = np.maximum(np.sqrt(GATE_CHI2 * np.stack([S[:, 0, 0], S[:, 1, 1]], axis=1)), SEARCH_MARGIN_PX)
         p = self._filters.positions
         # Hidden markers too: each waits where it was last seen, near where it will show again.
@@ -337,7 +340,7 @@ class FaceMarkerTracker:
         # predictions.
         f = self._filters
         S_inv = f.predict(dt, stop=self._missed >= COAST_FRAMES)
-        detections = self._detect(image, self._search_boxes(S_inv, image.shape[1], image.shape[0]))
+        detections = self._detect(image, self._search_boxes(image.shape[1], image.shape[0]))
         matched = np.zeros(N, bool)
         for colour, det in detections.items():
             idx = np.array([i for i, c in enumerate(self.colours) if c == colour
