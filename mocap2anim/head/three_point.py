@@ -1068,9 +1068,13 @@ class ThreePointTracker:
                 """(3,) each marker's distance from its prediction."""
                 return np.linalg.norm(h.points_px - predicted, axis=1)
 
+            def centred(h: RigHypothesis) -> np.ndarray:
+                """(3,) whether each marker lies within TRACK_CENTRED of its radius, plus a pixel, of its
+                prediction."""
+                return off(h) <= TRACK_CENTRED * self._radii + 1.0
+
             # Sizes spread beyond SIZE_SPREAD only in a triple centred on its predictions.
-            hyps = [h for h in hyps
-                    if h.size_spread <= SIZE_SPREAD or np.all(off(h) <= TRACK_CENTRED * self._radii + 1.0)]
+            hyps = [h for h in hyps if h.size_spread <= SIZE_SPREAD or np.all(centred(h))]
             # The gate widens with the markers' speed (a fast head is predicted less well); what is
             # found out there, beyond a marker's own reach, must look like a marker (stand out from its
             # surround as the calibrated ones do), not a dull blob of clutter in the markers' hue.
@@ -1087,10 +1091,9 @@ class ThreePointTracker:
                 vivid = c >= TRACK_CONTRAST_SHARE * self.acquire_contrast
                 # A ragged blob away from the prediction is the marker merged with something of its hue
                 # (an orange ball passing over it), its centroid pulled off the marker.
-                centred = d <= TRACK_CENTRED * self._radii + 1.0
                 return bool(np.all(((d <= own) | like_marker) & ((d <= self._radii) | vivid)
                                    & ((c > TRACK_MIN_CONTRAST) | (since == 1))
-                                   & (centred | (roundness >= FILL_IN_ROUNDNESS))))
+                                   & (centred(h) | (roundness >= FILL_IN_ROUNDNESS))))
 
             hyps = [h for h in hyps if placed(h)]
             # Each marker keeps its size from frame to frame (its recent median's, or its last one's: a
