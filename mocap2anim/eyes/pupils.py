@@ -79,7 +79,7 @@ FOLLOW_MIN_SCLERA = 0.6
 #: How far (eye-box widths) the pupil blob may lie from the box's centre, the iris found by gradients.
 MAX_BLOB_SHIFT = 0.15
 #: Frames without a clearly open pair of eyes after which they are searched in the face box again.
-REACQUIRE_EYES_AFTER = 15
+REACQUIRE_EYES_AFTER = 8
 #: The farthest an eye's box may move between two frames (eye widths) before it is held where it was.
 MAX_JUMP = 0.25
 #: The eyes' speed (pixels a frame) is smoothed with this gain and carried on for at most this many
@@ -173,6 +173,9 @@ EYE_CASCADE_BONUS, EYE_CASCADE_REACH = 4.0, 0.25
 #: Each eye the eye cascade finds in a face box adds this to the box's evidence when several boxes are
 #: found at first (:func:`_face_evidence`; the eye band's pattern correlations sum to about 1-1.4).
 EYE_CASCADE_FACE_WEIGHT = 0.5
+#: Of several boxes found at first, those whose evidence is within this of the best one's are a tie,
+#: which the largest wins (less than one eye the cascade finds: a box with an eye more still wins).
+FACE_EVIDENCE_TIE = 0.25
 #: The eye cascade's window is 20 px: a face box narrower than this is scaled up for it.
 EYE_CASCADE_FACE_PX = 170
 #: An iris is darker than its surround (a Gaussian of this fraction of the working width), not only
@@ -782,8 +785,13 @@ class PupilTracker:
                 return None
             centre = self._box[:2] + self._box[2:] / 2
             faces.sort(key=lambda f: float(np.linalg.norm(f[:2] + f[2:] / 2 - centre)))
-        elif len(faces) > 1:            # else the one whose eye band looks most like two eyes
-            faces.sort(key=lambda f: -_face_evidence(grey, f))
+        elif len(faces) > 1:
+            # Else the largest of those whose eye bands look about as much like two eyes as the best
+            # one's: a patterned background holds eye-like pairs as well as a face does, rarely as large
+            # as the performer's.
+            evidence = [_face_evidence(grey, f) for f in faces]
+            close = [f for f, e in zip(faces, evidence) if e >= max(evidence) - FACE_EVIDENCE_TIE]
+            faces = [max(close, key=lambda f: float(f[2] * f[3]))]
         self._box = faces[0].astype(np.float64)
         self._misses = 0
         return self._box
