@@ -3,13 +3,14 @@ trackers estimate known exactly.
 
 The performer is built here from its own numbers, not from the library's models:
 
-- a head (an ellipsoid with a nose) wearing a real portrait (scikit-image's astronaut) projected from
-  the front, with two holes where the eyes are;
+- a head (an ellipsoid with a nose and a brow ridge) wearing a real portrait (scikit-image's astronaut)
+  projected from the front, with two holes where the eyes are and a slit between the lips;
 - eyeballs (sclera, iris, pupil, on a sphere of :data:`EYEBALL_RADIUS_M`, glossy: the key light leaves a
   small glint on the cornea) that turn in their sockets by a known gaze, and upper lids (a skin shell with a
   lash line) that close over them;
 - a face that deforms: shape keys (jaw open, smile left/right, brows up left/right, upper lip up) move
-  the skin and the texture with it; coloured facial markers (small spheres) sit on the skin at their
+  the skin and the texture with it (the jaw takes the skin below the slit down, so the mouth opens onto
+  a dark cavity, the upper teeth showing); coloured facial markers (small spheres) sit on the skin at their
   MPEG-4 feature points and move with it;
 - a 30 mm AprilTag 36h11 on a band on the forehead; a real photograph (scikit-image's coffee) behind.
 
@@ -88,16 +89,18 @@ MARKER_COLOURS = {"4.1": "green", "4.2": "green", "4.5": "green", "4.6": "green"
 RGB = {"green": (0.16, 0.78, 0.22), "blue": (0.08, 0.35, 0.9), "magenta": (0.82, 0.16, 0.78)}
 
 
-def _nose(x, z):
-    """How far the nose stands out of the ellipsoid (metres) at (x, z)."""
-    return 0.016 * np.exp(-0.5 * ((x / 0.009) ** 2 + ((z + 0.004) / 0.016) ** 2))
+def _relief(x, z):
+    """How far the nose and the brow ridge stand out of the ellipsoid (metres) at (x, z)."""
+    nose = 0.016 * np.exp(-0.5 * ((x / 0.009) ** 2 + ((z + 0.004) / 0.016) ** 2))
+    ridge = 0.006 * np.exp(-0.5 * ((z - 0.046) / 0.007) ** 2 - 0.5 * (x / 0.042) ** 4)
+    return nose + ridge
 
 
 def surface_y(x, z):
     """The front skin's y (Blender: the face looks along -y) at (x, z), head-local metres."""
     a, b, c = HEAD_RADII
     inside = np.clip(1 - (np.asarray(x) / a) ** 2 - (np.asarray(z) / c) ** 2, 0, None)
-    return -b * np.sqrt(inside) - _nose(x, z)
+    return -b * np.sqrt(inside) - _relief(x, z)
 
 
 def surface_normal(x, z, eps=1e-4):
@@ -113,12 +116,46 @@ def _gauss(x, z, cx, cz, s):
     return np.exp(-0.5 * ((x - cx) ** 2 + (z - cz) ** 2) / s ** 2)
 
 
+#: The mouth's opening: a slit in the skin from lip corner to lip corner along the lower edge of the
+#: portrait's upper teeth (texture pixels: the corners at (204.5, 141) and (243.5, 141), 7.3 px lower in
+#: the middle). The jaw moves the skin below it, so the mouth opens onto a dark cavity.
+MOUTH_CORNERS_PX = ((204.5, 141.0), (243.5, 141.0))
+MOUTH_SAG_PX = 7.3
+
+
+def _across_mouth(x: np.ndarray) -> np.ndarray:
+    """Head-local x (metres) as -1 .. 1 from lip corner to lip corner; (N,)."""
+    (x0, _), (x1, _) = MOUTH_CORNERS_PX
+    px = TEXTURE_EYES_PX[0] + np.asarray(x, float) * TEXTURE_PX_PER_M
+    return (px - 0.5 * (x0 + x1)) / (0.5 * (x1 - x0))
+
+
+def mouth_slit_z(x: np.ndarray) -> np.ndarray:
+    """The slit's z at head-local x (metres), and NaN beyond the lip corners; (N,)."""
+    u = _across_mouth(x)
+    py = MOUTH_CORNERS_PX[0][1] + MOUTH_SAG_PX * (1 - u ** 2)
+    return np.where(np.abs(u) < 1, EYE_Z + (TEXTURE_EYES_PX[1] - py) / TEXTURE_PX_PER_M, np.nan)
+
+
+def _mouth_span(x: np.ndarray) -> np.ndarray:
+    """1 in the middle of the mouth, falling to 0 at the lip corners and beyond; (N,)."""
+    return np.clip(1 - _across_mouth(x) ** 2, 0, 1)
+
+
 def shape_offsets(x: np.ndarray, z: np.ndarray) -> dict[str, np.ndarray]:
-    """{shape: (N, 3) displacement at full value} for skin points (x, z) on the front of the head."""
+    """{shape: (N, 3) displacement at full value} for skin points (x, z) on the front of the head.
+
+    The jaw moves the skin below the mouth's slit (:func:`mouth_slit_z`) down as one piece in the
+    middle of the mouth, less towards the lip corners; the skin above the slit (the upper lip and
+    teeth) stays, so the mouth opens."""
     x, z = np.asarray(x, float), np.asarray(z, float)
     mouth_z = FDP_XZ["8.3"][1]
     out = {}
-    jaw = np.clip((mouth_z - 0.006 - z) / 0.018, 0, 1) * np.exp(-0.5 * (x / 0.05) ** 2)
+    ramp = np.clip((mouth_z - 0.006 - z) / 0.018, 0, 1)
+    span = _mouth_span(x)
+    with np.errstate(invalid="ignore"):
+        below = z < mouth_slit_z(x)                       # False beyond the corners (NaN)
+    jaw = np.where(below, np.maximum(ramp, span), ramp * (1 - span)) * np.exp(-0.5 * (x / 0.05) ** 2)
     out["jaw_open"] = np.stack([0 * x, -0.002 * jaw, -0.011 * jaw], -1)
     for side, sign in (("L", 1), ("R", -1)):
         cx, cz = FDP_XZ["8.3"][0] * sign, FDP_XZ["8.3"][1]
@@ -419,13 +456,19 @@ def _build_head(bpy):
     unit, faces = _grid_sphere(120, 160)
     v = unit * [a, b, c]
     front = v[:, 1] < 0
-    v[front, 1] -= _nose(v[front, 0], v[front, 2])
+    v[front, 1] -= _relief(v[front, 0], v[front, 2])
     centres = eye_centres()
-    keep, cut = [], np.zeros(len(v), bool)
+    with np.errstate(invalid="ignore"):
+        above_slit = v[:, 2] - mouth_slit_z(v[:, 0])      # NaN beyond the lip corners
+    keep, cut, slit = [], np.zeros(len(v), bool), np.zeros(len(v), bool)
     for f in faces:
         fc = v[list(f)].mean(axis=0)
         hole = any(((fc[0] - e[0]) / HOLE[0]) ** 2 + ((fc[2] - e[2]) / HOLE[1]) ** 2 < 1 for e in centres)
-        if not (hole and fc[1] < 0):
+        side = above_slit[list(f)]
+        across = bool(np.isfinite(side).all() and side.min() < 0 < side.max())
+        if fc[1] < 0 and across:
+            slit[list(f)] = True
+        elif not (hole and fc[1] < 0):
             keep.append(f)
         else:
             cut[list(f)] = True
@@ -439,6 +482,11 @@ def _build_head(bpy):
         if r > 0:
             v[i, 0], v[i, 2] = e[0] + dx / r, e[2] + dz / r
             v[i, 1] = surface_y(v[i, 0], v[i, 2])
+    # The mouth: the faces across the slit are gone; their vertices above it close down onto it and
+    # those below close up, 10 um apart, so that the closed mouth shows the portrait as it is.
+    for i in np.flatnonzero(used & slit):
+        v[i, 2] = mouth_slit_z(v[i, 0]) + np.copysign(1e-5, above_slit[i])
+        v[i, 1] = surface_y(v[i, 0], v[i, 2])
     ob = _mesh(bpy, "Head", v, keep, _texture_uv(v[:, 0], v[:, 2]))
     ob.data.materials.append(_material(bpy, "Skin", _image(bpy, "Portrait", _portrait_rgb())))
     ob.shape_key_add(name="Basis", from_mix=False)
@@ -523,6 +571,31 @@ def _build_socket(bpy, name, centre, parent, skin_rgb):
     ob.data.materials.append(_flat(bpy, name + "Mat", tuple(0.8 * np.asarray(skin_rgb))))
     ob.parent = parent
     ob.location = centre
+    return ob
+
+
+def _build_mouth(bpy, parent):
+    """The mouth's cavity: a dark hollow behind the slit, 2 mm behind the skin at its rim and 14 mm in
+    its middle, wide enough for the open jaw."""
+    (x0, _), (x1, _) = MOUTH_CORNERS_PX
+    half = 0.5 * (x1 - x0) / TEXTURE_PX_PER_M + 0.005
+    xc = (0.5 * (x0 + x1) - TEXTURE_EYES_PX[0]) / TEXTURE_PX_PER_M
+    top = float(mouth_slit_z(np.array([xc - 0.99 * (half - 0.005)]))[0]) + 0.004
+    bottom = float(mouth_slit_z(np.array([xc]))[0]) - 0.018
+    xs, zs = np.linspace(xc - half, xc + half, 25), np.linspace(bottom, top, 17)
+    X, Z = np.meshgrid(xs, zs)
+    u, w = (X - xc) / half, (Z - 0.5 * (top + bottom)) / (0.5 * (top - bottom))
+    depth = 0.002 + 0.012 * np.cos(0.5 * np.pi * u) * np.cos(0.5 * np.pi * w)
+    verts = np.column_stack([X.ravel(), (surface_y(X, Z) + depth).ravel(), Z.ravel()])
+    nx = len(xs)
+    faces = [(r * nx + c, r * nx + c + 1, (r + 1) * nx + c + 1, (r + 1) * nx + c)
+             for r in range(len(zs) - 1) for c in range(nx - 1)]
+    ob = _mesh(bpy, "Mouth", verts, faces, np.full((len(verts), 2), 0.5))
+    ob.data.polygons.foreach_set("use_smooth", [True] * len(faces))
+    mat = _flat(bpy, "MouthMat", (0.25, 0.07, 0.08))
+    mat.roughness, mat.metallic, mat.specular_intensity = 1.0, 1.0, 0.0   # no white studio highlight
+    ob.data.materials.append(mat)
+    ob.parent = parent
     return ob
 
 
@@ -709,6 +782,7 @@ def build_scene(bpy, markers: bool = True, tag: bool | str = True, glasses: bool
         objs["eyes"].append(_build_eye(bpy, f"Eye_{side}", c, head))
         objs["lids"].append(_build_lid(bpy, f"Lid_{side}", c, head, skin))
         _build_socket(bpy, f"Socket_{side}", c, head, skin)
+    _build_mouth(bpy, head)
     if tag == "band":
         for marker_id, centre, right in band_tags():
             objs[f"tag{marker_id}"] = _build_tag(bpy, head, marker_id, centre, right, quiet_px=12,

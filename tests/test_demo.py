@@ -39,13 +39,13 @@ def test_demo_summary_agrees_with_the_rendered_truth(tmp_path):
     a = run_demo(tmp_path / "d", progress=False).accuracy
     assert a["head_found"] == 1.0
     assert a["head_median_deg"] <= 0.3                   # README 0.18 deg (the aim: 0.5)
-    assert a["head_keyed_median_deg"] <= 0.5 and a["head_keyed_max_deg"] <= 1.3    # README 0.37, 0.9 deg
-    assert a["markers_median_px"] <= 1.2                 # README 0.93 px
+    assert a["head_keyed_median_deg"] <= 0.5 and a["head_keyed_max_deg"] <= 1.3    # README 0.36, 0.8 deg
+    assert a["markers_median_px"] <= 1.2                 # README 0.89 px
     assert a["pupils_within_005"] >= 0.9                 # README 96 %
     assert a["blink_recall"] >= 0.95 and a["blink_precision"] >= 0.95    # README 100 %, 100 %
-    assert a["gaze_median_deg"] <= 2.0                   # README 1.3 deg (the aim: 3)
+    assert a["gaze_median_deg"] <= 2.0                   # README 1.2 deg (the aim: 3)
     corr = a["fap_correlation"]
-    assert len(corr) >= 9 and min(corr.values()) >= 0.93  # README 0.97..1.00 (the aim: 0.9)
+    assert len(corr) >= 9 and min(corr.values()) >= 0.93  # README 0.98..1.00 (the aim: 0.9)
 
 
 def test_usd_validates_and_carries_the_animation(demo):

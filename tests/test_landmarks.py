@@ -229,11 +229,27 @@ def test_rendered_performer_pupils_and_blinks(bare_take):
     for side in ("left", "right"):
         e = np.linalg.norm(getattr(take.pupils, f"{side}_px") - np.array(truth[f"pupils_{side}_px"]), axis=1)
         assert np.nanmedian(e[open_eyes]) < 3.5 and np.isfinite(e[open_eyes]).mean() > 0.95, side
+    # Both blinks come with the head turned 15 deg. The second (the mouth closed) is found; the first
+    # (the jaw open 0.88) FaceMesh reads as lids 20 % lower, short of the dip a blink needs: the strict
+    # xfail below.
+    assert _blink_events_found(take, truth) == [False, True]
+    assert not take.pupils.blink[open_eyes].any()
+
+
+@needs_model
+@pytest.mark.xfail(strict=True, reason="issue #21's blinks: FaceMesh reads the first rendered blink (jaw "
+                                       "open 0.88) as an opening 0.76-0.83 of the "
+                                       "eye's usual, where a blink is under 0.72")
+def test_rendered_performer_every_blink_found(bare_take):
+    assert all(_blink_events_found(*bare_take))
+
+
+def _blink_events_found(take, truth) -> list[bool]:
+    """Per rendered blink (a run of shut frames): whether the take has a blink within two frames of it."""
     blinks = np.flatnonzero(truth["blink"])
     found = np.flatnonzero(take.pupils.blink)
     events = np.split(blinks, np.flatnonzero(np.diff(blinks) > 1) + 1)
-    assert all(np.abs(found[:, None] - ev[None]).min() <= 2 for ev in events)
-    assert not take.pupils.blink[open_eyes].any()
+    return [bool(len(found)) and bool(np.abs(found[:, None] - ev[None]).min() <= 2) for ev in events]
 
 
 def _fap_correlations(take, truth) -> dict[str, float]:
@@ -250,12 +266,13 @@ def _fap_correlations(take, truth) -> dict[str, float]:
 
 
 #: What the model follows on the rendered performer (r with the true FAP), measured; the lower limits
-#: are a little under the measured values, so a regression fails. The head's pose without the cheeks'
-#: outline and its origin among them (landmarks.table) moved them: open_jaw 0.64 -> 0.73, the lips
-#: up by 0.02-0.09, the right brow down by 0.03-0.06 (inner 0.78 -> 0.75, outer 0.83 -> 0.77).
-HOLDS = {"stretch_l_cornerlip_o": 0.8, "stretch_r_cornerlip_o": 0.78, "raise_r_cornerlip_o": 0.76,
-         "raise_l_cornerlip_o": 0.72, "raise_b_midlip_o": 0.87, "raise_r_i_eyebrow": 0.72,
-         "raise_r_o_eyebrow": 0.74, "open_jaw": 0.68}
+#: are a little under the measured values, so a regression fails. Since the performer's mouth opens
+#: onto a dark cavity and its brows have a ridge (tests/render3d.py), open_jaw 0.73 -> 0.93, the lower
+#: lip 0.91 -> 0.93, the left brow -0.05 / 0.42 -> 0.27 / 0.52, the right brow 0.75 / 0.77 -> 0.68 /
+#: 0.55, the lip corners 0.73-0.80 (0.76-0.84).
+HOLDS = {"stretch_l_cornerlip_o": 0.69, "stretch_r_cornerlip_o": 0.72, "raise_r_cornerlip_o": 0.76,
+         "raise_l_cornerlip_o": 0.76, "raise_b_midlip_o": 0.9, "raise_r_i_eyebrow": 0.64,
+         "raise_r_o_eyebrow": 0.51, "open_jaw": 0.9}
 
 
 @needs_model
@@ -266,8 +283,9 @@ def test_rendered_performer_faps_that_hold(bare_take):
 
 @needs_model
 @pytest.mark.xfail(strict=True, reason="issue #17's target, not met: on the rendered performer (a "
-                                       "portrait on an ellipsoid) FaceMesh barely follows the left brow "
-                                       "(r -0.05-0.41) and the jaw (0.74)")
+                                       "portrait on an ellipsoid) the jaw reaches it (0.93) but FaceMesh "
+                                       "follows the brows by r 0.27-0.68 and the lip corners' stretch by "
+                                       "0.73-0.76")
 def test_rendered_performer_jaw_lip_and_brow_faps_reach_the_target(bare_take):
     r = _fap_correlations(*bare_take)
     names = ["open_jaw", "stretch_l_cornerlip_o", "stretch_r_cornerlip_o", "raise_l_i_eyebrow",

@@ -234,7 +234,9 @@ def test_a_chunk_that_starts_in_a_blink_on_a_turned_head_tracks_like_the_whole_t
         chunk = track(video, options, progress=False, frames=(start, 120)).pupils
         ours, reference = _demo_pupil_hits(chunk, start, truth, rows), _demo_pupil_hits(whole, 0, truth, rows)
         assert reference >= 0.95 and ours >= reference - 0.02, (start, ours, reference)
-        with monkeypatch.context() as m:                   # without the take's calibration: fails
+        with monkeypatch.context() as m:                   # without the take's calibration: worse
             m.setattr(tracking, "_calibrate_on_the_first_frames", lambda *a: None)
             alone = track(video, options, progress=False, frames=(start, 120)).pupils
-        assert _demo_pupil_hits(alone, start, truth, rows) <= 0.75, start
+        # Measured 0.81 from frame 66 (the eyes, searched again 8 frames after the blink, are found) and
+        # 0 from frame 70; with the calibration 1.0 from both.
+        assert _demo_pupil_hits(alone, start, truth, rows) <= reference - 0.15, start

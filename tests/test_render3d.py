@@ -121,6 +121,39 @@ def test_a_flipped_fap_axis_fails_the_fap_check(performer, monkeypatch):
     assert flipped and all(agreement[n][0] < -0.8 for n in flipped)
 
 
+def test_the_performers_jaw_opens_its_mouth_onto_a_dark_cavity(tmp_path):
+    """The render's own mouth: with the jaw fully open the middle of the opening (between the slit and
+    the lowered lower lip) shows the dark cavity where the closed mouth shows the portrait's teeth;
+    the upper teeth above the slit stay where they were."""
+    import cv2
+
+    n = 2
+    shapes = {s: np.array([0.0, 1.0 if s == "jaw_open" else 0.0]) for s in render3d.SHAPES}
+    perf = render3d.Performance(np.arange(n) / render3d.FPS, np.zeros((n, 3)),
+                                np.tile([0.0, render3d.HEAD_DISTANCE_M, 0.0], (n, 1)), shapes,
+                                np.zeros((n, 2)), np.zeros(n))
+    clip = render3d.render_clip(tmp_path, perf, markers=False, tag=False, noise=0.0)
+    frames = []
+    capture = cv2.VideoCapture(str(clip.video))
+    while len(frames) < n:
+        ok, image = capture.read()
+        assert ok
+        frames.append(cv2.cvtColor(image, cv2.COLOR_BGR2GRAY).astype(float))
+    slit = float(render3d.mouth_slit_z(np.array([0.0]))[0])
+    travel = -render3d.shape_offsets(np.array([0.0]), np.array([slit - 0.001]))["jaw_open"][0, 2]
+
+    def brightness(z: float) -> list[float]:
+        p = np.array([0.0, render3d.surface_y(0.0, z), z]) + perf.head_pos_m[0]
+        x, y = np.round(render3d.project(p)).astype(int)
+        return [float(f[y - 1:y + 2, x - 2:x + 3].mean()) for f in frames]
+
+    closed, opened = brightness(slit - 0.5 * travel)
+    teeth_closed, teeth_opened = brightness(slit + 0.002)
+    assert travel > 0.009
+    assert closed > 120 and opened < 50, (closed, opened)
+    assert teeth_closed > 150 and abs(teeth_opened - teeth_closed) < 15, (teeth_closed, teeth_opened)
+
+
 def test_closed_loop_render_track_export_onto_the_rig(performer, tmp_path):
     """Render animation A, track it, key it onto the sample rig, read the keys back: per channel, the
     keyed curves follow A."""
@@ -141,7 +174,10 @@ def test_closed_loop_render_track_export_onto_the_rig(performer, tmp_path):
     for name, values in clip.truth["faps"].items():
         if np.ptp(values) < 80:              # as in fap_agreement: FAPs the face drives by 3 mm or more
             continue
-        truth = np.array(values) / FAP_FULL_SCALE[name]
+        # What the rig can show: its keys span [-1, 1] for a bidirectional FAP, else [0, 1] (the lower lip
+        # opening with the jaw travels 2.7 times raise_b_midlip_o's full scale).
+        truth = np.clip(np.array(values) / FAP_FULL_SCALE[name],
+                        -1.0 if mpeg4.FAP_BY_NAME[name].bidirectional else 0.0, 1.0)
         fc = bag.fcurves.find(f'key_blocks["{name}"].value')
         assert fc is not None, f"{name} is not keyed"
         keyed = np.array([fc.evaluate(1 + k) for k in range(len(truth))])
@@ -337,7 +373,7 @@ def swaying(request):
 
 @pytest.mark.xfail(strict=True, reason="the first frame faces the camera exactly, where the tag's tilt is "
                                        "least determined (0.8 deg off), and its neighbours are near frontal "
-                   "too: keys measured from the first one are 0.35 deg off (median, max 0.44) where the "
+                   "too: keys measured from the first one are 0.32 deg off (median, max 0.52) where the "
                    "aim is 0.3 (max 1.5 is met); on seven renders of the sway 0.15-0.46, met on two "
                    "(README, where it breaks). A head band of three tags meets it (the band test below)")
 def test_fiducial_export_of_a_vfr_sway_follows_the_head(swaying):
@@ -348,7 +384,7 @@ def test_fiducial_export_of_a_vfr_sway_follows_the_head(swaying):
     np.testing.assert_allclose(take.time_s, clip.truth["time_s"], atol=1e-4)        # the source's clock
     err = _sway_export_errors(clip, take)
     print(f"sway export: {len(err)} keys, error median {np.median(err):.2f} deg, max {err.max():.2f} deg")
-    # The aim (#20): 0.3 deg median, 1.5 deg at worst. Measured now: 0.35 / 0.44 with the precision-weighted
+    # The aim (#20): 0.3 deg median, 1.5 deg at worst. Measured now: 0.32 / 0.52 with the precision-weighted
     # spline (0.71 / 0.95 with the local quadratic before it; the per-frame tracking error is 0.17 deg
     # median, 0.77 at worst, and the first frame's error is in every key).
     assert np.median(err) <= 0.3 and err.max() <= 1.5, (np.median(err), err.max())
@@ -384,7 +420,7 @@ def swaying_band(request):
 
 def test_a_head_band_of_tags_keeps_a_sway_through_frontal_steady_per_frame_and_exported(swaying_band):
     """#20's targets on the band: per frame median <= 0.25 deg and p95 <= 2, every frame found; exported
-    at 24 fps and measured from the first key, median <= 0.3 deg and max <= 1.5 (one tag: 0.35 / 0.44,
+    at 24 fps and measured from the first key, median <= 0.3 deg and max <= 1.5 (one tag: 0.32 / 0.52,
     the strict xfail above). Measured: per frame 0.07 / 0.21 deg, exported 0.10 / 0.23."""
     clip, take = swaying_band
     h = take.head
