@@ -59,7 +59,8 @@ MARKER_RADIUS_M = 0.0032
 HEAD_DISTANCE_M = 0.55
 
 #: Feature points as (x, z) on the skin: measured on the portrait (image point -> metres).
-def _fdp_from_px(px: float, py: float) -> tuple[float, float]:
+def _fdp_from_px(px: float | np.ndarray, py: float | np.ndarray) -> tuple:
+    """Portrait pixels (scalars or arrays) -> head-local (x, z), metres."""
     return ((px - TEXTURE_EYES_PX[0]) / TEXTURE_PX_PER_M,
             EYE_Z + (TEXTURE_EYES_PX[1] - py) / TEXTURE_PX_PER_M)
 
@@ -123,18 +124,23 @@ MOUTH_CORNERS_PX = ((204.5, 141.0), (243.5, 141.0))
 MOUTH_SAG_PX = 7.3
 
 
+def _mouth_middle_and_half_width() -> tuple[float, float]:
+    """Head-local x of the middle between the lip corners and half their distance, metres."""
+    (x0, _), (x1, _) = (_fdp_from_px(*corner) for corner in MOUTH_CORNERS_PX)
+    return 0.5 * (x0 + x1), 0.5 * (x1 - x0)
+
+
 def _across_mouth(x: np.ndarray) -> np.ndarray:
     """Head-local x (metres) as -1 .. 1 from lip corner to lip corner; (N,)."""
-    (x0, _), (x1, _) = MOUTH_CORNERS_PX
-    px = TEXTURE_EYES_PX[0] + np.asarray(x, float) * TEXTURE_PX_PER_M
-    return (px - 0.5 * (x0 + x1)) / (0.5 * (x1 - x0))
+    middle, half = _mouth_middle_and_half_width()
+    return (np.asarray(x, float) - middle) / half
 
 
 def mouth_slit_z(x: np.ndarray) -> np.ndarray:
     """The slit's z at head-local x (metres), and NaN beyond the lip corners; (N,)."""
     u = _across_mouth(x)
-    py = MOUTH_CORNERS_PX[0][1] + MOUTH_SAG_PX * (1 - u ** 2)
-    return np.where(np.abs(u) < 1, EYE_Z + (TEXTURE_EYES_PX[1] - py) / TEXTURE_PX_PER_M, np.nan)
+    _, z = _fdp_from_px(0.0, MOUTH_CORNERS_PX[0][1] + MOUTH_SAG_PX * (1 - u ** 2))
+    return np.where(np.abs(u) < 1, z, np.nan)
 
 
 def _mouth_span(x: np.ndarray) -> np.ndarray:
@@ -577,10 +583,9 @@ def _build_socket(bpy, name, centre, parent, skin_rgb):
 def _build_mouth(bpy, parent):
     """The mouth's cavity: a dark hollow behind the slit, 2 mm behind the skin at its rim and 14 mm in
     its middle, wide enough for the open jaw."""
-    (x0, _), (x1, _) = MOUTH_CORNERS_PX
-    half = 0.5 * (x1 - x0) / TEXTURE_PX_PER_M + 0.005
-    xc = (0.5 * (x0 + x1) - TEXTURE_EYES_PX[0]) / TEXTURE_PX_PER_M
-    top = float(mouth_slit_z(np.array([xc - 0.99 * (half - 0.005)]))[0]) + 0.004
+    xc, corners_half = _mouth_middle_and_half_width()
+    half = corners_half + 0.005
+    top = float(mouth_slit_z(np.array([xc - 0.99 * corners_half]))[0]) + 0.004
     bottom = float(mouth_slit_z(np.array([xc]))[0]) - 0.018
     xs, zs = np.linspace(xc - half, xc + half, 25), np.linspace(bottom, top, 17)
     X, Z = np.meshgrid(xs, zs)
