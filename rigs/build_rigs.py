@@ -17,10 +17,11 @@ parent inverse that keeps them in place, so a bone's rotation turns them about t
 moves its feature point along the FAP's direction by the FAP's full-scale value times the rig's own
 FAPU (so weight 1 = full scale, see ``mocap2anim.retarget.FAP_FULL_SCALE``), and the skin around it
 so that the keys of neighbouring points add up to what each point does (each key is 0 at the other
-points moving along the same axis; a lip's keys stay on their side of the mouth); ``open_jaw`` moves
-the chin and leaves the lips to their own FAPs, as MPEG-4 defines it. Bidirectional FAPs get
-``slider_min = -1`` in Blender. ``tests/test_rig_round_trip.py`` drives the shipped rig with a face's
-own motion and checks that its feature points follow.
+points moving along the same axis; a lip's keys stay on their side of the mouth; a brow's key slides
+the skin over the skull, fading above the brow); ``open_jaw`` moves the chin and leaves the lips to
+their own FAPs, as MPEG-4 defines it. The edges of the lips and brows lie on their outlines.
+Bidirectional FAPs get ``slider_min = -1`` in Blender. ``tests/test_rig_round_trip.py`` drives the
+shipped rig with a face's own motion and checks that its feature points follow.
 """
 
 from __future__ import annotations
@@ -58,6 +59,8 @@ FDP_XY = {
     "9.1": (0.012, -0.022), "9.2": (-0.012, -0.022), "9.3": (0.0, -0.012),
 }
 FALLOFF_M, PLATEAU_M, REACH_M = 0.009, 0.010, 0.025
+#: Above a brow's feature point the skin its key moves fades out between these heights (metres).
+BROW_SKIN_M = (0.008, 0.03)
 #: The feature points on each lip: their shape keys move their own side of the mouth's line only, so a
 #: lip that moves does not drag the other along (the mouth opens between them).
 UPPER_LIP_FDPS = ("2.2", "2.6", "2.7", "8.1", "8.5", "8.6")
@@ -137,15 +140,78 @@ def _relief(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     return nose + brows + lips + line + chin + cheeks
 
 
+#: The lips' outline: an ellipse about the mouth's line (half width, half height, metres).
+LIPS_RADII = (0.024, 0.0105)
+#: A brow: between BROW_Y (bottom) and its arched top, from BROW_X[0] to BROW_X[1] from the middle.
+BROW_Y, BROW_X = 0.047, (0.008, 0.05)
+
+
+def _surface_z(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """The face's surface (metres, +z) at (x, y) on the front: the ellipsoid and its relief."""
+    radial = (x / HEAD_RADII[0]) ** 2 + (y / HEAD_RADII[1]) ** 2
+    return HEAD_RADII[2] * np.sqrt(np.clip(1 - radial, 0, None)) + _relief(x, y)
+
+
+def _slid_over_skull(head: np.ndarray, dy: np.ndarray, front: np.ndarray) -> np.ndarray:
+    """Offsets (V, 3) that move each point of ``head`` (V, 3) up by ``dy`` (V,) in the face's plane and
+    onto the face's surface there (up and back, as skin slides over the skull), not straight up out
+    of it. Near the head's outline a point goes only as far up as the outline (within
+    :data:`OUTLINE_MARGIN`)."""
+    x, y = head[:, 0], head[:, 1]
+    top = HEAD_RADII[1] * np.sqrt(np.clip(OUTLINE_MARGIN - (x / HEAD_RADII[0]) ** 2, 0, None))
+    dy = np.where(front, np.clip(dy, None, np.maximum(top - y, 0.0)), 0.0)
+    dz = np.where(dy != 0, _surface_z(x, y + dy) - _surface_z(x, y), 0.0)
+    return np.column_stack([np.zeros_like(dy), dy, dz])
+
+
+#: How near the head's outline (in the ellipse's squared radius) a raised brow's skin may slide.
+OUTLINE_MARGIN = 0.97
+
+
+def _brow_top(ax):
+    return 0.058 - 4.8 * (ax - 0.03) ** 2
+
+
 def _part_of(x: float, y: float) -> int:
     """Index into :data:`HEAD_PARTS` of a head face whose centre is at (x, y) on the front."""
     if abs(y - (MOUTH_Y - 0.001)) < 0.0014 and abs(x) < 0.021:      # the row that opens with the jaw
         return HEAD_PARTS.index("mouth")
-    if ((x / 0.024) ** 2 + ((y - MOUTH_Y) / 0.0105) ** 2) < 1:
+    if ((x / LIPS_RADII[0]) ** 2 + ((y - MOUTH_Y) / LIPS_RADII[1]) ** 2) < 1:
         return HEAD_PARTS.index("lips")
-    if 0.047 < y < 0.058 and 0.008 < abs(x) < 0.05 and y < 0.058 - 0.12 * (abs(x) - 0.03) ** 2 * 40:
+    if BROW_Y < y < 0.058 and BROW_X[0] < abs(x) < BROW_X[1] and y < _brow_top(abs(x)):
         return HEAD_PARTS.index("brows")
     return HEAD_PARTS.index("skin")
+
+
+def _outline(part: str) -> np.ndarray:
+    """(N, 2) points along the outline of the lips or of the face's left brow (x > 0), in order."""
+    if part == "lips":
+        a = np.linspace(0, 2 * np.pi, 721)
+        return np.column_stack([LIPS_RADII[0] * np.cos(a), MOUTH_Y + LIPS_RADII[1] * np.sin(a)])
+    xs = np.linspace(*BROW_X, 301)
+    top = np.column_stack([xs, np.minimum(_brow_top(xs), 0.058)])
+    ends = [np.column_stack([np.full(40, x), np.linspace(BROW_Y, min(_brow_top(x), 0.058), 40)])
+            for x in BROW_X]
+    return np.concatenate([top, np.column_stack([xs, np.full_like(xs, BROW_Y)]), *ends])
+
+
+def _smooth_outlines(head: np.ndarray, faces: list[np.ndarray], parts: list[int]) -> None:
+    """Move the vertices where lips or brows meet the skin onto the part's own outline (in place), so
+    its edge follows the outline rather than the mesh's rows and columns in steps."""
+    skin = HEAD_PARTS.index("skin")
+    for part in ("lips", "brows"):
+        k = HEAD_PARTS.index(part)
+        inside = {int(v) for f, p in zip(faces, parts) if p == k for v in f}
+        outside = {int(v) for f, p in zip(faces, parts) if p == skin for v in f}
+        line = _outline(part)
+        for v in sorted(inside & outside):
+            if head[v, 2] <= 0:
+                continue
+            sx = 1.0 if (part == "lips" or head[v, 0] > 0) else -1.0
+            xy = np.array([sx * head[v, 0], head[v, 1]])
+            nearest = line[int(np.argmin(np.sum((line - xy) ** 2, axis=1)))]
+            x_new, y_new = sx * nearest[0], nearest[1]
+            head[v] = [x_new, y_new, _surface_z(np.array([x_new]), np.array([y_new]))[0]]
 
 
 def _interpolating_weight(x, y, fdp: str, nodes: list[str], front) -> np.ndarray:
@@ -240,9 +306,8 @@ def head_geometry() -> dict:
         if r > 0:
             x_new = sx * EYE_OFFSET[0] + dx / r * EYE_HOLE[0]
             y_new = EYE_OFFSET[1] + dy / r * EYE_HOLE[1]
-            radial = np.array([x_new, y_new]) / HEAD_RADII[:2]
-            head[i] = [x_new, y_new, HEAD_RADII[2] * np.sqrt(max(1 - radial @ radial, 0.0))
-                       + _relief(np.array([x_new]), np.array([y_new]))[0]]
+            head[i] = [x_new, y_new, _surface_z(np.array([x_new]), np.array([y_new]))[0]]
+    _smooth_outlines(head, [idx[starts[f]:starts[f] + counts[f]] for f in keep], parts)
     x, y = head[:, 0], head[:, 1]
     offsets = {}
     nodes = [_points_moving_along(0), _points_moving_along(1)]
@@ -270,6 +335,15 @@ def head_geometry() -> dict:
             offsets[name] = w[:, None] * np.array([0, -1.0, 0.22]) * amplitude
             continue
         w = _interpolating_weight(x, y, fap.fdp, nodes[int(np.flatnonzero(fap.axis[:2])[0])], front)
+        if fap.fdp.startswith("4."):
+            # The forehead above a brow follows it less and less and the scalp not at all: a raised
+            # brow had lifted the top of the head's outline.
+            u = np.clip((y - fy - BROW_SKIN_M[0]) / (BROW_SKIN_M[1] - BROW_SKIN_M[0]), 0, 1)
+            w = w * (1 - u * u * (3 - 2 * u))
+            # The skin slides over the skull (up and back), not straight up out of it: raised to full
+            # scale, the forehead had stood out over the head's outline.
+            offsets[name] = _slid_over_skull(head, w * fap.axis[1] * amplitude, front)
+            continue
         offsets[name] = w[:, None] * fap.axis[None, :] * amplitude
     bidirectional = {n: FAP_BY_NAME[n].bidirectional for n in offsets}
     fap_keys = set(offsets)

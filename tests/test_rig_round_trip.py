@@ -114,3 +114,48 @@ def test_the_rig_moves_each_tracked_feature_point_as_the_face_moved_it(rig, pres
     print(f"{preset} / {layout}: worst point per expression (FDP, mm off, mm moved):", report)
     bad = {n: r for n, r in report.items() if r[1] > 0.2 * r[2] + 0.3}
     assert not bad, bad
+
+
+BROW_KEYS = [f"raise_{side}_{part}_eyebrow" for side in "lr" for part in "imo"]
+
+
+@pytest.mark.parametrize("key", BROW_KEYS)
+def test_a_raised_brow_slides_over_the_head_and_keeps_its_outline(rig, key):
+    """A brow key at full scale (11.7 mm) moves the skin over the skull: no point stands out of the face's
+    surface, none goes beyond the head's outline seen from the front (the rig before this lifted the
+    forehead straight up, 10-33 mm out of the surface)."""
+    from build_rigs import HEAD_RADII, _surface_z
+
+    points, offsets = rig
+    moved = np.flatnonzero(np.linalg.norm(offsets[key], axis=1) > 1e-5)
+    after = points[moved] + offsets[key][moved]
+    out = after[:, 2] - _surface_z(after[:, 0], after[:, 1])
+    assert moved.size > 50 and out.max() < 1 * MM, out.max() / MM
+    radial = lambda p: (p[:, 0] / HEAD_RADII[0]) ** 2 + (p[:, 1] / HEAD_RADII[1]) ** 2   # noqa: E731
+    assert radial(after).max() <= max(radial(points[moved]).max(), 0.97) + 1e-6
+
+
+def test_the_lips_and_brows_edges_follow_their_outlines():
+    """Where the lips or a brow meet the skin the mesh's vertices lie on the part's outline (the lips'
+    ellipse, the brow's arch), not on the mesh's rows and columns, which showed the edges in steps."""
+    from build_rigs import BROW_X, BROW_Y, HEAD_PARTS, LIPS_RADII, MOUTH_Y, _brow_top, head_geometry
+
+    g = head_geometry()
+    head, counts, idx, parts = g["head_points"], g["counts"], g["indices"], g["head_parts"]
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    faces = [idx[s:s + n] for s, n in zip(starts, counts)]
+
+    def edge(part: str) -> np.ndarray:
+        inside = {int(v) for f, p in zip(faces, parts) if p == HEAD_PARTS.index(part) for v in f}
+        skin = {int(v) for f, p in zip(faces, parts) if p == HEAD_PARTS.index("skin") for v in f}
+        v = np.array(sorted(inside & skin))
+        return head[v[head[v, 2] > 0]]
+
+    lips = edge("lips")
+    ellipse = np.hypot(lips[:, 0] / LIPS_RADII[0], (lips[:, 1] - MOUTH_Y) / LIPS_RADII[1])
+    assert len(lips) > 30 and np.abs(ellipse - 1).max() < 0.01, np.abs(ellipse - 1).max()
+    brows = edge("brows")
+    ax, y = np.abs(brows[:, 0]), brows[:, 1]
+    off = np.minimum.reduce([np.abs(y - BROW_Y), np.abs(y - np.minimum(_brow_top(ax), 0.058)),
+                             np.abs(ax - BROW_X[0]), np.abs(ax - BROW_X[1])])
+    assert len(brows) > 30 and off.max() < 0.1 * MM, off.max() / MM
