@@ -17,6 +17,11 @@ than 0.1 off (wrong) and not reported (lost); blinks found on shut frames (recal
   face 60 px wide), in front of the photograph, which holds a "face" Haar's cascade finds in the wood;
 - stylised rig: the sample rig (``rigs/head_rig.blend``, tests/render_rig.py) as a CG character, its eyes
   looking about, the head turning and rolling, a blink.
+
+Then, for the turned-head clips, a take (or a batch chunk) that begins with the head turned: a fresh
+tracker started at every third frame whose yaw is 12 deg or more, run for 12 frames. Printed per clip:
+the starts, the share of their open-eye frames within e <= 0.05, those more than 0.1 off (wrong) and
+not reported (lost), and the starts that took a background "face" (a box under 100 px).
 """
 
 from __future__ import annotations
@@ -55,6 +60,7 @@ def main() -> None:
     print(f"{'clip':<18}" + "".join(f"{f'|yaw| {lo}-{hi}':>13}" for lo, hi in BANDS)
           + f"{'all':>7}{'wrong':>7}{'lost':>6}{'blinks':>9}{'on open':>9}")
     cache = Path(tempfile.gettempdir()) / "mocap2anim-bench"
+    started = []
     for name, spec in CLIPS.items():
         with quiet_descriptor(1):                 # Blender reports every frame it saves
             if spec is None:
@@ -83,6 +89,45 @@ def main() -> None:
         print(f"{name:<18}" + " ".join(cells) + f"{np.mean(e[open_] <= 0.05):>7.0%}"
               f"{np.sum(open_ & (e > 0.1)):>7d}{np.sum(open_ & np.isnan(e)):>6d}"
               f"{f'{np.sum(blink & shut)}/{shut.sum()}':>9}{np.sum(blink & open_):>9d}")
+        if name in TURNED_STARTS:
+            started.append((name, video, truth))
+    print(f"\nstarted on a turned head (|yaw| >= {START_MIN_YAW:.0f} deg, {START_FRAMES} frames from each "
+          "start):")
+    print(f"{'clip':<18}{'starts':>7}{'e <= 0.05':>11}{'wrong':>7}{'lost':>6}{'background face':>17}")
+    for name, video, truth in started:
+        print(f"{name:<18}" + _turned_starts(video, truth))
+
+
+TURNED_STARTS = ("turn", "turn 40", "glasses, turn 25")
+START_MIN_YAW, START_FRAMES = 12.0, 12
+
+
+def _turned_starts(video, truth) -> str:
+    """One row of the turned-start table: a fresh PupilTracker from every third frame with the head
+    turned by START_MIN_YAW or more, for START_FRAMES frames each."""
+    from mocap2anim.eyes.pupils import PupilTracker
+    from mocap2anim.frames import open_frames
+
+    with open_frames(video) as src:
+        frames = [f.image for f in src]
+    left, right = np.array(truth["pupils_left_px"]), np.array(truth["pupils_right_px"])
+    open_ = np.array(truth["eyes_open"])
+    yaw = np.abs(np.array(truth["head_rot_deg"])[:, 0])
+    starts = [i for i in range(0, len(frames) - 6, 3) if yaw[i] >= START_MIN_YAW]
+    errors, background = [], 0
+    for start in starts:
+        tracker = PupilTracker()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            for i in range(start, min(start + START_FRAMES, len(frames))):
+                r = tracker(frames[i])
+                if open_[i]:
+                    worse = max(np.linalg.norm(r.left_px - left[i]), np.linalg.norm(r.right_px - right[i]))
+                    errors.append(worse / np.linalg.norm(left[i] - right[i]))
+        background += bool(np.isfinite(r.face).all() and r.face[2] < 100)
+    e = np.array(errors)
+    return (f"{len(starts):>7d}{np.mean(e <= 0.05):>11.0%}{np.sum(e > 0.1):>7d}{np.sum(np.isnan(e)):>6d}"
+            f"{background:>17d}")
 
 
 if __name__ == "__main__":
