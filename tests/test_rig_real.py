@@ -151,6 +151,21 @@ def test_a_head_that_turns_back_where_the_front_marker_meets_a_side_one_keeps_it
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("condition, seed, measured", [("easy", 13, 1.0), ("skin", 5, 0.971)])
+def test_markers_predicted_to_merge_that_stay_apart_are_posed(request, tmp_path_factory, condition, seed,
+                                                              measured):
+    """Head paths 13 and 5 at JPEG 80: the front marker slows as it nears a side one, so the markers'
+    speed predicts them touching where they are two round blobs 6 px apart. Those frames were lost (98.6
+    and 95.7 % posed); a pair told apart (each round, of its size, clear of the other, nearer its own
+    prediction and its own last place than the other's) is posed, and followed on as if lost (a head
+    that turned back as they met, seed 5's skin scene, keeps its labels)."""
+    clip, frames = _clip_and_frames(_cache(request, tmp_path_factory), condition, 72, seed=seed)
+    s = score_rig(clip, frames, "markers3")
+    print(s.line())
+    assert s.wrong == 0 and s.posed_rate >= measured - 0.001, s.line()
+
+
+@pytest.mark.slow
 def test_clutter_does_not_stand_in_for_a_marker_the_frame_after_an_acquisition(request, tmp_path_factory):
     """Held-out head path seed 5 over the espresso cup at JPEG 40: the frame after an acquisition (the
     markers' speed not known yet) a blob of crema 14 px from a marker stood in for it, and the pose

@@ -356,8 +356,15 @@ TRACK_SIZE_SPREAD = 0.8
 RADIUS_MEMORY = 5
 #: A re-acquisition this many frames after the last sighting or fewer carries the markers' velocity.
 VELOCITY_GAP_FRAMES = 4
-#: Two markers predicted closer than this many radii, edge to edge, are merging: the frame is lost.
+#: Two markers predicted closer than this many radii, edge to edge, are merging: the frame is lost,
+#: unless they are told apart after all (:meth:`ThreePointTracker._told_apart`): each a round blob of
+#: its own size (roundness :data:`CONFIRM_ROUNDNESS`) clear of the other, within its radius of its
+#: prediction, and nearer its own prediction and its own last place than the other's by at least
+#: :data:`APART_MARGIN` of a radius (a head that slows as the front marker passes a side one keeps them
+#: apart).
 MERGE_GAP = 0.5
+APART_MARGIN = 1.0
+APART_REASON = "tracked (markers predicted to merge, told apart)"
 #: A new acquisition (no recent pose to follow) of markers that are not all round (the least round below
 #: :data:`CONFIRM_ROUNDNESS`: motion blur, a marker partly hidden) waits for the next frame: when that
 #: one, searched on its own, finds a rig pose within :data:`CONFIRM_DEG` of it, both are posed (the
@@ -779,7 +786,7 @@ class RigSearch:
     roi : tuple of (x0, y0, x1, y1), or None
         The windows searched while tracking (around each marker's prediction, overlapping ones merged);
         None for the whole frame.
-    how : {"tracked", "reacquired", "acquired"}
+    how : {"tracked", "apart", "reacquired", "acquired", "merging", "acquiring"}
     chosen : (3,) int array or None
         Candidate indices of the left, right and front marker, when a triple was chosen.
     hypotheses : int
@@ -987,7 +994,9 @@ class ThreePointTracker:
         markers' speed between them."""
         self.revised_searches = ()
         after, self._after_gap = self._after_gap, None
-        if not pose.found:
+        if not pose.found or pose.reason == APART_REASON:
+            # (A frame whose merging markers were told apart is in the gap too: followed back, it may
+            # be posed again.)
             self._gap.append(image)
             while len(self._gap) > BACKFILL_FRAMES or sum(g.nbytes for g in self._gap) > BACKFILL_BYTES:
                 self._gap.pop(0)
@@ -1082,6 +1091,12 @@ class ThreePointTracker:
         best = hyps[0]
         points = best.points_px
         residual = 0.0
+        if how == "apart":
+            # Posed, but followed on as if lost: the markers' places and speed stay those measured before
+            # (a speed measured as two markers pass each other, carried over the frames they stay merged,
+            # puts them past each other where a head that turned back has not, labels swapped).
+            self._since_seen += 1
+            return self._posed(best, 0.0, APART_REASON)
         # Whether the velocity was measured between this frame and one at most FILL_IN_GAP frames before,
         # both tracked (a fill-in trusts only such a prediction: carried further, or over a
         # re-acquisition, it can be a marker radius or more off).
@@ -1142,7 +1157,9 @@ class ThreePointTracker:
             predicted = self._points + self._velocity * since
             gaps = [np.linalg.norm(predicted[i] - predicted[j]) - self._radii[i] - self._radii[j]
                     for i, j in ((0, 1), (0, 2), (1, 2))]
-            if min(gaps) < MERGE_GAP * float(self._radii.mean()):
+            close = [pair for pair, gap in zip(((0, 1), (0, 2), (1, 2)), gaps)
+                     if gap < MERGE_GAP * float(self._radii.mean())]
+            if close and not self._velocity_measured:
                 # Two markers about to overlap: one blob, or two whose labels cannot be told apart.
                 # Lost until they part (the prediction carries on), never a guess.
                 return [], find_candidates(image, rng, self.mode, cls.min_area_px, cls.max_area_px,
@@ -1217,6 +1234,11 @@ class ThreePointTracker:
                 moved = np.linalg.norm(cands.xy_px[other.index] - cands.xy_px[best.index], axis=1)
                 if np.any(moved > self._radii):
                     return [], cands, "tracked"
+            if close:
+                # Predicted to overlap: only a triple whose two close markers are plainly two.
+                if kept and self._told_apart(kept[0], cands, predicted, close):
+                    return kept[:1], cands, "apart"
+                return [], cands, "merging"
             return kept, cands, "tracked"
         cands = find_candidates(image, rng, self.mode, cls.min_area_px, cls.max_area_px)
         # Only candidates that could pass an acquisition are combined (it keeps the search small).
@@ -1278,6 +1300,34 @@ class ThreePointTracker:
         if self._confirmed(hyps[0], cands, after_loss=self._points is not None and since <= REACQUIRE_FRAMES):
             return hyps, cands, "acquired"
         return [], cands, "acquiring"
+
+    def _told_apart(self, hyp: RigHypothesis, cands: Candidates, predicted: np.ndarray,
+                    close: list[tuple[int, int]]) -> bool:
+        """Whether the markers of each pair in ``close`` (predicted to overlap) are, in ``hyp``, two round
+        blobs of their own sizes, clear of each other, each within its radius of its prediction
+        (``predicted``, (3, 2)) and nearer both its own prediction and its own last place than the
+        other's by :data:`APART_MARGIN` radii (:data:`MERGE_GAP`)."""
+        assert self._points is not None, "called while the markers are followed"
+        xy, radius = cands.xy_px[hyp.index], cands.radius_px[hyp.index]
+        roundness = cands.roundness[hyp.index]
+        last = self._recent_radii[-1] if self._recent_radii else self._radii
+        off = np.linalg.norm(xy - predicted, axis=1)
+        for i, j in close:
+            pair = np.array([i, j])
+            if (hyp.index[i] == hyp.index[j] or np.any(roundness[pair] < CONFIRM_ROUNDNESS)
+                    or not np.all(_keeps_size(radius[pair], off[pair], self._radii[pair], last[pair]))
+                    or np.linalg.norm(xy[i] - xy[j]) <= radius[i] + radius[j]
+                    or np.any(off[pair] > self._radii[pair])):
+                return False
+            # Nearer its own marker than the other's, both where the motion carries them and where they
+            # were last seen: a head that turned back as the front marker met a side one puts the
+            # carried-on predictions past each other, and the labels by them are the mirror pose's.
+            for expected in (predicted, self._points):       # (3, 2) each
+                own = np.linalg.norm(xy[i] - expected[i]) + np.linalg.norm(xy[j] - expected[j])
+                swapped = np.linalg.norm(xy[i] - expected[j]) + np.linalg.norm(xy[j] - expected[i])
+                if swapped - own < APART_MARGIN * float(self._radii[pair].mean()):
+                    return False
+        return True
 
     def _sized_by_prediction(self, cands: Candidates, predicted: np.ndarray) -> Candidates:
         """``cands`` with the followed radius of a marker for each blob centred on its prediction
