@@ -166,6 +166,19 @@ def test_markers_predicted_to_merge_that_stay_apart_are_posed(request, tmp_path_
 
 
 @pytest.mark.slow
+def test_followed_backwards_a_front_marker_predicted_past_a_side_one_keeps_its_label(request,
+                                                                                    tmp_path_factory):
+    """Head path 5's orange-ball scene at JPEG 80: followed back from where the rig was found again after
+    the front marker met the right one, the reversed speed put the front marker past the right one, and
+    the frame was posed with their labels swapped (14.5 deg off). Two markers predicted past each other
+    since they were last seen now count as merging there."""
+    clip, frames = _clip_and_frames(_cache(request, tmp_path_factory), "orange_ball", 72, seed=5)
+    s = score_rig(clip, frames, "markers3")
+    print(s.line())
+    assert s.wrong == 0 and s.posed_rate >= 0.99, s.line()                  # measured 100 %
+
+
+@pytest.mark.slow
 def test_clutter_does_not_stand_in_for_a_marker_the_frame_after_an_acquisition(request, tmp_path_factory):
     """Held-out head path seed 5 over the espresso cup at JPEG 40: the frame after an acquisition (the
     markers' speed not known yet) a blob of crema 14 px from a marker stood in for it, and the pose

@@ -817,6 +817,14 @@ def _around(points: np.ndarray, margin: float) -> tuple[float, float, float, flo
     return (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
 
 
+def _closest_approach(start: np.ndarray, end: np.ndarray) -> float:
+    """The least length of ``start + t (end - start)`` for t in [0, 1] ((2,) vectors): how near two points
+    moving in straight lines come on the way."""
+    step = end - start
+    t = float(np.clip(-np.dot(start, step) / max(float(np.dot(step, step)), 1e-12), 0.0, 1.0))
+    return float(np.linalg.norm(start + t * step))
+
+
 def _merged_boxes(boxes: list[tuple[float, float, float, float]]) -> list[tuple[float, float, float, float]]:
     """The boxes (x0, y0, x1, y1), overlapping ones replaced by the box around both (so that no blob is
     found twice)."""
@@ -943,6 +951,7 @@ class ThreePointTracker:
         self.rejected = 0                               # candidates seen but not chosen, last frame
         self.last_search: RigSearch | None = None       # what the last frame's search saw
         self._sizes_vouched = True      # a blob on its prediction may take the followed size (forwards)
+        self._backwards = False         # following the rig back into frames it lost (_track_back)
         self._pending: RigHypothesis | None = None      # this frame's acquisition, waiting for the next
         self._waiting: RigHypothesis | None = None      # the frame before's, waiting for this one
         self._confirming: RigHypothesis | None = None   # this frame confirms that acquisition
@@ -1048,6 +1057,7 @@ class ThreePointTracker:
         # well, and a blob of the cup's rim at a prediction of the blurred front marker had stood in for
         # it at the followed size (a pose 3 -> 8 deg off over the two frames before).
         back._sizes_vouched = False
+        back._backwards = True
         found: list[ThreePointPose] = []
         searches: list[RigSearch | None] = []
         for image in reversed(gap):
@@ -1155,8 +1165,12 @@ class ThreePointTracker:
         # speed was never measured (lost the frame after an acquisition: a fast head is then anywhere).
         if self._points is not None and since <= TRACK_FRAMES and (since == 1 or self._velocity.any()):
             predicted = self._points + self._velocity * since
-            gaps = [np.linalg.norm(predicted[i] - predicted[j]) - self._radii[i] - self._radii[j]
-                    for i, j in ((0, 1), (0, 2), (1, 2))]
+            # (Followed backwards, the reversed speed predicts less well: two markers predicted past each
+            # other since they were last seen are as ambiguous as two predicted to touch. The gap is
+            # then the least on the way: a front marker predicted past a side one had swapped labels.)
+            gaps = [(_closest_approach(self._points[i] - self._points[j], predicted[i] - predicted[j])
+                     if self._backwards else float(np.linalg.norm(predicted[i] - predicted[j])))
+                    - self._radii[i] - self._radii[j] for i, j in ((0, 1), (0, 2), (1, 2))]
             close = [pair for pair, gap in zip(((0, 1), (0, 2), (1, 2)), gaps)
                      if gap < MERGE_GAP * float(self._radii.mean())]
             if close and not self._velocity_measured:
