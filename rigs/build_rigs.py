@@ -146,6 +146,10 @@ LIPS_RADII = (0.024, 0.0105)
 BROW_Y, BROW_X = 0.047, (0.008, 0.05)
 
 
+#: How near the head's outline (in the ellipse's squared radius) a raised brow's skin may slide.
+OUTLINE_MARGIN = 0.97
+
+
 def _surface_z(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     """The face's surface (metres, +z) at (x, y) on the front: the ellipsoid and its relief."""
     radial = (x / HEAD_RADII[0]) ** 2 + (y / HEAD_RADII[1]) ** 2
@@ -164,11 +168,8 @@ def _slid_over_skull(head: np.ndarray, dy: np.ndarray, front: np.ndarray) -> np.
     return np.column_stack([np.zeros_like(dy), dy, dz])
 
 
-#: How near the head's outline (in the ellipse's squared radius) a raised brow's skin may slide.
-OUTLINE_MARGIN = 0.97
-
-
 def _brow_top(ax):
+    """The brow's arched top (metres, y) at ``ax`` metres from the face's middle."""
     return 0.058 - 4.8 * (ax - 0.03) ** 2
 
 
