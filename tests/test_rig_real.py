@@ -52,6 +52,15 @@ def _clip_and_frames(cache: Path, condition: str, frames: int, quality: int = 80
                                cv2.IMREAD_COLOR) for f in clip.frames]
 
 
+def _scored(request, tmp_path_factory, condition: str, frames: int, **kwargs):
+    """One condition's clip (:func:`_clip_and_frames`, its keywords) tracked with ``markers3`` and
+    scored against the 3D truth; the score's line is printed."""
+    clip, compressed = _clip_and_frames(_cache(request, tmp_path_factory), condition, frames, **kwargs)
+    s = score_rig(clip, compressed, "markers3")
+    print(s.line())
+    return s
+
+
 @pytest.fixture(scope="module")
 def scores(request, tmp_path_factory):
     """Render each condition, compress it, track it."""
@@ -80,9 +89,7 @@ def test_no_frame_is_posed_wrong_under_heavy_compression(request, tmp_path_facto
     """JPEG at quality 40 (blocky blobs, bleeding colour): 14 frames of these three were posed 25-85 deg
     wrong (labels swapped on a blurred acquisition or re-acquisition, an orange ball or a dull blob of
     clutter taken for a marker far from its prediction); none may be."""
-    clip, frames = _clip_and_frames(_cache(request, tmp_path_factory), condition, FRAMES, quality=40)
-    s = score_rig(clip, frames, "markers3")
-    print(s.line())
+    s = _scored(request, tmp_path_factory, condition, FRAMES, quality=40)
     assert s.wrong == 0, s.line()
     assert s.posed_rate >= 0.25, s.line()
 
@@ -94,9 +101,7 @@ def test_an_orange_ball_passing_over_the_front_marker_does_not_take_its_place(re
     frame and became the size it was expected to keep; the ball, of that size, was then followed away
     from it: 14 frames posed 5-77 deg wrong. None may be (a marker keeps the median of its last sizes, a
     ragged blob stands for it only centred on its prediction); measured posed 89 %."""
-    clip, frames = _clip_and_frames(_cache(request, tmp_path_factory), "orange_ball", 120, quality=40)
-    s = score_rig(clip, frames, "markers3")
-    print(s.line())
+    s = _scored(request, tmp_path_factory, "orange_ball", 120, quality=40)
     assert s.wrong == 0, s.line()
     assert s.posed_rate >= 0.8, s.line()
 
@@ -107,9 +112,7 @@ def test_a_fast_head_is_never_posed_wrong(request, tmp_path_factory, condition):
     """The same head path in 30 frames instead of 72 (10-16 deg and 20-45 px a frame): a hand over a
     marker, markers merging and skin near them gave 2 + 2 + 0 frames posed 20-60 deg wrong; none may
     be, and the rig must still be followed (posed as measured, with a margin)."""
-    clip, frames = _clip_and_frames(_cache(request, tmp_path_factory), condition, 30)
-    s = score_rig(clip, frames, "markers3")
-    print(s.line())
+    s = _scored(request, tmp_path_factory, condition, 30)
     assert s.wrong == 0, s.line()
     # Measured 51.7 / 96.2 / 93.3 % (41.4 / 88.5 / 90.0 with the blobs' sizes).
     assert s.posed_rate >= {"hand": 0.35, "merge": 0.85, "skin": 0.85}[condition], s.line()
@@ -144,9 +147,7 @@ def test_a_head_that_turns_back_where_the_front_marker_meets_a_side_one_keeps_it
     are where the turn carried on past them would also put them, labels swapped (the mirror pose, 12-30
     deg off). Was: 2 frames posed wrong on a plain background, 3 beside skin; the markers' sizes must
     choose between the two futures, or the frame stays lost."""
-    clip, frames = _clip_and_frames(_cache(request, tmp_path_factory), condition, 72, seed=5)
-    s = score_rig(clip, frames, "markers3")
-    print(s.line())
+    s = _scored(request, tmp_path_factory, condition, 72, seed=5)
     assert s.wrong == 0 and s.posed_rate >= 0.9, s.line()                  # measured 98.6 / 95.7 %
 
 
@@ -159,9 +160,7 @@ def test_markers_predicted_to_merge_that_stay_apart_are_posed(request, tmp_path_
     and 95.7 % posed); a pair told apart (each round, of its size, clear of the other, nearer its own
     prediction and its own last place than the other's) is posed, and followed on as if lost (a head
     that turned back as they met, seed 5's skin scene, keeps its labels)."""
-    clip, frames = _clip_and_frames(_cache(request, tmp_path_factory), condition, 72, seed=seed)
-    s = score_rig(clip, frames, "markers3")
-    print(s.line())
+    s = _scored(request, tmp_path_factory, condition, 72, seed=seed)
     assert s.wrong == 0 and s.posed_rate >= measured - 0.001, s.line()
 
 
@@ -172,9 +171,7 @@ def test_followed_backwards_a_front_marker_predicted_past_a_side_one_keeps_its_l
     the front marker met the right one, the reversed speed put the front marker past the right one, and
     the frame was posed with their labels swapped (14.5 deg off). Two markers predicted past each other
     since they were last seen now count as merging there."""
-    clip, frames = _clip_and_frames(_cache(request, tmp_path_factory), "orange_ball", 72, seed=5)
-    s = score_rig(clip, frames, "markers3")
-    print(s.line())
+    s = _scored(request, tmp_path_factory, "orange_ball", 72, seed=5)
     assert s.wrong == 0 and s.posed_rate >= 0.99, s.line()                  # measured 100 %
 
 
@@ -186,9 +183,7 @@ def test_clutter_does_not_stand_in_for_a_marker_the_frame_after_an_acquisition(r
     from an acquisition with front and side swapped). Beyond its own radius a
     blob must now look like a marker from that first frame on; and 4 frames of the blur scene's went
     with it."""
-    clip, frames = _clip_and_frames(_cache(request, tmp_path_factory), "clutter", 72, quality=40, seed=5)
-    s = score_rig(clip, frames, "markers3")
-    print(s.line())
+    s = _scored(request, tmp_path_factory, "clutter", 72, quality=40, seed=5)
     assert s.wrong == 0 and s.posed_rate >= 0.45, s.line()    # measured 56.5 % (24.6 with the blobs' sizes)
 
 
@@ -202,10 +197,7 @@ def test_markers_over_the_crema_are_not_believed_for_their_size_or_place(request
     off. The sizes of blobs that stand out from their surround less than the calibrated markers did no
     longer choose that. Seed 17 (at JPEG 40): the left marker hidden in the crema, a blob of crema 23 px
     from its prediction, no more vivid than its surround, was followed (7 deg off)."""
-    clip, frames = _clip_and_frames(_cache(request, tmp_path_factory), "clutter", 72, quality=quality,
-                                    seed=seed)
-    s = score_rig(clip, frames, "markers3")
-    print(s.line())
+    s = _scored(request, tmp_path_factory, "clutter", 72, quality=quality, seed=seed)
     assert s.wrong == 0 and s.posed_rate >= measured - 0.05, s.line()
 
 
@@ -217,9 +209,7 @@ def test_a_followed_marker_whose_blob_measures_off_its_size_is_believed_for_its_
     predicted; the triple's size tests refused it and the frame was lost, and the frames after it with
     it (70.8 % posed). A blob centred on its prediction whose size is off the marker's, with no blob of
     the marker's size there, now stands for the marker at its followed size (81.9 %), none wrong."""
-    clip, frames = _clip_and_frames(_cache(request, tmp_path_factory), "clutter", 72, quality=40, seed=13)
-    s = score_rig(clip, frames, "markers3")
-    print(s.line())
+    s = _scored(request, tmp_path_factory, "clutter", 72, quality=40, seed=13)
     assert s.wrong == 0 and s.posed_rate >= 0.78 and s.max_angle_deg < 2.0, s.line()
 
 
@@ -231,9 +221,7 @@ def test_a_blob_duller_than_its_surround_does_not_stand_in_for_a_followed_marker
     distance rule refused it; the front marker itself, blurred, 33 px away, stood out by 0.24. The
     pose drifted 14 -> 65 deg over 8 frames. A followed marker is now more vivid than its surround,
     wherever it is found."""
-    clip, frames = _clip_and_frames(_cache(request, tmp_path_factory), "blur", 72, quality=80, seed=7)
-    s = score_rig(clip, frames, "markers3")
-    print(s.line())
+    s = _scored(request, tmp_path_factory, "blur", 72, quality=80, seed=7)
     # Measured 61.1 % (38.9 with the blobs' sizes; 45.8 with 8 wrong before the rule).
     assert s.wrong == 0 and s.posed_rate >= 0.55, s.line()
 
@@ -249,10 +237,7 @@ def test_a_head_that_turned_back_while_the_front_marker_met_a_side_one_is_found_
     from the places it expected) was taken although the sizes said the other: on the plain background
     52 frames were posed 30-111 deg wrong, on skin 1. When the futures disagree, the sizes choose (the
     front marker is the nearest, so the largest) or the frame stays lost."""
-    clip, frames = _clip_and_frames(_cache(request, tmp_path_factory), condition, 72, quality=quality,
-                                    seed=17)
-    s = score_rig(clip, frames, "markers3")
-    print(s.line())
+    s = _scored(request, tmp_path_factory, condition, 72, quality=quality, seed=17)
     assert s.wrong == 0 and s.posed_rate >= measured - 0.05, s.line()
 
 
@@ -262,8 +247,7 @@ def test_a_fast_turn_through_merged_markers_is_never_posed_wrong(request, tmp_pa
     the front marker passes a side one at speed. Found again after the merge, the markers keep the
     motion they had (was: no velocity, so the next frame's search window fitted the triple with front
     and side swapped, and 19 frames were posed 20-100 deg wrong)."""
-    clip, frames = _clip_and_frames(_cache(request, tmp_path_factory), "merge", 60)
-    s = score_rig(clip, frames, "markers3")
+    s = _scored(request, tmp_path_factory, "merge", 60)
     # Measured 94.4 %, lost while merging (75.9 with the blobs' sizes).
     assert s.wrong == 0 and s.posed_rate >= 0.88, s.line()
 
