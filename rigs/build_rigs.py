@@ -200,10 +200,10 @@ def _smooth_outlines(head: np.ndarray, faces: list[np.ndarray], parts: list[int]
     """Move the vertices where lips or brows meet the skin onto the part's own outline (in place), so
     its edge follows the outline rather than the mesh's rows and columns in steps."""
     skin = HEAD_PARTS.index("skin")
+    outside = {int(v) for f, p in zip(faces, parts) if p == skin for v in f}
     for part in ("lips", "brows"):
         k = HEAD_PARTS.index(part)
         inside = {int(v) for f, p in zip(faces, parts) if p == k for v in f}
-        outside = {int(v) for f, p in zip(faces, parts) if p == skin for v in f}
         line = _outline(part)
         for v in sorted(inside & outside):
             if head[v, 2] <= 0:

@@ -950,7 +950,6 @@ class ThreePointTracker:
         self._calibrated_contrast: float | None = None  # the calibrated markers' median contrast
         self.rejected = 0                               # candidates seen but not chosen, last frame
         self.last_search: RigSearch | None = None       # what the last frame's search saw
-        self._sizes_vouched = True      # a blob on its prediction may take the followed size (forwards)
         self._backwards = False         # following the rig back into frames it lost (_track_back)
         self._pending: RigHypothesis | None = None      # this frame's acquisition, waiting for the next
         self._waiting: RigHypothesis | None = None      # the frame before's, waiting for this one
@@ -1053,10 +1052,10 @@ class ThreePointTracker:
         back._marker_v = list(self._marker_v)
         back._pending = back._waiting = back._confirming = None
         back.last_search = back.confirmed_search = None
-        # Followed backwards, a marker's size stays its own evidence: the reversed speed predicts less
-        # well, and a blob of the cup's rim at a prediction of the blurred front marker had stood in for
-        # it at the followed size (a pose 3 -> 8 deg off over the two frames before).
-        back._sizes_vouched = False
+        # Followed backwards the reversed speed predicts less well: a marker's size stays its own
+        # evidence (a blob of the cup's rim at a prediction of the blurred front marker had stood in for
+        # it at the followed size, a pose 3 -> 8 deg off over the two frames before), and markers
+        # predicted past each other are merging (_search).
         back._backwards = True
         found: list[ThreePointPose] = []
         searches: list[RigSearch | None] = []
@@ -1328,7 +1327,7 @@ class ThreePointTracker:
         off = np.linalg.norm(xy - predicted, axis=1)
         for i, j in close:
             pair = np.array([i, j])
-            if (hyp.index[i] == hyp.index[j] or np.any(roundness[pair] < CONFIRM_ROUNDNESS)
+            if (np.any(roundness[pair] < CONFIRM_ROUNDNESS)
                     or not np.all(_keeps_size(radius[pair], off[pair], self._radii[pair], last[pair]))
                     or np.linalg.norm(xy[i] - xy[j]) <= radius[i] + radius[j]
                     or np.any(off[pair] > self._radii[pair])):
@@ -1351,7 +1350,7 @@ class ThreePointTracker:
         heavy compression (a streak measures 12 px and the marker beside it, dim and frayed, 5, where
         both are 9), and the triple's size tests would refuse it. The pose's own tests still judge the
         triple."""
-        if not len(cands) or not self._sizes_vouched:
+        if not len(cands) or self._backwards:
             return cands
         d = np.linalg.norm(cands.xy_px[:, None, :] - predicted[None], axis=2)        # (K, 3)
         sized = np.abs(np.log(cands.radius_px[:, None] / self._radii[None])) < TRACK_SIZE_LOG
