@@ -4,11 +4,13 @@
     python bench/pupils_real.py [--data ../shared/data/real_faces/dlib-examples]
 
 Each of the 43 faces (11-43 px between the eyes, varied pose and light) is cut out with a margin of 0.6
-box widths and scaled to 240 px wide (``tests/group_photos.py``), so the face finder sees one face; the
-pupils are compared with the eye centres from the landmarks (the mean of each eye's six contour points:
-model-made, good to a few pixels, so e <= 0.1 is the fairer mark at these sizes). Prints how many faces
-are found and the share within e <= 0.05 / 0.1 / 0.25 (BioID's e: the worse eye's error over the eye
-separation).
+box widths and scaled to 240 px wide (``tests/group_photos.py``), so the face finder sees one face.
+First the 24 faces whose pupils can be seen, against pupils marked by hand
+(``tests/data/group_photo_pupils.json``), and the 2 with both eyes shut (reported as blinks or not);
+then all 43 against the eye centres from the landmarks (the mean of each eye's six contour points:
+model-made, and they mark the lids, not the iris: within e <= 0.05 of the hand marks on 5 of the 24).
+Prints how many faces are found and the share within e <= 0.05 / 0.1 / 0.25 (BioID's e: the worse eye's
+error over the eye separation).
 
 Where MediaPipe is installed (the landmarks extra), the same crops are also measured against the centres
 of the irises its FaceMesh finds (``refine_landmarks=True``), a second and independent opinion that
@@ -28,7 +30,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
-from group_photos import ROOT, available, face_crops  # noqa: E402
+from group_photos import ROOT, available, face_crops, marked_faces  # noqa: E402
 
 from mocap2anim.errors import NotAvailableError  # noqa: E402
 from mocap2anim.eyes.pupils import PupilTracker  # noqa: E402
@@ -54,6 +56,27 @@ def _irises():
     return irises
 
 
+def _error(left, right, left_px, right_px) -> float:
+    return max(np.linalg.norm(left_px - left), np.linalg.norm(right_px - right)) / np.linalg.norm(left - right)
+
+
+def _against_hand_marks(root: Path, irises) -> None:
+    errors, mesh = [], []
+    for crop, left, right, _ in marked_faces(root):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            r = PupilTracker()(crop)
+        errors.append(_error(left, right, r.left_px, r.right_px))
+        seen = None if irises is None else irises(cv2.cvtColor(crop, cv2.COLOR_BGR2RGB))
+        mesh.append(np.inf if seen is None else _error(left, right, *seen))
+    e = np.nan_to_num(np.array(errors), nan=np.inf)
+    shut = [PupilTracker()(crop).blink for crop, *_ in marked_faces(root, eyes=("closed",))]
+    print(f"{len(e)} faces with pupils marked by hand: pupils reported {np.isfinite(e).sum()}; {_shares(e)}; "
+          f"median e {np.median(e):.3f}; {sum(shut)} of {len(shut)} faces with both eyes shut called blinks")
+    if irises is not None:
+        print(f"MediaPipe's irises against the same marks: {_shares(np.array(mesh))}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", default=str(ROOT))
@@ -62,6 +85,7 @@ def main() -> None:
     if not available(root):
         raise SystemExit(f"error: {root / 'faces.json'} not found (use --data)")
     irises = _irises()
+    _against_hand_marks(root, irises)
     errors, against_mesh, mesh_vs_contours, found_face = [], [], [], 0
     for crop, left, right in face_crops(root):
         es = np.linalg.norm(left - right)

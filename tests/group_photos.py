@@ -20,6 +20,47 @@ def available(root: Path = ROOT) -> bool:
     return (root / "faces.json").is_file()
 
 
+#: Pupils marked by hand on the same faces (``tests/data/group_photo_pupils.json`` says how).
+MARKS = Path(__file__).resolve().parent / "data" / "group_photo_pupils.json"
+
+
+def _crop(img: np.ndarray, box: list[int], width: int) -> tuple[np.ndarray, np.ndarray, float]:
+    """The face in ``box`` with a margin of 0.6 box widths, scaled to ``width``: (crop, origin, scale)."""
+    x, y, w, h = box
+    m = 0.6 * w
+    x0, y0 = int(max(x - m, 0)), int(max(y - m, 0))
+    crop = img[y0:int(min(y + h + m, img.shape[0])), x0:int(min(x + w + m, img.shape[1]))]
+    s = width / crop.shape[1]
+    return cv2.resize(crop, None, fx=s, fy=s, interpolation=cv2.INTER_CUBIC), np.array([x0, y0], float), s
+
+
+def _to_crop(point, origin: np.ndarray, s: float) -> np.ndarray:
+    # Pixel centres: a point p of the photograph is at (p - origin + 0.5) * s - 0.5 in the crop.
+    return (np.asarray(point, float) - origin + 0.5) * s - 0.5
+
+
+def marked_faces(root: Path = ROOT, width: int = 240, eyes: tuple[str, ...] = ("open, pupils seen",
+                                                                             "open, pupils soft")):
+    """The faces whose eyes are of the kinds in ``eyes`` (the marks file's classes), cut out as
+    :func:`face_crops` does.
+
+    Yields
+    ------
+    crop : (h, width, 3) uint8 BGR
+    left, right : (2,) float
+        The subject's left and right pupils marked by hand, in the crop's pixels (NaN for closed eyes).
+    kind : str
+        The face's class in the marks file.
+    """
+    for f in json.loads(MARKS.read_text())["faces"]:
+        if f["eyes"] not in eyes:
+            continue
+        crop, origin, s = _crop(cv2.imread(str(root / f["file"])), f["box_xywh"], width)
+        left, right = (_to_crop(f[k], origin, s) if k in f else np.full(2, np.nan)
+                       for k in ("left_pupil_px", "right_pupil_px"))
+        yield crop, left, right, f["eyes"]
+
+
 def face_crops(root: Path = ROOT, width: int = 240) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]:
     """Each of the 43 faces (11-43 px between the eyes) cut out with a margin of 0.6 box widths and scaled
     to ``width`` px wide, so a face finder sees one face.
@@ -32,14 +73,6 @@ def face_crops(root: Path = ROOT, width: int = 240) -> Iterator[tuple[np.ndarray
         contour landmarks (model-made, good to a few pixels of the photograph).
     """
     for f in json.loads((root / "faces.json").read_text())["faces"]:
-        img = cv2.imread(str(root / f["file"]))
-        x, y, w, h = f["box_xywh"]
-        m = 0.6 * w
-        x0, y0 = int(max(x - m, 0)), int(max(y - m, 0))
-        crop = img[y0:int(min(y + h + m, img.shape[0])), x0:int(min(x + w + m, img.shape[1]))]
-        s = width / crop.shape[1]
-        scaled = cv2.resize(crop, None, fx=s, fy=s, interpolation=cv2.INTER_CUBIC)
-        # Pixel centres: a point p of the photograph is at (p - origin + 0.5) * s - 0.5 in the crop.
-        left, right = ((np.array(f[k]) - [x0, y0] + 0.5) * s - 0.5
-                       for k in ("left_eye_centre_px", "right_eye_centre_px"))
+        scaled, origin, s = _crop(cv2.imread(str(root / f["file"])), f["box_xywh"], width)
+        left, right = (_to_crop(f[k], origin, s) for k in ("left_eye_centre_px", "right_eye_centre_px"))
         yield scaled, left, right

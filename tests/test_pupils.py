@@ -104,6 +104,29 @@ def test_small_faces_in_real_group_photos_keep_their_eyes_not_hair_brows_or_a_gl
     assert np.mean(errors <= 0.25) >= 0.7
 
 
+@pytest.mark.skipif(not group_photos.available(), reason="dlib's group photographs are not here "
+                    "(../shared/data/real_faces; or set MOCAP2ANIM_REAL_FACES)")
+def test_small_faces_in_real_group_photos_against_pupils_marked_by_hand():
+    """The 24 of dlib's faces whose pupils can be seen, against pupils marked by hand
+    (``tests/data/group_photo_pupils.json``; MediaPipe's irises, a model that owes the tracker nothing,
+    agree with the marks within e <= 0.05 on 20 of them), and the two faces with both eyes shut.
+    The landmarks' eye-contour centres, the test above, mark the lids: they agree with the hand marks
+    within 0.05 on 5 of the 24. Measured: 62 % within e <= 0.05, 75 % within 0.1, 2 not reported;
+    both shut faces blinks."""
+    errors = []
+    for crop, left, right, _ in group_photos.marked_faces():
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            errors.append(normalised_error(PupilTracker()(crop), left, right))
+    errors = np.array(errors)
+    print(f"\ngroup photos, hand-marked pupils: {len(errors)} faces, e <= 0.05 on {np.mean(errors <= 0.05):.0%}, "
+          f"e <= 0.1 on {np.mean(errors <= 0.1):.0%}")
+    assert len(errors) == 24
+    assert np.mean(errors <= 0.05) >= 0.58 and np.mean(errors <= 0.1) >= 0.7, np.round(errors, 3)
+    shut = [PupilTracker()(crop) for crop, *_ in group_photos.marked_faces(eyes=("closed",))]
+    assert len(shut) == 2 and all(r.blink and np.isnan(r.left_px).all() for r in shut)
+
+
 @pytest.mark.parametrize("scale", [1.0, 0.4])
 def test_followed_eyes_that_came_together_on_one_eye_or_the_bridge_are_found_again(faces, scale):
     """Followed eyes that have drifted together (both on one eye, or on the bridge of the nose, as reported
