@@ -24,6 +24,7 @@ import cv2
 
 from mocap2anim.animation import animation_from_take
 from mocap2anim.demo import find_repo_dir
+from mocap2anim.errors import InputError
 from mocap2anim.export.usd import write_usd
 from mocap2anim.frames import open_frames, write_video
 from mocap2anim.markers.face_tracker import FaceMarkerTracker
@@ -82,15 +83,21 @@ def main() -> None:
             video = tmp / f"demo_{w}x{h}.mp4"
             write_video(video, (cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA) for img, _ in source),
                         [t for _, t in source], fps=30, crf=18)
-            layout, calibration = _calibrated_layout(video, example / m["layout"], w / 640,
-                                                     tmp / f"layout_{w}.json")
             n, decode = _decode_fps(video, args.repeat)
-            print(f"\n{w}x{h}, {n} frames: decode-only {decode:.0f} fps; colour calibration "
-                  f"{calibration:.2f} s (once per take)")
+            try:
+                layout, calibration = _calibrated_layout(video, example / m["layout"], w / 640,
+                                                         tmp / f"layout_{w}.json")
+            except InputError as e:     # the markers are a few pixels across at the smallest sizes
+                print(f"\n{w}x{h}, {n} frames: decode-only {decode:.0f} fps; facial markers left out: {e}")
+                layout = None
+            else:
+                print(f"\n{w}x{h}, {n} frames: decode-only {decode:.0f} fps; colour calibration "
+                      f"{calibration:.2f} s (once per take)")
+            markers = {} if layout is None else {"face_markers": str(layout)}
             runs = {"fiducial head": TrackOptions(**head),
-                    "11 facial markers": TrackOptions(face_markers=str(layout)),
+                    **({} if layout is None else {"11 facial markers": TrackOptions(**markers)}),
                     "pupils": TrackOptions(pupils=True),
-                    "all together": TrackOptions(**head, face_markers=str(layout), pupils=True)}
+                    "all together": TrackOptions(**head, **markers, pupils=True)}
             for name, options in runs.items():
                 best = 0.0
                 for _ in range(args.repeat):

@@ -57,7 +57,8 @@ def _irises():
 
 
 def _error(left, right, left_px, right_px) -> float:
-    return max(np.linalg.norm(left_px - left), np.linalg.norm(right_px - right)) / np.linalg.norm(left - right)
+    worse = max(np.linalg.norm(left_px - left), np.linalg.norm(right_px - right))
+    return worse / np.linalg.norm(left - right)
 
 
 def _against_hand_marks(root: Path, irises) -> None:
@@ -93,12 +94,12 @@ def main() -> None:
             warnings.simplefilter("ignore")
             r = PupilTracker()(crop)
         found_face += bool(np.isfinite(r.face).all())
-        errors.append(max(np.linalg.norm(r.left_px - left), np.linalg.norm(r.right_px - right)) / es)
+        errors.append(_error(left, right, r.left_px, r.right_px))
         seen = None if irises is None else irises(cv2.cvtColor(crop, cv2.COLOR_BGR2RGB))
         if seen is not None:
             ml, mr = seen
             against_mesh.append(max(np.linalg.norm(r.left_px - ml), np.linalg.norm(r.right_px - mr)) / es)
-            mesh_vs_contours.append(max(np.linalg.norm(ml - left), np.linalg.norm(mr - right)) / es)
+            mesh_vs_contours.append(_error(left, right, ml, mr))
     e = np.array(errors)
     print(f"{len(e)} faces: face found {found_face}, pupils reported {np.isfinite(e).sum()}; "
           f"against the landmarks' eye centres {_shares(e)}")

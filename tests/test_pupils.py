@@ -119,8 +119,8 @@ def test_small_faces_in_real_group_photos_against_pupils_marked_by_hand():
             warnings.simplefilter("ignore")
             errors.append(normalised_error(PupilTracker()(crop), left, right))
     errors = np.array(errors)
-    print(f"\ngroup photos, hand-marked pupils: {len(errors)} faces, e <= 0.05 on {np.mean(errors <= 0.05):.0%}, "
-          f"e <= 0.1 on {np.mean(errors <= 0.1):.0%}")
+    print(f"\ngroup photos, hand-marked pupils: {len(errors)} faces, "
+          f"e <= 0.05 on {np.mean(errors <= 0.05):.0%}, e <= 0.1 on {np.mean(errors <= 0.1):.0%}")
     assert len(errors) == 24
     assert np.mean(errors <= 0.05) >= 0.58 and np.mean(errors <= 0.1) >= 0.7, np.round(errors, 3)
     shut = [PupilTracker()(crop) for crop, *_ in group_photos.marked_faces(eyes=("closed",))]

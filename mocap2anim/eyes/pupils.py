@@ -82,6 +82,13 @@ MAX_BLOB_SHIFT = 0.15
 REACQUIRE_EYES_AFTER = 8
 #: The farthest an eye's box may move between two frames (eye widths) before it is held where it was.
 MAX_JUMP = 0.25
+#: While the band around the eyes is found again, each eye is first looked for in a box centred where
+#: the band puts it, without the gradient search (its time, twice a frame, was a third of the tracker's);
+#: the search runs when that box's pupil is less sure than the follow confidence, looks closed, or lies
+#: more than QUICK_REACH (eye widths) from where the band put it.
+QUICK_REACH = 0.12
+#: ... and while the eyes move less than this (eye widths a frame): a fast turn's eyes are searched.
+QUICK_MAX_SPEED = 0.08
 #: The eyes' speed (pixels a frame) is smoothed with this gain and carried on for at most this many
 #: frames while they are not seen.
 VELOCITY_GAIN, PREDICT_FRAMES = 0.7, 3
@@ -662,6 +669,7 @@ class PupilTracker:
         self._carried: np.ndarray | None = None           # (2, 2) the eyes in the last frame, if known
         self._recent_whites: deque[float] = deque(maxlen=RECENT_WHITES)   # the last open frames' whites
         self._acquiring = True                           # this frame's eye boxes come from find_eye_pair
+        self._quick = False                              # ... or are centred where the band puts the eyes
         self._box_eyes: np.ndarray | None = None         # the eyes' mean when the face box was last moved
         self._last_look: tuple[int, np.ndarray | None] | None = None   # frame and eyes of the last near look
         self._misses = 0
@@ -800,8 +808,9 @@ class PupilTracker:
         """The two eye boxes (image-left eye first), each centred on the iris that
         :func:`eye_centre_by_gradients` finds: in the halves of the eye band until the eyes are known
         (and again after :data:`REACQUIRE_EYES_AFTER` frames without them), else in a window around
-        where each was last seen open. Not moved with the face box: Haar's box on a turning head jumps
-        by a sixth of its size between frames, the eyes do not."""
+        where each was last seen open (first without the search where the band around the eyes was
+        found again: :attr:`_quick`, :data:`QUICK_REACH`). Not moved with the face box: Haar's box on a
+        turning head jumps by a sixth of its size between frames, the eyes do not."""
         face_w = self._neutral_width or face[2]
         eye_w = EYE_WIDTH_OF_FACE * face_w
         last = self._predicted_eyes(grey, eye_w)
@@ -810,6 +819,20 @@ class PupilTracker:
         self._expected = last if following else None
         if self._acquiring:
             return find_eye_pair(grey, face, eye_w)
+        self._quick = (following and self._band_found and self._conf_ref is not None
+                       and float(np.abs(self._eye_velocity).max()) <= QUICK_MAX_SPEED * eye_w)
+        if self._quick:
+            assert last is not None
+            pw, ph = max(8, int(round(eye_w))), max(4, int(round(eye_w / 2)))
+            return [(int(round(cx - pw / 2)), int(round(cy - ph / 2)), pw, ph) for cx, cy in last]
+        return self._searched_boxes(grey, face, last, following)
+
+    def _searched_boxes(self, grey: np.ndarray, face: np.ndarray, last: np.ndarray | None,
+                        following: bool) -> list[tuple[int, int, int, int]]:
+        """The eye boxes centred on the irises the gradient search finds around ``last`` (the predicted
+        eyes, followed) or in the halves of the eye band."""
+        face_w = self._neutral_width or face[2]
+        eye_w = EYE_WIDTH_OF_FACE * face_w
         regions: list[tuple[int, int, int, int]] | tuple[tuple[int, int, int, int], ...]
         if last is not None and following:
             rw, rh = FOLLOW_WINDOW[0] * eye_w, FOLLOW_WINDOW[1] * eye_w
@@ -948,8 +971,19 @@ class PupilTracker:
         if face is None:
             return PupilResult(nan2, nan2, nan2, nan2, False, np.zeros(2), np.full(4, np.nan))
         anchor = self._anchor(grey, face)
-        found, closed, conf, openness = [], [], [], []
         boxes = self._eye_boxes(grey, face)
+        found, closed, conf, openness = self._locate(grey, boxes)
+        # Confidences against this performer's own open eyes: a stylised character's pale iris on a
+        # white sclera never scores what a human's dark one does.
+        cref = self._conf_ref or [1.0, 1.0]
+        follow_floor = [min(FOLLOW_MIN_CONFIDENCE, 0.5 * r) for r in cref]
+        lost_floor = [min(LOST_CONFIDENCE, 0.35 * r) for r in cref]
+        if self._quick and self._expected is not None:
+            reach = QUICK_REACH * EYE_WIDTH_OF_FACE * (self._neutral_width or face[2])
+            if not all(np.isfinite(f).all() and np.hypot(*(f - e)) <= reach and c >= floor and not shut
+                       for f, e, c, floor, shut in zip(found, self._expected, conf, follow_floor, closed)):
+                boxes = self._searched_boxes(grey, face, self._expected, True)
+                found, closed, conf, openness = self._locate(grey, boxes)
         # The whites are measured where the eyes are expected while they are followed: on a closed lid
         # the iris search wanders off to whatever is dark and round nearby (a glasses rim).
         white_boxes = boxes if self._expected is None else [
@@ -958,29 +992,6 @@ class PupilTracker:
         # On a small face an eye box is a dozen pixels wide: its "white" is a few pixels, noise.
         white = (sum(sclera_fraction(colour, b) for b in white_boxes)
                  if colour is not None and min(b[2] for b in boxes) >= MIN_SCLERA_BOX_PX else float("nan"))
-        for ex, ey, ew, eh in boxes:
-            ex, ey = max(ex, 0), max(ey, 0)
-            box = grey[ey:ey + eh, ex:ex + ew]
-            if box.size == 0:
-                found.append(nan2)
-                closed.append(False)
-                conf.append(0.0)
-                openness.append(0.0)
-                continue
-            if self.seed_method:
-                px, py = locate_pupil_seed(box, np.percentile(box, DARK_PERCENTILE))
-                c, shut, o = 1.0, False, 1.0
-            else:
-                px, py, c, shut, o = _locate_pupil_at_least(box, MIN_EYE_BOX_PX)
-                # While the eyes are being found the box is centred on the iris the gradients chose
-                # with the other eye's help; a dark blob far from it is a shadow, a brow or hair.
-                bh_, bw_ = box.shape
-                if self._acquiring and np.hypot(px - bw_ / 2, py - bh_ / 2) > MAX_BLOB_SHIFT * bw_:
-                    px, py = bw_ / 2 - 0.5, bh_ / 2 - 0.5
-            found.append(np.array([ex + px, ey + py]))
-            closed.append(shut)
-            conf.append(c)
-            openness.append(o)
         closed_own = list(closed)
         if self._open_ref is not None and self._conf_ref is not None and not self.seed_method:
             # Relative to this performer's own open eyes: a lid down leaves little of the dark iris.
@@ -1005,11 +1016,6 @@ class PupilTracker:
             o >= FOLLOW_MIN_OPENNESS * ref for o, ref in zip(openness, self._open_ref)))
         if not wide_open and white_ref is not None:
             wide_open = white >= FOLLOW_MIN_SCLERA * white_ref and not (closed_own[0] and closed_own[1])
-        # Confidences against this performer's own open eyes too: a stylised character's pale iris on a
-        # white sclera never scores what a human's dark one does.
-        cref = self._conf_ref or [1.0, 1.0]
-        follow_floor = [min(FOLLOW_MIN_CONFIDENCE, 0.5 * r) for r in cref]
-        lost_floor = [min(LOST_CONFIDENCE, 0.35 * r) for r in cref]
         if (wide_open and all(np.isfinite(f).all() for f in found)
                 and all(c >= floor for c, floor in zip(conf, follow_floor))):
             eyes = np.array(found)
@@ -1035,6 +1041,40 @@ class PupilTracker:
         gaze_l, gaze_r = self._gaze(anchor, face, left_px, right_px, openness, conf)
         return PupilResult(left_px, right_px, gaze_l, gaze_r, blink, np.array([conf[1], conf[0]]),
                            face.copy())
+
+    def _locate(self, grey: np.ndarray, boxes: list[tuple[int, int, int, int]]
+                ) -> tuple[list[np.ndarray], list[bool], list[float], list[float]]:
+        """Each box's pupil (image pixels, (2,)), whether it looks closed, its confidence and openness
+        (:func:`locate_pupil`)."""
+        found: list[np.ndarray] = []
+        closed: list[bool] = []
+        conf: list[float] = []
+        openness: list[float] = []
+        nan2 = np.full(2, np.nan)
+        for ex, ey, ew, eh in boxes:
+            ex, ey = max(ex, 0), max(ey, 0)
+            box = grey[ey:ey + eh, ex:ex + ew]
+            if box.size == 0:
+                found.append(nan2)
+                closed.append(False)
+                conf.append(0.0)
+                openness.append(0.0)
+                continue
+            if self.seed_method:
+                px, py = locate_pupil_seed(box, np.percentile(box, DARK_PERCENTILE))
+                c, shut, o = 1.0, False, 1.0
+            else:
+                px, py, c, shut, o = _locate_pupil_at_least(box, MIN_EYE_BOX_PX)
+                # While the eyes are being found the box is centred on the iris the gradients chose
+                # with the other eye's help; a dark blob far from it is a shadow, a brow or hair.
+                bh_, bw_ = box.shape
+                if self._acquiring and np.hypot(px - bw_ / 2, py - bh_ / 2) > MAX_BLOB_SHIFT * bw_:
+                    px, py = bw_ / 2 - 0.5, bh_ / 2 - 0.5
+            found.append(np.array([ex + px, ey + py]))
+            closed.append(shut)
+            conf.append(c)
+            openness.append(o)
+        return found, closed, conf, openness
 
     def _blink_by_whites(self, white: float, white_ref: float, irises_shut: bool) -> bool:
         """A blink, from both eyes' whites (``white``, the summed sclera share of the boxes where the eyes
