@@ -417,11 +417,12 @@ def _subpixel_peak(profile: np.ndarray) -> tuple[float, float]:
     peak = profile[k]
     if peak <= 0:
         return float(k), 0.0
+    values, half = profile.tolist(), peak / 2          # Python floats: the walk below is element-wise
     lo = k
-    while lo > 0 and profile[lo - 1] >= peak / 2:
+    while lo > 0 and values[lo - 1] >= half:
         lo -= 1
     hi = k
-    while hi < len(profile) - 1 and profile[hi + 1] >= peak / 2:
+    while hi < len(values) - 1 and values[hi + 1] >= half:
         hi += 1
     idx = np.arange(lo, hi + 1)
     w = profile[lo:hi + 1]
@@ -514,7 +515,10 @@ def locate_pupil(eye: np.ndarray) -> tuple[float, float, float, bool, float]:
         total = disc.sum()
         if total <= 0:
             break
-        x, y = float((disc * wx).sum() / total), float((disc * wy).sum() / total)
+        moved = float((disc * wx).sum() / total), float((disc * wy).sum() / total)
+        if moved == (x, y):         # a fixed point: the steps left would change nothing
+            break
+        x, y = moved
     bw, bh = stats[k, cv2.CC_STAT_WIDTH], stats[k, cv2.CC_STAT_HEIGHT]
     roundness = min(bw, bh) / max(bw, bh, 1)
     # An open eye shows a dark, compact, roundish blob; a closed one a thin line of lashes, or nothing.
