@@ -40,9 +40,10 @@ def _to_crop(point, origin: np.ndarray, s: float) -> np.ndarray:
 
 
 def marked_faces(root: Path = ROOT, width: int = 240, eyes: tuple[str, ...] = ("open, pupils seen",
-                                                                             "open, pupils soft")):
-    """The faces whose eyes are of the kinds in ``eyes`` (the marks file's classes), cut out as
-    :func:`face_crops` does.
+                                                                             "open, pupils soft"),
+                 face: tuple[str, int] | None = None):
+    """The faces whose eyes are of the kinds in ``eyes`` (the marks file's classes), or the one face
+    ``(file, box x)``, cut out as :func:`face_crops` does.
 
     Yields
     ------
@@ -53,7 +54,7 @@ def marked_faces(root: Path = ROOT, width: int = 240, eyes: tuple[str, ...] = ("
         The face's class in the marks file.
     """
     for f in json.loads(MARKS.read_text())["faces"]:
-        if f["eyes"] not in eyes:
+        if (f["file"], f["box_xywh"][0]) != face if face else f["eyes"] not in eyes:
             continue
         crop, origin, s = _crop(cv2.imread(str(root / f["file"])), f["box_xywh"], width)
         left, right = (_to_crop(f[k], origin, s) if k in f else np.full(2, np.nan)

@@ -111,8 +111,8 @@ def test_small_faces_in_real_group_photos_against_pupils_marked_by_hand():
     (``tests/data/group_photo_pupils.json``; MediaPipe's irises, a model that owes the tracker nothing,
     agree with the marks within e <= 0.05 on 20 of them), and the two faces with both eyes shut.
     The landmarks' eye-contour centres, the test above, mark the lids: they agree with the hand marks
-    within 0.05 on 5 of the 24. Measured: 62 % within e <= 0.05, 75 % within 0.1, 2 not reported;
-    both shut faces blinks."""
+    within 0.05 on 5 of the 24. Measured: 67 % within e <= 0.05 (62 % before the eye cascade's pair,
+    below), 75 % within 0.1, 2 not reported; both shut faces blinks."""
     errors = []
     for crop, left, right, _ in group_photos.marked_faces():
         with warnings.catch_warnings():
@@ -122,9 +122,20 @@ def test_small_faces_in_real_group_photos_against_pupils_marked_by_hand():
     print(f"\ngroup photos, hand-marked pupils: {len(errors)} faces, "
           f"e <= 0.05 on {np.mean(errors <= 0.05):.0%}, e <= 0.1 on {np.mean(errors <= 0.1):.0%}")
     assert len(errors) == 24
-    assert np.mean(errors <= 0.05) >= 0.58 and np.mean(errors <= 0.1) >= 0.7, np.round(errors, 3)
+    assert np.mean(errors <= 0.05) >= 0.62 and np.mean(errors <= 0.1) >= 0.7, np.round(errors, 3)
     shut = [PupilTracker()(crop) for crop, *_ in group_photos.marked_faces(eyes=("closed",))]
     assert len(shut) == 2 and all(r.blink and np.isnan(r.left_px).all() for r in shut)
+
+
+@pytest.mark.skipif(not group_photos.available(), reason="dlib's group photographs are not here "
+                    "(../shared/data/real_faces; or set MOCAP2ANIM_REAL_FACES)")
+def test_a_turned_head_whose_face_box_holds_both_eyes_in_one_half_keeps_both():
+    """An old man turned to his left, in glasses (dlib's 2007_007763, the face at x = 294): Haar's box
+    reaches past his temple, so both eyes lie in its left half and the right half holds the glasses'
+    hinge. The halves of the eye band paired the near eye with the hinge (e = 1.06); the two eyes the
+    eye cascade finds, level and an eye pair apart, now choose the pair."""
+    (crop, left, right, _), = group_photos.marked_faces(face=("2007_007763.jpg", 294))
+    assert normalised_error(PupilTracker()(crop), left, right) <= 0.05
 
 
 @pytest.mark.parametrize("scale", [1.0, 0.4])

@@ -177,6 +177,10 @@ FOLLOWED_SEPARATION, FOLLOWED_LEVEL = 0.18, 0.3
 #: OpenCV's Haar eye cascade finds counts 1 + EYE_CASCADE_BONUS times (a second, learnt opinion of
 #: what an eye looks like: lids, lashes and both corners, where the gradients see only a dark disc).
 EYE_CASCADE_BONUS, EYE_CASCADE_REACH = 4.0, 0.25
+#: Two eyes the eye cascade finds, level and CASCADE_PAIR_SEPARATION of the face box apart, choose the
+#: pair: of the iris candidates, those within CASCADE_PAIR_REACH of each one's width (both halves of the
+#: eye band searched: a turned head's box is not centred on its eyes).
+CASCADE_PAIR_SEPARATION, CASCADE_PAIR_REACH = (0.15, 0.45), 0.375
 #: Each eye the eye cascade finds in a face box adds this to the box's evidence when several boxes are
 #: found at first (:func:`_face_evidence`; the eye band's pattern correlations sum to about 1-1.4).
 EYE_CASCADE_FACE_WEIGHT = 0.5
@@ -364,6 +368,9 @@ def find_eye_pair(grey: np.ndarray, face: np.ndarray, eye_w: float,
         peaks = eye_centre_by_gradients(roi, GRADIENT_WIDTH, prior, candidates=candidates, surround=True)
         found.append([(x0 + px, y0 + py, sc) for px, py, sc in peaks])
     fx, fw = float(face[0]), float(face[2])
+    by_cascade = _pair_at_cascade_eyes(seen, found[0] + found[1], fw)
+    if by_cascade is not None:
+        return [(int(round(cx - pw / 2)), int(round(cy - ph / 2)), pw, ph) for cx, cy in by_cascade]
     best, pair = -1.0, ((0.0, 0.0), (0.0, 0.0))
     for lx, ly, ls in found[0]:
         for rx, ry, rs in found[1]:
@@ -377,6 +384,33 @@ def find_eye_pair(grey: np.ndarray, face: np.ndarray, eye_w: float,
             if score > best:
                 best, pair = score, ((lx, ly), (rx, ry))
     return [(int(round(cx - pw / 2)), int(round(cy - ph / 2)), pw, ph) for cx, cy in pair]
+
+
+def _pair_at_cascade_eyes(seen: np.ndarray, candidates: list[tuple[float, float, float]], face_w: float
+                          ) -> tuple[tuple[float, float], tuple[float, float]] | None:
+    """The eye pair where the eye cascade found exactly two eyes that could be a pair (level, and
+    CASCADE_PAIR_SEPARATION of the face box apart): of the iris candidates ``candidates`` (x, y, score)
+    from both halves of the eye band, the best-scoring level pair near those two (each within
+    CASCADE_PAIR_REACH of its eye's width); None otherwise.
+
+    The halves of the eye band assume the face box is centred on the face; Haar's box on a turned head
+    is not, and both eyes can lie in one half, the other holding the temple, hair or a glasses hinge
+    (paired with the near eye, a face and a half wide, on two of dlib's group-photo faces)."""
+    if len(seen) != 2:
+        return None
+    (ax, ay, aw), (bx, by, bw) = sorted(seen.tolist())
+    lo, hi = CASCADE_PAIR_SEPARATION
+    if not lo * face_w <= bx - ax <= hi * face_w or abs(by - ay) > PAIR_LEVEL_SIGMA * face_w:
+        return None
+    near = [[(x, y, s) for x, y, s in candidates if np.hypot(x - cx, y - cy) <= CASCADE_PAIR_REACH * cw]
+            for cx, cy, cw in ((ax, ay, aw), (bx, by, bw))]
+    best, pair = -1.0, None
+    for lx, ly, ls in near[0]:
+        for rx, ry, rs in near[1]:
+            score = ls * rs * np.exp(-0.5 * ((ry - ly) / (PAIR_LEVEL_SIGMA * face_w)) ** 2)
+            if rx > lx and score > best:
+                best, pair = score, ((lx, ly), (rx, ry))
+    return pair
 
 
 def eyes_by_cascade(grey: np.ndarray, face: np.ndarray) -> np.ndarray:
