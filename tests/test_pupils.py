@@ -111,8 +111,8 @@ def test_small_faces_in_real_group_photos_against_pupils_marked_by_hand():
     (``tests/data/group_photo_pupils.json``; MediaPipe's irises, a model that owes the tracker nothing,
     agree with the marks within e <= 0.05 on 20 of them), and the two faces with both eyes shut.
     The landmarks' eye-contour centres, the test above, mark the lids: they agree with the hand marks
-    within 0.05 on 5 of the 24. Measured: 67 % within e <= 0.05 (62 % before the eye cascade's pair,
-    below), 75 % within 0.1, 2 not reported; both shut faces blinks."""
+    within 0.05 on 5 of the 24. Measured: 71 % within e <= 0.05 (62 % before the eye cascade's pair,
+    below), 79 % within 0.1 (75 %), 1 not reported; both shut faces blinks."""
     errors = []
     for crop, left, right, _ in group_photos.marked_faces():
         with warnings.catch_warnings():
@@ -122,7 +122,7 @@ def test_small_faces_in_real_group_photos_against_pupils_marked_by_hand():
     print(f"\ngroup photos, hand-marked pupils: {len(errors)} faces, "
           f"e <= 0.05 on {np.mean(errors <= 0.05):.0%}, e <= 0.1 on {np.mean(errors <= 0.1):.0%}")
     assert len(errors) == 24
-    assert np.mean(errors <= 0.05) >= 0.62 and np.mean(errors <= 0.1) >= 0.7, np.round(errors, 3)
+    assert np.mean(errors <= 0.05) >= 0.66 and np.mean(errors <= 0.1) >= 0.74, np.round(errors, 3)
     shut = [PupilTracker()(crop) for crop, *_ in group_photos.marked_faces(eyes=("closed",))]
     assert len(shut) == 2 and all(r.blink and np.isnan(r.left_px).all() for r in shut)
 

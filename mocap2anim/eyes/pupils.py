@@ -181,6 +181,8 @@ EYE_CASCADE_BONUS, EYE_CASCADE_REACH = 4.0, 0.25
 #: pair: of the iris candidates, those within CASCADE_PAIR_REACH of each one's width (both halves of the
 #: eye band searched: a turned head's box is not centred on its eyes).
 CASCADE_PAIR_SEPARATION, CASCADE_PAIR_REACH = (0.15, 0.45), 0.375
+#: Two of its eyes whose centres are within this of the wider one's width are the same eye.
+CASCADE_SAME_EYE = 0.6
 #: Each eye the eye cascade finds in a face box adds this to the box's evidence when several boxes are
 #: found at first (:func:`_face_evidence`; the eye band's pattern correlations sum to about 1-1.4).
 EYE_CASCADE_FACE_WEIGHT = 0.5
@@ -396,14 +398,25 @@ def _pair_at_cascade_eyes(seen: np.ndarray, candidates: list[tuple[float, float,
     The halves of the eye band assume the face box is centred on the face; Haar's box on a turned head
     is not, and both eyes can lie in one half, the other holding the temple, hair or a glasses hinge
     (paired with the near eye, a face and a half wide, on two of dlib's group-photo faces)."""
-    if len(seen) != 2:
+    # The cascade often finds one eye twice (with its brow, or its lower lid): a group of detections
+    # each within CASCADE_SAME_EYE of another's width is one eye.
+    groups: list[list[tuple[float, float, float]]] = []
+    for x, y, w in sorted(map(tuple, seen.tolist()), key=lambda e: -e[2]):
+        same = [g for g in groups if any(np.hypot(x - gx, y - gy) <= CASCADE_SAME_EYE * max(w, gw)
+                                         for gx, gy, gw in g)]
+        if same:
+            same[0].append((x, y, w))
+        else:
+            groups.append([(x, y, w)])
+    if len(groups) != 2:
         return None
-    (ax, ay, aw), (bx, by, bw) = sorted(seen.tolist())
+    groups.sort(key=lambda g: float(np.mean([e[0] for e in g])))
+    (ax, ay), (bx, by) = (np.mean([e[:2] for e in g], axis=0) for g in groups)
     lo, hi = CASCADE_PAIR_SEPARATION
     if not lo * face_w <= bx - ax <= hi * face_w or abs(by - ay) > PAIR_LEVEL_SIGMA * face_w:
         return None
-    near = [[(x, y, s) for x, y, s in candidates if np.hypot(x - cx, y - cy) <= CASCADE_PAIR_REACH * cw]
-            for cx, cy, cw in ((ax, ay, aw), (bx, by, bw))]
+    near = [[(x, y, s) for x, y, s in candidates
+             if any(np.hypot(x - cx, y - cy) <= CASCADE_PAIR_REACH * cw for cx, cy, cw in g)] for g in groups]
     best, pair = -1.0, None
     for lx, ly, ls in near[0]:
         for rx, ry, rs in near[1]:
