@@ -62,8 +62,9 @@ def _error(left, right, left_px, right_px) -> float:
 
 
 def _against_hand_marks(root: Path, irises) -> None:
-    errors, mesh = [], []
-    for crop, left, right, _ in marked_faces(root):
+    errors, mesh, kinds = [], [], []
+    for crop, left, right, kind in marked_faces(root):
+        kinds.append(kind)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             r = PupilTracker()(crop)
@@ -74,6 +75,9 @@ def _against_hand_marks(root: Path, irises) -> None:
     shut = [PupilTracker()(crop).blink for crop, *_ in marked_faces(root, eyes=("closed",))]
     print(f"{len(e)} faces with pupils marked by hand: pupils reported {np.isfinite(e).sum()}; {_shares(e)}; "
           f"median e {np.median(e):.3f}; {sum(shut)} of {len(shut)} faces with both eyes shut called blinks")
+    for kind in dict.fromkeys(kinds):
+        mine = e[np.array(kinds) == kind]
+        print(f"  eyes {kind}: {len(mine)} faces, {_shares(mine)}")
     if irises is not None:
         print(f"MediaPipe's irises against the same marks: {_shares(np.array(mesh))}")
 
