@@ -396,8 +396,8 @@ def _pair_at_cascade_eyes(seen: np.ndarray, candidates: list[tuple[float, float,
     CASCADE_PAIR_REACH of its eye's width); None otherwise.
 
     The halves of the eye band assume the face box is centred on the face; Haar's box on a turned head
-    is not, and both eyes can lie in one half, the other holding the temple, hair or a glasses hinge
-    (paired with the near eye, a face and a half wide, on two of dlib's group-photo faces)."""
+    is not, and both eyes can lie in one half, the other holding the temple, hair or a glasses hinge (on
+    two of dlib's group-photo faces the near eye was paired with a glasses hinge, or the far eye lost)."""
     # The cascade often finds one eye twice (with its brow, or its lower lid): a group of detections
     # each within CASCADE_SAME_EYE of another's width is one eye.
     groups: list[list[tuple[float, float, float]]] = []
@@ -862,8 +862,7 @@ class PupilTracker:
         where each was last seen open (first without the search where the band around the eyes was
         found again: :attr:`_quick`, :data:`QUICK_REACH`). Not moved with the face box: Haar's box on a
         turning head jumps by a sixth of its size between frames, the eyes do not."""
-        face_w = self._neutral_width or face[2]
-        eye_w = EYE_WIDTH_OF_FACE * face_w
+        eye_w = self._eye_width(face)
         last = self._predicted_eyes(grey, eye_w)
         following = last is not None and not self.seed_method and self._eyes_age <= REACQUIRE_EYES_AFTER
         self._acquiring = not following and not self.seed_method
@@ -878,12 +877,17 @@ class PupilTracker:
             return [(int(round(cx - pw / 2)), int(round(cy - ph / 2)), pw, ph) for cx, cy in last]
         return self._searched_boxes(grey, face, last, following)
 
+    def _eye_width(self, face: np.ndarray) -> float:
+        """An eye's width (pixels): :data:`EYE_WIDTH_OF_FACE` of the performer's neutral face width once
+        known, else of this face box's."""
+        return EYE_WIDTH_OF_FACE * float(self._neutral_width or face[2])
+
     def _searched_boxes(self, grey: np.ndarray, face: np.ndarray, last: np.ndarray | None,
                         following: bool) -> list[tuple[int, int, int, int]]:
         """The eye boxes centred on the irises the gradient search finds around ``last`` (the predicted
         eyes, followed) or in the halves of the eye band."""
         face_w = self._neutral_width or face[2]
-        eye_w = EYE_WIDTH_OF_FACE * face_w
+        eye_w = self._eye_width(face)
         regions: list[tuple[int, int, int, int]] | tuple[tuple[int, int, int, int], ...]
         if last is not None and following:
             rw, rh = FOLLOW_WINDOW[0] * eye_w, FOLLOW_WINDOW[1] * eye_w
@@ -1030,7 +1034,7 @@ class PupilTracker:
         follow_floor = [min(FOLLOW_MIN_CONFIDENCE, 0.5 * r) for r in cref]
         lost_floor = [min(LOST_CONFIDENCE, 0.35 * r) for r in cref]
         if self._quick and self._expected is not None:
-            reach = QUICK_REACH * EYE_WIDTH_OF_FACE * (self._neutral_width or face[2])
+            reach = QUICK_REACH * self._eye_width(face)
             if not all(np.isfinite(f).all() and np.hypot(*(f - e)) <= reach and c >= floor and not shut
                        for f, e, c, floor, shut in zip(found, self._expected, conf, follow_floor, closed)):
                 boxes = self._searched_boxes(grey, face, self._expected, True)
@@ -1079,7 +1083,7 @@ class PupilTracker:
             self._eyes_age = 0
             if np.isfinite(white):
                 self._recent_whites.append(white)
-            self._keep_band(grey, eyes, EYE_WIDTH_OF_FACE * (self._neutral_width or face[2]))
+            self._keep_band(grey, eyes, self._eye_width(face))
             self._carried = eyes
         else:
             self._eyes_age += 1
