@@ -138,6 +138,29 @@ def test_a_turned_head_whose_face_box_holds_both_eyes_in_one_half_keeps_both():
     assert normalised_error(PupilTracker()(crop), left, right) <= 0.05
 
 
+def test_a_long_stretch_without_a_face_is_searched_every_few_frames_and_the_face_found_when_back(faces):
+    """A performer out of shot: every frame without a face cost a search of the whole frame (40 ms at
+    640x480, the tracker at a quarter of its speed), and every fifth two more, turned. After 15 such
+    frames (``FACELESS_FRAMES``) the whole frame is searched every third (``FACELESS_SEARCH_EVERY``);
+    the face is found within three frames of its return, its pupils where they were. Measured: 39
+    whole-frame searches over the 60 frames without a face (69 before)."""
+    image, left, right = faces[0]
+    rng = np.random.default_rng(3)
+    empty = [np.clip(rng.normal(120, 20, image.shape), 0, 255).astype(np.uint8) for _ in range(60)]
+    tracker = PupilTracker()
+    for _ in range(5):
+        assert normalised_error(tracker(image), left, right) <= 0.05
+    searches = tracker.haar_full
+    for frame in empty:
+        r = tracker(frame)
+        assert np.isnan(r.left_px).all() and np.isnan(r.right_px).all()
+    assert np.isnan(r.face).all()
+    assert tracker.haar_full - searches <= 42, tracker.haar_full - searches
+    back = [normalised_error(tracker(image), left, right) for _ in range(6)]
+    found = next(i for i, e in enumerate(back) if np.isfinite(e))
+    assert found < 3 and max(back[found:]) <= 0.05, back
+
+
 @pytest.mark.parametrize("scale", [1.0, 0.4])
 def test_followed_eyes_that_came_together_on_one_eye_or_the_bridge_are_found_again(faces, scale):
     """Followed eyes that have drifted together (both on one eye, or on the bridge of the nose, as reported

@@ -109,6 +109,11 @@ HAAR_EVERY_STILL, STILL_OF_FACE = 8, 0.02
 #: turned by these angles (degrees, in the picture's plane: a head tilted 16-45 deg to one side), for a
 #: face the cascade finds at least ROLLED_MIN_NEIGHBOURS times over.
 ROLLED_SEARCH_DEG, ROLLED_SEARCH_EVERY, ROLLED_MIN_NEIGHBOURS = (25.0, -25.0), 5, 16
+#: After this many frames in a row without a face, the whole frame is searched only every
+#: FACELESS_SEARCH_EVERY frames (a search is 10 ms at 320x240, 40 at 640x480: a performer out of shot
+#: for a while had the tracker at a quarter of its speed); a face that comes back is found within as
+#: many frames.
+FACELESS_FRAMES, FACELESS_SEARCH_EVERY = 15, 3
 #: Every this many frames Haar also looks around the box for a face this many times larger that holds
 #: it: the first face found may be part of the real one (a brow and an eye of a turned head, during a
 #: blink); the looks near the box only find faces of about its own size.
@@ -688,6 +693,7 @@ class PupilTracker:
         self.haar_local = 0
         self._roll = 0.0              # the frame is turned by this (degrees) for the face followed
         self._faceless = 0            # frames in a row without a face
+        self._searched_whole = False  # this frame was searched whole for a face
         self._width_hint: float | None = None
         self._start_over()
 
@@ -788,6 +794,7 @@ class PupilTracker:
 
     def _face(self, grey: np.ndarray) -> np.ndarray | None:
         self._frame += 1
+        self._searched_whole = False
         if self._box is not None and self._frame % LARGER_FACE_EVERY == 0:
             larger = self._larger_face(grey)
             if larger is not None:
@@ -820,7 +827,10 @@ class PupilTracker:
             self._misses += 1
             if self._misses <= MAX_MISSES:
                 return self._box
+        if self._box is None and self._faceless >= FACELESS_FRAMES and self._faceless % FACELESS_SEARCH_EVERY:
+            return None         # long without a face: the whole frame is searched every few frames
         self.haar_full += 1
+        self._searched_whole = True
         detected = detect_faces(grey)
         if not len(detected):
             self._box = None
@@ -968,7 +978,7 @@ class PupilTracker:
         # 16-20 deg in the picture's plane: every ROLLED_SEARCH_EVERY such frames the frame is also
         # searched turned by the other angles, and a face found so is followed in that turned frame.
         self._faceless += 1
-        if self.seed_method or (self._faceless - 1) % ROLLED_SEARCH_EVERY:
+        if self.seed_method or (self._faceless - 1) % ROLLED_SEARCH_EVERY or not self._searched_whole:
             return result
         best, most = None, ROLLED_MIN_NEIGHBOURS - 1
         for angle in (0.0, *ROLLED_SEARCH_DEG):
