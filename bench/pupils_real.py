@@ -62,19 +62,21 @@ def _error(left, right, left_px, right_px) -> float:
 
 
 def _against_hand_marks(root: Path, irises) -> None:
-    errors, mesh, kinds = [], [], []
+    errors, mesh, kinds, open_blinks = [], [], [], 0
     for crop, left, right, kind in marked_faces(root):
         kinds.append(kind)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             r = PupilTracker()(crop)
         errors.append(_error(left, right, r.left_px, r.right_px))
+        open_blinks += r.blink
         seen = None if irises is None else irises(cv2.cvtColor(crop, cv2.COLOR_BGR2RGB))
         mesh.append(np.inf if seen is None else _error(left, right, *seen))
     e = np.nan_to_num(np.array(errors), nan=np.inf)
     shut = [PupilTracker()(crop).blink for crop, *_ in marked_faces(root, eyes=("closed",))]
     print(f"{len(e)} faces with pupils marked by hand: pupils reported {np.isfinite(e).sum()}; {_shares(e)}; "
-          f"median e {np.median(e):.3f}; {sum(shut)} of {len(shut)} faces with both eyes shut called blinks")
+          f"median e {np.median(e):.3f}; blinks: {sum(shut)} of the {len(shut)} faces with both eyes shut, "
+          f"{open_blinks} of these {len(e)} open ones")
     for kind in dict.fromkeys(kinds):
         mine = e[np.array(kinds) == kind]
         print(f"  eyes {kind}: {len(mine)} faces, {_shares(mine)}")
