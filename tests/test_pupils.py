@@ -113,12 +113,15 @@ def test_small_faces_in_real_group_photos_against_pupils_marked_by_hand():
     The landmarks' eye-contour centres, the test above, mark the lids: they agree with the hand marks
     within 0.05 on 5 of the 24. Measured: 71 % within e <= 0.05 (62 % before the eye cascade's pair,
     below), 79 % within 0.1 (75 %), 1 not reported; both shut faces blinks."""
-    errors = []
+    errors, blinks = [], 0
     for crop, left, right, _ in group_photos.marked_faces():
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            errors.append(normalised_error(PupilTracker()(crop), left, right))
+            result = PupilTracker()(crop)
+        errors.append(normalised_error(result, left, right))
+        blinks += result.blink
     errors = np.array(errors)
+    assert blinks == 0                              # open eyes, however narrowed, are not a blink
     print(f"\ngroup photos, hand-marked pupils: {len(errors)} faces, "
           f"e <= 0.05 on {np.mean(errors <= 0.05):.0%}, e <= 0.1 on {np.mean(errors <= 0.1):.0%}")
     assert len(errors) == 24
