@@ -54,7 +54,8 @@ def marked_faces(root: Path = ROOT, width: int = 240, eyes: tuple[str, ...] = ("
         The face's class in the marks file.
     """
     for f in json.loads(MARKS.read_text())["faces"]:
-        if (f["file"], f["box_xywh"][0]) != face if face else f["eyes"] not in eyes:
+        chosen = (f["file"], f["box_xywh"][0]) == face if face else f["eyes"] in eyes
+        if not chosen:
             continue
         crop, origin, s = _crop(cv2.imread(str(root / f["file"])), f["box_xywh"], width)
         left, right = (_to_crop(f[k], origin, s) if k in f else np.full(2, np.nan)

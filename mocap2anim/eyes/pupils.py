@@ -693,7 +693,6 @@ class PupilTracker:
         self.haar_local = 0
         self._roll = 0.0              # the frame is turned by this (degrees) for the face followed
         self._faceless = 0            # frames in a row without a face
-        self._searched_whole = False  # this frame was searched whole for a face
         self._width_hint: float | None = None
         self._start_over()
 
@@ -726,7 +725,6 @@ class PupilTracker:
         self._carried: np.ndarray | None = None           # (2, 2) the eyes in the last frame, if known
         self._recent_whites: deque[float] = deque(maxlen=RECENT_WHITES)   # the last open frames' whites
         self._acquiring = True                           # this frame's eye boxes come from find_eye_pair
-        self._quick = False                              # ... or are centred where the band puts the eyes
         self._box_eyes: np.ndarray | None = None         # the eyes' mean when the face box was last moved
         self._last_look: tuple[int, np.ndarray | None] | None = None   # frame and eyes of the last near look
         self._misses = 0
@@ -794,7 +792,6 @@ class PupilTracker:
 
     def _face(self, grey: np.ndarray) -> np.ndarray | None:
         self._frame += 1
-        self._searched_whole = False
         if self._box is not None and self._frame % LARGER_FACE_EVERY == 0:
             larger = self._larger_face(grey)
             if larger is not None:
@@ -827,10 +824,9 @@ class PupilTracker:
             self._misses += 1
             if self._misses <= MAX_MISSES:
                 return self._box
-        if self._box is None and self._faceless >= FACELESS_FRAMES and self._faceless % FACELESS_SEARCH_EVERY:
+        if self._box is None and self._skips_whole_search(self._faceless):
             return None         # long without a face: the whole frame is searched every few frames
         self.haar_full += 1
-        self._searched_whole = True
         detected = detect_faces(grey)
         if not len(detected):
             self._box = None
@@ -865,27 +861,35 @@ class PupilTracker:
         self._misses = 0
         return self._box
 
-    def _eye_boxes(self, grey: np.ndarray, face: np.ndarray) -> list[tuple[int, int, int, int]]:
+    def _eye_boxes(self, grey: np.ndarray, face: np.ndarray) -> tuple[list[tuple[int, int, int, int]], bool]:
         """The two eye boxes (image-left eye first), each centred on the iris that
         :func:`eye_centre_by_gradients` finds: in the halves of the eye band until the eyes are known
         (and again after :data:`REACQUIRE_EYES_AFTER` frames without them), else in a window around
-        where each was last seen open (first without the search where the band around the eyes was
-        found again: :attr:`_quick`, :data:`QUICK_REACH`). Not moved with the face box: Haar's box on a
-        turning head jumps by a sixth of its size between frames, the eyes do not."""
+        where each was last seen open. Not moved with the face box: Haar's box on a turning head jumps
+        by a sixth of its size between frames, the eyes do not.
+
+        And whether the boxes were placed the short way instead, where the band around the eyes puts
+        them without the search (while that band is found again and the eyes move slowly;
+        :data:`QUICK_REACH`): the caller searches when their pupils do not hold."""
         eye_w = self._eye_width(face)
         last = self._predicted_eyes(grey, eye_w)
         following = last is not None and not self.seed_method and self._eyes_age <= REACQUIRE_EYES_AFTER
         self._acquiring = not following and not self.seed_method
         self._expected = last if following else None
         if self._acquiring:
-            return find_eye_pair(grey, face, eye_w)
-        self._quick = (following and self._band_found and self._conf_ref is not None
-                       and float(np.abs(self._eye_velocity).max()) <= QUICK_MAX_SPEED * eye_w)
-        if self._quick:
+            return find_eye_pair(grey, face, eye_w), False
+        if (following and self._band_found and self._conf_ref is not None
+                and float(np.abs(self._eye_velocity).max()) <= QUICK_MAX_SPEED * eye_w):
             assert last is not None
             pw, ph = max(8, int(round(eye_w))), max(4, int(round(eye_w / 2)))
-            return [(int(round(cx - pw / 2)), int(round(cy - ph / 2)), pw, ph) for cx, cy in last]
-        return self._searched_boxes(grey, face, last, following)
+            return [(int(round(cx - pw / 2)), int(round(cy - ph / 2)), pw, ph) for cx, cy in last], True
+        return self._searched_boxes(grey, face, last, following), False
+
+    @staticmethod
+    def _skips_whole_search(faceless: int) -> bool:
+        """Whether a frame after ``faceless`` frames in a row without a face skips the search of the whole
+        frame (:data:`FACELESS_FRAMES`, :data:`FACELESS_SEARCH_EVERY`)."""
+        return faceless >= FACELESS_FRAMES and bool(faceless % FACELESS_SEARCH_EVERY)
 
     def _eye_width(self, face: np.ndarray) -> float:
         """An eye's width (pixels): :data:`EYE_WIDTH_OF_FACE` of the performer's neutral face width once
@@ -978,7 +982,8 @@ class PupilTracker:
         # 16-20 deg in the picture's plane: every ROLLED_SEARCH_EVERY such frames the frame is also
         # searched turned by the other angles, and a face found so is followed in that turned frame.
         self._faceless += 1
-        if self.seed_method or (self._faceless - 1) % ROLLED_SEARCH_EVERY or not self._searched_whole:
+        if (self.seed_method or (self._faceless - 1) % ROLLED_SEARCH_EVERY
+                or self._skips_whole_search(self._faceless - 1)):
             return result
         best, most = None, ROLLED_MIN_NEIGHBOURS - 1
         for angle in (0.0, *ROLLED_SEARCH_DEG):
@@ -1036,14 +1041,14 @@ class PupilTracker:
         if face is None:
             return PupilResult(nan2, nan2, nan2, nan2, False, np.zeros(2), np.full(4, np.nan))
         anchor = self._anchor(grey, face)
-        boxes = self._eye_boxes(grey, face)
+        boxes, quick = self._eye_boxes(grey, face)
         found, closed, conf, openness = self._locate(grey, boxes)
         # Confidences against this performer's own open eyes: a stylised character's pale iris on a
         # white sclera never scores what a human's dark one does.
         cref = self._conf_ref or [1.0, 1.0]
         follow_floor = [min(FOLLOW_MIN_CONFIDENCE, 0.5 * r) for r in cref]
         lost_floor = [min(LOST_CONFIDENCE, 0.35 * r) for r in cref]
-        if self._quick and self._expected is not None:
+        if quick and self._expected is not None:
             reach = QUICK_REACH * self._eye_width(face)
             if not all(np.isfinite(f).all() and np.hypot(*(f - e)) <= reach and c >= floor and not shut
                        for f, e, c, floor, shut in zip(found, self._expected, conf, follow_floor, closed)):
