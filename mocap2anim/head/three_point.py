@@ -39,6 +39,7 @@ from ..axes import euler_seed_from_quat, quat_angle_between, quat_from_euler_see
 from ..camera import Camera
 from ..errors import InputError
 from ..markers.candidates import Candidates, find_candidate_near, find_candidates
+from .p3p import p3p_poses
 from ..markers.segment import COLOUR_HUES, MarkerClass, MarkerRange, range_mask
 
 __all__ = ["HeadRig", "ThreePointPose", "order_seed_rule", "Correspondence", "pose_approx",
@@ -205,16 +206,7 @@ P3P_REPROJECTION_PX = 0.01
 
 def p3p_solutions(points_px: np.ndarray, rig: HeadRig, camera: Camera) -> list[tuple[np.ndarray, np.ndarray]]:
     """Every exact perspective pose of the rig from its three labelled image points, as (R (3, 3),
-    t (3,)) of the rig in the camera frame.
-
-    Two solvers together, for neither finds every solution alone: OpenCV's ``SOLVEPNP_P3P`` (Gao et
-    al. 2003) misses the true pose of this rig for 1-2 % of head poses, most around 30-45 deg of yaw,
-    with noise-free points (the nearest solution it returns 0.001-180 deg off), and returns
-    "solutions" that reproject hundreds of pixels from the points; ``SOLVEPNP_AP3P`` (Ke and
-    Roumeliotis 2017) is exact there but finds nothing when the three points are collinear in the
-    image, a rig level with the camera (``tests/test_three_point.py``). A solution that does not
-    reproject onto the points (:data:`P3P_REPROJECTION_PX`) is polished by Levenberg-Marquardt on them
-    and dropped if it still does not; one found by both solvers is kept once.
+    t (3,)) of the rig in the camera frame, the exactest first (:func:`p3p_many` for one triple).
 
     Parameters
     ----------
@@ -227,45 +219,61 @@ def p3p_solutions(points_px: np.ndarray, rig: HeadRig, camera: Camera) -> list[t
     -------
     list of (R, t), at most four.
     """
-    pts = np.ascontiguousarray(points_px, dtype=np.float64).reshape(3, 2)
+    R, t, _, error = p3p_many(np.asarray(points_px, dtype=np.float64).reshape(1, 3, 2), rig, camera)
+    return [(R[k], t[k]) for k in np.argsort(error, kind="stable")]
+
+
+def p3p_many(points_px: np.ndarray, rig: HeadRig, camera: Camera
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Every exact perspective pose of the rig from each of many labelled triples of image points.
+
+    Grunert's solution for all triples at once (:func:`mocap2anim.head.p3p.p3p_poses`: one triple
+    takes 15 us, where OpenCV's solvers took 0.3 ms a call in a loop). It finds the true pose of every
+    head pose, a level rig (the three points on one image row) included, where OpenCV's Gao P3P alone
+    misses it for 1-2 % of head poses (yaw 27-80 deg) and AP3P finds nothing for a level rig
+    (``tests/test_three_point.py``). A solution that does not reproject onto its points within
+    :data:`P3P_REPROJECTION_PX` (an ill-conditioned quartic) is polished by Levenberg-Marquardt on them
+    and dropped if it still does not.
+
+    Parameters
+    ----------
+    points_px : (M, 3, 2) float array
+        Left, right, front of each triple, in pixels (distorted, as seen).
+    rig : HeadRig
+    camera : Camera
+
+    Returns
+    -------
+    R : (K, 3, 3) float array
+    t : (K, 3) float array
+    triple : (K,) int array
+        The triple each pose is of, ascending (0-4 poses each).
+    error_px : (K,) float array
+        Each pose's worst reprojection onto its points.
+    """
+    pts = np.ascontiguousarray(points_px, dtype=np.float64).reshape(-1, 3, 2)
     if np.any(camera.dist_coeffs):
-        seen = cv2.undistortPoints(pts.reshape(-1, 1, 2), camera.matrix, camera.dist_coeffs).reshape(3, 2)
+        seen = cv2.undistortPoints(pts.reshape(-1, 1, 2), camera.matrix, camera.dist_coeffs).reshape(-1, 3, 2)
     else:
         seen = (pts - (camera.cx, camera.cy)) / (camera.fx, camera.fy)
     f = 0.5 * (camera.fx + camera.fy)
+    R, t, triple = p3p_poses(np.concatenate([seen, np.ones(seen.shape[:2] + (1,))], axis=2), rig.points_m)
 
-    def reprojection(R: np.ndarray, t: np.ndarray) -> np.ndarray:
-        """(k,) pixels: each pose's worst reprojection of the rig onto ``pts``; inf behind the camera."""
+    def reprojection(R: np.ndarray, t: np.ndarray, triple: np.ndarray) -> np.ndarray:
+        """(k,) pixels: each pose's worst reprojection of the rig onto its triple; inf behind the camera."""
         cam = np.einsum("nj,kij->kni", rig.points_m, R) + t[:, None, :]               # (k, 3, 3)
         with np.errstate(divide="ignore", invalid="ignore"):
-            off = np.abs(cam[..., :2] / cam[..., 2:] - seen).max(axis=(1, 2)) * f
+            off = np.abs(cam[..., :2] / cam[..., 2:] - seen[triple]).max(axis=(1, 2)) * f
         return np.where((cam[..., 2] > 0).all(axis=1), off, np.inf)
 
-    rvecs: list[np.ndarray] = []
-    tvecs: list[np.ndarray] = []
-    for flag in (cv2.SOLVEPNP_P3P, cv2.SOLVEPNP_AP3P):
-        n, rv, tv = cv2.solveP3P(rig.points_m, pts, camera.matrix, camera.dist_coeffs, flags=flag)
-        rvecs.extend(rv[:n])
-        tvecs.extend(tv[:n])
-    if not rvecs:
-        return []
-    Rs = np.array([cv2.Rodrigues(r)[0] for r in rvecs])
-    ts = np.array([t.ravel() for t in tvecs], dtype=np.float64)
-    error = reprojection(Rs, ts)
+    error = reprojection(R, t, triple)
     for k in np.flatnonzero((error > P3P_REPROJECTION_PX) & np.isfinite(error)):
-        # An inexact solution (a level rig turned 35-40 deg, where AP3P finds none and Gao's
-        # solutions are 0.01-70 px off): polished on the three points. Rare, and 0.1-1 ms.
-        rvec, tvec = cv2.solvePnPRefineLM(rig.points_m, pts, camera.matrix, camera.dist_coeffs,
-                                          rvecs[k].copy(), tvecs[k].copy())
-        Rs[k], ts[k] = cv2.Rodrigues(rvec)[0], tvec.ravel()
-        error[k] = reprojection(Rs[k:k + 1], ts[k:k + 1])[0]
-    out: list[tuple[np.ndarray, np.ndarray]] = []
-    for k in np.argsort(error, kind="stable"):            # of one solution found twice, the exacter
-        if error[k] > P3P_REPROJECTION_PX:
-            break
-        if not any(np.abs(Rs[k] - R0).max() < 1e-4 and np.abs(ts[k] - t0).max() < 1e-4 for R0, t0 in out):
-            out.append((Rs[k], ts[k]))
-    return out
+        rvec, tvec = cv2.solvePnPRefineLM(rig.points_m, pts[triple[k]], camera.matrix, camera.dist_coeffs,
+                                          cv2.Rodrigues(R[k])[0], t[k].reshape(3, 1).copy())
+        R[k], t[k] = cv2.Rodrigues(rvec)[0], tvec.ravel()
+        error[k] = reprojection(R[k:k + 1], t[k:k + 1], triple[k:k + 1])[0]
+    exact = error <= P3P_REPROJECTION_PX
+    return R[exact], t[exact], triple[exact], error[exact]
 
 
 def pose_perspective(points_px: np.ndarray, rig: HeadRig, camera: Camera,
@@ -468,10 +476,32 @@ def rig_hypotheses(cands: Candidates, rig: HeadRig, camera: Camera, previous: np
             & (np.linalg.norm(left - right, axis=1) <= 1.6 * f * rig.a_m / z_est))
     if allowed is not None:
         keep &= allowed[0, index[:, 0]] & allowed[1, index[:, 1]] & allowed[2, index[:, 2]]
+    labelled = index[keep]
+    R, t, triple, _ = p3p_many(xy[labelled], rig, camera)
+    cam = np.einsum("nj,kij->kni", rig.points_m, R) + t[:, None, :]               # (K, 3, 3)
+    worn, turn = _worn(R, cam)
+    # The markers' sizes agree with the depths solved.
+    ratio = radius[labelled[triple]] * np.linalg.norm(cam, axis=2) / (f * R_m)     # (K, 3)
+    spread = np.ptp(ratio, axis=1) / ratio.mean(axis=1)
+    sized = (np.all((ratio >= SIZE_RATIO[0]) & (ratio <= SIZE_RATIO[1]), axis=1)
+             & ~(np.ptp(ratio, axis=1) > size_spread * ratio.mean(axis=1)))
     out: list[RigHypothesis] = []
-    for labelled in index[keep]:
-        out.extend(_solve_triple(labelled, xy, radius, score, rig, camera, f, R_m, previous,
-                                 predicted_px, position_weight, max_step_deg, size_spread))
+    for k in np.flatnonzero(worn & sized):
+        idx = labelled[triple[k]]
+        pts = np.ascontiguousarray(xy[idx], dtype=np.float64)
+        q = quat_from_matrix(R[k])
+        size_cost = float(np.sum(np.log(ratio[k] / np.mean(ratio[k])) ** 2))
+        cost = 10.0 * size_cost - float(np.sum(score[idx]))
+        if previous is not None:
+            step = math.degrees(float(quat_angle_between(q, previous)))
+            if step > max_step_deg:
+                continue
+            cost += step / 10.0
+        else:
+            cost += float(turn[k]) / 90.0       # acquisition: of mirror poses, the one nearer frontal
+        if predicted_px is not None:
+            cost += position_weight * float(np.mean(np.sum((pts - predicted_px) ** 2, axis=1))) / 100.0
+        out.append(RigHypothesis(idx, pts, q, t[k].astype(np.float64), size_cost, cost, float(spread[k])))
     out.sort(key=lambda h: h.cost)
     return out
 
@@ -491,48 +521,23 @@ def _labellings(k: int) -> np.ndarray:
     return out
 
 
-def _head_like_poses(pts: np.ndarray, rig: HeadRig, camera: Camera) -> list[tuple]:
-    """The P3P poses of the rig from (3, 2) labelled points that a worn rig can take, as (R (3, 3),
-    t (3,), the rig's camera-frame points (3, 3), turn from facing the camera in degrees): every marker in
-    front of the camera, the front one nearer than the midpoint of the others, turned at most
-    :data:`MAX_TURN_DEG`, "down" within :data:`MAX_TILT_DEG` of the camera's."""
-    out = []
-    for R, t in p3p_solutions(pts, rig, camera):
-        cam = rig.points_m @ R.T + t
-        if not _faces_camera(cam):
-            continue
-        turn = math.degrees(math.acos(np.clip((np.trace(R) - 1) / 2, -1, 1)))
-        if turn > MAX_TURN_DEG or R[1, 1] < math.cos(math.radians(MAX_TILT_DEG)):
-            continue
-        out.append((R, t, cam, turn))
-    return out
+def _worn(R: np.ndarray, cam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Which of the rig's poses (R (K, 3, 3), its camera-frame points (K, 3, 3)) a worn rig can take, (K,)
+    bool, and each one's turn from facing the camera in degrees (K,): every marker in front of the
+    camera, the front one nearer than the midpoint of the others, turned at most :data:`MAX_TURN_DEG`,
+    "down" within :data:`MAX_TILT_DEG` of the camera's."""
+    z = cam[..., 2]
+    turn = np.degrees(np.arccos(np.clip((np.trace(R, axis1=1, axis2=2) - 1) / 2, -1, 1)))
+    worn = ((z > 0).all(axis=1) & (z[:, 2] < 0.5 * (z[:, 0] + z[:, 1])) & (turn <= MAX_TURN_DEG)
+            & (R[:, 1, 1] >= math.cos(math.radians(MAX_TILT_DEG))))
+    return worn, turn
 
 
-def _solve_triple(index, xy, radius, score, rig, camera, f, R_m, previous, predicted_px,
-                  position_weight, max_step_deg, size_spread) -> list[RigHypothesis]:
-    pts = np.ascontiguousarray(xy[index], dtype=np.float64)
-    found = []
-    for R, tvec, cam, turn in _head_like_poses(pts, rig, camera):
-        ratio = radius[index] * np.linalg.norm(cam, axis=1) / (f * R_m)
-        if np.any(ratio < SIZE_RATIO[0]) or np.any(ratio > SIZE_RATIO[1]):
-            continue
-        if np.ptp(ratio) > size_spread * float(np.mean(ratio)):
-            continue
-        q = quat_from_matrix(R)
-        size_cost = float(np.sum(np.log(ratio / np.mean(ratio)) ** 2))
-        cost = 10.0 * size_cost - float(np.sum(score[index]))
-        if previous is not None:
-            step = math.degrees(float(quat_angle_between(q, previous)))
-            if step > max_step_deg:
-                continue
-            cost += step / 10.0
-        else:
-            cost += turn / 90.0                 # acquisition: of mirror poses, the one nearer frontal
-        if predicted_px is not None:
-            cost += position_weight * float(np.mean(np.sum((pts - predicted_px) ** 2, axis=1))) / 100.0
-        found.append(RigHypothesis(index, pts, q, tvec.ravel().astype(np.float64), size_cost, cost,
-                                   float(np.ptp(ratio) / np.mean(ratio))))
-    return found
+def _has_worn_pose(pts: np.ndarray, rig: HeadRig, camera: Camera) -> bool:
+    """Whether the rig has a P3P pose from (3, 2) labelled points that a worn rig can take
+    (:func:`_worn`)."""
+    R, t, _, _ = p3p_many(pts.reshape(1, 3, 2), rig, camera)
+    return bool(_worn(R, np.einsum("nj,kij->kni", rig.points_m, R) + t[:, None, :])[0].any())
 
 
 @dataclass(frozen=True, slots=True)
@@ -858,7 +863,7 @@ def _mirror_between(hyp: RigHypothesis, rig: HeadRig, camera: Camera) -> bool:
     seed = order_seed_rule(hyp.points_px)
     if np.array_equal(seed, np.arange(3)):
         return False
-    return bool(_head_like_poses(np.ascontiguousarray(hyp.points_px[seed], dtype=np.float64), rig, camera))
+    return _has_worn_pose(np.ascontiguousarray(hyp.points_px[seed], dtype=np.float64), rig, camera)
 
 
 def _different_poses(a: RigHypothesis, b: RigHypothesis) -> bool:
