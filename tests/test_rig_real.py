@@ -26,8 +26,9 @@ SEED = 11
 #: the markers' sizes from their edges (``candidates.edge_radii``) rather than their blobs' areas:
 #: blur 45.8 -> 68.1 %, hand 98.6 -> 100, orange ball 98.6 -> 100, clutter 72.2 -> 61.1 (a marker's
 #: size on the crema measured a fifth off in one frame, and the next frames lost with it). Following
-#: the rig backwards into lost frames: clutter 61.1 -> 75.0 %, blur 68.1 -> 72.2 %.
-MIN_POSED = {"easy": 0.99, "clutter": 0.7, "skin": 0.97, "orange_ball": 0.95, "dip": 0.99, "blur": 0.67,
+#: the rig backwards into lost frames: clutter 61.1 -> 75.0 %, blur 68.1 -> 72.2 %. A followed marker on
+#: the crema found by its outline (``candidates.find_circle_near``): clutter 75.0 -> 100 %, blur 73.6 -> 86.1.
+MIN_POSED = {"easy": 0.99, "clutter": 0.95, "skin": 0.97, "orange_ball": 0.95, "dip": 0.99, "blur": 0.8,
              "hand": 0.95, "merge": 0.95, "distortion": 0.99}
 #: The README's figures for markers3 over the posed frames of every condition.
 MEDIAN_DEG, P95_DEG = 0.5, 1.5
@@ -299,12 +300,13 @@ def test_an_acquisition_confirmed_by_the_next_frame_is_posed_in_the_take_and_the
 @pytest.mark.slow
 def test_frames_lost_forwards_are_found_by_following_the_rig_backwards(request, tmp_path_factory, tmp_path,
                                                                        monkeypatch):
-    """The espresso scene: the first frames and a stretch after the cup (a marker merged with the crema,
-    found again only once it has left it) are lost forwards; followed backwards from the first two
-    posed frames after them they are posed, close to the truth, in the take as in the debug overlay."""
+    """The espresso scene on head path 5: a stretch after the cup (the right marker merged with the
+    crema, found again only once it has left it) is lost forwards; followed backwards from the first two
+    posed frames after it, it is posed, close to the truth, in the take as in the debug overlay. (Path
+    11's stretch is no longer lost forwards: the markers on the crema are found by their outline.)"""
     import mocap2anim.head.three_point as three_point
 
-    clip, frames = _clip_and_frames(_cache(request, tmp_path_factory), "clutter", FRAMES)
+    clip, frames = _clip_and_frames(_cache(request, tmp_path_factory), "clutter", FRAMES, seed=5)
 
     def poses():
         tracker = three_point.ThreePointTracker(clip.camera)
@@ -320,7 +322,7 @@ def test_frames_lost_forwards_are_found_by_following_the_rig_backwards(request, 
     angle = np.rad2deg([float(quat_angle_between(both[k].quat_wxyz, clip.quat_wxyz[k])) for k in gained])
     print(f"posed forwards {sum(p.found for p in forwards)}, with the backward pass {found.sum()} of "
           f"{len(frames)}; found again: {gained.tolist()}, {angle.round(2).tolist()} deg off")
-    assert len(gained) >= 8 and angle.max() < 1.0         # measured: 11 frames, at most 0.37 deg
+    assert len(gained) >= 8 and angle.max() < 1.0         # measured: 8 frames, at most 0.70 deg
     assert all(both[k].reason == "tracked backwards" for k in gained)
     head, rows = _track_as_a_user_does(clip, frames, tmp_path)
     np.testing.assert_array_equal(head.valid, found)
@@ -363,6 +365,46 @@ def test_a_marker_on_a_surface_of_its_own_hue_is_found_by_its_contrast(request, 
     assert merged >= 10                           # the crema case is in the material
     assert found >= 0.25 * merged                 # measured 7 of 20 with the prediction 2.8 px off
 
+
+
+@pytest.mark.slow
+def test_a_marker_on_a_surface_of_its_own_hue_and_vividness_is_found_by_its_outline(request,
+                                                                                     tmp_path_factory):
+    """Where contrast does not tell a marker from the crema (the test above: a third of them), its round
+    outline does: near its prediction (2.8 px off), within its radius, every such marker of the scene
+    is found within 1.5 px of the truth and none elsewhere; with the radius it is looked for at 1.6
+    times too large, the outline is not found."""
+    from mocap2anim.axes import matrix_from_quat
+    from mocap2anim.head.three_point import ThreePointTracker
+    from mocap2anim.markers.candidates import find_candidates, find_circle_near
+    from synth_rig_scenes import F_PX, RADIUS_M, RIG
+
+    clip, frames = _clip_and_frames(_cache(request, tmp_path_factory), "clutter", FRAMES)
+    tracker = ThreePointTracker(clip.camera)
+    cls = tracker.warm_up(frames[:tracker.warmup_frames])
+    merged, found, astray, oversized, errors = 0, 0, 0, 0, []
+    for k, image in enumerate(frames):
+        cands = find_candidates(image, cls.range, "colour", cls.min_area_px, cls.max_area_px)
+        cam = RIG.points_m @ matrix_from_quat(clip.quat_wxyz[k]).T + clip.translation_m[k]
+        for xy, point, seen in zip(clip.points_px[k], cam, clip.visible[k]):
+            if not seen or (len(cands) and np.min(np.linalg.norm(cands.xy_px - xy, axis=1)) <= 2.0):
+                continue
+            merged += 1
+            radius = F_PX * RADIUS_M / float(np.linalg.norm(point))
+            near = find_circle_near(image, cls.range, "colour", xy + (2.0, -2.0), radius, max(radius, 4.0))
+            if len(near):
+                off = float(np.linalg.norm(near.xy_px[0] - xy))
+                found += off <= 1.5
+                astray += off > 3.0
+                errors.append(off)
+            oversized += len(find_circle_near(image, cls.range, "colour", xy + (2.0, -2.0), 1.6 * radius,
+                                              max(radius, 4.0)))
+    print(f"markers missing from the range's candidates: {merged}; found by their outline: {found} "
+          f"(median {np.median(errors):.2f} px off); elsewhere: {astray}; looked for 1.6 times too large: "
+          f"{oversized}")
+    assert merged >= 10                           # the crema case is in the material
+    assert found >= 0.8 * merged and astray == 0  # measured 20 of 20, 0.53 px
+    assert oversized <= 0.2 * merged
 
 
 @pytest.mark.slow

@@ -38,7 +38,7 @@ import numpy as np
 from ..axes import euler_seed_from_quat, quat_angle_between, quat_from_euler_seed, quat_from_matrix
 from ..camera import Camera
 from ..errors import InputError
-from ..markers.candidates import Candidates, find_candidate_near, find_candidates
+from ..markers.candidates import Candidates, find_candidate_near, find_candidates, find_circle_near
 from .p3p import p3p_poses
 from ..markers.segment import COLOUR_HUES, MarkerClass, MarkerRange, range_mask
 
@@ -1380,8 +1380,6 @@ class ThreePointTracker:
             return cands
         last = self._recent_radii[-1] if self._recent_radii else self._radii
         for xy, r, r_last, v in zip(predicted, self._radii, last, np.linalg.norm(self._velocity, axis=1)):
-            if v > FILL_IN_SPEED * r:
-                continue                # a fast marker is predicted too loosely to look for it so closely
             if len(cands):
                 off = np.linalg.norm(cands.xy_px - xy, axis=1)
                 # A blob there stands for the marker unless it is larger than the marker and ragged (the
@@ -1393,10 +1391,16 @@ class ThreePointTracker:
                     continue
             # Within its radius only: farther out, a blob of the same hue (an orange ball touching it) is
             # likelier than the marker, which the prediction places well.
-            local = find_candidate_near(image, rng, self.mode, xy, float(r), max(float(r), 4.0))
-            if (len(local) and abs(math.log(float(local.radius_px[0]) / r)) < TRACK_SIZE_LOG
-                    and local.roundness[0] >= FILL_IN_ROUNDNESS):
-                cands = cands.joined(local)
+            # By contrast first; on a surface of the marker's own hue and vividness (the crema) by its
+            # round outline.
+            # A fast marker is predicted too loosely for the first within its radius (the brightest blob
+            # there need not be it); the second asks for a circle of its size.
+            for find in (find_candidate_near, find_circle_near)[int(v > FILL_IN_SPEED * r):]:
+                local = find(image, rng, self.mode, xy, float(r), max(float(r), 4.0))
+                if (len(local) and abs(math.log(float(local.radius_px[0]) / r)) < TRACK_SIZE_LOG
+                        and local.roundness[0] >= FILL_IN_ROUNDNESS):
+                    cands = cands.joined(local)
+                    break
         return cands
 
     def _unambiguous(self, hyps: list[RigHypothesis], cands: Candidates) -> list[RigHypothesis]:

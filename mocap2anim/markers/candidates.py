@@ -19,7 +19,7 @@ import numpy as np
 
 from .segment import KERNEL, MarkerRange, opened_components, range_mask
 
-__all__ = ["Candidates", "find_candidates", "find_candidate_near"]
+__all__ = ["Candidates", "find_candidates", "find_candidate_near", "find_circle_near"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -302,6 +302,121 @@ def find_candidate_near(image: np.ndarray, rng: MarkerRange, mode: str, xy_px: n
     edge = _edge_radius(image, rng, mode, hsv, (mx + x0, my + y0), float(np.sqrt(count / np.pi)))
     return Candidates(np.array([[mx + x0, my + y0]]), np.array([int(count)]), np.array([edge]),
                       np.array([roundness]), np.array([vividness]), np.array([contrast]), np.array([score]))
+
+
+#: :func:`find_circle_near` samples a circle at this many angles, tries these radii (times the expected
+#: one), and takes a centre whose circle's gradients line up to at least this share (a sphere's outline
+#: on the rendered espresso scenes: 0.98-1.0; the best place elsewhere within its radius: 0.95-0.97).
+CIRCLE_ANGLES, CIRCLE_RADII, CIRCLE_MIN_ALIGNMENT = 32, (0.85, 1.0, 1.15), 0.975
+
+
+def find_circle_near(image: np.ndarray, rng: MarkerRange, mode: str, xy_px: np.ndarray, radius_px: float,
+                     search_px: float) -> Candidates:
+    """The round outline of about ``radius_px`` nearest in shape to a circle within ``search_px`` of
+    ``xy_px``: at most one candidate, found by its edge rather than by its colour.
+
+    A marker on a surface of its own hue and vividness (a fluorescent sphere on the espresso crema:
+    hue, saturation and value within a few levels of it) is in the range together with that surface,
+    and stands out from it by neither colour nor contrast (:func:`find_candidate_near` finds 9 of 20
+    such markers on the rendered scene of head path 11). Its outline still shows: the sphere's shaded
+    rim against the surface around it. On the grey picture, lightly smoothed, at each place within
+    ``search_px`` and each of :data:`CIRCLE_RADII`, the gradients at :data:`CIRCLE_ANGLES` points of
+    the circle are projected on its outward normal: the share of their magnitude that points the same
+    way along the normal (1 for an outline that is all one edge, either way round) is the place's
+    alignment; the best, to a fraction of a pixel, must reach :data:`CIRCLE_MIN_ALIGNMENT`.
+
+    Parameters
+    ----------
+    image : (H, W, 3) uint8 BGR, or (H, W) grey
+    rng : MarkerRange
+        Only for the candidate's vividness and contrast, measured as :func:`find_candidates` does.
+    mode : {"colour", "intensity", "uv"}
+    xy_px : (2,) float array
+        Where the marker is expected.
+    radius_px : float
+        Its expected radius.
+    search_px : float
+        How far from ``xy_px`` its centre may be.
+
+    Returns
+    -------
+    Candidates
+        One candidate (its roundness the alignment, its radius the best of :data:`CIRCLE_RADII`), or
+        none.
+    """
+    H, W = image.shape[:2]
+    r = max(float(radius_px), 2.0)
+    s = int(np.ceil(search_px))
+    m = s + int(np.ceil(max(CIRCLE_RADII) * r)) + 2
+    cx, cy = int(round(float(xy_px[0]))), int(round(float(xy_px[1])))
+    x0, y0 = cx - m, cy - m
+    if x0 < 0 or y0 < 0 or cx + m + 1 > W or cy + m + 1 > H:
+        return Candidates.empty()
+    win = image[y0:cy + m + 1, x0:cx + m + 1]
+    grey = (cv2.cvtColor(win, cv2.COLOR_BGR2GRAY) if win.ndim == 3 else win).astype(np.float32)
+    grey = cv2.GaussianBlur(grey, (0, 0), max(0.7, r / 8))
+    gx = cv2.Sobel(grey, cv2.CV_32F, 1, 0, ksize=3)
+    gy = cv2.Sobel(grey, cv2.CV_32F, 0, 1, ksize=3)
+    magnitude = cv2.magnitude(gx, gy)
+    size = 2 * s + 1
+    ky, kx = np.mgrid[-s:s + 1, -s:s + 1]
+    within = kx ** 2 + ky ** 2 <= float(search_px) ** 2
+    angles = np.linspace(0.0, 2 * np.pi, CIRCLE_ANGLES, endpoint=False)
+    best: tuple[float, np.ndarray, float] | None = None
+    for k in CIRCLE_RADII:
+        along = np.zeros((size, size), np.float32)
+        total = np.zeros((size, size), np.float32)
+        for nx, ny in zip(np.cos(angles), np.sin(angles)):
+            oy, ox = m - s + int(round(k * r * ny)), m - s + int(round(k * r * nx))
+            along += (gx[oy:oy + size, ox:ox + size] * np.float32(nx)
+                      + gy[oy:oy + size, ox:ox + size] * np.float32(ny))
+            total += magnitude[oy:oy + size, ox:ox + size]
+        alignment = np.where(within, np.abs(along) / np.maximum(total, 1e-3), 0.0)
+        if best is None or alignment.max() > best[1].max():
+            best = (k * r, alignment, k)
+    assert best is not None
+    radius, alignment, _ = best
+    py, px = np.unravel_index(int(np.argmax(alignment)), alignment.shape)
+    peak = float(alignment[py, px])
+    if peak < CIRCLE_MIN_ALIGNMENT:
+        return Candidates.empty()
+
+    def vertex(a: float, b: float, c: float) -> float:
+        den = a - 2 * b + c
+        return float(np.clip(0.5 * (a - c) / den, -0.5, 0.5)) if den < 0 else 0.0
+
+    dx = vertex(*alignment[py, px - 1:px + 2]) if 0 < px < size - 1 else 0.0
+    dy = vertex(*alignment[py - 1:py + 2, px]) if 0 < py < size - 1 else 0.0
+    centre = np.array([x0 + m - s + px + dx, y0 + m - s + py + dy])
+    vivid, contrast = _disc_contrast(image, rng, mode, centre, radius)
+    score = peak * (vivid + max(contrast, 0.0)) / 2.0
+    return Candidates(centre[None], np.array([int(round(np.pi * radius * radius))]), np.array([radius]),
+                      np.array([peak]), np.array([vivid]), np.array([contrast]), np.array([score]))
+
+
+def _disc_contrast(image: np.ndarray, rng: MarkerRange, mode: str, centre: np.ndarray,
+                   radius: float) -> tuple[float, float]:
+    """(vividness, contrast) of a disc of ``radius`` about ``centre`` in the units of
+    :class:`Candidates`: the mean vividness inside 0.8 of the radius, minus the median of a ring from
+    1.3 to 1.9 radii (0, 0 where the ring leaves the picture)."""
+    H, W = image.shape[:2]
+    reach = int(np.ceil(1.9 * radius)) + 1
+    xi, yi = int(round(float(centre[0]))), int(round(float(centre[1])))
+    x0, y0, x1, y1 = xi - reach, yi - reach, xi + reach + 1, yi + reach + 1
+    if x0 < 0 or y0 < 0 or x1 > W or y1 > H:
+        return 0.0, 0.0
+    img = image[y0:y1, x0:x1]
+    hsv = None if mode == "intensity" else cv2.cvtColor(img, cv2.COLOR_BGR2HSV)
+    vivid = _Vividness(img, rng, mode, hsv)
+    gy, gx = np.mgrid[y0:y1, x0:x1]
+    d = np.hypot(gx - centre[0], gy - centre[1])
+    inside = d <= 0.8 * radius
+    ring = (d >= 1.3 * radius) & (d <= 1.9 * radius)
+    if not inside.any() or not ring.any():
+        return 0.0, 0.0
+    ys, xs = np.nonzero(inside)
+    own = float(vivid.pixels(ys, xs).astype(np.float64).mean())
+    return own, own - vivid.median(0, y1 - y0, 0, x1 - x0, ring)
 
 
 #: :func:`edge_radii` keeps a blob's own radius where the fall is more than this many times farther out
