@@ -96,6 +96,17 @@ def test_no_frame_is_posed_wrong_under_heavy_compression(request, tmp_path_facto
 
 
 @pytest.mark.slow
+def test_a_blob_found_twice_does_not_stand_for_two_markers(request, tmp_path_factory):
+    """Head path 7's espresso scene at JPEG 40, frame 50: the front marker's blob, found by the range and
+    again by the near search for the front marker (its prediction 14 px off), stood for the front and
+    the right marker at once, 0.2 px apart, and the frame was posed 15 deg wrong. Two markers' images
+    centred within the larger one's radius are one blob; measured posed 95.8 %."""
+    s = _scored(request, tmp_path_factory, "clutter", FRAMES, quality=40, seed=7)
+    assert s.wrong == 0, s.line()
+    assert s.posed_rate >= 0.9, s.line()
+
+
+@pytest.mark.slow
 def test_an_orange_ball_passing_over_the_front_marker_does_not_take_its_place(request, tmp_path_factory):
     """The orange-ball scene over 120 frames at JPEG 40: the ball passes over the front marker at frame
     65. Their merged blob (ragged, 15 px off the prediction, a third larger) stood for the marker for a

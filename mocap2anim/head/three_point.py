@@ -470,7 +470,11 @@ def rig_hypotheses(cands: Candidates, rig: HeadRig, camera: Camera, previous: np
     r = radius[index]
     z_est = f * R_m / r.mean(axis=1)
     left, right, front = xy[index[:, 0]], xy[index[:, 1]], xy[index[:, 2]]
-    keep = ((r.max(axis=1) <= 2.2 * r.min(axis=1))
+    # Two markers' images centred within the larger one's radius are one blob (the nearer sphere hides
+    # most of the other): a candidate found twice, by the range and by a near search, is not two markers.
+    apart = np.all([np.linalg.norm(xy[index[:, i]] - xy[index[:, j]], axis=1)
+                    >= np.maximum(r[:, i], r[:, j]) for i, j in ((0, 1), (0, 2), (1, 2))], axis=0)
+    keep = ((r.max(axis=1) <= 2.2 * r.min(axis=1)) & apart
             & (np.linalg.norm(front - 0.5 * (left + right), axis=1)
                <= 1.6 * f * rig.b_m / z_est + 3 * r.max(axis=1))
             & (np.linalg.norm(left - right, axis=1) <= 1.6 * f * rig.a_m / z_est))
