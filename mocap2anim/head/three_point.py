@@ -39,8 +39,8 @@ from ..axes import euler_seed_from_quat, quat_angle_between, quat_from_euler_see
 from ..camera import Camera
 from ..errors import InputError
 from ..markers.candidates import Candidates, find_candidate_near, find_candidates, find_circle_near
-from .p3p import p3p_poses
 from ..markers.segment import COLOUR_HUES, MarkerClass, MarkerRange, range_mask
+from .p3p import p3p_poses
 
 __all__ = ["HeadRig", "ThreePointPose", "order_seed_rule", "Correspondence", "pose_approx",
            "pose_perspective", "p3p_solutions", "RigHypothesis", "RigSearch", "rig_hypotheses",
@@ -486,9 +486,8 @@ def rig_hypotheses(cands: Candidates, rig: HeadRig, camera: Camera, previous: np
     worn, turn = _worn(R, cam)
     # The markers' sizes agree with the depths solved.
     ratio = radius[labelled[triple]] * np.linalg.norm(cam, axis=2) / (f * R_m)     # (K, 3)
-    spread = np.ptp(ratio, axis=1) / ratio.mean(axis=1)
-    sized = (np.all((ratio >= SIZE_RATIO[0]) & (ratio <= SIZE_RATIO[1]), axis=1)
-             & ~(np.ptp(ratio, axis=1) > size_spread * ratio.mean(axis=1)))
+    ptp, mean = np.ptp(ratio, axis=1), ratio.mean(axis=1)
+    sized = np.all((ratio >= SIZE_RATIO[0]) & (ratio <= SIZE_RATIO[1]), axis=1) & (ptp <= size_spread * mean)
     out: list[RigHypothesis] = []
     for k in np.flatnonzero(worn & sized):
         idx = labelled[triple[k]]
@@ -505,7 +504,8 @@ def rig_hypotheses(cands: Candidates, rig: HeadRig, camera: Camera, previous: np
             cost += float(turn[k]) / 90.0       # acquisition: of mirror poses, the one nearer frontal
         if predicted_px is not None:
             cost += position_weight * float(np.mean(np.sum((pts - predicted_px) ** 2, axis=1))) / 100.0
-        out.append(RigHypothesis(idx, pts, q, t[k].astype(np.float64), size_cost, cost, float(spread[k])))
+        out.append(RigHypothesis(idx, pts, q, t[k].astype(np.float64), size_cost, cost,
+                                 float(ptp[k] / mean[k])))
     out.sort(key=lambda h: h.cost)
     return out
 
