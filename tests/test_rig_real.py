@@ -382,9 +382,9 @@ def test_a_marker_on_a_surface_of_its_own_hue_is_found_by_its_contrast(request, 
 def test_a_marker_on_a_surface_of_its_own_hue_and_vividness_is_found_by_its_outline(request,
                                                                                      tmp_path_factory):
     """Where contrast does not tell a marker from the crema (the test above: a third of them), its round
-    outline does: near its prediction (2.8 px off), within its radius, every such marker of the scene
-    is found within 1.5 px of the truth and none elsewhere; with the radius it is looked for at 1.6
-    times too large, the outline is not found."""
+    outline does: near its prediction (2.8 px off), within its radius, nearly every such marker of the
+    scene is found within 1.5 px of the truth and none elsewhere; with the radius it is looked for at
+    1.6 times too large, the outline is not found."""
     from mocap2anim.axes import matrix_from_quat
     from mocap2anim.head.three_point import ThreePointTracker
     from mocap2anim.markers.candidates import find_candidates, find_circle_near
@@ -414,7 +414,7 @@ def test_a_marker_on_a_surface_of_its_own_hue_and_vividness_is_found_by_its_outl
           f"(median {np.median(errors):.2f} px off); elsewhere: {astray}; looked for 1.6 times too large: "
           f"{oversized}")
     assert merged >= 10                           # the crema case is in the material
-    assert found >= 0.8 * merged and astray == 0  # measured 20 of 20, 0.53 px
+    assert found >= 0.8 * merged and astray == 0  # measured 19 of 20, 0.55 px (grey alone: 20)
     assert oversized <= 0.2 * merged
 
 

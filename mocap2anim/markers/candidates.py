@@ -319,11 +319,13 @@ def find_circle_near(image: np.ndarray, rng: MarkerRange, mode: str, xy_px: np.n
     hue, saturation and value within a few levels of it) is in the range together with that surface,
     and stands out from it by neither colour nor contrast (:func:`find_candidate_near` finds 9 of 20
     such markers on the rendered scene of head path 11). Its outline still shows: the sphere's shaded
-    rim against the surface around it. On the grey picture, lightly smoothed, at each place within
-    ``search_px`` and each of :data:`CIRCLE_RADII`, the gradients at :data:`CIRCLE_ANGLES` points of
-    the circle are projected on its outward normal: the share of their magnitude that points the same
-    way along the normal (1 for an outline that is all one edge, either way round) is the place's
-    alignment; the best, to a fraction of a pixel, must reach :data:`CIRCLE_MIN_ALIGNMENT`.
+    rim against the surface around it, and a marker more saturated than the crema. On the grey picture
+    and (colour, UV) on its saturation, lightly smoothed, at each place within ``search_px`` and each
+    of :data:`CIRCLE_RADII`, the gradients at :data:`CIRCLE_ANGLES` points of the circle are projected
+    on its outward normal: the share of their magnitude that points the same way along the normal (1
+    for an outline that is all one edge, either way round) is the place's alignment; the best of both
+    pictures, to a fraction of a pixel, must reach :data:`CIRCLE_MIN_ALIGNMENT` (the saturation's
+    outline finds 24 of path 5's 35 crema markers where the grey's finds 17, none elsewhere).
 
     Parameters
     ----------
@@ -353,29 +355,19 @@ def find_circle_near(image: np.ndarray, rng: MarkerRange, mode: str, xy_px: np.n
     if x0 < 0 or y0 < 0 or cx + m + 1 > W or cy + m + 1 > H:
         return Candidates.empty()
     win = image[y0:cy + m + 1, x0:cx + m + 1]
-    grey = (cv2.cvtColor(win, cv2.COLOR_BGR2GRAY) if win.ndim == 3 else win).astype(np.float32)
-    grey = cv2.GaussianBlur(grey, (0, 0), max(0.7, r / 8))
-    gx = cv2.Sobel(grey, cv2.CV_32F, 1, 0, ksize=3)
-    gy = cv2.Sobel(grey, cv2.CV_32F, 0, 1, ksize=3)
-    magnitude = cv2.magnitude(gx, gy)
-    size = 2 * s + 1
+    channels = [cv2.cvtColor(win, cv2.COLOR_BGR2GRAY) if win.ndim == 3 else win]
+    if win.ndim == 3 and mode != "intensity":
+        channels.append(cv2.cvtColor(win, cv2.COLOR_BGR2HSV)[..., 1])
     ky, kx = np.mgrid[-s:s + 1, -s:s + 1]
     within = kx ** 2 + ky ** 2 <= float(search_px) ** 2
-    angles = np.linspace(0.0, 2 * np.pi, CIRCLE_ANGLES, endpoint=False)
-    best: tuple[float, np.ndarray, float] | None = None
-    for k in CIRCLE_RADII:
-        along = np.zeros((size, size), np.float32)
-        total = np.zeros((size, size), np.float32)
-        for nx, ny in zip(np.cos(angles), np.sin(angles)):
-            oy, ox = m - s + int(round(k * r * ny)), m - s + int(round(k * r * nx))
-            along += (gx[oy:oy + size, ox:ox + size] * np.float32(nx)
-                      + gy[oy:oy + size, ox:ox + size] * np.float32(ny))
-            total += magnitude[oy:oy + size, ox:ox + size]
-        alignment = np.where(within, np.abs(along) / np.maximum(total, 1e-3), 0.0)
-        if best is None or alignment.max() > best[1].max():
-            best = (k * r, alignment, k)
+    best: tuple[float, np.ndarray] | None = None
+    for channel in channels:
+        for radius, alignment in _circle_alignments(channel, r, m, s, within):
+            if best is None or alignment.max() > best[1].max():
+                best = (radius, alignment)
     assert best is not None
-    radius, alignment, _ = best
+    radius, alignment = best
+    size = 2 * s + 1
     py, px = np.unravel_index(int(np.argmax(alignment)), alignment.shape)
     peak = float(alignment[py, px])
     if peak < CIRCLE_MIN_ALIGNMENT:
@@ -392,6 +384,27 @@ def find_circle_near(image: np.ndarray, rng: MarkerRange, mode: str, xy_px: np.n
     score = peak * (vivid + max(contrast, 0.0)) / 2.0
     return Candidates(centre[None], np.array([int(round(np.pi * radius * radius))]), np.array([radius]),
                       np.array([peak]), np.array([vivid]), np.array([contrast]), np.array([score]))
+
+
+def _circle_alignments(channel: np.ndarray, r: float, m: int, s: int, within: np.ndarray):
+    """For each radius of :data:`CIRCLE_RADII` times ``r``: (that radius, the (2 s + 1, 2 s + 1) alignment
+    of a circle of it centred at each place within ``s`` of the middle of ``channel`` ((2 m + 1) square,
+    uint8), 0 outside ``within``; see :func:`find_circle_near`)."""
+    picture = cv2.GaussianBlur(channel.astype(np.float32), (0, 0), max(0.7, r / 8))
+    gx = cv2.Sobel(picture, cv2.CV_32F, 1, 0, ksize=3)
+    gy = cv2.Sobel(picture, cv2.CV_32F, 0, 1, ksize=3)
+    magnitude = cv2.magnitude(gx, gy)
+    size = 2 * s + 1
+    angles = np.linspace(0.0, 2 * np.pi, CIRCLE_ANGLES, endpoint=False)
+    for k in CIRCLE_RADII:
+        along = np.zeros((size, size), np.float32)
+        total = np.zeros((size, size), np.float32)
+        for nx, ny in zip(np.cos(angles), np.sin(angles)):
+            oy, ox = m - s + int(round(k * r * ny)), m - s + int(round(k * r * nx))
+            along += (gx[oy:oy + size, ox:ox + size] * np.float32(nx)
+                      + gy[oy:oy + size, ox:ox + size] * np.float32(ny))
+            total += magnitude[oy:oy + size, ox:ox + size]
+        yield k * r, np.where(within, np.abs(along) / np.maximum(total, 1e-3), 0.0)
 
 
 def _disc_contrast(image: np.ndarray, rng: MarkerRange, mode: str, centre: np.ndarray,
