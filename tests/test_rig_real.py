@@ -345,37 +345,43 @@ def test_frames_lost_forwards_are_found_by_following_the_rig_backwards(request, 
         np.testing.assert_array_equal(search.candidates.xy_px[search.chosen], pose.points_px)
 
 
-@pytest.mark.slow
-def test_a_marker_on_a_surface_of_its_own_hue_is_found_by_its_contrast(request, tmp_path_factory):
-    """On the espresso crema a marker's range takes in the crema with it, and the range's floor cannot
-    cut it out; near its prediction the centre-surround search finds it (what keeps the rig followed
-    across the cup)."""
+def _crema_markers(request, tmp_path_factory):
+    """The espresso scene's markers that the range's candidates miss (none within 2 px of the truth: the
+    marker merged with the crema in the range), as (image, range, true place (2,), true radius in px)."""
     from mocap2anim.axes import matrix_from_quat
     from mocap2anim.head.three_point import ThreePointTracker
-    from mocap2anim.markers.candidates import find_candidate_near, find_candidates
+    from mocap2anim.markers.candidates import find_candidates
     from synth_rig_scenes import F_PX, RADIUS_M, RIG
 
     clip, frames = _clip_and_frames(_cache(request, tmp_path_factory), "clutter", FRAMES)
     tracker = ThreePointTracker(clip.camera)
     cls = tracker.warm_up(frames[:tracker.warmup_frames])
-    merged, found, astray = 0, 0, 0
     for k, image in enumerate(frames):
         cands = find_candidates(image, cls.range, "colour", cls.min_area_px, cls.max_area_px)
         cam = RIG.points_m @ matrix_from_quat(clip.quat_wxyz[k]).T + clip.translation_m[k]
         for xy, point, seen in zip(clip.points_px[k], cam, clip.visible[k]):
-            if not seen or (len(cands) and np.min(np.linalg.norm(cands.xy_px - xy, axis=1)) <= 2.0):
-                continue
-            merged += 1
-            radius = F_PX * RADIUS_M / float(np.linalg.norm(point))
-            near = find_candidate_near(image, cls.range, "colour", xy + (2.0, -2.0), radius, radius)
-            off = float(np.linalg.norm(near.xy_px[0] - xy)) if len(near) else None
-            found += off is not None and off <= 1.5
-            astray += off is not None and off > 3.0
+            if seen and not (len(cands) and np.min(np.linalg.norm(cands.xy_px - xy, axis=1)) <= 2.0):
+                yield image, cls.range, xy, F_PX * RADIUS_M / float(np.linalg.norm(point))
+
+
+@pytest.mark.slow
+def test_a_marker_on_a_surface_of_its_own_hue_is_found_by_its_contrast(request, tmp_path_factory):
+    """On the espresso crema a marker's range takes in the crema with it, and the range's floor cannot
+    cut it out; near its prediction the centre-surround search finds it (what keeps the rig followed
+    across the cup)."""
+    from mocap2anim.markers.candidates import find_candidate_near
+
+    merged, found, astray = 0, 0, 0
+    for image, rng, xy, radius in _crema_markers(request, tmp_path_factory):
+        merged += 1
+        near = find_candidate_near(image, rng, "colour", xy + (2.0, -2.0), radius, radius)
+        off = float(np.linalg.norm(near.xy_px[0] - xy)) if len(near) else None
+        found += off is not None and off <= 1.5
+        astray += off is not None and off > 3.0
     print(f"markers missing from the range's candidates: {merged}; found by contrast: {found}; "
           f"a blob elsewhere: {astray}")
     assert merged >= 10                           # the crema case is in the material
     assert found >= 0.25 * merged                 # measured 7 of 20 with the prediction 2.8 px off
-
 
 
 @pytest.mark.slow
@@ -385,31 +391,19 @@ def test_a_marker_on_a_surface_of_its_own_hue_and_vividness_is_found_by_its_outl
     outline does: near its prediction (2.8 px off), within its radius, nearly every such marker of the
     scene is found within 1.5 px of the truth and none elsewhere; with the radius it is looked for at
     1.6 times too large, the outline is not found."""
-    from mocap2anim.axes import matrix_from_quat
-    from mocap2anim.head.three_point import ThreePointTracker
-    from mocap2anim.markers.candidates import find_candidates, find_circle_near
-    from synth_rig_scenes import F_PX, RADIUS_M, RIG
+    from mocap2anim.markers.candidates import find_circle_near
 
-    clip, frames = _clip_and_frames(_cache(request, tmp_path_factory), "clutter", FRAMES)
-    tracker = ThreePointTracker(clip.camera)
-    cls = tracker.warm_up(frames[:tracker.warmup_frames])
     merged, found, astray, oversized, errors = 0, 0, 0, 0, []
-    for k, image in enumerate(frames):
-        cands = find_candidates(image, cls.range, "colour", cls.min_area_px, cls.max_area_px)
-        cam = RIG.points_m @ matrix_from_quat(clip.quat_wxyz[k]).T + clip.translation_m[k]
-        for xy, point, seen in zip(clip.points_px[k], cam, clip.visible[k]):
-            if not seen or (len(cands) and np.min(np.linalg.norm(cands.xy_px - xy, axis=1)) <= 2.0):
-                continue
-            merged += 1
-            radius = F_PX * RADIUS_M / float(np.linalg.norm(point))
-            near = find_circle_near(image, cls.range, "colour", xy + (2.0, -2.0), radius, max(radius, 4.0))
-            if len(near):
-                off = float(np.linalg.norm(near.xy_px[0] - xy))
-                found += off <= 1.5
-                astray += off > 3.0
-                errors.append(off)
-            oversized += len(find_circle_near(image, cls.range, "colour", xy + (2.0, -2.0), 1.6 * radius,
-                                              max(radius, 4.0)))
+    for image, rng, xy, radius in _crema_markers(request, tmp_path_factory):
+        merged += 1
+        near = find_circle_near(image, rng, "colour", xy + (2.0, -2.0), radius, max(radius, 4.0))
+        if len(near):
+            off = float(np.linalg.norm(near.xy_px[0] - xy))
+            found += off <= 1.5
+            astray += off > 3.0
+            errors.append(off)
+        oversized += len(find_circle_near(image, rng, "colour", xy + (2.0, -2.0), 1.6 * radius,
+                                          max(radius, 4.0)))
     print(f"markers missing from the range's candidates: {merged}; found by their outline: {found} "
           f"(median {np.median(errors):.2f} px off); elsewhere: {astray}; looked for 1.6 times too large: "
           f"{oversized}")

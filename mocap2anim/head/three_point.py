@@ -192,11 +192,17 @@ def pose_approx(points_px: np.ndarray, rig: HeadRig) -> np.ndarray:
     return quat_from_euler_seed(np.degrees([alpha, beta, gamma]))
 
 
-def _faces_camera(cam: np.ndarray) -> bool:
-    """The rig's (3, 3) camera-frame points are in front of the camera, the front marker nearer than
-    the left-right midpoint (not necessarily than both: beyond 45 deg of yaw a side marker is nearer)."""
-    z = cam[:, 2]
-    return bool(np.all(z > 0) and z[2] < 0.5 * (z[0] + z[1]))
+def _faces_camera(cam: np.ndarray) -> np.ndarray:
+    """Whether the rig's (..., 3, 3) camera-frame points are in front of the camera, the front marker
+    nearer than the left-right midpoint (not necessarily than both: beyond 45 deg of yaw a side marker is
+    nearer); (...) bool."""
+    z = cam[..., 2]
+    return np.all(z > 0, axis=-1) & (z[..., 2] < 0.5 * (z[..., 0] + z[..., 1]))
+
+
+def _rig_in_camera(rig: HeadRig, R: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """(K, 3, 3) the rig's points in the camera frame for each pose (R (K, 3, 3), t (K, 3))."""
+    return np.einsum("nj,kij->kni", rig.points_m, R) + t[:, None, :]
 
 
 #: P3P solutions must reproject onto the points they were solved for within this (pixels; an exact
@@ -261,7 +267,7 @@ def p3p_many(points_px: np.ndarray, rig: HeadRig, camera: Camera
 
     def reprojection(R: np.ndarray, t: np.ndarray, triple: np.ndarray) -> np.ndarray:
         """(k,) pixels: each pose's worst reprojection of the rig onto its triple; inf behind the camera."""
-        cam = np.einsum("nj,kij->kni", rig.points_m, R) + t[:, None, :]               # (k, 3, 3)
+        cam = _rig_in_camera(rig, R, t)
         with np.errstate(divide="ignore", invalid="ignore"):
             off = np.abs(cam[..., :2] / cam[..., 2:] - seen[triple]).max(axis=(1, 2)) * f
         return np.where((cam[..., 2] > 0).all(axis=1), off, np.inf)
@@ -482,7 +488,7 @@ def rig_hypotheses(cands: Candidates, rig: HeadRig, camera: Camera, previous: np
         keep &= allowed[0, index[:, 0]] & allowed[1, index[:, 1]] & allowed[2, index[:, 2]]
     labelled = index[keep]
     R, t, triple, _ = p3p_many(xy[labelled], rig, camera)
-    cam = np.einsum("nj,kij->kni", rig.points_m, R) + t[:, None, :]               # (K, 3, 3)
+    cam = _rig_in_camera(rig, R, t)
     worn, turn = _worn(R, cam)
     # The markers' sizes agree with the depths solved.
     ratio = radius[labelled[triple]] * np.linalg.norm(cam, axis=2) / (f * R_m)     # (K, 3)
@@ -527,12 +533,10 @@ def _labellings(k: int) -> np.ndarray:
 
 def _worn(R: np.ndarray, cam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Which of the rig's poses (R (K, 3, 3), its camera-frame points (K, 3, 3)) a worn rig can take, (K,)
-    bool, and each one's turn from facing the camera in degrees (K,): every marker in front of the
-    camera, the front one nearer than the midpoint of the others, turned at most :data:`MAX_TURN_DEG`,
-    "down" within :data:`MAX_TILT_DEG` of the camera's."""
-    z = cam[..., 2]
+    bool, and each one's turn from facing the camera in degrees (K,): facing it (:func:`_faces_camera`),
+    turned at most :data:`MAX_TURN_DEG`, "down" within :data:`MAX_TILT_DEG` of the camera's."""
     turn = np.degrees(np.arccos(np.clip((np.trace(R, axis1=1, axis2=2) - 1) / 2, -1, 1)))
-    worn = ((z > 0).all(axis=1) & (z[:, 2] < 0.5 * (z[:, 0] + z[:, 1])) & (turn <= MAX_TURN_DEG)
+    worn = (_faces_camera(cam) & (turn <= MAX_TURN_DEG)
             & (R[:, 1, 1] >= math.cos(math.radians(MAX_TILT_DEG))))
     return worn, turn
 
@@ -541,7 +545,7 @@ def _has_worn_pose(pts: np.ndarray, rig: HeadRig, camera: Camera) -> bool:
     """Whether the rig has a P3P pose from (3, 2) labelled points that a worn rig can take
     (:func:`_worn`)."""
     R, t, _, _ = p3p_many(pts.reshape(1, 3, 2), rig, camera)
-    return bool(_worn(R, np.einsum("nj,kij->kni", rig.points_m, R) + t[:, None, :])[0].any())
+    return bool(_worn(R, _rig_in_camera(rig, R, t))[0].any())
 
 
 @dataclass(frozen=True, slots=True)

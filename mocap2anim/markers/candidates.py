@@ -373,12 +373,8 @@ def find_circle_near(image: np.ndarray, rng: MarkerRange, mode: str, xy_px: np.n
     if peak < CIRCLE_MIN_ALIGNMENT:
         return Candidates.empty()
 
-    def vertex(a: float, b: float, c: float) -> float:
-        den = a - 2 * b + c
-        return float(np.clip(0.5 * (a - c) / den, -0.5, 0.5)) if den < 0 else 0.0
-
-    dx = vertex(*alignment[py, px - 1:px + 2]) if 0 < px < size - 1 else 0.0
-    dy = vertex(*alignment[py - 1:py + 2, px]) if 0 < py < size - 1 else 0.0
+    dx = _peak_offset(*alignment[py, px - 1:px + 2]) if 0 < px < size - 1 else 0.0
+    dy = _peak_offset(*alignment[py - 1:py + 2, px]) if 0 < py < size - 1 else 0.0
     centre = np.array([x0 + m - s + px + dx, y0 + m - s + py + dy])
     vivid, contrast = _disc_contrast(image, rng, mode, centre, radius)
     score = peak * (vivid + max(contrast, 0.0)) / 2.0
@@ -406,6 +402,12 @@ def _circle_alignments(channel: np.ndarray, r: float, m: int, s: int, within: np
             total += magnitude[oy:oy + size, ox:ox + size]
         yield k * r, np.where(within, np.abs(along) / np.maximum(total, 1e-3), 0.0)
 
+
+def _peak_offset(a: float, b: float, c: float) -> float:
+    """Where the parabola through three equally spaced samples (``b`` the largest) peaks, off the middle
+    one, within half a step (0 where they do not curve down)."""
+    den = a - 2 * b + c
+    return float(np.clip(0.5 * (a - c) / den, -0.5, 0.5)) if den < 0 else 0.0
 
 def _disc_contrast(image: np.ndarray, rng: MarkerRange, mode: str, centre: np.ndarray,
                    radius: float) -> tuple[float, float]:
@@ -464,11 +466,7 @@ def edge_radii(vivid: _Vividness, centres: np.ndarray, radius: np.ndarray) -> np
         j = int(np.argmax(fall))
         if fall[j] <= 0:
             continue
-        offset = 0.0
-        if 0 < j < len(fall) - 1:
-            den = fall[j - 1] - 2 * fall[j] + fall[j + 1]
-            if den < 0:
-                offset = float(np.clip(0.5 * (fall[j - 1] - fall[j + 1]) / den, -0.5, 0.5))
+        offset = _peak_offset(fall[j - 1], fall[j], fall[j + 1]) if 0 < j < len(fall) - 1 else 0.0
         edge = j + 2 + offset
         if float(r0) / EDGE_REACH <= edge <= EDGE_REACH * float(r0):
             out[k] = edge
