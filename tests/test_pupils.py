@@ -297,6 +297,7 @@ def test_a_chunk_that_starts_in_a_blink_on_a_turned_head_tracks_like_the_whole_t
         with monkeypatch.context() as m:                   # without the take's calibration: worse
             m.setattr(tracking, "_calibrate_on_the_first_frames", lambda *a: None)
             alone = track(video, options, progress=False, frames=(start, 120)).pupils
-        # Measured 0.81 from frame 66 (the eyes, searched again 8 frames after the blink, are found) and
-        # 0 from frame 70; with the calibration 1.0 from both.
-        assert _demo_pupil_hits(alone, start, truth, rows) <= reference - 0.15, start
+        # Measured 0.85 from frame 66 (the eyes, searched again 8 frames after the blink, are found; 0.81
+        # while Haar's looks near the face took faces 0.8-1.25 times its size) and 0 from frame 70; with
+        # the calibration 1.0 from both.
+        assert _demo_pupil_hits(alone, start, truth, rows) <= reference - 0.1, start
