@@ -106,9 +106,10 @@ BAND_EYE_MASK = (0.55, 0.3)
 #: one blink is missed).
 HAAR_EVERY = 2
 NEAR_PAD, NEAR_SIZE = 0.35, (0.87, 1.15)
-#: ... and only every HAAR_EVERY_STILL frames while the followed eyes have moved less than STILL_OF_FACE
-#: of the box's width since the last look (a face held still: Haar would find the box it has).
-HAAR_EVERY_STILL, STILL_OF_FACE = 8, 0.02
+#: ... and only every HAAR_EVERY_STILL frames while each followed eye has moved less than STILL_OF_FACE
+#: of the box's width since the last look (a face held still: Haar would find the box it has; every 8th
+#: frame, the bench's still portrait: 10 % slower, the same pupils to the last bit).
+HAAR_EVERY_STILL, STILL_OF_FACE = 16, 0.02
 #: When no face is found in a frame, every ROLLED_SEARCH_EVERY such frames the frame is also searched
 #: turned by these angles (degrees, in the picture's plane: a head tilted 16-45 deg to one side), for a
 #: face the cascade finds at least ROLLED_MIN_NEIGHBOURS times over.
@@ -730,7 +731,7 @@ class PupilTracker:
         self._recent_whites: deque[float] = deque(maxlen=RECENT_WHITES)   # the last open frames' whites
         self._acquiring = True                           # this frame's eye boxes come from find_eye_pair
         self._box_eyes: np.ndarray | None = None         # the eyes' mean when the face box was last moved
-        self._last_look: tuple[int, np.ndarray | None] | None = None   # frame and eyes of the last near look
+        self._last_look: tuple[int, np.ndarray | None] | None = None   # frame and eyes (2, 2) of the last near look
         self._misses = 0
 
     def _start_over(self) -> None:
@@ -763,13 +764,15 @@ class PupilTracker:
         return True
 
     def _held_still(self) -> bool:
-        """Whether the followed eyes have stayed where they were at the last look near the box, and that
-        look was less than :data:`HAAR_EVERY_STILL` frames ago."""
+        """Whether each followed eye has stayed where it was at the last look near the box, and that look
+        was less than :data:`HAAR_EVERY_STILL` frames ago (each eye, not their middle: a face that comes
+        nearer or leans keeps its middle and grows, which the next look must see while it is within
+        :data:`NEAR_SIZE`)."""
         if self._box is None or self._carried is None or self._last_look is None:
             return False
         frame, eyes = self._last_look
         return (eyes is not None and self._frame - frame < HAAR_EVERY_STILL
-                and float(np.abs(self._carried.mean(axis=0) - eyes).max()) < STILL_OF_FACE * self._box[2])
+                and float(np.abs(self._carried - eyes).max()) < STILL_OF_FACE * self._box[2])
 
     def _larger_face(self, grey: np.ndarray) -> np.ndarray | None:
         """A face :data:`LARGER_FACE_SIZE` times the box's size around it that holds the box's centre and
@@ -806,7 +809,7 @@ class PupilTracker:
                 and self._box_follows_eyes()):
             return self._box            # between two looks (Haar costs 1-4 ms a look)
         if self._box is not None:
-            self._last_look = (self._frame, None if self._carried is None else self._carried.mean(axis=0))
+            self._last_look = (self._frame, None if self._carried is None else self._carried.copy())
             x, y, w, h = self._box
             pad = NEAR_PAD * w
             x0, y0 = int(max(0, x - pad)), int(max(0, y - pad))
