@@ -183,6 +183,30 @@ def test_followed_eyes_that_came_together_on_one_eye_or_the_bridge_are_found_aga
             assert max(errors) <= 0.07, errors
 
 
+def test_a_face_that_comes_nearer_keeps_its_gaze(faces):
+    """The astronaut's portrait, the gaze held, zoomed about her eyes from 0.75 to 1.15 of its size over a
+    second (a performer leaning in): her pupils stay on her pupils and her own gaze (the tracker's, which
+    a take without a head pose keys) stays near neutral. Measured in pixels, the offsets of the pupils from
+    the face grew with the face and read as the eyes turning aside, to 46 deg (and 90 once the box was
+    found again); in the face's own size, within 9 deg yaw and 6 deg pitch (what is left: the anchor's
+    template, made at neutral size)."""
+    image, left, right = faces[0]
+    mid = (left + right) / 2
+    tracker, errors, gaze = PupilTracker(), [], []
+    for s in np.concatenate([np.full(10, 0.75), np.linspace(0.75, 1.15, 30)]):
+        M = cv2.getRotationMatrix2D((float(mid[0]), float(mid[1])), 0.0, float(s))
+        frame = cv2.warpAffine(image, M, image.shape[1::-1], flags=cv2.INTER_AREA,
+                               borderMode=cv2.BORDER_REFLECT)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            r = tracker(frame)
+        errors.append(normalised_error(r, M[:, :2] @ left + M[:, 2], M[:, :2] @ right + M[:, 2]))
+        gaze += [r.gaze_left_deg, r.gaze_right_deg]
+    gaze = np.abs(np.array(gaze))
+    assert max(errors) <= 0.05, errors
+    assert np.isfinite(gaze).all() and gaze[:, 0].max() <= 12 and gaze[:, 1].max() <= 9, gaze.max(axis=0)
+
+
 def test_photos_without_a_face_report_no_pupils_not_even_turned():
     """Photographs with no face (a cup of coffee, a cat, text, a micrograph): the cascade finds "faces"
     in them once they are turned by 25 deg (5-11 overlapping detections where a real face has 22-44),

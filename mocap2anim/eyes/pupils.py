@@ -731,7 +731,7 @@ class PupilTracker:
         self._recent_whites: deque[float] = deque(maxlen=RECENT_WHITES)   # the last open frames' whites
         self._acquiring = True                           # this frame's eye boxes come from find_eye_pair
         self._box_eyes: np.ndarray | None = None         # the eyes' mean when the face box was last moved
-        self._last_look: tuple[int, np.ndarray | None] | None = None   # frame and eyes (2, 2) of the last near look
+        self._last_look: tuple[int, np.ndarray | None] | None = None   # frame, eyes (2, 2): last near look
         self._misses = 0
 
     def _start_over(self) -> None:
@@ -749,6 +749,9 @@ class PupilTracker:
         self._conf_ref: list[float] | None = None
         self._widths: list[float] = []
         self._neutral_width: float | None = None
+        self._separations: list[float] = []              # the pupils' distance apart, neutral frames
+        self._neutral_separation: float | None = None
+        self._scale = 1.0                                 # the face's size over its neutral size
         self._patch: np.ndarray | None = None           # brows and nose bridge, from the first frame
         self._patch_origin: np.ndarray | None = None
         self._anchor_rels: list[np.ndarray] = []           # the anchor in face-box units, neutral frames
@@ -1209,20 +1212,33 @@ class PupilTracker:
         through an eyeball of radius :data:`EYEBALL_RADIUS_OF_FACE` face widths."""
         radius = EYEBALL_RADIUS_OF_FACE * (self._neutral_width or face[2])
         offsets = np.stack([left_px - anchor, right_px - anchor])        # (2, 2) pixels
+        separation = float(np.linalg.norm(left_px - right_px))
         if self._neutral_offset is None:
             if np.isfinite(offsets).all():
                 self._neutral.append(offsets)
                 self._openness.append(openness)
                 self._confidences.append(confidence)
                 self._widths.append(face[2])
+                self._separations.append(separation)
             if len(self._neutral) >= self.neutral_frames:
                 self._neutral_offset = np.median(np.array(self._neutral), axis=0)
                 self._open_ref = list(np.median(np.array(self._openness), axis=0))
                 self._conf_ref = list(np.median(np.array(self._confidences), axis=0))
                 self._neutral_width = float(np.median(self._widths))
+                self._neutral_separation = float(np.median(self._separations))
             reference = np.median(np.array(self._neutral), axis=0) if self._neutral else offsets
         else:
             reference = self._neutral_offset
+            if np.isfinite(separation) and self._neutral_separation:
+                # The face nearer or farther than at neutral: its offsets in pixels grow or shrink with it
+                # (a performer leaning in by a third read as the eyes turning 30-90 deg aside). Measured
+                # in the face's own size, by the pupils' separation, which also takes out most of a
+                # turned head's foreshortening across (conjugate gaze keeps it; the little vergence
+                # there is goes with it). Up and down it overstates a turned head's offsets by a
+                # little (1 / cos(yaw)); the face box, which a turn leaves as it is, jitters by more (a
+                # still portrait's pitch error 1.5 -> 3.0 deg). An eye lost keeps the last frame's scale.
+                self._scale = separation / self._neutral_separation
+            offsets = offsets / self._scale
         d = (offsets - reference) / radius
         # Image x right is the subject's left: yaw (to the subject's left) follows +x; pitch down, +y.
         angles = np.rad2deg(np.arcsin(np.clip(d, -1, 1)))
