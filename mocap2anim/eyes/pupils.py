@@ -98,13 +98,15 @@ BAND_SIZE = (0.7, 0.6, 0.4)
 BAND_SEARCH, BAND_MIN_SCORE = 0.4, 0.6
 #: The part of the band left out around each eye (half width, half height, eye widths).
 BAND_EYE_MASK = (0.55, 0.3)
-#: While the eyes are followed, Haar looks for the face near its box every this many frames, in the box
+#: While the eyes are followed, Haar looks for the face near its box every this many frames (the eye boxes
+#: follow the eyes themselves, the box moves with them between looks; every second frame: the demo 13 %
+#: slower, the rendered turn and small face a frame or two fewer), in the box
 #: grown by NEAR_PAD of its width on each side, for faces NEAR_SIZE times its width: the same face a few
 #: frames on, not any face (a look's cost is the windows that overlap the face, through most of the
 #: cascade's stages: 0.8-1.25 took 2.9 ms a look at 320x240 and let the box creep 6 % larger over 8 s of
 #: a still face, where it missed two of six blinks; 0.87-1.15 takes 1.8 ms, the box holds its size and
 #: one blink is missed).
-HAAR_EVERY = 2
+HAAR_EVERY = 4
 NEAR_PAD, NEAR_SIZE = 0.35, (0.87, 1.15)
 #: ... and only every HAAR_EVERY_STILL frames while each followed eye has moved less than STILL_OF_FACE
 #: of the box's width since the last look (a face held still: Haar would find the box it has; every 8th
