@@ -413,26 +413,6 @@ def test_a_marker_on_a_surface_of_its_own_hue_and_vividness_is_found_by_its_outl
 
 
 @pytest.mark.slow
-def test_a_marker_that_barely_stands_out_by_colour_is_believed_for_its_round_outline(request,
-                                                                                     tmp_path_factory,
-                                                                                     monkeypatch):
-    """Head path 17's espresso scene (JPEG 80): the right marker goes into the crema and the rig is lost;
-    when it comes out, the left one is over the saucer in the scene's brighter light and stands out from
-    its surround by 0.11-0.13, short of the 0.13 an acquisition asks after a loss (0.4 of the calibrated
-    markers' contrast), so the three were seen and not believed for 14 frames. Its shaded rim is a circle
-    that is all one edge (outline alignment 0.997; the scene's clutter candidates 0.96 at most), which now
-    counts as standing out. Measured posed 65.3 -> 88.9 %, none wrong; with no outline found anywhere, as
-    before."""
-    import mocap2anim.head.three_point as three_point
-
-    s = _scored(request, tmp_path_factory, "clutter", 72, quality=80, seed=17)
-    assert s.wrong == 0 and s.posed_rate >= 0.85, s.line()
-    monkeypatch.setattr(three_point, "outline_alignment", lambda *a, **k: 0.0)
-    without = _scored(request, tmp_path_factory, "clutter", 72, quality=80, seed=17)
-    assert without.wrong == 0 and without.posed_rate <= 0.7, without.line()
-
-
-@pytest.mark.slow
 def test_a_take_that_starts_with_a_slate_calibrates_when_the_markers_come(request, tmp_path_factory, tmp_path,
                                                                           capsys):
     """The head rig's range is calibrated from the first frames; a take that opens on a slate has no

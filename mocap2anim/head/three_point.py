@@ -38,8 +38,7 @@ import numpy as np
 from ..axes import euler_seed_from_quat, quat_angle_between, quat_from_euler_seed, quat_from_matrix
 from ..camera import Camera
 from ..errors import InputError
-from ..markers.candidates import (CIRCLE_MIN_ALIGNMENT, Candidates, find_candidate_near, find_candidates,
-                                  find_circle_near, outline_alignment)
+from ..markers.candidates import Candidates, find_candidate_near, find_candidates, find_circle_near
 from ..markers.segment import COLOUR_HUES, MarkerClass, MarkerRange, range_mask
 from .p3p import p3p_poses
 
@@ -755,32 +754,22 @@ LEAST_CONTRAST_SHARE = 0.8
 ACQUIRE_MIN_RADIUS = 0.4
 #: ...or, with a range set by hand, by this much.
 DEFAULT_ACQUIRE_CONTRAST = 0.08
-#: A marker that stands out less than that by contrast, but by at least this much, stands out by its
-#: outline when that is round (:func:`mocap2anim.markers.candidates.outline_alignment` at least
-#: ``CIRCLE_MIN_ALIGNMENT``).
-OUTLINED_MIN_CONTRAST = 0.08
 
 
 def _unambiguous(hyps: list[RigHypothesis], cands: Candidates, min_contrast: float,
                  unique: bool = True, all_three: bool = True, round_contrast: float | None = None,
-                 min_radius_px: float = 0.0, outlined=None) -> list[RigHypothesis]:
+                 min_radius_px: float = 0.0) -> list[RigHypothesis]:
     """The best hypothesis of a search over the whole frame, if it is clearly the rig (else none):
     round markers that stand out from their surround (fluorescent paint, retro-reflectors) by
-    ``min_contrast`` (``round_contrast`` for the roundest, :data:`CONFIRM_ROUNDNESS`), or by their
-    outline (``outlined``: candidate index -> bool, for those with at least
-    :data:`OUTLINED_MIN_CONTRAST`), none smaller than ``min_radius_px``, and, for a new acquisition
-    (``unique``), no rival triple of other candidates nearly as good."""
+    ``min_contrast`` (``round_contrast`` for the roundest, :data:`CONFIRM_ROUNDNESS`), none smaller than
+    ``min_radius_px``, and, for a new acquisition (``unique``), no rival triple of other candidates
+    nearly as good."""
     round_contrast = min_contrast if round_contrast is None else round_contrast
 
     def stands_out(index: np.ndarray) -> bool:
         c = cands.contrast[index]
         # Relative to what each must show: less for a round blob (a round marker against skin).
         share = c / np.where(cands.roundness[index] >= CONFIRM_ROUNDNESS, round_contrast, min_contrast)
-        if outlined is not None:
-            # A marker over a surface nearly as vivid as itself (a saucer of a near hue, brighter light)
-            # still shows its shaded rim as a circle that is all one edge; clutter does not.
-            weak = (share < 1.0) & (c >= OUTLINED_MIN_CONTRAST)
-            share = np.where([bool(w) and outlined(int(i)) for w, i in zip(weak, index)], 1.0, share)
         if all_three:
             return bool(share.min() >= 1.0)
         # Two of the three clearly; the third may sit against something as vivid as itself.
@@ -1316,7 +1305,7 @@ class ThreePointTracker:
                 decisive = by_size[1].size_cost - by_size[0].size_cost >= FUTURE_SIZE_MARGIN
                 hyps = [h for h in hyps if not _different_poses(h, by_size[0])] if (
                     decisive and self._sizes_tell(by_size[0], cands)) else []
-            hyps = self._unambiguous(hyps, cands, image)
+            hyps = self._unambiguous(hyps, cands)
             # The front marker found outside the other two (the turn carried on past a side marker
             # while they were lost), where the seed's labelling (the head turned back) fits as well:
             # only the sizes tell the two apart, and blobs on a surface of their own hue lie about
@@ -1329,7 +1318,7 @@ class ThreePointTracker:
                                                                                              "acquiring")
         # A new acquisition; after a loss it may also correct a last pose that was wrong. Markers that
         # are not all round wait for the next frame to agree (:data:`CONFIRM_ROUNDNESS`).
-        hyps = self._unambiguous(rig_hypotheses(cands, self.rig, self.camera), cands, image)
+        hyps = self._unambiguous(rig_hypotheses(cands, self.rig, self.camera), cands)
         if hyps and _mirror_between(hyps[0], self.rig, self.camera):
             hyps = []
         if not hyps:
@@ -1422,25 +1411,14 @@ class ThreePointTracker:
                     break
         return cands
 
-    def _unambiguous(self, hyps: list[RigHypothesis], cands: Candidates,
-                     image: np.ndarray | None = None) -> list[RigHypothesis]:
+    def _unambiguous(self, hyps: list[RigHypothesis], cands: Candidates) -> list[RigHypothesis]:
         # The calibration saw these markers in the take's first frames: until the first acquisition a
         # round one needs only the contrast they showed there. Later, a weak blob is likelier clutter
-        # standing in for a marker (a re-acquisition with two labels swapped passes the geometry),
-        # unless its outline is a marker's (with ``image``).
+        # standing in for a marker (a re-acquisition with two labels swapped passes the geometry).
         first = self._points is None
-        outlined = None
-        if image is not None:
-            seen: dict[int, bool] = {}
-
-            def outlined(i: int) -> bool:
-                if i not in seen:
-                    seen[i] = outline_alignment(image, self.mode, cands.xy_px[i],
-                                                float(cands.radius_px[i])) >= CIRCLE_MIN_ALIGNMENT
-                return seen[i]
         return _unambiguous(hyps, cands, self.acquire_contrast, all_three=self.acquire_all_three,
                             round_contrast=self.round_acquire_contrast if first else self.acquire_contrast,
-                            min_radius_px=self.acquire_min_radius, outlined=outlined)
+                            min_radius_px=self.acquire_min_radius)
 
     def _sizes_tell(self, hyp: RigHypothesis, cands: Candidates) -> bool:
         """Whether the markers' sizes can be believed: each stands out from its surround nearly as

@@ -19,7 +19,7 @@ import numpy as np
 
 from .segment import KERNEL, MarkerRange, opened_components, range_mask
 
-__all__ = ["Candidates", "find_candidates", "find_candidate_near", "find_circle_near", "outline_alignment"]
+__all__ = ["Candidates", "find_candidates", "find_candidate_near", "find_circle_near"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -346,42 +346,6 @@ def find_circle_near(image: np.ndarray, rng: MarkerRange, mode: str, xy_px: np.n
         One candidate (its roundness the alignment, its radius the best of :data:`CIRCLE_RADII`), or
         none.
     """
-    best = _best_circle(image, mode, xy_px, radius_px, search_px)
-    if best is None:
-        return Candidates.empty()
-    radius, alignment, origin = best
-    size = alignment.shape[0]
-    py, px = np.unravel_index(int(np.argmax(alignment)), alignment.shape)
-    peak = float(alignment[py, px])
-    if peak < CIRCLE_MIN_ALIGNMENT:
-        return Candidates.empty()
-
-    dx = _peak_offset(*alignment[py, px - 1:px + 2]) if 0 < px < size - 1 else 0.0
-    dy = _peak_offset(*alignment[py - 1:py + 2, px]) if 0 < py < size - 1 else 0.0
-    centre = origin + np.array([px + dx, py + dy])
-    vivid, contrast = _disc_contrast(image, rng, mode, centre, radius)
-    score = peak * (vivid + max(contrast, 0.0)) / 2.0
-    return Candidates(centre[None], np.array([int(round(np.pi * radius * radius))]), np.array([radius]),
-                      np.array([peak]), np.array([vivid]), np.array([contrast]), np.array([score]))
-
-
-def outline_alignment(image: np.ndarray, mode: str, xy_px: np.ndarray, radius_px: float,
-                      search_px: float = 2.0) -> float:
-    """How round an outline of about ``radius_px`` lies within ``search_px`` of ``xy_px``: the best
-    alignment :func:`find_circle_near` measures there (0 where the window leaves the picture). A
-    marker's shaded rim makes a circle that is all one edge (0.99 and more on the rendered scenes, also
-    where it barely stands out from its surround by colour); clutter of the marker's hue, 0.95 at most.
-    """
-    best = _best_circle(image, mode, xy_px, radius_px, search_px)
-    return 0.0 if best is None else float(best[1].max())
-
-
-def _best_circle(image: np.ndarray, mode: str, xy_px: np.ndarray, radius_px: float, search_px: float
-                 ) -> tuple[float, np.ndarray, np.ndarray] | None:
-    """The radius of :data:`CIRCLE_RADII` (times ``radius_px``) and picture (grey, or the saturation in
-    colour and UV modes) whose circles align best within ``search_px`` of ``xy_px``: (radius, the
-    (2 s + 1, 2 s + 1) alignments, the image place of their [0, 0]), or None where the window leaves the
-    picture."""
     H, W = image.shape[:2]
     r = max(float(radius_px), 2.0)
     s = int(np.ceil(search_px))
@@ -389,7 +353,7 @@ def _best_circle(image: np.ndarray, mode: str, xy_px: np.ndarray, radius_px: flo
     cx, cy = int(round(float(xy_px[0]))), int(round(float(xy_px[1])))
     x0, y0 = cx - m, cy - m
     if x0 < 0 or y0 < 0 or cx + m + 1 > W or cy + m + 1 > H:
-        return None
+        return Candidates.empty()
     win = image[y0:cy + m + 1, x0:cx + m + 1]
     channels = [cv2.cvtColor(win, cv2.COLOR_BGR2GRAY) if win.ndim == 3 else win]
     if win.ndim == 3 and mode != "intensity":
@@ -402,7 +366,20 @@ def _best_circle(image: np.ndarray, mode: str, xy_px: np.ndarray, radius_px: flo
             if best is None or alignment.max() > best[1].max():
                 best = (radius, alignment)
     assert best is not None
-    return best[0], best[1], np.array([x0 + m - s, y0 + m - s], np.float64)
+    radius, alignment = best
+    size = 2 * s + 1
+    py, px = np.unravel_index(int(np.argmax(alignment)), alignment.shape)
+    peak = float(alignment[py, px])
+    if peak < CIRCLE_MIN_ALIGNMENT:
+        return Candidates.empty()
+
+    dx = _peak_offset(*alignment[py, px - 1:px + 2]) if 0 < px < size - 1 else 0.0
+    dy = _peak_offset(*alignment[py - 1:py + 2, px]) if 0 < py < size - 1 else 0.0
+    centre = np.array([x0 + m - s + px + dx, y0 + m - s + py + dy])
+    vivid, contrast = _disc_contrast(image, rng, mode, centre, radius)
+    score = peak * (vivid + max(contrast, 0.0)) / 2.0
+    return Candidates(centre[None], np.array([int(round(np.pi * radius * radius))]), np.array([radius]),
+                      np.array([peak]), np.array([vivid]), np.array([contrast]), np.array([score]))
 
 
 def _circle_alignments(channel: np.ndarray, r: float, m: int, s: int, within: np.ndarray):
