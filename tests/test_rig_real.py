@@ -17,7 +17,7 @@ import pytest
 
 from mocap2anim.axes import quat_angle_between
 import synth_slate
-from rig_eval import score_rig
+from rig_eval import score_rig, warm_up_as_track_does
 from synth_rig_scenes import CONDITIONS, render_rig_clip
 
 FRAMES = 72
@@ -311,17 +311,18 @@ def test_an_acquisition_confirmed_by_the_next_frame_is_posed_in_the_take_and_the
 @pytest.mark.slow
 def test_frames_lost_forwards_are_found_by_following_the_rig_backwards(request, tmp_path_factory, tmp_path,
                                                                        monkeypatch):
-    """The espresso scene on head path 5: a stretch after the cup (the right marker merged with the
-    crema, found again only once it has left it) is lost forwards; followed backwards from the first two
-    posed frames after it, it is posed, close to the truth, in the take as in the debug overlay. (Path
-    11's stretch is no longer lost forwards: the markers on the crema are found by their outline.)"""
+    """The espresso scene on head path 23: its first 8 frames are lost forwards (no triple stands out
+    as the rig there, so the calibration took frames 11-20 and the first acquisition is confirmed at
+    frame 9); followed backwards from the first two posed frames, they are posed, close to the truth, in
+    the take as in the debug overlay. (Paths 11 and 5 had stretches lost forwards mid-take, a marker
+    merged with the crema; their markers on the crema are now found by their outline.)"""
     import mocap2anim.head.three_point as three_point
 
-    clip, frames = _clip_and_frames(_cache(request, tmp_path_factory), "clutter", FRAMES, seed=5)
+    clip, frames = _clip_and_frames(_cache(request, tmp_path_factory), "clutter", FRAMES, seed=23)
 
     def poses():
         tracker = three_point.ThreePointTracker(clip.camera)
-        tracker.warm_up(frames[:tracker.warmup_frames])
+        warm_up_as_track_does(tracker, frames)        # its first 10 frames show no rig in most of them
         return three_point.follow(tracker, frames)
 
     both = poses()
@@ -333,7 +334,7 @@ def test_frames_lost_forwards_are_found_by_following_the_rig_backwards(request, 
     angle = np.rad2deg([float(quat_angle_between(both[k].quat_wxyz, clip.quat_wxyz[k])) for k in gained])
     print(f"posed forwards {sum(p.found for p in forwards)}, with the backward pass {found.sum()} of "
           f"{len(frames)}; found again: {gained.tolist()}, {angle.round(2).tolist()} deg off")
-    assert len(gained) >= 8 and angle.max() < 1.0         # measured: 8 frames, at most 0.70 deg
+    assert len(gained) >= 8 and angle.max() < 1.0         # measured: 8 frames, at most 0.55 deg
     assert all(both[k].reason == "tracked backwards" for k in gained)
     head, rows = _track_as_a_user_does(clip, frames, tmp_path)
     np.testing.assert_array_equal(head.valid, found)
