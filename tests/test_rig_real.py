@@ -145,6 +145,9 @@ def test_accuracy_against_3d_truth(scores):
         s = scores[condition]["markers3"]
         assert np.all(s.median_deg <= MEDIAN_DEG), s.line()
         assert np.all(s.p95_deg <= P95_DEG), s.line()
+        # Measured 1.06 deg at worst (the hand); a weak outline taken anywhere near a prediction (an orange
+        # ball's arc over the front marker, 11 px off it) had put a frame of the orange ball 3.7 deg off.
+        assert s.max_angle_deg <= 2.5, s.line()
     # The seed's approximation picks the same triples; its error is its own model's (yaw worst).
     approx = scores["easy"]["markers3-approx"]
     assert approx.median_deg[1] > 5 * scores["easy"]["markers3"].median_deg[1]
@@ -200,7 +203,9 @@ def test_clutter_does_not_stand_in_for_a_marker_the_frame_after_an_acquisition(r
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("seed, quality, measured", [(13, 80, 0.62), (17, 40, 0.66)])  # were 0.61, 0.53
+#: Measured with weaker outlines taken near a good prediction (0.965); at 0.975 everywhere: 0.62, 0.66 and
+#: 0.65 (before that 0.61, 0.53).
+@pytest.mark.parametrize("seed, quality, measured", [(13, 80, 1.0), (17, 40, 0.847), (17, 80, 0.917)])
 def test_markers_over_the_crema_are_not_believed_for_their_size_or_place(request, tmp_path_factory, seed,
                                                                           quality, measured):
     """The espresso scene on two more head paths. Seed 13: the front marker crossed the left one over
@@ -208,7 +213,8 @@ def test_markers_over_the_crema_are_not_believed_for_their_size_or_place(request
     their rim) chose the mirror labelling, the turn carried on through the merge: 2 frames 60-75 deg
     off. The sizes of blobs that stand out from their surround less than the calibrated markers did no
     longer choose that. Seed 17 (at JPEG 40): the left marker hidden in the crema, a blob of crema 23 px
-    from its prediction, no more vivid than its surround, was followed (7 deg off)."""
+    from its prediction, no more vivid than its surround, was followed (7 deg off); at JPEG 80 its right
+    and front markers pass wholly inside the crema, found there by their outline."""
     s = _scored(request, tmp_path_factory, "clutter", 72, quality=quality, seed=seed)
     assert s.wrong == 0 and s.posed_rate >= measured - 0.05, s.line()
 

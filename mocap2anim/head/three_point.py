@@ -38,7 +38,8 @@ import numpy as np
 from ..axes import euler_seed_from_quat, quat_angle_between, quat_from_euler_seed, quat_from_matrix
 from ..camera import Camera
 from ..errors import InputError
-from ..markers.candidates import Candidates, find_candidate_near, find_candidates, find_circle_near
+from ..markers.candidates import (CIRCLE_SURE_ALIGNMENT, Candidates, find_candidate_near, find_candidates,
+                                  find_circle_near)
 from ..markers.segment import COLOUR_HUES, MarkerClass, MarkerRange, range_mask
 from .p3p import p3p_poses
 
@@ -362,6 +363,9 @@ FILL_IN_GAP = 2
 #: ...and the blob found there is at least this round (a marker half on a white rim and half on crema
 #: measures 0.5-0.75; the ragged blobs of clutter that a looser fill-in drifted onto, 0.35-0.4).
 FILL_IN_ROUNDNESS = 0.5
+#: An outline that lines up less than ``CIRCLE_SURE_ALIGNMENT`` (a marker wholly inside a surface of its
+#: hue) is the marker only within this many of its radii of its prediction.
+WEAK_OUTLINE_REACH = 0.5
 #: While tracking, the markers' sizes against their solved depths may spread this much (:data:`SIZE_SPREAD`
 #: for acquisitions) when each blob is centred where predicted (:data:`TRACK_CENTRED`, plus a pixel):
 #: blur and partial cover change a blob's size, the prediction vouches for its place.
@@ -1406,7 +1410,9 @@ class ThreePointTracker:
             for find in (find_candidate_near, find_circle_near)[int(v > FILL_IN_SPEED * r):]:
                 local = find(image, rng, self.mode, xy, float(r), max(float(r), 4.0))
                 if (len(local) and abs(math.log(float(local.radius_px[0]) / r)) < TRACK_SIZE_LOG
-                        and local.roundness[0] >= FILL_IN_ROUNDNESS):
+                        and local.roundness[0] >= FILL_IN_ROUNDNESS
+                        and (find is not find_circle_near or local.roundness[0] >= CIRCLE_SURE_ALIGNMENT
+                             or np.linalg.norm(local.xy_px[0] - xy) <= WEAK_OUTLINE_REACH * r)):
                     cands = cands.joined(local)
                     break
         return cands

@@ -307,10 +307,11 @@ def find_candidate_near(image: np.ndarray, rng: MarkerRange, mode: str, xy_px: n
 #: :func:`find_circle_near` samples a circle at this many angles, tries these radii (times the expected
 #: one), and takes a centre whose circle's gradients line up to at least this share (a sphere's outline
 #: on the rendered espresso scenes: 0.98-1.0, a sphere wholly inside the crema 0.955-0.985; the best
-#: place elsewhere within its radius: 0.95-0.97). 0.975 lost the crema's markers on a third of such
-#: frames; at 0.965 the rig's geometry, sizes and continuity still refuse every place elsewhere that
-#: passes (no frame posed wrong on the rendered scenes).
+#: place elsewhere within its radius: 0.95-0.97). Below CIRCLE_SURE_ALIGNMENT the caller must know the
+#: place well (:data:`mocap2anim.head.three_point.WEAK_OUTLINE_REACH`): at 0.965 everywhere, an orange
+#: ball's arc over a marker 11 px off it put one frame 3.7 deg off.
 CIRCLE_ANGLES, CIRCLE_RADII, CIRCLE_MIN_ALIGNMENT = 32, (0.85, 1.0, 1.15), 0.965
+CIRCLE_SURE_ALIGNMENT = 0.975
 
 
 def find_circle_near(image: np.ndarray, rng: MarkerRange, mode: str, xy_px: np.ndarray, radius_px: float,
