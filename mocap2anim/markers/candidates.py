@@ -328,8 +328,10 @@ def find_circle_near(image: np.ndarray, rng: MarkerRange, mode: str, xy_px: np.n
     of :data:`CIRCLE_RADII`, the gradients at :data:`CIRCLE_ANGLES` points of the circle are projected
     on its outward normal: the share of their magnitude that points the same way along the normal (1
     for an outline that is all one edge, either way round) is the place's alignment; the best of both
-    pictures, to a fraction of a pixel, must reach :data:`CIRCLE_MIN_ALIGNMENT` (the saturation's
-    outline finds 24 of path 5's 35 crema markers where the grey's finds 17, none elsewhere).
+    pictures, to a fraction of a pixel, must reach :data:`CIRCLE_MIN_ALIGNMENT` (at 0.975, the
+    saturation's outline finds 24 of path 5's 35 crema markers where the grey's finds 17, none
+    elsewhere); the candidate's roundness is that alignment, for the caller to ask more
+    (:data:`CIRCLE_SURE_ALIGNMENT`) where it knows the place less well.
 
     Parameters
     ----------
