@@ -751,8 +751,7 @@ class PupilTracker:
         self._conf_ref: list[float] | None = None
         self._widths: list[float] = []
         self._neutral_width: float | None = None
-        self._separations: list[float] = []              # the pupils' distance apart, neutral frames
-        self._neutral_separation: float | None = None
+        self._neutral_separation: float | None = None    # the pupils' distance apart at neutral
         self._scale = 1.0                                 # the face's size over its neutral size
         self._patch: np.ndarray | None = None           # brows and nose bridge, from the first frame
         self._patch_origin: np.ndarray | None = None
@@ -1214,23 +1213,24 @@ class PupilTracker:
         through an eyeball of radius :data:`EYEBALL_RADIUS_OF_FACE` face widths."""
         radius = EYEBALL_RADIUS_OF_FACE * (self._neutral_width or face[2])
         offsets = np.stack([left_px - anchor, right_px - anchor])        # (2, 2) pixels
-        separation = float(np.linalg.norm(left_px - right_px))
         if self._neutral_offset is None:
             if np.isfinite(offsets).all():
                 self._neutral.append(offsets)
                 self._openness.append(openness)
                 self._confidences.append(confidence)
                 self._widths.append(face[2])
-                self._separations.append(separation)
             if len(self._neutral) >= self.neutral_frames:
-                self._neutral_offset = np.median(np.array(self._neutral), axis=0)
+                neutral = np.array(self._neutral)                           # (n, 2, 2)
+                self._neutral_offset = np.median(neutral, axis=0)
                 self._open_ref = list(np.median(np.array(self._openness), axis=0))
                 self._conf_ref = list(np.median(np.array(self._confidences), axis=0))
                 self._neutral_width = float(np.median(self._widths))
-                self._neutral_separation = float(np.median(self._separations))
+                self._neutral_separation = float(np.median(np.linalg.norm(neutral[:, 0] - neutral[:, 1],
+                                                                          axis=1)))
             reference = np.median(np.array(self._neutral), axis=0) if self._neutral else offsets
         else:
             reference = self._neutral_offset
+            separation = float(np.linalg.norm(offsets[0] - offsets[1]))  # the pupils' distance apart
             if np.isfinite(separation) and self._neutral_separation:
                 # The face nearer or farther than at neutral: its offsets in pixels grow or shrink with it
                 # (a performer leaning in by a third read as the eyes turning 30-90 deg aside). Measured
