@@ -38,8 +38,7 @@ import numpy as np
 from ..axes import euler_seed_from_quat, quat_angle_between, quat_from_euler_seed, quat_from_matrix
 from ..camera import Camera
 from ..errors import InputError
-from ..markers.candidates import (CIRCLE_SURE_ALIGNMENT, Candidates, find_candidate_near, find_candidates,
-                                  find_circle_near)
+from ..markers.candidates import Candidates, find_candidate_near, find_candidates, find_circle_near
 from ..markers.segment import COLOUR_HUES, MarkerClass, MarkerRange, range_mask
 from .p3p import p3p_poses
 
@@ -363,8 +362,8 @@ FILL_IN_GAP = 2
 #: ...and the blob found there is at least this round (a marker half on a white rim and half on crema
 #: measures 0.5-0.75; the ragged blobs of clutter that a looser fill-in drifted onto, 0.35-0.4).
 FILL_IN_ROUNDNESS = 0.5
-#: An outline that lines up less than ``CIRCLE_SURE_ALIGNMENT`` (a marker wholly inside a surface of its
-#: hue) is the marker only within this many of its radii of its prediction.
+#: An outline that lines up less than ``candidates.CIRCLE_SURE_ALIGNMENT`` (a marker wholly inside a
+#: surface of its hue) is the marker only within this many of its radii of its prediction.
 WEAK_OUTLINE_REACH = 0.5
 #: While tracking, the markers' sizes against their solved depths may spread this much (:data:`SIZE_SPREAD`
 #: for acquisitions) when each blob is centred where predicted (:data:`TRACK_CENTRED`, plus a pixel):
@@ -1407,12 +1406,13 @@ class ThreePointTracker:
             # round outline.
             # A fast marker is predicted too loosely for the first within its radius (the brightest blob
             # there need not be it); the second asks for a circle of its size.
-            for find in (find_candidate_near, find_circle_near)[int(v > FILL_IN_SPEED * r):]:
-                local = find(image, rng, self.mode, xy, float(r), max(float(r), 4.0))
+            finders = (lambda: find_candidate_near(image, rng, self.mode, xy, float(r), max(float(r), 4.0)),
+                       lambda: find_circle_near(image, rng, self.mode, xy, float(r), max(float(r), 4.0),
+                                                weak_within_px=WEAK_OUTLINE_REACH * float(r)))
+            for find in finders[int(v > FILL_IN_SPEED * r):]:
+                local = find()
                 if (len(local) and abs(math.log(float(local.radius_px[0]) / r)) < TRACK_SIZE_LOG
-                        and local.roundness[0] >= FILL_IN_ROUNDNESS
-                        and (find is not find_circle_near or local.roundness[0] >= CIRCLE_SURE_ALIGNMENT
-                             or np.linalg.norm(local.xy_px[0] - xy) <= WEAK_OUTLINE_REACH * r)):
+                        and local.roundness[0] >= FILL_IN_ROUNDNESS):
                     cands = cands.joined(local)
                     break
         return cands

@@ -307,15 +307,15 @@ def find_candidate_near(image: np.ndarray, rng: MarkerRange, mode: str, xy_px: n
 #: :func:`find_circle_near` samples a circle at this many angles, tries these radii (times the expected
 #: one), and takes a centre whose circle's gradients line up to at least this share (a sphere's outline
 #: on the rendered espresso scenes: 0.98-1.0, a sphere wholly inside the crema 0.955-0.985; the best
-#: place elsewhere within its radius: 0.95-0.97). Below CIRCLE_SURE_ALIGNMENT the caller must know the
-#: place well (:data:`mocap2anim.head.three_point.WEAK_OUTLINE_REACH`): at 0.965 everywhere, an orange
-#: ball's arc over a marker 11 px off it put one frame 3.7 deg off.
+#: place elsewhere within its radius: 0.95-0.97). Below CIRCLE_SURE_ALIGNMENT only near the expected place
+#: (``weak_within_px``, for a caller that knows it well): at 0.965 everywhere, an orange ball's arc over
+#: a marker 11 px off it put one frame 3.7 deg off.
 CIRCLE_ANGLES, CIRCLE_RADII, CIRCLE_MIN_ALIGNMENT = 32, (0.85, 1.0, 1.15), 0.965
 CIRCLE_SURE_ALIGNMENT = 0.975
 
 
 def find_circle_near(image: np.ndarray, rng: MarkerRange, mode: str, xy_px: np.ndarray, radius_px: float,
-                     search_px: float) -> Candidates:
+                     search_px: float, weak_within_px: float = 0.0) -> Candidates:
     """The round outline of about ``radius_px`` nearest in shape to a circle within ``search_px`` of
     ``xy_px``: at most one candidate, found by its edge rather than by its colour.
 
@@ -328,10 +328,9 @@ def find_circle_near(image: np.ndarray, rng: MarkerRange, mode: str, xy_px: np.n
     of :data:`CIRCLE_RADII`, the gradients at :data:`CIRCLE_ANGLES` points of the circle are projected
     on its outward normal: the share of their magnitude that points the same way along the normal (1
     for an outline that is all one edge, either way round) is the place's alignment; the best of both
-    pictures, to a fraction of a pixel, must reach :data:`CIRCLE_MIN_ALIGNMENT` (at 0.975, the
-    saturation's outline finds 24 of path 5's 35 crema markers where the grey's finds 17, none
-    elsewhere); the candidate's roundness is that alignment, for the caller to ask more
-    (:data:`CIRCLE_SURE_ALIGNMENT`) where it knows the place less well.
+    pictures, to a fraction of a pixel, must reach :data:`CIRCLE_SURE_ALIGNMENT` (the saturation's
+    outline finds 24 of path 5's 35 crema markers where the grey's finds 17, none elsewhere), or
+    :data:`CIRCLE_MIN_ALIGNMENT` within ``weak_within_px`` of ``xy_px``.
 
     Parameters
     ----------
@@ -345,6 +344,9 @@ def find_circle_near(image: np.ndarray, rng: MarkerRange, mode: str, xy_px: np.n
         Its expected radius.
     search_px : float
         How far from ``xy_px`` its centre may be.
+    weak_within_px : float
+        How far from ``xy_px`` an outline that lines up less than :data:`CIRCLE_SURE_ALIGNMENT` may be
+        taken (default 0: nowhere).
 
     Returns
     -------
@@ -382,6 +384,8 @@ def find_circle_near(image: np.ndarray, rng: MarkerRange, mode: str, xy_px: np.n
     dx = _peak_offset(*alignment[py, px - 1:px + 2]) if 0 < px < size - 1 else 0.0
     dy = _peak_offset(*alignment[py - 1:py + 2, px]) if 0 < py < size - 1 else 0.0
     centre = np.array([x0 + m - s + px + dx, y0 + m - s + py + dy])
+    if peak < CIRCLE_SURE_ALIGNMENT and np.linalg.norm(centre - xy_px) > weak_within_px:
+        return Candidates.empty()
     vivid, contrast = _disc_contrast(image, rng, mode, centre, radius)
     score = peak * (vivid + max(contrast, 0.0)) / 2.0
     return Candidates(centre[None], np.array([int(round(np.pi * radius * radius))]), np.array([radius]),
@@ -414,6 +418,7 @@ def _peak_offset(a: float, b: float, c: float) -> float:
     one, within half a step (0 where they do not curve down)."""
     den = a - 2 * b + c
     return float(np.clip(0.5 * (a - c) / den, -0.5, 0.5)) if den < 0 else 0.0
+
 
 def _disc_contrast(image: np.ndarray, rng: MarkerRange, mode: str, centre: np.ndarray,
                    radius: float) -> tuple[float, float]:
