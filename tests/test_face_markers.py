@@ -12,7 +12,7 @@ import pytest
 from mocap2anim.cli import main
 from mocap2anim.errors import InputError
 from mocap2anim.frames import write_video
-from mocap2anim.markers.face_tracker import FaceMarkerTracker, label_first_frame
+from mocap2anim.markers.face_tracker import FaceMarkerTracker, fit_similarity, label_first_frame
 from mocap2anim.markers.layout import load_layout
 from mocap2anim.take import load_take
 from mocap2anim.timeline import OutputGrid, ResampleOptions, resample_scalars
@@ -72,6 +72,30 @@ def test_occlusions_are_bridged_within_2_px(tracked):
     err = np.linalg.norm(out - clip.truth_px, axis=2)[clip.hidden]
     assert measured.reshape(T, N, 2)[..., 0][clip.hidden].all()
     assert err.max() < 2.0, err.max()
+
+
+def test_similarity_fit_is_the_least_squares_one():
+    """A known similarity is recovered exactly; under noise, and for a mirrored set no proper similarity
+    can fit, no rotation, scale or shift near the fitted one fits better (the fit is the least-squares
+    optimum, checked against a brute search around it rather than a second closed form)."""
+    rng = np.random.default_rng(4)
+    src = rng.normal(size=(11, 2))
+    th = 2.5
+    R = np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]])
+    scale, R_fit, t = fit_similarity(src, 3.0 * src @ R.T + [5.0, -2.0])
+    assert scale == pytest.approx(3.0) and np.allclose(R_fit, R) and np.allclose(t, [5.0, -2.0])
+
+    def cost(s, angle, shift, dst):
+        Ra = np.array([[np.cos(angle), -np.sin(angle)], [np.sin(angle), np.cos(angle)]])
+        return float(((s * src @ Ra.T + shift - dst) ** 2).sum())
+
+    for dst in (3.0 * src @ R.T + rng.normal(scale=0.3, size=src.shape), src * [1.0, -1.0]):
+        s, R_fit, t = fit_similarity(src, dst)
+        angle = float(np.arctan2(R_fit[1, 0], R_fit[0, 0]))
+        assert np.isclose(np.linalg.det(R_fit), 1.0)
+        best = cost(s, angle, t, dst)
+        for ds, da, dx, dy in rng.normal(scale=0.02, size=(300, 4)):
+            assert cost(s + ds, angle + da, t + [dx, dy], dst) >= best - 1e-9
 
 
 def test_first_frame_labelling_survives_clutter_and_rotation():

@@ -140,6 +140,11 @@ def _cascade(name: str = "haarcascade_frontalface_default.xml"):
 
 #: Haar's scale step, and the smallest face looked for in a whole frame (pixels).
 HAAR_SCALE_FACTOR, HAAR_MIN_FACE_PX = 1.1, 40
+#: A search of the whole frame without a face to follow looks first for faces at least this share of the
+#: frame's height, and takes them without looking for smaller ones when one of them has this much
+#: :func:`_face_evidence` (two eyes where eyes belong: real faces 0.8-2.3, median 2.1): the windows of
+#: small faces are most of a search's cost (at 640x480, 99 ms for faces from 40 px, 37 from 80 px).
+LARGE_FACE_OF_HEIGHT, SURE_FACE_EVIDENCE = 1 / 6, 1.5
 
 
 def detect_faces(grey: np.ndarray, min_size: int = HAAR_MIN_FACE_PX,
@@ -357,16 +362,17 @@ def _eye_prior(roi: np.ndarray, pattern: np.ndarray) -> np.ndarray:
     return prior
 
 
-def find_eye_pair(grey: np.ndarray, face: np.ndarray, eye_w: float,
-                  candidates: int = 4) -> list[tuple[int, int, int, int]]:
+def find_eye_pair(grey: np.ndarray, face: np.ndarray, eye_w: float, candidates: int = 4,
+                  seen: np.ndarray | None = None) -> list[tuple[int, int, int, int]]:
     """Both eye boxes at once (image-left first): the best few iris candidates in each half of the eye
     band (those the eye cascade also sees as eyes weighed up), then the pair that is most like two eyes
     of one face (level, about 0.38 of the box apart and seldom wider, about centred) times their own
-    evidence. One eye alone can lose to a brow or a shadow; the two together rarely do."""
+    evidence. One eye alone can lose to a brow or a shadow; the two together rarely do. ``seen``: the
+    eyes :func:`eyes_by_cascade` finds in ``face``, (K, 3), when already looked for."""
     pw, ph = max(8, int(round(eye_w))), max(4, int(round(eye_w / 2)))
     pattern = cv2.resize(EYE_PATTERN, (pw, ph), interpolation=cv2.INTER_AREA).astype(np.float32)
     found = []
-    seen = eyes_by_cascade(grey, face)
+    seen = eyes_by_cascade(grey, face) if seen is None else seen
     for x, y, w, h in eye_regions(face):
         x0, y0 = max(x, 0), max(y, 0)
         roi = grey[y0:y + h, x0:x + w].astype(np.float32)
@@ -701,6 +707,8 @@ class PupilTracker:
         self._roll = 0.0              # the frame is turned by this (degrees) for the face followed
         self._faceless = 0            # frames in a row without a face
         self._width_hint: float | None = None
+        # The eyes the eye cascade found in this frame's face boxes, by box (see _evidence).
+        self._eyes_in_boxes: dict[tuple, np.ndarray] = {}
         self._start_over()
 
     @property
@@ -803,6 +811,7 @@ class PupilTracker:
 
     def _face(self, grey: np.ndarray) -> np.ndarray | None:
         self._frame += 1
+        self._eyes_in_boxes = {}
         if self._box is not None and self._frame % LARGER_FACE_EVERY == 0:
             larger = self._larger_face(grey)
             if larger is not None:
@@ -838,7 +847,7 @@ class PupilTracker:
         if self._box is None and self._skips_whole_search(self._faceless):
             return None         # long without a face: the whole frame is searched every few frames
         self.haar_full += 1
-        detected = detect_faces(grey)
+        detected = self._whole_frame_faces(grey)
         if not len(detected):
             self._box = None
             return None
@@ -865,12 +874,38 @@ class PupilTracker:
             # Else the largest of those whose eye bands look about as much like two eyes as the best
             # one's: a patterned background holds eye-like pairs as well as a face does, rarely as large
             # as the performer's.
-            evidence = [_face_evidence(grey, f) for f in faces]
+            evidence = [self._evidence(grey, f) for f in faces]
             close = [f for f, e in zip(faces, evidence) if e >= max(evidence) - FACE_EVIDENCE_TIE]
             faces = [max(close, key=lambda f: float(f[2] * f[3]))]
         self._box = faces[0].astype(np.float64)
         self._misses = 0
         return self._box
+
+    def _evidence(self, grey: np.ndarray, face: np.ndarray) -> float:
+        """:func:`_face_evidence` of a box of this frame, the eyes the cascade finds in it kept for the
+        eye search should the box be chosen (the eye cascade is 40-50 ms on a 255 px face)."""
+        key = tuple(face)
+        if key not in self._eyes_in_boxes:
+            self._eyes_in_boxes[key] = eyes_by_cascade(grey, face)
+        return _face_evidence(grey, face, self._eyes_in_boxes[key])
+
+    def _whole_frame_faces(self, grey: np.ndarray) -> np.ndarray:
+        """The faces (K, 4) of a search of the whole frame, largest first: about the last face's size
+        while one is followed (the only ones :meth:`_face` would keep); else, unless the frames before
+        were searched without a face, first those at least :data:`LARGE_FACE_OF_HEIGHT` of the frame's
+        height, taken alone when one of them has :data:`SURE_FACE_EVIDENCE` (the cascade's small
+        windows are most of a search's cost); else all (a search split by size groups the cascade's
+        windows differently where the two meet: a face at the limit is lost)."""
+        if self._box is not None:
+            w = float(self._box[2])
+            return detect_faces(grey, min_size=max(HAAR_MIN_FACE_PX, int(FACE_SIZE_CHANGE[0] * w)),
+                                max_size=int(FACE_SIZE_CHANGE[1] * w) + 1)
+        large = int(LARGE_FACE_OF_HEIGHT * grey.shape[0])
+        if large > HAAR_MIN_FACE_PX and self._faceless == 0:
+            faces = detect_faces(grey, min_size=large)
+            if any(self._evidence(grey, f) >= SURE_FACE_EVIDENCE for f in faces):
+                return faces
+        return detect_faces(grey)
 
     def _eye_boxes(self, grey: np.ndarray, face: np.ndarray) -> tuple[list[tuple[int, int, int, int]], bool]:
         """The two eye boxes (image-left eye first), each centred on the iris that
@@ -888,7 +923,7 @@ class PupilTracker:
         self._acquiring = not following and not self.seed_method
         self._expected = last if following else None
         if self._acquiring:
-            return find_eye_pair(grey, face, eye_w), False
+            return find_eye_pair(grey, face, eye_w, seen=self._eyes_in_boxes.get(tuple(face))), False
         if (following and self._band_found and self._conf_ref is not None
                 and float(np.abs(self._eye_velocity).max()) <= QUICK_MAX_SPEED * eye_w):
             assert last is not None
@@ -1289,11 +1324,13 @@ def _eyes_score(grey: np.ndarray, face: np.ndarray) -> float:
     return total
 
 
-def _face_evidence(grey: np.ndarray, face: np.ndarray) -> float:
+def _face_evidence(grey: np.ndarray, face: np.ndarray, seen: np.ndarray | None = None) -> float:
     """How much a face box holds a face: :func:`_eyes_score` and, for each of up to two eyes the eye
-    cascade finds in it, :data:`EYE_CASCADE_FACE_WEIGHT` (a chin, a collar or a patterned background that
-    Haar takes for a face has eye-like patches where the eyes belong, but rarely eyes)."""
-    return _eyes_score(grey, face) + EYE_CASCADE_FACE_WEIGHT * min(len(eyes_by_cascade(grey, face)), 2)
+    cascade finds in it (``seen``, (K, 3), when already looked for), :data:`EYE_CASCADE_FACE_WEIGHT` (a
+    chin, a collar or a patterned background that Haar takes for a face has eye-like patches where the
+    eyes belong, but rarely eyes)."""
+    seen = eyes_by_cascade(grey, face) if seen is None else seen
+    return _eyes_score(grey, face) + EYE_CASCADE_FACE_WEIGHT * min(len(seen), 2)
 
 
 def _parabola(v: np.ndarray) -> float:

@@ -56,21 +56,36 @@ class FaceMarkers:
     visible: np.ndarray
 
 
+_AS_COMPLEX = np.array([1.0, 1.0j])
+
+
+def _similarity_z(src: np.ndarray, dst: np.ndarray) -> tuple[complex, complex]:
+    """The least-squares similarity ``dst ~ z src + t`` of (K, 2) point pairs as points of the complex
+    plane: (z, t), z = 0 where ``src``'s points all coincide."""
+    zs, zd = src @ _AS_COMPLEX, dst @ _AS_COMPLEX
+    ms, md = zs.mean(), zd.mean()
+    a = zs - ms
+    var = float(np.vdot(a, a).real)
+    z = complex(np.vdot(a, zd - md)) / var if var > 0 else 0j
+    return z, complex(md - z * ms)
+
+
 def fit_similarity(src: np.ndarray, dst: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
-    """Least-squares similarity ``dst ~ s R src + t`` (Umeyama) for (K, 2) point pairs, K >= 2.
+    """Least-squares similarity ``dst ~ s R src + t`` (a proper rotation) for (K, 2) point pairs, K >= 2.
+
+    Solved in the complex plane (:func:`_similarity_z`: with ``a``, ``b`` the centred points,
+    ``z = sum(conj(a) b) / sum(|a|^2)``), which in two dimensions is Umeyama's SVD solution without the
+    SVD (the check against the layout runs every frame).
 
     Returns
     -------
     scale, R (2, 2), t (2,)
+        scale 0 and R the identity where ``src``'s points all coincide.
     """
-    mu_s, mu_d = src.mean(axis=0), dst.mean(axis=0)
-    a, b = src - mu_s, dst - mu_d
-    U, S, Vt = np.linalg.svd(b.T @ a / len(src))
-    D = np.diag([1.0, np.sign(np.linalg.det(U @ Vt))])
-    R = U @ D @ Vt
-    var = (a ** 2).sum() / len(src)
-    scale = float(np.trace(np.diag(S) @ D) / var) if var > 0 else 1.0
-    return scale, R, mu_d - scale * R @ mu_s
+    z, t = _similarity_z(src, dst)
+    scale = abs(z)
+    c, s = (z.real / scale, z.imag / scale) if scale > 0 else (1.0, 0.0)
+    return scale, np.array([[c, -s], [s, c]]), np.array([t.real, t.imag])
 
 
 def label_first_frame(layout_xy: np.ndarray, colours: list[str], detections: dict[str, np.ndarray],
@@ -130,11 +145,12 @@ def layout_residual(layout_xy: np.ndarray, xy: np.ndarray) -> float:
     ok = np.isfinite(xy).all(axis=1)
     if ok.sum() < 3:
         return float("inf")
-    scale, R, t = fit_similarity(layout_xy[ok], xy[ok])
-    if not scale > 0:
+    src, dst = layout_xy[ok], xy[ok]
+    z, t = _similarity_z(src, dst)
+    if not abs(z) > 0:
         return float("inf")
-    miss = layout_xy[ok] @ (scale * R).T + t - xy[ok]
-    return float(np.sqrt((miss ** 2).sum(axis=1).mean()) / scale)
+    miss = z * (src @ _AS_COMPLEX) + t - dst @ _AS_COMPLEX
+    return float(np.sqrt(np.mean(miss.real ** 2 + miss.imag ** 2)) / abs(z))
 
 
 class PointFilters:
