@@ -269,6 +269,22 @@ def turn(n: int = 42, yaw_deg: float = 40.0) -> Performance:
     return Performance(t, rot, pos, {s: np.zeros(n) for s in SHAPES}, gaze, closure)
 
 
+#: Head poses (yaw, pitch, roll, degrees) turned 30-41 deg, rolled and pitched, to both sides: the far eye
+#: near the head's outline, the near one where a face box found on the turned head has its middle.
+TURNED_POSES = ((34, 20, 11), (39, 21, 13), (41, 19, 15), (41, 15, 15), (39, 10, 16), (34, 3, 15),
+                (-34, -13, -5), (-39, -7, -8), (-41, 0, -10), (-41, 7, -12), (-39, 13, -14), (-34, 17, -15))
+
+
+def turned_poses() -> Performance:
+    """One frame for each of :data:`TURNED_POSES`, eyes open and ahead, face neutral: each frame is a take
+    (or a batch chunk) that starts on a turned head."""
+    n = len(TURNED_POSES)
+    rot = np.array(TURNED_POSES, float)
+    pos = np.column_stack([np.zeros(n), np.full(n, HEAD_DISTANCE_M), np.zeros(n)])
+    return Performance(np.arange(n) / FPS, rot, pos, {s: np.zeros(n) for s in SHAPES}, np.zeros((n, 2)),
+                       np.zeros(n))
+
+
 def sway_rotation(t: np.ndarray) -> np.ndarray:
     """The sway's true head rotation at any times (F,), OpenCV camera axes, (F, 3, 3)."""
     yaw = SWAY_YAW_DEG * np.sin(2 * np.pi * np.asarray(t) / SWAY_PERIOD_S)

@@ -22,6 +22,7 @@ from mocap2anim.animation import animation_from_take  # noqa: E402
 from mocap2anim.axes import (matrix_from_quat, quat_angle_between, quat_conjugate,
                              quat_from_matrix,  # noqa: E402
                              quat_multiply, rotation_camera_to_blender)
+from mocap2anim.frames import open_frames  # noqa: E402
 from mocap2anim.track import TrackOptions, track  # noqa: E402
 
 
@@ -277,6 +278,43 @@ def test_pupils_follow_a_fast_turn_to_40_degrees_and_a_blink_there(turning):
     shut, open_ = np.array(clip.truth["blink"]), np.array(clip.truth["eyes_open"])
     found = take.pupils.blink
     assert np.sum(found & shut) == shut.sum() and not np.any(found & open_), (found, shut)
+
+
+def test_a_take_that_starts_on_a_turned_head_pairs_the_near_eye_with_its_partner(request):
+    """Fresh trackers, each on one frame of the head turned 39-41 deg, rolled 15-16 deg that way (takes
+    that start there): Haar's box holds the near eye in its middle, where a centred box has the nose,
+    and the eye cascade finds that eye alone. The halves of the eye band paired it with the temple or
+    cheek (the near eye 0.32 off, or the far eye 0.65-0.66); the pair is now that eye and its partner
+    beside it (:func:`_pair_around_one_eye`). Where it still breaks: the far eye at the head's outline
+    is found 0.46-0.5 off on two of the three."""
+    from mocap2anim.eyes import pupils
+
+    clip = render3d.cached_clip(request.config.cache.mkdir("render3d"), "turned-poses",
+                                make=render3d.turned_poses, markers=False, tag=False)
+    with open_frames(clip.video) as src:
+        frames = [f.image for f in src]
+    left, right = _truth(clip, "pupils_left_px"), _truth(clip, "pupils_right_px")
+    paired = []
+    real = pupils._pair_around_one_eye
+
+    def spy(*args):
+        paired.append(real(*args))
+        return paired[-1]
+
+    near, both = [], []
+    for i in (2, 3, 4):
+        paired.clear()
+        with warnings.catch_warnings(), pytest.MonkeyPatch.context() as mp:
+            warnings.simplefilter("ignore")
+            mp.setattr(pupils, "_pair_around_one_eye", spy)
+            r = pupils.PupilTracker()(frames[i])
+        assert paired and paired[0] is not None, i          # the case this test is about
+        es = np.linalg.norm(left[i] - right[i])
+        e_near = np.linalg.norm(r.right_px - right[i]) / es  # the subject's right eye, nearer the camera
+        e_far = np.linalg.norm(r.left_px - left[i]) / es
+        near.append(e_near <= 0.05)
+        both.append(max(e_near, e_far) <= 0.05)
+    assert all(near) and any(both), (near, both)
 
 
 def test_pupils_on_a_stylised_cg_character(request):

@@ -200,6 +200,11 @@ EYE_CASCADE_BONUS, EYE_CASCADE_REACH = 4.0, 0.25
 CASCADE_PAIR_SEPARATION, CASCADE_PAIR_REACH = (0.15, 0.45), 0.375
 #: Two of its eyes whose centres are within this of the wider one's width are the same eye.
 CASCADE_SAME_EYE = 0.6
+#: The one eye the eye cascade finds, within OFF_CENTRE_EYE of the face box's width of its middle, is
+#: where a centred box has the nose: the box is off a turned head's face, which holds the near eye in
+#: its middle and the far one at its edge. The pair is then that eye and its partner PARTNER_REACH of
+#: the box's width to either side (:func:`_pair_around_one_eye`), not the halves of the eye band.
+OFF_CENTRE_EYE, PARTNER_REACH = 0.1, (0.2, 0.5)
 #: Each eye the eye cascade finds in a face box adds this to the box's evidence when several boxes are
 #: found at first (:func:`_face_evidence`; the eye band's pattern correlations sum to about 1-1.4).
 EYE_CASCADE_FACE_WEIGHT = 0.5
@@ -389,6 +394,9 @@ def find_eye_pair(grey: np.ndarray, face: np.ndarray, eye_w: float, candidates: 
         found.append([(x0 + px, y0 + py, sc) for px, py, sc in peaks])
     fx, fw = float(face[0]), float(face[2])
     by_cascade = _pair_at_cascade_eyes(seen, found[0] + found[1], fw)
+    groups = _cascade_eye_groups(seen)
+    if by_cascade is None and len(groups) == 1 and abs(groups[0][0][0] - fx - fw / 2) <= OFF_CENTRE_EYE * fw:
+        by_cascade = _pair_around_one_eye(grey, groups[0][0], fw, pattern)
     if by_cascade is not None:
         return [(int(round(cx - pw / 2)), int(round(cy - ph / 2)), pw, ph) for cx, cy in by_cascade]
     best, pair = -1.0, ((0.0, 0.0), (0.0, 0.0))
@@ -416,16 +424,7 @@ def _pair_at_cascade_eyes(seen: np.ndarray, candidates: list[tuple[float, float,
     The halves of the eye band assume the face box is centred on the face; Haar's box on a turned head
     is not, and both eyes can lie in one half, the other holding the temple, hair or a glasses hinge (on
     two of dlib's group-photo faces the near eye was paired with a glasses hinge, or the far eye lost)."""
-    # The cascade often finds one eye twice (with its brow, or its lower lid): a group of detections
-    # each within CASCADE_SAME_EYE of another's width is one eye.
-    groups: list[list[tuple[float, float, float]]] = []
-    for x, y, w in sorted(map(tuple, seen.tolist()), key=lambda e: -e[2]):
-        same = [g for g in groups if any(np.hypot(x - gx, y - gy) <= CASCADE_SAME_EYE * max(w, gw)
-                                         for gx, gy, gw in g)]
-        if same:
-            same[0].append((x, y, w))
-        else:
-            groups.append([(x, y, w)])
+    groups = _cascade_eye_groups(seen)
     if len(groups) != 2:
         return None
     groups.sort(key=lambda g: float(np.mean([e[0] for e in g])))
@@ -442,6 +441,60 @@ def _pair_at_cascade_eyes(seen: np.ndarray, candidates: list[tuple[float, float,
             if rx > lx and score > best:
                 best, pair = score, ((lx, ly), (rx, ry))
     return pair
+
+
+def _cascade_eye_groups(seen: np.ndarray) -> list[list[tuple[float, float, float]]]:
+    """The eyes the eye cascade found, (K, 3) (x, y, width), as groups of its detections: it often
+    finds one eye twice (with its brow, or its lower lid), and detections each within
+    CASCADE_SAME_EYE of another's width are one eye. Widest first."""
+    groups: list[list[tuple[float, float, float]]] = []
+    for x, y, w in sorted(map(tuple, seen.tolist()), key=lambda e: -e[2]):
+        same = [g for g in groups if any(np.hypot(x - gx, y - gy) <= CASCADE_SAME_EYE * max(w, gw)
+                                         for gx, gy, gw in g)]
+        if same:
+            same[0].append((x, y, w))
+        else:
+            groups.append([(x, y, w)])
+    return groups
+
+
+def _pair_around_one_eye(grey: np.ndarray, eye: tuple[float, float, float], face_w: float,
+                         pattern: np.ndarray) -> tuple[tuple[float, float], tuple[float, float]] | None:
+    """The eye pair (image-left first) around the one eye (x, y, width) the eye cascade found: its iris
+    in a window of its width, and the best iris candidate :data:`PARTNER_REACH` of the face box's width
+    to either side of it, weighed by how level the two are; None where a window leaves the picture
+    too far to hold an eye. Not limited to the face box: on a turned head the box holds the near eye
+    in its middle and the far one at its edge."""
+    H, W = grey.shape[:2]
+    ph, pw = pattern.shape
+
+    def irises(x0: float, x1: float, y0: float, y1: float, count: int) -> list[tuple[float, float, float]]:
+        """The best ``count`` (>= 2) iris candidates (x, y, score) in a window of ``grey``, best first."""
+        xa, xb, ya, yb = int(max(x0, 0)), int(min(x1, W)), int(max(y0, 0)), int(min(y1, H))
+        if xb - xa < pw or yb - ya < ph:
+            return []
+        roi = grey[ya:yb, xa:xb].astype(np.float32)
+        peaks = eye_centre_by_gradients(roi, GRADIENT_WIDTH, _eye_prior(roi, pattern), candidates=count,
+                                        surround=True)
+        return [(xa + px, ya + py, score) for px, py, score in peaks]
+
+    cx, cy, cw = eye
+    own = irises(cx - cw / 2, cx + cw / 2, cy - cw / 3, cy + cw / 3, 2)
+    if not own:
+        return None
+    ax, ay, _ = own[0]
+    lo, hi = PARTNER_REACH[0] * face_w, PARTNER_REACH[1] * face_w
+    level = PAIR_LEVEL_SIGMA * face_w
+    best, partner = -1.0, None
+    for side in (-1.0, 1.0):
+        x0, x1 = sorted((ax + side * lo, ax + side * hi))
+        for bx, by, score in irises(x0 - pw / 2, x1 + pw / 2, ay - level - ph / 2, ay + level + ph / 2, 4):
+            score *= float(np.exp(-0.5 * ((by - ay) / level) ** 2))
+            if lo <= abs(bx - ax) <= hi and score > best:
+                best, partner = score, (bx, by)
+    if partner is None:
+        return None
+    return ((ax, ay), partner) if ax < partner[0] else (partner, (ax, ay))
 
 
 def eyes_by_cascade(grey: np.ndarray, face: np.ndarray) -> np.ndarray:
