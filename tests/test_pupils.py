@@ -183,17 +183,22 @@ def test_followed_eyes_that_came_together_on_one_eye_or_the_bridge_are_found_aga
             assert max(errors) <= 0.07, errors
 
 
-def test_a_face_that_comes_nearer_keeps_its_gaze(faces):
+@pytest.mark.parametrize("zoom, limits", [((0.75, 1.15), (6, 5)), ((0.6, 1.3), (8, 10))])
+def test_a_face_that_comes_nearer_keeps_its_gaze(faces, zoom, limits):
     """The astronaut's portrait, the gaze held, zoomed about her eyes from 0.75 to 1.15 of its size over a
-    second (a performer leaning in): her pupils stay on her pupils and her own gaze (the tracker's, which
-    a take without a head pose keys) stays near neutral. Measured in pixels, the offsets of the pupils from
-    the face grew with the face and read as the eyes turning aside, to 46 deg (and 90 once the box was
-    found again); in the face's own size, within 9 deg yaw and 6 deg pitch (what is left: the anchor's
-    template, made at neutral size)."""
+    second (a performer leaning in), or from 0.6 to 1.3: her pupils stay on her pupils and her own gaze
+    (the tracker's, which a take without a head pose keys) stays near neutral, and the face box grows
+    with her face. Measured in pixels, the offsets of the pupils from the face grew with the face and
+    read as the eyes turning aside, to 46 deg (and 90 once the box was found again); in the face's own
+    size, 11.4 deg yaw and 6.1 pitch at worst, and on the faster zoom the box kept its size until Haar's
+    look for a larger face started the tracker over (box 0.57 of the face's size, gaze 17 deg). Now the
+    box takes the size found when the eyes too say the face came nearer, and the anchor's patch is
+    matched at the face's size: measured 4.9 / 3.6 and 5.4 / 8.2 deg, the box at least 0.70."""
     image, left, right = faces[0]
     mid = (left + right) / 2
-    tracker, errors, gaze = PupilTracker(), [], []
-    for s in np.concatenate([np.full(10, 0.75), np.linspace(0.75, 1.15, 30)]):
+    tracker, errors, gaze, sizes = PupilTracker(), [], [], []
+    scales = np.concatenate([np.full(10, zoom[0]), np.linspace(*zoom, 30)])
+    for s in scales:
         M = cv2.getRotationMatrix2D((float(mid[0]), float(mid[1])), 0.0, float(s))
         frame = cv2.warpAffine(image, M, image.shape[1::-1], flags=cv2.INTER_AREA,
                                borderMode=cv2.BORDER_REFLECT)
@@ -202,9 +207,13 @@ def test_a_face_that_comes_nearer_keeps_its_gaze(faces):
             r = tracker(frame)
         errors.append(normalised_error(r, M[:, :2] @ left + M[:, 2], M[:, :2] @ right + M[:, 2]))
         gaze += [r.gaze_left_deg, r.gaze_right_deg]
+        sizes.append(r.face[2] / s)
     gaze = np.abs(np.array(gaze))
     assert max(errors) <= 0.05, errors
-    assert np.isfinite(gaze).all() and gaze[:, 0].max() <= 12 and gaze[:, 1].max() <= 9, gaze.max(axis=0)
+    assert np.isfinite(gaze).all() and gaze[:, 0].max() <= limits[0] and gaze[:, 1].max() <= limits[1], \
+        gaze.max(axis=0)
+    sizes = np.array(sizes) / np.mean(sizes[:10])
+    assert sizes.min() >= 0.65, sizes
 
 
 def test_photos_without_a_face_report_no_pupils_not_even_turned():

@@ -108,6 +108,11 @@ BAND_EYE_MASK = (0.55, 0.3)
 #: one blink is missed).
 HAAR_EVERY = 4
 NEAR_PAD, NEAR_SIZE = 0.35, (0.87, 1.15)
+#: Eyes this much farther apart than at the last look near the box (a share; a turning head brings them
+#: closer, and a small face's pupils jitter by a few per cent) are a face that came nearer: the look
+#: allows for that much more and the box takes the size found when it is this much larger too. The
+#: anchor's patch is matched at the face's size when it differs from the neutral's by this much.
+FACE_ZOOM_SEEN = 0.1
 #: ... and only every HAAR_EVERY_STILL frames while each followed eye has moved less than STILL_OF_FACE
 #: of the box's width since the last look (a face held still: Haar would find the box it has; every 8th
 #: frame, the bench's still portrait: 10 % slower, the same pupils to the last bit).
@@ -828,6 +833,15 @@ class PupilTracker:
         self._box_eyes = self._carried.mean(axis=0)
         return True
 
+    def _eyes_spread_since(self, look: tuple[int, np.ndarray | None] | None) -> float:
+        """How many times farther apart the followed eyes are now than at ``look`` (the frame and eyes of
+        a look near the box); 1 when either is unknown."""
+        if look is None or look[1] is None or self._carried is None:
+            return 1.0
+        then = float(np.linalg.norm(look[1][1] - look[1][0]))
+        now = float(np.linalg.norm(self._carried[1] - self._carried[0]))
+        return now / then if then > 0 and now > 0 else 1.0
+
     def _held_still(self) -> bool:
         """Whether each followed eye has stayed where it was at the last look near the box, and that look
         was less than :data:`HAAR_EVERY_STILL` frames ago (each eye, not their middle: a face that comes
@@ -875,6 +889,10 @@ class PupilTracker:
                 and self._box_follows_eyes()):
             return self._box            # between two looks (Haar costs 1-4 ms a look)
         if self._box is not None:
+            # The eyes much farther apart than at the last look: the face came nearer, and may have
+            # outgrown the sizes a look allows for.
+            grown = self._eyes_spread_since(self._last_look)
+            nearer = grown if grown > 1.0 + FACE_ZOOM_SEEN else 1.0
             self._last_look = (self._frame, None if self._carried is None else self._carried.copy())
             x, y, w, h = self._box
             pad = NEAR_PAD * w
@@ -882,10 +900,14 @@ class PupilTracker:
             x1, y1 = int(min(grey.shape[1], x + w + pad)), int(min(grey.shape[0], y + h + pad))
             self.haar_local += 1
             near = detect_faces(grey[y0:y1, x0:x1], min_size=int(NEAR_SIZE[0] * w),
-                                max_size=int(NEAR_SIZE[1] * w) + 1)
+                                max_size=int(NEAR_SIZE[1] * w * nearer) + 1)
             if len(near):
                 f = near[0].astype(np.float64) + [x0, y0, 0, 0]
-                self._box = 0.6 * self._box + 0.4 * f           # the box jitters by a pixel or two
+                # The box jitters by a pixel or two, and Haar's size by its scale step: smoothed, unless
+                # the face came nearer and was found larger (smoothed, a face coming nearer outgrew the
+                # box, which then missed it in the looks that followed).
+                outgrown = nearer > 1.0 and f[2] > (1.0 + FACE_ZOOM_SEEN) * w
+                self._box = f if outgrown else 0.6 * self._box + 0.4 * f
                 self._misses = 0
                 self._box_eyes = None if self._carried is None else self._carried.mean(axis=0)
                 return self._box
@@ -1267,19 +1289,26 @@ class PupilTracker:
         bridge between the eyes, found by template matching with a sub-pixel peak. The Haar box alone
         jitters by a pixel or two, which is several degrees of gaze."""
         x, y, w, h = face
-        pw, ph = int(0.34 * w), int(0.22 * w)
         cx, cy = x + w / 2, y + 0.3 * h
         if self._patch is None:
+            pw, ph = int(0.34 * w), int(0.22 * w)
             x0, y0 = int(round(cx - pw / 2)), int(round(cy - ph / 2))
             self._patch = grey[y0:y0 + ph, x0:x0 + pw].astype(np.float32).copy()
             self._patch_origin = np.array([x0 + pw / 2, y0 + ph / 2])
             return self._patch_origin.copy()
+        patch = self._patch
+        if abs(self._scale - 1.0) > FACE_ZOOM_SEEN:
+            # The face nearer or farther than when the patch was cut (the pupils' separation says how
+            # much): the patch at the face's size, its middle still the same point of the face.
+            size = (max(4, round(patch.shape[1] * self._scale)), max(4, round(patch.shape[0] * self._scale)))
+            patch = cv2.resize(patch, size, interpolation=cv2.INTER_AREA)
+        ph, pw = patch.shape
         m = int(0.12 * w) + 2
         x0, y0 = int(round(cx - pw / 2)) - m, int(round(cy - ph / 2)) - m
         win = grey[max(y0, 0):y0 + ph + 2 * m, max(x0, 0):x0 + pw + 2 * m].astype(np.float32)
         if win.shape[0] <= ph or win.shape[1] <= pw:
             return np.array([cx, cy])
-        best, mx, my, score, ox, oy = _best_match(win, self._patch)
+        best, mx, my, score, ox, oy = _best_match(win, patch)
         if best < ANCHOR_MIN_SCORE:
             # The patch no longer looks like itself (a turn, a roll, a hand): place the anchor by the
             # face box instead, where it sat relative to the box while the pose was neutral.
