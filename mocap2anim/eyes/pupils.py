@@ -113,6 +113,9 @@ NEAR_PAD, NEAR_SIZE = 0.35, (0.87, 1.15)
 #: allows for that much more and the box takes the size found when it is this much larger too. The
 #: anchor's patch is matched at the face's size when it differs from the neutral's by this much.
 FACE_ZOOM_SEEN = 0.1
+#: The face's size (its pupils' separation over the neutral one: the gaze's scale and the eye boxes')
+#: changes by at most this share a frame (a face coming twice as near in a second: 2.7 %).
+FACE_SCALE_STEP = 0.04
 #: ... and only every HAAR_EVERY_STILL frames while each followed eye has moved less than STILL_OF_FACE
 #: of the box's width since the last look (a face held still: Haar would find the box it has; every 8th
 #: frame, the bench's still portrait: 10 % slower, the same pupils to the last bit).
@@ -1013,9 +1016,11 @@ class PupilTracker:
         return faceless >= FACELESS_FRAMES and bool(faceless % FACELESS_SEARCH_EVERY)
 
     def _eye_width(self, face: np.ndarray) -> float:
-        """An eye's width (pixels): :data:`EYE_WIDTH_OF_FACE` of the performer's neutral face width once
-        known, else of this face box's."""
-        return EYE_WIDTH_OF_FACE * float(self._neutral_width or face[2])
+        """An eye's width (pixels): :data:`EYE_WIDTH_OF_FACE` of the performer's neutral face width at the
+        face's present size (:attr:`_scale`) once known, else of this face box's."""
+        if self._neutral_width:
+            return EYE_WIDTH_OF_FACE * self._neutral_width * self._scale
+        return EYE_WIDTH_OF_FACE * float(face[2])
 
     def _searched_boxes(self, grey: np.ndarray, face: np.ndarray, last: np.ndarray | None,
                         following: bool) -> list[tuple[int, int, int, int]]:
@@ -1356,7 +1361,11 @@ class PupilTracker:
                 # there is goes with it). Up and down it overstates a turned head's offsets by a
                 # little (1 / cos(yaw)); the face box, which a turn leaves as it is, jitters by more (a
                 # still portrait's pitch error 1.5 -> 3.0 deg). An eye lost keeps the last frame's scale.
-                self._scale = separation / self._neutral_separation
+                # By at most FACE_SCALE_STEP a frame: a face comes nearer by a few per cent a frame; a
+                # pupil taken from a glasses frame moves the pair apart by a quarter at once.
+                self._scale = float(np.clip(separation / self._neutral_separation,
+                                            self._scale * (1.0 - FACE_SCALE_STEP),
+                                            self._scale * (1.0 + FACE_SCALE_STEP)))
             offsets = offsets / self._scale
         d = (offsets - reference) / radius
         # Image x right is the subject's left: yaw (to the subject's left) follows +x; pitch down, +y.
