@@ -787,6 +787,7 @@ class PupilTracker:
         self._forget_following()
         self._width_hint = self._neutral_width
         self._hint_frames = 0
+        self._scale_measured = False        # the face's size is measured afresh, not followed
 
     def _forget_following(self) -> None:
         self._box: np.ndarray | None = None            # smoothed face box (x, y, w, h)
@@ -822,6 +823,7 @@ class PupilTracker:
         self._neutral_width: float | None = None
         self._neutral_separation: float | None = None    # the pupils' distance apart at neutral
         self._scale = 1.0                                 # the face's size over its neutral size
+        self._scale_measured = False                      # whether _scale was measured (then followed)
         self._patch: np.ndarray | None = None           # brows and nose bridge, from the first frame
         self._patch_origin: np.ndarray | None = None
         self._anchor_rels: list[np.ndarray] = []           # the anchor in face-box units, neutral frames
@@ -1363,9 +1365,10 @@ class PupilTracker:
                 # still portrait's pitch error 1.5 -> 3.0 deg). An eye lost keeps the last frame's scale.
                 # By at most FACE_SCALE_STEP a frame: a face comes nearer by a few per cent a frame; a
                 # pupil taken from a glasses frame moves the pair apart by a quarter at once.
+                step = FACE_SCALE_STEP if self._scale_measured else np.inf
                 self._scale = float(np.clip(separation / self._neutral_separation,
-                                            self._scale * (1.0 - FACE_SCALE_STEP),
-                                            self._scale * (1.0 + FACE_SCALE_STEP)))
+                                            self._scale * (1.0 - step), self._scale * (1.0 + step)))
+                self._scale_measured = True
             offsets = offsets / self._scale
         d = (offsets - reference) / radius
         # Image x right is the subject's left: yaw (to the subject's left) follows +x; pitch down, +y.
