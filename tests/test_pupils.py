@@ -141,6 +141,43 @@ def test_a_turned_head_whose_face_box_holds_both_eyes_in_one_half_keeps_both():
     assert normalised_error(PupilTracker()(crop), left, right) <= 0.05
 
 
+def test_the_first_search_stops_at_a_large_face_with_eyes_and_looks_further_without_one(monkeypatch):
+    """A take's first frame: Haar looks first for faces a sixth of the frame's height or more (its small
+    windows are most of a search: 99 ms from 40 px at 640x480, 37 from 80) and, finding the demo's
+    performer there with two eyes where eyes belong, not for smaller ones; the face is the one the whole
+    search finds. A frame without a large face (the same frame, her face painted over in grey) is
+    searched for smaller faces too."""
+    from mocap2anim.demo import find_repo_dir
+    from mocap2anim.eyes import pupils
+    from mocap2anim.frames import open_frames
+
+    with open_frames(find_repo_dir("examples/demo") / "demo.mp4") as src:
+        frame = next(iter(src)).image
+    grey = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
+    whole = pupils.detect_faces(grey)
+    sizes = []
+    real = pupils.detect_faces
+
+    def spy(grey, min_size=pupils.HAAR_MIN_FACE_PX, max_size=None):
+        sizes.append(min_size)
+        return real(grey, min_size, max_size)
+
+    monkeypatch.setattr(pupils, "detect_faces", spy)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        r = PupilTracker()(frame)
+    assert sizes == [frame.shape[0] // 6], sizes
+    assert np.allclose(r.face, whole[0]), (r.face, whole)
+    x, y, w, h = whole[0]
+    covered = frame.copy()
+    covered[y:y + h, x:x + w] = 128
+    sizes.clear()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        PupilTracker()(covered)
+    assert sizes[0] == frame.shape[0] // 6 and pupils.HAAR_MIN_FACE_PX in sizes, sizes
+
+
 def test_a_long_stretch_without_a_face_is_searched_every_few_frames_and_the_face_found_when_back(faces):
     """A performer out of shot: every frame without a face cost a search of the whole frame (40 ms at
     640x480, the tracker at a quarter of its speed), and every fifth two more, turned. After 15 such
