@@ -141,6 +141,45 @@ def test_a_turned_head_whose_face_box_holds_both_eyes_in_one_half_keeps_both():
     assert normalised_error(PupilTracker()(crop), left, right) <= 0.05
 
 
+def test_eyes_followed_on_one_face_are_not_reported_in_another_the_box_moved_to(faces):
+    """A small face followed (the astronaut at 0.55 of her size, top left), then its face box moved to
+    a larger face beside it (Grace Hopper at 0.7, on the right), as a search of the whole frame moves it
+    when the box was lost while the eyes were still followed: the pupils reported are the larger face's,
+    in its box. Before, the eyes followed on the small face went on being reported, outside the box (a
+    take started on a turned head followed a "face" in the background's wood, then found the
+    performer's and reported the wood's "eyes" to the end: the rendered head motion x2.6 from frame 45,
+    all 45 frames wrong; now 27 within e <= 0.05, 15 wrong)."""
+    from mocap2anim.eyes import pupils
+
+    if len(faces) < 2:
+        pytest.skip("needs both portraits (scikit-image and matplotlib)")
+    rng = np.random.default_rng(5)
+    canvas = np.clip(rng.normal(110, 12, (480, 640, 3)), 0, 255).astype(np.uint8)
+
+    def placed(frame, image, left, right, scale, at):
+        small = cv2.resize(image, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+        h, w = small.shape[:2]
+        frame[at[1]:at[1] + h, at[0]:at[0] + w] = small
+        return left * scale + at, right * scale + at
+
+    (a, al, ar), (b, bl, br) = faces[0], faces[1]
+    frame = canvas.copy()
+    small = placed(frame, a, al, ar, 0.55, (10, 10))
+    big = placed(frame, b, bl, br, 0.7, (260, 40))
+    grey = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
+    larger = [f for f in pupils.detect_faces(grey) if f[0] > 250]
+    assert larger, "Haar finds the larger face"
+    alone = canvas.copy()
+    placed(alone, a, al, ar, 0.55, (10, 10))
+    tracker = PupilTracker()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        assert all(normalised_error(tracker(alone), *small) <= 0.05 for _ in range(12))
+        tracker._box = larger[0].astype(np.float64)          # where a search of the whole frame puts it
+        r = tracker(frame)
+    assert normalised_error(r, *big) <= 0.05, (r.left_px, r.right_px, big)
+
+
 def test_the_first_search_stops_at_a_large_face_with_eyes_and_looks_further_without_one(monkeypatch):
     """A take's first frame: Haar looks first for faces a sixth of the frame's height or more (its small
     windows are most of a search: 99 ms from 40 px at 640x480, 37 from 80) and, finding the demo's

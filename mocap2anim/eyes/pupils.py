@@ -198,6 +198,10 @@ PAIR_WIDER_SIGMA, PAIR_MIDDLE_SIGMA = 0.05, 0.1
 #: again from the whole eye band (both had come together on one eye or the bridge of the nose, and
 #: stayed there).
 FOLLOWED_SEPARATION, FOLLOWED_LEVEL = 0.18, 0.3
+#: ... and so are followed eyes outside the face box grown by this share of its width on each side: the
+#: box was found again on another face (a take started on a turned head followed a "face" in the
+#: background's wood, then found the performer's, and reported the wood's "eyes" outside it to the end).
+FOLLOWED_OUTSIDE_BOX = 0.25
 #: An iris candidate inside the middle EYE_CASCADE_REACH (of its width each way) of an eye that
 #: OpenCV's Haar eye cascade finds counts 1 + EYE_CASCADE_BONUS times (a second, learnt opinion of
 #: what an eye looks like: lids, lashes and both corners, where the gradients see only a dark disc).
@@ -999,7 +1003,8 @@ class PupilTracker:
         :data:`QUICK_REACH`): the caller searches when their pupils do not hold."""
         eye_w = self._eye_width(face)
         last = self._predicted_eyes(grey, eye_w)
-        following = last is not None and not self.seed_method and self._eyes_age <= REACQUIRE_EYES_AFTER
+        following = (last is not None and not self.seed_method and self._eyes_age <= REACQUIRE_EYES_AFTER
+                     and _within(last, face, FOLLOWED_OUTSIDE_BOX))
         self._acquiring = not following and not self.seed_method
         self._expected = last if following else None
         if self._acquiring:
@@ -1374,6 +1379,15 @@ class PupilTracker:
         # Image x right is the subject's left: yaw (to the subject's left) follows +x; pitch down, +y.
         angles = np.rad2deg(np.arcsin(np.clip(d, -1, 1)))
         return angles[0], angles[1]
+
+
+def _within(points: np.ndarray, face: np.ndarray, margin: float) -> bool:
+    """Whether the points (K, 2) all lie within the face box (x, y, w, h) grown by ``margin`` of its
+    width on each side."""
+    x, y, w, h = (float(v) for v in face)
+    pad = margin * w
+    return bool(np.all((points[:, 0] >= x - pad) & (points[:, 0] <= x + w + pad)
+                       & (points[:, 1] >= y - pad) & (points[:, 1] <= y + h + pad)))
 
 
 def _a_pair(boxes: list[tuple[int, int, int, int]], face_w: float) -> bool:
