@@ -391,22 +391,13 @@ def find_eye_pair(grey: np.ndarray, face: np.ndarray, eye_w: float, candidates: 
     found = []
     seen = eyes_by_cascade(grey, face) if seen is None else seen
     for x, y, w, h in eye_regions(face):
-        x0, y0 = max(x, 0), max(y, 0)
-        roi = grey[y0:y + h, x0:x + w].astype(np.float32)
-        if roi.shape[0] < ph or roi.shape[1] < pw:
+        half = _iris_candidates(grey, (x, y, x + w, y + h), pattern, candidates, seen)
+        if half is None:
             return [match_eye(grey, r, eye_w) for r in eye_regions(face)]
-        prior = _eye_prior(roi, pattern)
-        seen_here = np.zeros(roi.shape, bool)
-        for cx, cy, cw in seen - [x0, y0, 0]:
-            r = EYE_CASCADE_REACH * cw
-            r0, r1, c0, c1 = (max(int(v), 0) for v in (cy - r, cy + r + 1, cx - r, cx + r + 1))
-            seen_here[r0:r1, c0:c1] = True
-        prior[seen_here] *= 1 + EYE_CASCADE_BONUS
-        peaks = eye_centre_by_gradients(roi, GRADIENT_WIDTH, prior, candidates=candidates, surround=True)
-        found.append([(x0 + px, y0 + py, sc) for px, py, sc in peaks])
+        found.append(half)
     fx, fw = float(face[0]), float(face[2])
-    by_cascade = _pair_at_cascade_eyes(seen, found[0] + found[1], fw)
     groups = _cascade_eye_groups(seen)
+    by_cascade = _pair_at_cascade_eyes(groups, found[0] + found[1], fw)
     if by_cascade is None and len(groups) == 1 and abs(groups[0][0][0] - fx - fw / 2) <= OFF_CENTRE_EYE * fw:
         by_cascade = _pair_around_one_eye(grey, groups[0][0], fw, pattern)
     if by_cascade is not None:
@@ -426,9 +417,11 @@ def find_eye_pair(grey: np.ndarray, face: np.ndarray, eye_w: float, candidates: 
     return [(int(round(cx - pw / 2)), int(round(cy - ph / 2)), pw, ph) for cx, cy in pair]
 
 
-def _pair_at_cascade_eyes(seen: np.ndarray, candidates: list[tuple[float, float, float]], face_w: float
+def _pair_at_cascade_eyes(groups: list[list[tuple[float, float, float]]],
+                          candidates: list[tuple[float, float, float]], face_w: float
                           ) -> tuple[tuple[float, float], tuple[float, float]] | None:
-    """The eye pair where the eye cascade found exactly two eyes that could be a pair (level, and
+    """The eye pair where the eye cascade found exactly two eyes (``groups``, :func:`_cascade_eye_groups`)
+    that could be a pair (level, and
     CASCADE_PAIR_SEPARATION of the face box apart): of the iris candidates ``candidates`` (x, y, score)
     from both halves of the eye band, the best-scoring level pair near those two (each within
     CASCADE_PAIR_REACH of its eye's width); None otherwise.
@@ -436,10 +429,9 @@ def _pair_at_cascade_eyes(seen: np.ndarray, candidates: list[tuple[float, float,
     The halves of the eye band assume the face box is centred on the face; Haar's box on a turned head
     is not, and both eyes can lie in one half, the other holding the temple, hair or a glasses hinge (on
     two of dlib's group-photo faces the near eye was paired with a glasses hinge, or the far eye lost)."""
-    groups = _cascade_eye_groups(seen)
     if len(groups) != 2:
         return None
-    groups.sort(key=lambda g: float(np.mean([e[0] for e in g])))
+    groups = sorted(groups, key=lambda g: float(np.mean([e[0] for e in g])))
     (ax, ay), (bx, by) = (np.mean([e[:2] for e in g], axis=0) for g in groups)
     lo, hi = CASCADE_PAIR_SEPARATION
     if not lo * face_w <= bx - ax <= hi * face_w or abs(by - ay) > PAIR_LEVEL_SIGMA * face_w:
@@ -453,6 +445,32 @@ def _pair_at_cascade_eyes(seen: np.ndarray, candidates: list[tuple[float, float,
             if rx > lx and score > best:
                 best, pair = score, ((lx, ly), (rx, ry))
     return pair
+
+
+def _iris_candidates(grey: np.ndarray, window: tuple[float, float, float, float], pattern: np.ndarray,
+                     count: int, seen: np.ndarray | None = None) -> list[tuple[float, float, float]] | None:
+    """The best ``count`` (>= 2) iris candidates (x, y, score), best first, in ``grey``'s pixels, of the
+    window (x0, y0, x1, y1) of ``grey`` (clipped to the picture): :func:`eye_centre_by_gradients` on
+    places weighed by the eye pattern (``pattern``, float32, :func:`_eye_prior`) and, within
+    :data:`EYE_CASCADE_REACH` of an eye the eye cascade found (``seen``, (K, 3)), 1 +
+    :data:`EYE_CASCADE_BONUS` times more; None where the window is smaller than the pattern."""
+    H, W = grey.shape[:2]
+    ph, pw = pattern.shape
+    x0, y0, x1, y1 = window
+    xa, ya, xb, yb = int(max(x0, 0)), int(max(y0, 0)), int(min(x1, W)), int(min(y1, H))
+    if xb - xa < pw or yb - ya < ph:
+        return None
+    roi = grey[ya:yb, xa:xb].astype(np.float32)
+    prior = _eye_prior(roi, pattern)
+    if seen is not None:
+        seen_here = np.zeros(roi.shape, bool)
+        for cx, cy, cw in seen - [xa, ya, 0]:
+            r = EYE_CASCADE_REACH * cw
+            r0, r1, c0, c1 = (max(int(v), 0) for v in (cy - r, cy + r + 1, cx - r, cx + r + 1))
+            seen_here[r0:r1, c0:c1] = True
+        prior[seen_here] *= 1 + EYE_CASCADE_BONUS
+    peaks = eye_centre_by_gradients(roi, GRADIENT_WIDTH, prior, candidates=count, surround=True)
+    return [(xa + px, ya + py, score) for px, py, score in peaks]
 
 
 def _cascade_eye_groups(seen: np.ndarray) -> list[list[tuple[float, float, float]]]:
@@ -477,21 +495,9 @@ def _pair_around_one_eye(grey: np.ndarray, eye: tuple[float, float, float], face
     to either side of it, weighed by how level the two are; None where a window leaves the picture
     too far to hold an eye. Not limited to the face box: on a turned head the box holds the near eye
     in its middle and the far one at its edge."""
-    H, W = grey.shape[:2]
     ph, pw = pattern.shape
-
-    def irises(x0: float, x1: float, y0: float, y1: float, count: int) -> list[tuple[float, float, float]]:
-        """The best ``count`` (>= 2) iris candidates (x, y, score) in a window of ``grey``, best first."""
-        xa, xb, ya, yb = int(max(x0, 0)), int(min(x1, W)), int(max(y0, 0)), int(min(y1, H))
-        if xb - xa < pw or yb - ya < ph:
-            return []
-        roi = grey[ya:yb, xa:xb].astype(np.float32)
-        peaks = eye_centre_by_gradients(roi, GRADIENT_WIDTH, _eye_prior(roi, pattern), candidates=count,
-                                        surround=True)
-        return [(xa + px, ya + py, score) for px, py, score in peaks]
-
     cx, cy, cw = eye
-    own = irises(cx - cw / 2, cx + cw / 2, cy - cw / 3, cy + cw / 3, 2)
+    own = _iris_candidates(grey, (cx - cw / 2, cy - cw / 3, cx + cw / 2, cy + cw / 3), pattern, 2)
     if not own:
         return None
     ax, ay, _ = own[0]
@@ -500,7 +506,8 @@ def _pair_around_one_eye(grey: np.ndarray, eye: tuple[float, float, float], face
     best, partner = -1.0, None
     for side in (-1.0, 1.0):
         x0, x1 = sorted((ax + side * lo, ax + side * hi))
-        for bx, by, score in irises(x0 - pw / 2, x1 + pw / 2, ay - level - ph / 2, ay + level + ph / 2, 4):
+        window = (x0 - pw / 2, ay - level - ph / 2, x1 + pw / 2, ay + level + ph / 2)
+        for bx, by, score in _iris_candidates(grey, window, pattern, 4) or []:
             score *= float(np.exp(-0.5 * ((by - ay) / level) ** 2))
             if lo <= abs(bx - ax) <= hi and score > best:
                 best, partner = score, (bx, by)
@@ -965,6 +972,11 @@ class PupilTracker:
         self._misses = 0
         return self._box
 
+    def _eye_pair(self, grey: np.ndarray, face: np.ndarray, eye_w: float) -> list[tuple[int, int, int, int]]:
+        """:func:`find_eye_pair` in a box of this frame, with the eyes the eye cascade found in it if it
+        was looked at already (:meth:`_evidence`)."""
+        return find_eye_pair(grey, face, eye_w, seen=self._eyes_in_boxes.get(tuple(face)))
+
     def _evidence(self, grey: np.ndarray, face: np.ndarray) -> float:
         """:func:`_face_evidence` of a box of this frame, the eyes the cascade finds in it kept for the
         eye search should the box be chosen (the eye cascade is 40-50 ms on a 255 px face)."""
@@ -1008,7 +1020,7 @@ class PupilTracker:
         self._acquiring = not following and not self.seed_method
         self._expected = last if following else None
         if self._acquiring:
-            return find_eye_pair(grey, face, eye_w, seen=self._eyes_in_boxes.get(tuple(face))), False
+            return self._eye_pair(grey, face, eye_w), False
         if (following and self._band_found and self._conf_ref is not None
                 and float(np.abs(self._eye_velocity).max()) <= QUICK_MAX_SPEED * eye_w):
             assert last is not None
@@ -1056,7 +1068,7 @@ class PupilTracker:
                 # Two followed eyes that have come together (on one eye, the bridge of the nose or of a
                 # pair of glasses) are no longer two eyes: they are found again.
                 self._acquiring, self._expected = True, None
-                return find_eye_pair(grey, face, eye_w)
+                return self._eye_pair(grey, face, eye_w)
         return boxes
 
     def _predicted_eyes(self, grey: np.ndarray, eye_w: float) -> np.ndarray | None:
@@ -1432,12 +1444,11 @@ def _eyes_score(grey: np.ndarray, face: np.ndarray) -> float:
     return total
 
 
-def _face_evidence(grey: np.ndarray, face: np.ndarray, seen: np.ndarray | None = None) -> float:
+def _face_evidence(grey: np.ndarray, face: np.ndarray, seen: np.ndarray) -> float:
     """How much a face box holds a face: :func:`_eyes_score` and, for each of up to two eyes the eye
-    cascade finds in it (``seen``, (K, 3), when already looked for), :data:`EYE_CASCADE_FACE_WEIGHT` (a
+    cascade finds in it (``seen``, (K, 3), :func:`eyes_by_cascade`), :data:`EYE_CASCADE_FACE_WEIGHT` (a
     chin, a collar or a patterned background that Haar takes for a face has eye-like patches where the
     eyes belong, but rarely eyes)."""
-    seen = eyes_by_cascade(grey, face) if seen is None else seen
     return _eyes_score(grey, face) + EYE_CASCADE_FACE_WEIGHT * min(len(seen), 2)
 
 
