@@ -57,7 +57,8 @@ def _irises():
 
 
 def _error(left, right, left_px, right_px) -> float:
-    worse = max(np.linalg.norm(left_px - left), np.linalg.norm(right_px - right))
+    # np.maximum, not max(): a lost eye (NaN) makes the face a miss whichever eye it is.
+    worse = np.maximum(np.linalg.norm(left_px - left), np.linalg.norm(right_px - right))
     return worse / np.linalg.norm(left - right)
 
 
@@ -104,7 +105,7 @@ def main() -> None:
         seen = None if irises is None else irises(cv2.cvtColor(crop, cv2.COLOR_BGR2RGB))
         if seen is not None:
             ml, mr = seen
-            against_mesh.append(max(np.linalg.norm(r.left_px - ml), np.linalg.norm(r.right_px - mr)) / es)
+            against_mesh.append(np.maximum(np.linalg.norm(r.left_px - ml), np.linalg.norm(r.right_px - mr)) / es)
             mesh_vs_contours.append(_error(left, right, ml, mr))
     e = np.array(errors)
     print(f"{len(e)} faces: face found {found_face}, pupils reported {np.isfinite(e).sum()}; "

@@ -122,7 +122,7 @@ def _turned_starts(video, truth) -> str:
             for i in range(start, min(start + START_FRAMES, len(frames))):
                 r = tracker(frames[i])
                 if open_[i]:
-                    worse = max(np.linalg.norm(r.left_px - left[i]), np.linalg.norm(r.right_px - right[i]))
+                    worse = np.maximum(np.linalg.norm(r.left_px - left[i]), np.linalg.norm(r.right_px - right[i]))
                     errors.append(worse / np.linalg.norm(left[i] - right[i]))
         background += bool(np.isfinite(r.face).all() and r.face[2] < 100)
     e = np.array(errors)

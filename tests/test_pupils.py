@@ -18,7 +18,8 @@ from synth_eyes import real_faces, render_gaze_clip, warp_frames
 
 def normalised_error(result, left, right):
     d = np.linalg.norm(left - right)
-    e = max(np.linalg.norm(result.left_px - left), np.linalg.norm(result.right_px - right)) / d
+    # np.maximum, not max(): a lost eye (NaN) makes the face a miss whichever eye it is.
+    e = np.maximum(np.linalg.norm(result.left_px - left), np.linalg.norm(result.right_px - right)) / d
     return np.inf if not np.isfinite(e) else e
 
 
@@ -91,7 +92,7 @@ def test_small_faces_in_real_group_photos_keep_their_eyes_not_hair_brows_or_a_gl
     opinion, the surround-relative darkness and the pair's width and centring, 35 % were within e <= 0.1
     of the landmarks' eye centres and 53 % within 0.25 (a dark temple, a lock of hair or a glasses hinge
     taken for one eye, the pair a face and a half wide; of several face boxes, a neighbour's chin or the
-    background chosen by its eye-like patches); now 51 % and 74 %."""
+    background chosen by its eye-like patches); now 47 % and 74 % (a face with an eye lost is a miss)."""
     errors = []
     for crop, left, right in group_photos.face_crops():
         with warnings.catch_warnings():
@@ -100,7 +101,7 @@ def test_small_faces_in_real_group_photos_keep_their_eyes_not_hair_brows_or_a_gl
     errors = np.array(errors)
     print(f"\ngroup photos: e <= 0.1 on {np.mean(errors <= 0.1):.0%}, "
           f"e <= 0.25 on {np.mean(errors <= 0.25):.0%}")
-    assert np.mean(errors <= 0.1) >= 0.48
+    assert np.mean(errors <= 0.1) >= 0.44
     assert np.mean(errors <= 0.25) >= 0.7
 
 
@@ -111,8 +112,8 @@ def test_small_faces_in_real_group_photos_against_pupils_marked_by_hand():
     (``tests/data/group_photo_pupils.json``; MediaPipe's irises, a model that owes the tracker nothing,
     agree with the marks within e <= 0.05 on 20 of them), and the two faces with both eyes shut.
     The landmarks' eye-contour centres, the test above, mark the lids: they agree with the hand marks
-    within 0.05 on 5 of the 24. Measured: 71 % within e <= 0.05 (62 % before the eye cascade's pair,
-    below), 79 % within 0.1 (75 %), 1 not reported; both shut faces blinks."""
+    within 0.05 on 5 of the 24. Measured: 62 % within e <= 0.05, 71 % within 0.1; 3 not reported whole
+    (one not found, two with an eye under the confidence floor, each a miss); both shut faces blinks."""
     errors, blinks = [], 0
     for crop, left, right, _ in group_photos.marked_faces():
         with warnings.catch_warnings():
@@ -125,7 +126,7 @@ def test_small_faces_in_real_group_photos_against_pupils_marked_by_hand():
     print(f"\ngroup photos, hand-marked pupils: {len(errors)} faces, "
           f"e <= 0.05 on {np.mean(errors <= 0.05):.0%}, e <= 0.1 on {np.mean(errors <= 0.1):.0%}")
     assert len(errors) == 24
-    assert np.mean(errors <= 0.05) >= 0.66 and np.mean(errors <= 0.1) >= 0.74, np.round(errors, 3)
+    assert np.mean(errors <= 0.05) >= 0.58 and np.mean(errors <= 0.1) >= 0.66, np.round(errors, 3)
     shut = [PupilTracker()(crop) for crop, *_ in group_photos.marked_faces(eyes=("closed",))]
     assert len(shut) == 2 and all(r.blink and np.isnan(r.left_px).all() for r in shut)
 
