@@ -105,7 +105,8 @@ def main() -> None:
         seen = None if irises is None else irises(cv2.cvtColor(crop, cv2.COLOR_BGR2RGB))
         if seen is not None:
             ml, mr = seen
-            against_mesh.append(np.maximum(np.linalg.norm(r.left_px - ml), np.linalg.norm(r.right_px - mr)) / es)
+            against_mesh.append(np.maximum(np.linalg.norm(r.left_px - ml),
+                                           np.linalg.norm(r.right_px - mr)) / es)
             mesh_vs_contours.append(_error(left, right, ml, mr))
     e = np.array(errors)
     print(f"{len(e)} faces: face found {found_face}, pupils reported {np.isfinite(e).sum()}; "

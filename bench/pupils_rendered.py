@@ -15,6 +15,9 @@ than 0.1 off (wrong) and not reported (lost); blinks found on shut frames (recal
 - glasses, turn 25: ``render3d.turn`` to 25 deg, wearing them;
 - small face: the test performance's first 2 s, 2.25 m from the camera (25 px between the pupils, the
   face 60 px wide), in front of the photograph, which holds a "face" Haar's cascade finds in the wood;
+- blue irises, light-blue irises: the test performance with the iris of another colour (``render3d.IRISES``;
+  brown elsewhere): only the pupil is darker than the skin's shadows; blue irises, turn: with the head
+  motion x2.6; grey irises, glasses: with the round glasses;
 - stylised rig: the sample rig (``rigs/head_rig.blend``, tests/render_rig.py) as a CG character, its eyes
   looking about, the head turning and rolling, a blink.
 
@@ -44,6 +47,10 @@ CLIPS = {
     "glasses": dict(glasses=True),
     "glasses, turn 25": dict(make="turn", glasses=True, perf_kwargs={"yaw_deg": 25.0}),
     "small face": dict(background_m=3.0, perf_kwargs={"n": 60, "distance_m": 2.25}),
+    "blue irises": dict(iris="blue"),
+    "light-blue irises": dict(iris="light blue"),
+    "blue irises, turn": dict(iris="blue", perf_kwargs={"head_deg": 2.6}),
+    "grey irises, glasses": dict(iris="grey", glasses=True),
     "stylised rig": None,
 }
 BANDS = ((0, 15), (15, 25), (25, 35), (35, 50))
@@ -122,7 +129,8 @@ def _turned_starts(video, truth) -> str:
             for i in range(start, min(start + START_FRAMES, len(frames))):
                 r = tracker(frames[i])
                 if open_[i]:
-                    worse = np.maximum(np.linalg.norm(r.left_px - left[i]), np.linalg.norm(r.right_px - right[i]))
+                    worse = np.maximum(np.linalg.norm(r.left_px - left[i]),
+                                       np.linalg.norm(r.right_px - right[i]))
                     errors.append(worse / np.linalg.norm(left[i] - right[i]))
         background += bool(np.isfinite(r.face).all() and r.face[2] < 100)
     e = np.array(errors)

@@ -6,8 +6,8 @@ The performer is built here from its own numbers, not from the library's models:
 - a head (an ellipsoid with a nose and a brow ridge) wearing a real portrait (scikit-image's astronaut)
   projected from the front, with two holes where the eyes are and a slit between the lips;
 - eyeballs (sclera, iris, pupil, on a sphere of :data:`EYEBALL_RADIUS_M`, glossy: the key light leaves a
-  small glint on the cornea) that turn in their sockets by a known gaze, and upper lids (a skin shell with a
-  lash line) that close over them;
+  small glint on the cornea; the iris brown, blue, light blue, grey or hazel, :data:`IRISES`) that turn in
+  their sockets by a known gaze, and upper lids (a skin shell with a lash line) that close over them;
 - a face that deforms: shape keys (jaw open, smile left/right, brows up left/right, upper lip up) move
   the skin and the texture with it (the jaw takes the skin below the slit down, so the mouth opens onto
   a dark cavity, the upper teeth showing); coloured facial markers (small spheres) sit on the skin at their
@@ -50,6 +50,9 @@ EYE_X = 0.031                              # half the eye separation (62 mm betw
 EYEBALL_RADIUS_M = 0.0118
 EYE_DEPTH_M = 0.0125                       # eyeball centre behind the skin surface
 IRIS_DEG, PUPIL_DEG = 31.0, 11.0           # angular radii on the eyeball
+#: Iris colours (linear RGB): a light iris is no darker than the skin's shadows, only its pupil is dark.
+IRISES = {"brown": (0.32, 0.2, 0.1), "blue": (0.30, 0.40, 0.52), "light blue": (0.42, 0.55, 0.68),
+          "grey": (0.45, 0.52, 0.50), "hazel": (0.36, 0.40, 0.26)}
 HOLE = (0.0105, 0.0052)                    # eye opening half width, half height
 # Elevation of the upper lid's margin (shut: the lashes along the opening's lower edge).
 LID_OPEN_DEG, LID_CLOSED_DEG = 48.0, -27.0
@@ -534,7 +537,7 @@ def _band(rows: int, stops: list[tuple[float, tuple[float, float, float]]]) -> n
     return img
 
 
-def _build_eye(bpy, name, centre, parent):
+def _build_eye(bpy, name, centre, parent, iris_rgb):
     unit, faces = _grid_sphere(64, 64)
     # The pole (row 0, +z) becomes the pupil: rotate +z onto -y (the gaze).
     R = np.array([[1.0, 0, 0], [0, 0, -1.0], [0, 1.0, 0]])
@@ -542,7 +545,7 @@ def _build_eye(bpy, name, centre, parent):
     polar = np.arccos(np.clip(unit[:, 2], -1, 1))
     uv = np.column_stack([np.full(len(unit), 0.5), 1 - polar / np.pi])
     ob = _mesh(bpy, name, verts @ R.T, faces, uv)
-    tex = _band(720, [(PUPIL_DEG / 180, (0.02, 0.02, 0.025)), (IRIS_DEG / 180, (0.32, 0.2, 0.1)),
+    tex = _band(720, [(PUPIL_DEG / 180, (0.02, 0.02, 0.025)), (IRIS_DEG / 180, iris_rgb),
                       (1.0, (0.9, 0.88, 0.86))])
     mat = _material(bpy, name + "Mat", _image(bpy, name + "Tex", tex))
     mat.roughness, mat.specular_intensity = 0.03, 0.5           # a wet cornea: a small, sharp glint
@@ -777,7 +780,7 @@ def workbench(sc):
 
 
 def build_scene(bpy, markers: bool = True, tag: bool | str = True, glasses: bool = False,
-                background_m: float = 1.6):
+                background_m: float = 1.6, iris: str = "brown"):
     """The whole scene; returns the objects the animation drives."""
     bpy.ops.wm.read_factory_settings(use_empty=True)
     sc = workbench(bpy.context.scene)
@@ -800,7 +803,7 @@ def build_scene(bpy, markers: bool = True, tag: bool | str = True, glasses: bool
     objs = {"head": head, "eyes": [], "lids": [], "markers": {}}
     for i, c in enumerate(eye_centres()):
         side = "L" if i == 0 else "R"
-        objs["eyes"].append(_build_eye(bpy, f"Eye_{side}", c, head))
+        objs["eyes"].append(_build_eye(bpy, f"Eye_{side}", c, head, IRISES[iris]))
         objs["lids"].append(_build_lid(bpy, f"Lid_{side}", c, head, skin))
         _build_socket(bpy, f"Socket_{side}", c, head, skin)
     _build_mouth(bpy, head)
@@ -860,7 +863,7 @@ class Clip:
 
 def render_clip(folder: str | os.PathLike, perf: Performance | None = None, markers: bool = True,
                 tag: bool | str = True, noise: float = 2.0, seed: int = 5, progress: bool = False,
-                glasses: bool = False, background_m: float = 1.6) -> Clip:
+                glasses: bool = False, background_m: float = 1.6, iris: str = "brown") -> Clip:
     """Render ``perf`` into ``folder/clip.mp4`` with ``folder/truth.json``; returns the clip."""
     import bpy
 
@@ -870,7 +873,7 @@ def render_clip(folder: str | os.PathLike, perf: Performance | None = None, mark
     perf = perf or performance()
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    objs = build_scene(bpy, markers=markers, tag=tag, glasses=glasses, background_m=background_m)
+    objs = build_scene(bpy, markers=markers, tag=tag, glasses=glasses, background_m=background_m, iris=iris)
     rng = np.random.default_rng(seed)
     still = folder / "frame.png"
     bpy.context.scene.render.filepath = str(still)

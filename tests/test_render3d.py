@@ -252,6 +252,33 @@ def test_blinks_against_3d_truth(performer):
 
 
 @pytest.fixture(scope="session")
+def blue_eyed(request):
+    """The bare performer with blue irises (``render3d.IRISES``): only the pupil, half hidden by the glint,
+    is darker than the shadows in the eyes' corners."""
+    clip = render3d.cached_clip(request.config.cache.mkdir("render3d"), "blue-irises", markers=False,
+                                tag=False, iris="blue")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        take = track(str(clip.video), TrackOptions(pupils=True), progress=False)
+    return clip, take
+
+
+def test_pupils_and_blinks_of_blue_eyes(blue_eyed):
+    """A light iris is not the darkest thing in its box: after the first blink, the eye looking aside, the
+    corner's shadow held the box's darkest blob, was followed and never left (49 % of the open-eye frames
+    within e <= 0.05, 31 more than 0.1 off, the second blink found on 3 of its 6 shut frames and 8 open
+    ones called blinks). Now a followed eye's blob far from the gradients' iris is looked for again in
+    the box's middle, a frame called a blink moves no eye far from where it was, and two pupils much
+    farther apart than the face's own lose the one farther from where it was expected. Measured: 87 %,
+    1 frame more than 0.1 off, every blink found and none on open eyes."""
+    clip, take = blue_eyed
+    e = _pupil_errors(clip, take)
+    assert np.mean(e <= 0.05) >= 0.82 and np.sum(e > 0.1) <= 3, (np.mean(e <= 0.05), np.sum(e > 0.1))
+    shut, open_ = np.array(clip.truth["blink"]), np.array(clip.truth["eyes_open"])
+    assert take.pupils.blink[shut].all() and not take.pupils.blink[open_].any()
+
+
+@pytest.fixture(scope="session")
 def turning(request):
     """The bare performer turning fast to 40 deg, blinking there, and swinging to 36 deg the other way."""
     clip = render3d.cached_clip(request.config.cache.mkdir("render3d"), "turn", make=render3d.turn,

@@ -78,10 +78,18 @@ FOLLOW_MIN_OPENNESS = 0.8
 FOLLOW_MIN_SCLERA = 0.6
 #: How far (eye-box widths) the pupil blob may lie from the box's centre, the iris found by gradients.
 MAX_BLOB_SHIFT = 0.15
+#: A followed eye's blob that far from its box's centre is looked for again in the middle SUB_BOX of the
+#: box's width: a light-blue iris is no darker than the shadow in the eye's corner, which then holds the
+#: box's darkest blob, while its pupil (a few pixels, half hidden by the glint) is the middle's.
+SUB_BOX = 0.5
 #: Frames without a clearly open pair of eyes after which they are searched in the face box again.
 REACQUIRE_EYES_AFTER = 8
 #: The farthest an eye's box may move between two frames (eye widths) before it is held where it was.
 MAX_JUMP = 0.25
+#: ... and in a frame the whites call a blink, eyes found farther than this (eye widths) from where they
+#: were expected are not followed: a light iris's dark pupil is no darker than the lashes of a shut lid,
+#: taken for it 0.23 eye widths off (an eye reopening in the demo: 0.13).
+BLINK_FOLLOW_REACH = 0.18
 #: While the band around the eyes is found again, each eye is first looked for in a box centred where
 #: the band puts it, without the gradient search (its time, twice a frame, was a third of the tracker's);
 #: the search runs when that box's pupil is less sure than the follow confidence, looks closed, or lies
@@ -198,6 +206,8 @@ PAIR_WIDER_SIGMA, PAIR_MIDDLE_SIGMA = 0.05, 0.1
 #: again from the whole eye band (both had come together on one eye or the bridge of the nose, and
 #: stayed there).
 FOLLOWED_SEPARATION, FOLLOWED_LEVEL = 0.18, 0.3
+#: Followed pupils more than this many times the face's own separation apart are not both pupils.
+FOLLOWED_WIDER = 1.25
 #: ... and so are followed eyes outside the face box grown by this share of its width on each side: the
 #: box was found again on another face (a take started on a turned head followed a "face" in the
 #: background's wood, then found the performer's, and reported the wood's "eyes" outside it to the end).
@@ -1187,7 +1197,7 @@ class PupilTracker:
             return PupilResult(nan2, nan2, nan2, nan2, False, np.zeros(2), np.full(4, np.nan))
         anchor = self._anchor(grey, face)
         boxes, quick = self._eye_boxes(grey, face)
-        found, closed, conf, openness = self._locate(grey, boxes)
+        found, closed, conf, openness = self._locate(grey, boxes, centred=not quick)
         # Confidences against this performer's own open eyes: a stylised character's pale iris on a
         # white sclera never scores what a human's dark one does.
         cref = self._conf_ref or [1.0, 1.0]
@@ -1198,7 +1208,7 @@ class PupilTracker:
             if not all(np.isfinite(f).all() and np.hypot(*(f - e)) <= reach and c >= floor and not shut
                        for f, e, c, floor, shut in zip(found, self._expected, conf, follow_floor, closed)):
                 boxes = self._searched_boxes(grey, face, self._expected, True)
-                found, closed, conf, openness = self._locate(grey, boxes)
+                found, closed, conf, openness = self._locate(grey, boxes, centred=True)
         # The whites are measured where the eyes are expected while they are followed: on a closed lid
         # the iris search wanders off to whatever is dark and round nearby (a glasses rim).
         white_boxes = boxes if self._expected is None else [
@@ -1231,7 +1241,18 @@ class PupilTracker:
             o >= FOLLOW_MIN_OPENNESS * ref for o, ref in zip(openness, self._open_ref)))
         if not wide_open and white_ref is not None:
             wide_open = white >= FOLLOW_MIN_SCLERA * white_ref and not (closed_own[0] and closed_own[1])
-        if (wide_open and all(np.isfinite(f).all() for f in found)
+        # In a frame the whites call a blink the blobs are lids and lashes unless the lids are opening,
+        # and an eye that reopens is where it was expected: only eyes found near there are followed.
+        reach = BLINK_FOLLOW_REACH * self._eye_width(face)
+        near = not blink or self._expected is None or all(
+            np.hypot(*(f - e)) <= reach for f, e in zip(found, self._expected))
+        # Two pupils much farther apart than the face's own (its neutral separation at its present size)
+        # are not both pupils: one is a corner's shadow, a brow or a lash line. The one farther from where
+        # it was expected is lost for the frame, and neither is followed.
+        wider = self._too_far_apart(found)
+        if wider is not None:
+            found[wider], conf[wider] = nan2, 0.0
+        if (wide_open and near and wider is None and all(np.isfinite(f).all() for f in found)
                 and all(c >= floor for c, floor in zip(conf, follow_floor))):
             eyes = np.array(found)
             if self._acquiring or self._last_eyes is None:
@@ -1257,10 +1278,23 @@ class PupilTracker:
         return PupilResult(left_px, right_px, gaze_l, gaze_r, blink, np.array([conf[1], conf[0]]),
                            face.copy())
 
-    def _locate(self, grey: np.ndarray, boxes: list[tuple[int, int, int, int]]
+    def _too_far_apart(self, found: list[np.ndarray]) -> int | None:
+        """Which of two found pupils (image-left first) is not one, when they are more than
+        :data:`FOLLOWED_WIDER` times the face's neutral separation (at its present size, :attr:`_scale`)
+        apart: the one farther from where it was expected; None when they are not (or nothing is known
+        to tell)."""
+        if (self._expected is None or not self._neutral_separation
+                or not all(np.isfinite(f).all() for f in found)):
+            return None
+        if np.hypot(*(found[1] - found[0])) <= FOLLOWED_WIDER * self._neutral_separation * self._scale:
+            return None
+        return int(np.argmax([np.hypot(*(f - e)) for f, e in zip(found, self._expected)]))
+
+    def _locate(self, grey: np.ndarray, boxes: list[tuple[int, int, int, int]], centred: bool = True
                 ) -> tuple[list[np.ndarray], list[bool], list[float], list[float]]:
         """Each box's pupil (image pixels, (2,)), whether it looks closed, its confidence and openness
-        (:func:`locate_pupil`)."""
+        (:func:`locate_pupil`); ``centred``: the boxes are centred on the gradients' irises (searched,
+        not placed where the band puts the eyes)."""
         found: list[np.ndarray] = []
         closed: list[bool] = []
         conf: list[float] = []
@@ -1283,8 +1317,18 @@ class PupilTracker:
                 # While the eyes are being found the box is centred on the iris the gradients chose
                 # with the other eye's help; a dark blob far from it is a shadow, a brow or hair.
                 bh_, bw_ = box.shape
-                if self._acquiring and np.hypot(px - bw_ / 2, py - bh_ / 2) > MAX_BLOB_SHIFT * bw_:
+                far = np.hypot(px - bw_ / 2, py - bh_ / 2) > MAX_BLOB_SHIFT * bw_
+                if far and self._acquiring:
                     px, py = bw_ / 2 - 0.5, bh_ / 2 - 0.5
+                elif far and centred:
+                    # Followed, the box centred on the gradients' iris: the pupil may be the middle's
+                    # darkest blob where the box's is the eye's corner (SUB_BOX); else the blob stands
+                    # (a turned head's gradients lose the iris more often than its blob does).
+                    sx0 = int(round(bw_ * (1 - SUB_BOX) / 2))
+                    middle = box[:, sx0:sx0 + max(int(round(bw_ * SUB_BOX)), 1)]
+                    qx, qy, qc, qshut, qo = _locate_pupil_at_least(middle, MIN_EYE_BOX_PX)
+                    if np.hypot(qx + sx0 - bw_ / 2, qy - bh_ / 2) <= MAX_BLOB_SHIFT * bw_:
+                        px, py, c, shut, o = qx + sx0, qy, qc, qshut, qo
             found.append(np.array([ex + px, ey + py]))
             closed.append(shut)
             conf.append(c)
