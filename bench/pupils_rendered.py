@@ -18,6 +18,8 @@ than 0.1 off (wrong) and not reported (lost); blinks found on shut frames (recal
 - blue irises, light-blue irises: the test performance with the iris of another colour (``render3d.IRISES``;
   brown elsewhere): only the pupil is darker than the skin's shadows; blue irises, turn: with the head
   motion x2.6; grey irises, glasses: with the round glasses;
+- darker, dark, darkest skin: the test performance with the portrait's colours scaled by 0.85, 0.65 and
+  0.45 (warmer as they darken; ``render3d.SKINS``), hair and brows with it;
 - stylised rig: the sample rig (``rigs/head_rig.blend``, tests/render_rig.py) as a CG character, its eyes
   looking about, the head turning and rolling, a blink.
 
@@ -51,6 +53,9 @@ CLIPS = {
     "light-blue irises": dict(iris="light blue"),
     "blue irises, turn": dict(iris="blue", perf_kwargs={"head_deg": 2.6}),
     "grey irises, glasses": dict(iris="grey", glasses=True),
+    "darker skin": dict(skin="darker"),
+    "dark skin": dict(skin="dark"),
+    "darkest skin": dict(skin="darkest"),
     "stylised rig": None,
 }
 BANDS = ((0, 15), (15, 25), (25, 35), (35, 50))

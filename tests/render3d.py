@@ -3,8 +3,9 @@ trackers estimate known exactly.
 
 The performer is built here from its own numbers, not from the library's models:
 
-- a head (an ellipsoid with a nose and a brow ridge) wearing a real portrait (scikit-image's astronaut)
-  projected from the front, with two holes where the eyes are and a slit between the lips;
+- a head (an ellipsoid with a nose and a brow ridge) wearing a real portrait (scikit-image's astronaut;
+  its colours scaled for a darker face on request, :data:`SKINS`) projected from the front, with two
+  holes where the eyes are and a slit between the lips;
 - eyeballs (sclera, iris, pupil, on a sphere of :data:`EYEBALL_RADIUS_M`, glossy: the key light leaves a
   small glint on the cornea; the iris brown, blue, light blue, grey or hazel, :data:`IRISES`) that turn in
   their sockets by a known gaze, and upper lids (a skin shell with a lash line) that close over them;
@@ -53,6 +54,9 @@ IRIS_DEG, PUPIL_DEG = 31.0, 11.0           # angular radii on the eyeball
 #: Iris colours (linear RGB): a light iris is no darker than the skin's shadows, only its pupil is dark.
 IRISES = {"brown": (0.32, 0.2, 0.1), "blue": (0.30, 0.40, 0.52), "light blue": (0.42, 0.55, 0.68),
           "grey": (0.45, 0.52, 0.50), "hazel": (0.36, 0.40, 0.26)}
+#: The portrait's colours scaled (a darker face under the same light; hair and brows darken with it).
+SKINS = {"portrait": (1.0, 1.0, 1.0), "darker": (0.85, 0.85, 0.85), "dark": (0.65, 0.585, 0.52),
+         "darkest": (0.45, 0.41, 0.38)}
 HOLE = (0.0105, 0.0052)                    # eye opening half width, half height
 # Elevation of the upper lid's margin (shut: the lashes along the opening's lower edge).
 LID_OPEN_DEG, LID_CLOSED_DEG = 48.0, -27.0
@@ -476,7 +480,7 @@ def _texture_uv(x, z):
     return np.column_stack([px / 512.0, 1 - py / 512.0])
 
 
-def _build_head(bpy):
+def _build_head(bpy, skin_rgb=(1.0, 1.0, 1.0)):
     a, b, c = HEAD_RADII
     unit, faces = _grid_sphere(120, 160)
     v = unit * [a, b, c]
@@ -513,7 +517,7 @@ def _build_head(bpy):
         v[i, 2] = mouth_slit_z(v[i, 0]) + np.copysign(1e-5, above_slit[i])
         v[i, 1] = surface_y(v[i, 0], v[i, 2])
     ob = _mesh(bpy, "Head", v, keep, _texture_uv(v[:, 0], v[:, 2]))
-    ob.data.materials.append(_material(bpy, "Skin", _image(bpy, "Portrait", _portrait_rgb())))
+    ob.data.materials.append(_material(bpy, "Skin", _image(bpy, "Portrait", _portrait_rgb() * skin_rgb)))
     ob.shape_key_add(name="Basis", from_mix=False)
     offs = shape_offsets(v[:, 0], v[:, 2])
     for name in SHAPES:
@@ -780,7 +784,7 @@ def workbench(sc):
 
 
 def build_scene(bpy, markers: bool = True, tag: bool | str = True, glasses: bool = False,
-                background_m: float = 1.6, iris: str = "brown"):
+                background_m: float = 1.6, iris: str = "brown", skin: str = "portrait"):
     """The whole scene; returns the objects the animation drives."""
     bpy.ops.wm.read_factory_settings(use_empty=True)
     sc = workbench(bpy.context.scene)
@@ -797,15 +801,16 @@ def build_scene(bpy, markers: bool = True, tag: bool | str = True, glasses: bool
     cam.rotation_euler = (np.pi / 2, 0, 0)
     sc.camera = cam
     _build_background(bpy, background_m)
-    head = _build_head(bpy)
+    head = _build_head(bpy, SKINS[skin])
     head.rotation_mode = "QUATERNION"
-    skin = tuple(_portrait_rgb()[int(TEXTURE_EYES_PX[1] - 12), int(TEXTURE_EYES_PX[0] + 22)])
+    skin_rgb = tuple(_portrait_rgb()[int(TEXTURE_EYES_PX[1] - 12), int(TEXTURE_EYES_PX[0] + 22)]
+                     * SKINS[skin])
     objs = {"head": head, "eyes": [], "lids": [], "markers": {}}
     for i, c in enumerate(eye_centres()):
         side = "L" if i == 0 else "R"
         objs["eyes"].append(_build_eye(bpy, f"Eye_{side}", c, head, IRISES[iris]))
-        objs["lids"].append(_build_lid(bpy, f"Lid_{side}", c, head, skin))
-        _build_socket(bpy, f"Socket_{side}", c, head, skin)
+        objs["lids"].append(_build_lid(bpy, f"Lid_{side}", c, head, skin_rgb))
+        _build_socket(bpy, f"Socket_{side}", c, head, skin_rgb)
     _build_mouth(bpy, head)
     if tag == "band":
         for marker_id, centre, right in band_tags():
@@ -863,7 +868,8 @@ class Clip:
 
 def render_clip(folder: str | os.PathLike, perf: Performance | None = None, markers: bool = True,
                 tag: bool | str = True, noise: float = 2.0, seed: int = 5, progress: bool = False,
-                glasses: bool = False, background_m: float = 1.6, iris: str = "brown") -> Clip:
+                glasses: bool = False, background_m: float = 1.6, iris: str = "brown",
+                skin: str = "portrait") -> Clip:
     """Render ``perf`` into ``folder/clip.mp4`` with ``folder/truth.json``; returns the clip."""
     import bpy
 
@@ -873,7 +879,8 @@ def render_clip(folder: str | os.PathLike, perf: Performance | None = None, mark
     perf = perf or performance()
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    objs = build_scene(bpy, markers=markers, tag=tag, glasses=glasses, background_m=background_m, iris=iris)
+    objs = build_scene(bpy, markers=markers, tag=tag, glasses=glasses, background_m=background_m, iris=iris,
+                       skin=skin)
     rng = np.random.default_rng(seed)
     still = folder / "frame.png"
     bpy.context.scene.render.filepath = str(still)

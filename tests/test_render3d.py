@@ -279,6 +279,32 @@ def test_pupils_and_blinks_of_blue_eyes(blue_eyed):
 
 
 @pytest.fixture(scope="session")
+def dark_face(request):
+    """The bare performer with the portrait's colours scaled by 0.65 (warmer: ``render3d.SKINS``)."""
+    clip = render3d.cached_clip(request.config.cache.mkdir("render3d"), "dark-skin", markers=False,
+                                tag=False, skin="dark")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        take = track(str(clip.video), TrackOptions(pupils=True), progress=False)
+    return clip, take
+
+
+def test_a_dark_face_is_found_by_its_eyes_and_kept(dark_face):
+    """Haar's frontal cascade finds the dark rendered face 5-13 times over at best (the eyes' whites are
+    brighter than the skin around them, where the cascade looks for eyes darker than the cheeks): found in
+    the first frame and lost for good after 22, when its looks near the box had failed ten times, for a
+    "face" in the background's wood (29 % of the open-eye frames within e <= 0.05, 23 open-eye frames
+    called blinks). The eye cascade finds both eyes many times over: where the whole frame holds no face
+    with eyes, a face box is put around a pair of them and moves with them. Measured: 95 %, none wrong,
+    every blink found."""
+    clip, take = dark_face
+    e = _pupil_errors(clip, take)
+    assert np.mean(e <= 0.05) >= 0.9 and np.sum(e > 0.1) <= 1, (np.mean(e <= 0.05), np.sum(e > 0.1))
+    shut, open_ = np.array(clip.truth["blink"]), np.array(clip.truth["eyes_open"])
+    assert take.pupils.blink[shut].all() and not take.pupils.blink[open_].any()
+
+
+@pytest.fixture(scope="session")
 def turning(request):
     """The bare performer turning fast to 40 deg, blinking there, and swinging to 36 deg the other way."""
     clip = render3d.cached_clip(request.config.cache.mkdir("render3d"), "turn", make=render3d.turn,

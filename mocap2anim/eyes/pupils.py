@@ -161,6 +161,13 @@ HAAR_SCALE_FACTOR, HAAR_MIN_FACE_PX = 1.1, 40
 #: :func:`_face_evidence` (two eyes where eyes belong: real faces 0.8-2.3, median 2.1): the windows of
 #: small faces are most of a search's cost (at 640x480, 99 ms for faces from 40 px, 37 from 80 px).
 LARGE_FACE_OF_HEIGHT, SURE_FACE_EVIDENCE = 1 / 6, 1.5
+#: When a search of the whole frame finds no face with SURE_FACE_EVIDENCE, the eye cascade looks for
+#: pairs of eyes in the frame at EYE_PAIR_SCALE of its size (35 ms at 640x480; the whole frame 110), and a
+#: face box is put around each pair of about equal eyes (sizes within EYE_PAIR_SIZES), 1.4-4 of their
+#: sizes apart (EYE_PAIR_APART) and level within PAIR_LEVEL_SIGMA of the box: Haar's frontal cascade
+#: keys on eyes darker than the cheeks, which a dark skin and bright whites turn round (a rendered face
+#: darkened by 15 % was not found, its eyes 90-200 times over).
+EYE_PAIR_SCALE, EYE_PAIR_SIZES, EYE_PAIR_APART = 0.5, 1.5, (1.4, 4.0)
 
 
 def detect_faces(grey: np.ndarray, min_size: int = HAAR_MIN_FACE_PX,
@@ -551,6 +558,31 @@ def eyes_by_cascade(grey: np.ndarray, face: np.ndarray) -> np.ndarray:
     return np.column_stack([e[:, 0] + e[:, 2] / 2 + x0, e[:, 1] + e[:, 3] / 2 + y0, e[:, 2]])
 
 
+def faces_from_eye_pairs(grey: np.ndarray) -> list[np.ndarray]:
+    """Face boxes (x, y, w, h), float (4,) each, around the pairs of eyes the eye cascade finds in the
+    whole picture at :data:`EYE_PAIR_SCALE` of its size (see there): each box is the face a Haar box
+    would be, its pupils :data:`PAIR_SEPARATION` of its width apart in the middle of its eye band
+    (:func:`eye_regions`), biggest pair first."""
+    small = cv2.resize(grey, None, fx=EYE_PAIR_SCALE, fy=EYE_PAIR_SCALE, interpolation=cv2.INTER_AREA)
+    seen = _cascade("haarcascade_eye.xml").detectMultiScale(small, 1.1, 3, minSize=(12, 12))
+    if len(seen) < 2:
+        return []
+    e = np.asarray(seen, float) / EYE_PAIR_SCALE
+    eyes = sorted((x + w / 2, y + h / 2, w) for x, y, w, h in e)
+    boxes = []
+    for i, (ax, ay, aw) in enumerate(eyes):
+        for bx, by, bw in eyes[i + 1:]:
+            size, apart = 0.5 * (aw + bw), bx - ax
+            face_w = apart / PAIR_SEPARATION
+            if (max(aw, bw) <= EYE_PAIR_SIZES * min(aw, bw)
+                    and EYE_PAIR_APART[0] * size <= apart <= EYE_PAIR_APART[1] * size
+                    and abs(by - ay) <= PAIR_LEVEL_SIGMA * face_w):
+                # The eye band's middle (eye_regions: 0.26-0.54 of the height) on the pair.
+                middle = ((ax + bx) / 2, (ay + by) / 2)
+                boxes.append(np.array([middle[0] - face_w / 2, middle[1] - 0.4 * face_w, face_w, face_w]))
+    return sorted(boxes, key=lambda f: -float(f[2]))
+
+
 def locate_pupil_seed(eye: np.ndarray, threshold: float) -> tuple[float, float]:
     """Step 4, the seed's P: the row and the column with the most pixels darker than ``threshold``
     (coordinates within ``eye``)."""
@@ -824,6 +856,7 @@ class PupilTracker:
         self._recent_whites: deque[float] = deque(maxlen=RECENT_WHITES)   # the last open frames' whites
         self._acquiring = True                           # this frame's eye boxes come from find_eye_pair
         self._box_eyes: np.ndarray | None = None         # the eyes' mean when the face box was last moved
+        self._box_by_eyes = False                        # the box was put around a pair of eyes
         self._last_look: tuple[int, np.ndarray | None] | None = None   # frame, eyes (2, 2): last near look
         self._misses = 0
 
@@ -853,6 +886,11 @@ class PupilTracker:
     def _box_follows_eyes(self) -> bool:
         """Move the face box with the eyes while they are followed (or carried by the band around them);
         False when they are not."""
+        if (self._box is not None and self._box_by_eyes and self._box_eyes is None
+                and self._carried is not None):
+            # A box put around a pair of eyes (Haar's face cascade does not find that face): it moves
+            # with them from the first frame they are followed, Haar's looks near it failing.
+            self._box_eyes = self._carried.mean(axis=0)
         if self._box is None or self._carried is None or self._box_eyes is None:
             return False
         self._box = self._box + np.r_[self._carried.mean(axis=0) - self._box_eyes, 0, 0]
@@ -949,6 +987,13 @@ class PupilTracker:
             return None         # long without a face: the whole frame is searched every few frames
         self.haar_full += 1
         detected = self._whole_frame_faces(grey)
+        paired: list[np.ndarray] = []
+        if self._box is None and not self.seed_method and not any(
+                self._evidence(grey, f) >= SURE_FACE_EVIDENCE for f in detected):
+            paired = [f for f in faces_from_eye_pairs(grey) if self._evidence(grey, f) >= SURE_FACE_EVIDENCE]
+            if paired:
+                detected = np.array(list(detected) + paired)
+        self._box_by_eyes = False
         if not len(detected):
             self._box = None
             return None
@@ -979,6 +1024,9 @@ class PupilTracker:
             close = [f for f, e in zip(faces, evidence) if e >= max(evidence) - FACE_EVIDENCE_TIE]
             faces = [max(close, key=lambda f: float(f[2] * f[3]))]
         self._box = faces[0].astype(np.float64)
+        self._box_by_eyes = any(np.array_equal(faces[0], f) for f in paired)
+        if self._box_by_eyes:
+            self._box_eyes = None
         self._misses = 0
         return self._box
 
