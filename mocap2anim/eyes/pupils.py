@@ -558,10 +558,11 @@ def eyes_by_cascade(grey: np.ndarray, face: np.ndarray) -> np.ndarray:
     return np.column_stack([e[:, 0] + e[:, 2] / 2 + x0, e[:, 1] + e[:, 3] / 2 + y0, e[:, 2]])
 
 
-def faces_from_eye_pairs(grey: np.ndarray) -> list[np.ndarray]:
+def faces_from_eye_pairs(grey: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
     """Face boxes (x, y, w, h), float (4,) each, around the pairs of eyes the eye cascade finds in the
-    whole picture at :data:`EYE_PAIR_SCALE` of its size (see there): each box is the face a Haar box
-    would be, its pupils :data:`PAIR_SEPARATION` of its width apart in the middle of its eye band
+    whole picture at :data:`EYE_PAIR_SCALE` of its size (see there), with the pair (2, 3) (each eye's
+    centre x, y and width, as :func:`eyes_by_cascade` gives them): each box is the face a Haar box would
+    be, its pupils :data:`PAIR_SEPARATION` of its width apart in the middle of its eye band
     (:func:`eye_regions`), biggest pair first."""
     small = cv2.resize(grey, None, fx=EYE_PAIR_SCALE, fy=EYE_PAIR_SCALE, interpolation=cv2.INTER_AREA)
     seen = _cascade("haarcascade_eye.xml").detectMultiScale(small, 1.1, 3, minSize=(12, 12))
@@ -579,8 +580,9 @@ def faces_from_eye_pairs(grey: np.ndarray) -> list[np.ndarray]:
                     and abs(by - ay) <= PAIR_LEVEL_SIGMA * face_w):
                 # The eye band's middle (eye_regions: 0.26-0.54 of the height) on the pair.
                 middle = ((ax + bx) / 2, (ay + by) / 2)
-                boxes.append(np.array([middle[0] - face_w / 2, middle[1] - 0.4 * face_w, face_w, face_w]))
-    return sorted(boxes, key=lambda f: -float(f[2]))
+                boxes.append((np.array([middle[0] - face_w / 2, middle[1] - 0.4 * face_w, face_w, face_w]),
+                              np.array([[ax, ay, aw], [bx, by, bw]])))
+    return sorted(boxes, key=lambda f: -float(f[0][2]))
 
 
 def locate_pupil_seed(eye: np.ndarray, threshold: float) -> tuple[float, float]:
@@ -990,7 +992,11 @@ class PupilTracker:
         paired: list[np.ndarray] = []
         if self._box is None and not self.seed_method and not any(
                 self._evidence(grey, f) >= SURE_FACE_EVIDENCE for f in detected):
-            paired = [f for f in faces_from_eye_pairs(grey) if self._evidence(grey, f) >= SURE_FACE_EVIDENCE]
+            for box, eyes in faces_from_eye_pairs(grey):
+                # The pair is the eye cascade's eyes in that box: the eye search and the evidence use it.
+                self._eyes_in_boxes[tuple(box)] = eyes
+                if self._evidence(grey, box) >= SURE_FACE_EVIDENCE:
+                    paired.append(box)
             if paired:
                 detected = np.array(list(detected) + paired)
         self._box_by_eyes = False
