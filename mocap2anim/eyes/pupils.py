@@ -165,8 +165,9 @@ LARGE_FACE_OF_HEIGHT, SURE_FACE_EVIDENCE = 1 / 6, 1.5
 #: pairs of eyes in the frame at EYE_PAIR_SCALE of its size (35 ms at 640x480; the whole frame 110), and a
 #: face box is put around each pair of about equal eyes (sizes within EYE_PAIR_SIZES), 1.4-4 of their
 #: sizes apart (EYE_PAIR_APART) and level within PAIR_LEVEL_SIGMA of the box: Haar's frontal cascade
-#: keys on eyes darker than the cheeks, which a dark skin and bright whites turn round (a rendered face
-#: darkened by 15 % was not found, its eyes 90-200 times over).
+#: keys on eyes darker than the cheeks, which a dark skin and bright whites turn round (the rendered face
+#: at 0.65 of its portrait's colours was found 5-13 times over and lost, at 0.45 never found; the eye
+#: cascade finds its eyes 30-200 times over).
 EYE_PAIR_SCALE, EYE_PAIR_SIZES, EYE_PAIR_APART = 0.5, 1.5, (1.4, 4.0)
 
 
