@@ -84,6 +84,8 @@ MAX_BLOB_SHIFT = 0.15
 SUB_BOX = 0.5
 #: Frames without a clearly open pair of eyes after which they are searched in the face box again.
 REACQUIRE_EYES_AFTER = 8
+#: After at least this many frames called a blink, the eyes may be found again as a pair.
+REFIND_AFTER_BLINK = 2
 #: The farthest an eye's box may move between two frames (eye widths) before it is held where it was.
 MAX_JUMP = 0.25
 #: ... and in a frame the whites call a blink, eyes found farther than this (eye widths) from where they
@@ -860,6 +862,7 @@ class PupilTracker:
         self._acquiring = True                           # this frame's eye boxes come from find_eye_pair
         self._box_eyes: np.ndarray | None = None         # the eyes' mean when the face box was last moved
         self._box_by_eyes = False                        # the box was put around a pair of eyes
+        self._blinked = 0                                # frames in a row called a blink
         self._last_look: tuple[int, np.ndarray | None] | None = None   # frame, eyes (2, 2): last near look
         self._misses = 0
 
@@ -1329,6 +1332,14 @@ class PupilTracker:
         right_px, left_px = image_left, image_right            # the subject's own left and right
         if blink:
             right_px = left_px = nan2
+        elif self._blinked >= REFIND_AFTER_BLINK and not self.seed_method:
+            # The first open frame after a blink: the band that carried the eyes through it lags a
+            # turning head. Where the eye cascade sees both eyes in the face box, they are found again
+            # as a pair there in the next frame.
+            seen = self._eyes_in_boxes.setdefault(tuple(face), eyes_by_cascade(grey, face))
+            if len(_cascade_eye_groups(seen)) == 2:
+                self._eyes_age = REACQUIRE_EYES_AFTER + 1
+        self._blinked = self._blinked + 1 if blink else 0
         gaze_l, gaze_r = self._gaze(anchor, face, left_px, right_px, openness, conf)
         return PupilResult(left_px, right_px, gaze_l, gaze_r, blink, np.array([conf[1], conf[0]]),
                            face.copy())
