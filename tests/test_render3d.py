@@ -251,16 +251,22 @@ def test_blinks_against_3d_truth(performer):
     assert np.isnan(take.pupils.left_px[found]).all()
 
 
-@pytest.fixture(scope="session")
-def blue_eyed(request):
-    """The bare performer with blue irises (``render3d.IRISES``): only the pupil, half hidden by the glint,
-    is darker than the shadows in the eyes' corners."""
-    clip = render3d.cached_clip(request.config.cache.mkdir("render3d"), "blue-irises", markers=False,
-                                tag=False, iris="blue")
+def _bare_performer_pupils(request, name: str, **render):
+    """A clip of the bare performer (no markers, no tag; ``render``: :func:`render3d.cached_clip`'s other
+    arguments) and its take tracked with ``--pupils`` alone."""
+    clip = render3d.cached_clip(request.config.cache.mkdir("render3d"), name, markers=False, tag=False,
+                                **render)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         take = track(str(clip.video), TrackOptions(pupils=True), progress=False)
     return clip, take
+
+
+@pytest.fixture(scope="session")
+def blue_eyed(request):
+    """The bare performer with blue irises (``render3d.IRISES``): only the pupil, half hidden by the glint,
+    is darker than the shadows in the eyes' corners."""
+    return _bare_performer_pupils(request, "blue-irises", iris="blue")
 
 
 def test_pupils_and_blinks_of_blue_eyes(blue_eyed):
@@ -281,12 +287,7 @@ def test_pupils_and_blinks_of_blue_eyes(blue_eyed):
 @pytest.fixture(scope="session")
 def dark_face(request):
     """The bare performer with the portrait's colours scaled by 0.65 (warmer: ``render3d.SKINS``)."""
-    clip = render3d.cached_clip(request.config.cache.mkdir("render3d"), "dark-skin", markers=False,
-                                tag=False, skin="dark")
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        take = track(str(clip.video), TrackOptions(pupils=True), progress=False)
-    return clip, take
+    return _bare_performer_pupils(request, "dark-skin", skin="dark")
 
 
 def test_a_dark_face_is_found_by_its_eyes_and_kept(dark_face):
@@ -307,12 +308,7 @@ def test_a_dark_face_is_found_by_its_eyes_and_kept(dark_face):
 @pytest.fixture(scope="session")
 def turning(request):
     """The bare performer turning fast to 40 deg, blinking there, and swinging to 36 deg the other way."""
-    clip = render3d.cached_clip(request.config.cache.mkdir("render3d"), "turn", make=render3d.turn,
-                                markers=False, tag=False)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        take = track(str(clip.video), TrackOptions(pupils=True), progress=False)
-    return clip, take
+    return _bare_performer_pupils(request, "turn", make=render3d.turn)
 
 
 def test_pupils_follow_a_fast_turn_to_40_degrees_and_a_blink_there(turning):

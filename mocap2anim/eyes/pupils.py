@@ -1045,13 +1045,17 @@ class PupilTracker:
         was looked at already (:meth:`_evidence`)."""
         return find_eye_pair(grey, face, eye_w, seen=self._eyes_in_boxes.get(tuple(face)))
 
-    def _evidence(self, grey: np.ndarray, face: np.ndarray) -> float:
-        """:func:`_face_evidence` of a box of this frame, the eyes the cascade finds in it kept for the
-        eye search should the box be chosen (the eye cascade is 40-50 ms on a 255 px face)."""
+    def _cascade_eyes(self, grey: np.ndarray, face: np.ndarray) -> np.ndarray:
+        """:func:`eyes_by_cascade` in a box of this frame, looked for once a frame (the eye cascade is
+        40-50 ms on a 255 px face) and kept for the eye search should the box be chosen."""
         key = tuple(face)
         if key not in self._eyes_in_boxes:
             self._eyes_in_boxes[key] = eyes_by_cascade(grey, face)
-        return _face_evidence(grey, face, self._eyes_in_boxes[key])
+        return self._eyes_in_boxes[key]
+
+    def _evidence(self, grey: np.ndarray, face: np.ndarray) -> float:
+        """:func:`_face_evidence` of a box of this frame (its cascade eyes: :meth:`_cascade_eyes`)."""
+        return _face_evidence(grey, face, self._cascade_eyes(grey, face))
 
     def _whole_frame_faces(self, grey: np.ndarray) -> np.ndarray:
         """The faces (K, 4) of a search of the whole frame, largest first: about the last face's size
@@ -1301,9 +1305,9 @@ class PupilTracker:
             wide_open = white >= FOLLOW_MIN_SCLERA * white_ref and not (closed_own[0] and closed_own[1])
         # In a frame the whites call a blink the blobs are lids and lashes unless the lids are opening,
         # and an eye that reopens is where it was expected: only eyes found near there are followed.
-        reach = BLINK_FOLLOW_REACH * self._eye_width(face)
+        blink_reach = BLINK_FOLLOW_REACH * self._eye_width(face)
         near = not blink or self._expected is None or all(
-            np.hypot(*(f - e)) <= reach for f, e in zip(found, self._expected))
+            np.hypot(*(f - e)) <= blink_reach for f, e in zip(found, self._expected))
         # Two pupils much farther apart than the face's own (its neutral separation at its present size)
         # are not both pupils: one is a corner's shadow, a brow or a lash line. The one farther from where
         # it was expected is lost for the frame, and neither is followed.
@@ -1336,8 +1340,7 @@ class PupilTracker:
             # The first open frame after a blink: the band that carried the eyes through it lags a
             # turning head. Where the eye cascade sees both eyes in the face box, they are found again
             # as a pair there in the next frame.
-            seen = self._eyes_in_boxes.setdefault(tuple(face), eyes_by_cascade(grey, face))
-            if len(_cascade_eye_groups(seen)) == 2:
+            if len(_cascade_eye_groups(self._cascade_eyes(grey, face))) == 2:
                 self._eyes_age = REACQUIRE_EYES_AFTER + 1
         self._blinked = self._blinked + 1 if blink else 0
         gaze_l, gaze_r = self._gaze(anchor, face, left_px, right_px, openness, conf)
