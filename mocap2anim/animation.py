@@ -19,10 +19,9 @@ from .axes import (matrix_from_quat, quat_conjugate, quat_from_axis_angle, quat_
                    quat_make_continuous, quat_multiply, quat_normalize, rotvec_from_quat)
 from .errors import InputError
 from .gaze import gaze_from_pose, plausible_gaze
-from .mpeg4 import (FapValues, fapus_from_neutral, faps_from_blink, faps_from_gaze, faps_from_head,
-                    faps_from_points, fill_absent_faps, merge_faps, stabilise_points,
-                    stabilise_points_with_pose,
-                    stabilise_points_with_rotation)
+from .mpeg4 import (LANDMARK_RIGID_FDPS, RIGID_FDPS, FapValues, fapus_from_neutral, faps_from_blink,
+                    faps_from_gaze, faps_from_head, faps_from_points, fill_absent_faps, merge_faps,
+                    stabilise_points, stabilise_points_with_pose, stabilise_points_with_rotation)
 from .retarget import ShapeKeyMapping, apply_mapping, resolve_mapping
 from .timestamps import TimingWarning, analyse_timestamps
 from .rotation_spline import normalised_precision, spline_quats
@@ -454,7 +453,10 @@ def animation_from_take(take, fps: Fraction | int | str = 24, mapping: str | Sha
         neutral = neutral_points(t, r.markers_xy_px, vis, neutral_frame, window)
         names = r.marker_names
         if head_pose is not None and static_markers:
-            stable = stabilise_points_with_pose(r.markers_xy_px, names, neutral, *head_pose)
+            rigid = LANDMARK_RIGID_FDPS if take.head.method == "landmarks" else RIGID_FDPS
+            R_k, t_k, K, R_n, t_n = head_pose
+            stable = stabilise_points_with_pose(r.markers_xy_px, names, neutral, R_k, t_k, K, R_n, t_n,
+                                                rigid=rigid)
         elif head_abs_rotation is not None and static_markers:
             stable = stabilise_points_with_rotation(r.markers_xy_px, names, neutral, head_abs_rotation)
         else:

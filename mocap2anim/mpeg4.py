@@ -21,13 +21,13 @@ import numpy as np
 from .axes import euler_seed_from_quat
 from .errors import InputError
 from .spool import is_spooled, output_like, row_blocks
-from .fdp import FDP_GROUPS, FDP_IDS, RIGID_FDPS  # noqa: F401  (the FDP names, re-exported here)
+from .fdp import FDP_GROUPS, FDP_IDS, LANDMARK_RIGID_FDPS, RIGID_FDPS  # noqa: F401  (the FDP names, re-exported here)
 
 __all__ = [
     "Fap", "FAPS", "FAP_BY_NAME", "FAP_BY_NUMBER", "FDP_IDS", "FDP_GROUPS", "AU_RAD", "FAPU_NAMES",
     "Fapus", "fapus_from_neutral", "FapValues", "faps_from_points", "faps_from_head", "faps_from_gaze",
     "faps_from_blink", "merge_faps", "stabilise_points", "stabilise_points_with_rotation",
-    "stabilise_points_with_pose", "RIGID_FDPS", "FAP_FILL", "fill_absent_faps",
+    "stabilise_points_with_pose", "RIGID_FDPS", "LANDMARK_RIGID_FDPS", "FAP_FILL", "fill_absent_faps",
     "fap_name",
 ]
 

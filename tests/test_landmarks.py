@@ -29,6 +29,8 @@ from mocap2anim.landmarks.tracker import (EYE_WIDTH_M, LandmarkTracker, blinks_f
                                           gaze_from_iris_offsets)
 from mocap2anim.track import TrackOptions
 
+from fap_truth import fap_correlations
+
 HAVE_MEDIAPIPE = importlib.util.find_spec("mediapipe") is not None
 needs_model = pytest.mark.skipif(not HAVE_MEDIAPIPE, reason="the landmarks extra is not installed")
 DATA = Path(__file__).with_name("data")
@@ -252,42 +254,47 @@ def _blink_events_found(take, truth) -> list[bool]:
     return [bool(len(found)) and bool(np.abs(found[:, None] - ev[None]).min() <= 2) for ev in events]
 
 
-def _fap_correlations(take, truth) -> dict[str, float]:
-    from mocap2anim.animation import animation_from_take
+#: What the tracker follows on the rendered performer (r with the true FAP), measured; the lower limits
+#: are a little under the measured values, so a regression fails. Since the feature points follow their
+#: skin (mocap2anim/landmarks/skin.py) and a landmarks take's rigid points are the followed eye corners
+#: and nostrils: open_jaw 0.93 -> 0.96, the lower lip 0.93 -> 0.97, the corners' stretch 0.72 / 0.76 ->
+#: 0.93 / 0.79 and raise 0.79 / 0.80 -> 0.77 / 0.86, the inner brows 0.27 / 0.68 -> 0.94 / 0.81, the
+#: outer brows 0.52 / 0.55 -> 0.95 / 0.79.
+HOLDS = {"open_jaw": 0.93, "raise_b_midlip_o": 0.94, "stretch_l_cornerlip_o": 0.9,
+         "stretch_r_cornerlip_o": 0.77, "raise_l_cornerlip_o": 0.74, "raise_r_cornerlip_o": 0.83,
+         "raise_l_i_eyebrow": 0.9, "raise_r_i_eyebrow": 0.77, "raise_l_o_eyebrow": 0.92,
+         "raise_r_o_eyebrow": 0.75}
 
-    anim = animation_from_take(take, fps=30)
-    t = np.array(truth["time_s"])
-    out = {}
-    for name, values in truth["faps"].items():
-        v = anim.faps.values[:, anim.faps.names.index(name)]
-        ok = np.isfinite(v)
-        out[name] = float(np.corrcoef(v[ok], np.interp(anim.grid.times_s, t, values)[ok])[0, 1])
-    return out
 
-
-#: What the model follows on the rendered performer (r with the true FAP), measured; the lower limits
-#: are a little under the measured values, so a regression fails. Since the performer's mouth opens
-#: onto a dark cavity and its brows have a ridge (tests/render3d.py), open_jaw 0.73 -> 0.93, the lower
-#: lip 0.91 -> 0.93, the left brow -0.05 / 0.42 -> 0.27 / 0.52, the right brow 0.75 / 0.77 -> 0.68 /
-#: 0.55, the lip corners 0.73-0.80 (0.76-0.84).
-HOLDS = {"stretch_l_cornerlip_o": 0.69, "stretch_r_cornerlip_o": 0.72, "raise_r_cornerlip_o": 0.76,
-         "raise_l_cornerlip_o": 0.76, "raise_b_midlip_o": 0.9, "raise_r_i_eyebrow": 0.64,
-         "raise_r_o_eyebrow": 0.51, "open_jaw": 0.9}
+@needs_model
+def test_rendered_feature_points_follow_the_skin(bare_take):
+    """The brows and the chin move as the rendered skin does (their vertical motion from the first
+    frame against the true one); the landmark model alone was 0.9-2.7 px off (median), 1.8 on average."""
+    take, truth = bare_take
+    true_px = np.asarray(truth["markers_px"], float)
+    errors = []
+    for name in ("4.1", "4.2", "4.5", "4.6", "2.1"):
+        xy = take.markers.xy_px[:, take.markers.names.index(name)]
+        tr = true_px[:, truth["marker_fdps"].index(name)]
+        errors.append(np.nanmedian(np.abs((xy[:, 1] - xy[0, 1]) - (tr[:, 1] - tr[0, 1]))))
+    # Measured 0.31, 0.45, 1.23, 0.71, 0.43 px (the outer brows' patches lie 5-17 mm in from their ends).
+    assert max(errors) < 1.4 and np.mean(errors) < 0.8, errors
 
 
 @needs_model
 def test_rendered_performer_faps_that_hold(bare_take):
-    r = _fap_correlations(*bare_take)
+    r = fap_correlations(*bare_take)
     assert all(r[name] >= limit for name, limit in HOLDS.items()), r
 
 
 @needs_model
-@pytest.mark.xfail(strict=True, reason="issue #17's target, not met: on the rendered performer (a "
-                                       "portrait on an ellipsoid) the jaw reaches it (0.93) but FaceMesh "
-                                       "follows the brows by r 0.27-0.68 and the lip corners' stretch by "
-                                       "0.73-0.76")
+@pytest.mark.xfail(strict=True, reason="issue #17's target, not met: on the rendered performer the jaw, "
+                                       "the left lip corner and the left brows reach it, the right brows "
+                                       "(0.81 / 0.79) and the right corner's stretch (0.79) do not: with "
+                                       "the true feature points and the model's head pose they reach only "
+                                       "0.80-0.87 (bench/landmarks_budget.py)")
 def test_rendered_performer_jaw_lip_and_brow_faps_reach_the_target(bare_take):
-    r = _fap_correlations(*bare_take)
+    r = fap_correlations(*bare_take)
     names = ["open_jaw", "stretch_l_cornerlip_o", "stretch_r_cornerlip_o", "raise_l_i_eyebrow",
              "raise_r_i_eyebrow", "raise_l_o_eyebrow", "raise_r_o_eyebrow"]
     assert all(r[n] >= 0.9 for n in names), r

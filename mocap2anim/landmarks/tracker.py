@@ -4,7 +4,9 @@ Per frame the model (:class:`~mocap2anim.landmarks.facemesh.FaceMesh`) gives 478
 relative depth. From them:
 
 - the feature points of :data:`~mocap2anim.landmarks.table.FDP_FROM_MESH`, in pixels, as virtual
-  markers (visible while the face is found and the point's side of the head faces the camera);
+  markers (visible while the face is found and the point's side of the head faces the camera); the
+  brows, lips, chin, eye corners and nostrils then followed by their skin's texture from the first
+  frame on (:mod:`~mocap2anim.landmarks.skin`);
 - the head pose: the first frame with a face fixes this performer's own head model (its landmarks
   lifted into 3D through the camera, :func:`lift_landmarks`, at the distance where the outer eye
   corners are :data:`EYE_SPAN_M` apart, on that frame's camera axes); every frame's landmarks are lifted
@@ -26,6 +28,7 @@ import numpy as np
 from ..axes import quat_from_matrix
 from ..camera import Camera
 from ..gaze import EYEBALL_RADIUS_M
+from .skin import SkinFollower
 from .table import EYE_CORNERS, EYELIDS, FDP_FROM_MESH, IRIS_CENTRES, ORIGIN_MESH, RIGID_MESH
 
 __all__ = ["LandmarkResult", "LandmarkTracker", "head_model_from_landmarks", "blinks_from_openness",
@@ -135,6 +138,9 @@ class LandmarkTracker:
     model : callable, optional
         RGB picture -> (478, 3) landmarks or None; default a video
         :class:`~mocap2anim.landmarks.facemesh.FaceMesh`.
+    follow_skin : bool
+        Refine the feature points of :data:`~mocap2anim.landmarks.skin.SKIN_PATCHES` by their skin's
+        texture (:class:`~mocap2anim.landmarks.skin.SkinFollower`), from the first frame with a face on.
 
     Raises
     ------
@@ -144,18 +150,20 @@ class LandmarkTracker:
 
     names: tuple[str, ...] = _FDP_NAMES
 
-    def __init__(self, camera: Camera, model=None):
+    def __init__(self, camera: Camera, model=None, follow_skin: bool = True):
         if model is None:
             from .facemesh import FaceMesh
 
             model = FaceMesh(video=True)
         self.model = model
         self.camera = camera
+        self.follow_skin = follow_skin
         self.head_model: np.ndarray | None = None
         self._fdp_model: np.ndarray | None = None       # (N, 3) the feature points on the model
         self._fdp_normals: np.ndarray | None = None
         self._K = camera.matrix
         self._index = [np.array(v) for v in FDP_FROM_MESH.values()]
+        self._skin: SkinFollower | None = None
 
     def __call__(self, image: np.ndarray) -> LandmarkResult:
         """Track one BGR frame, (H, W, 3) uint8."""
@@ -164,11 +172,14 @@ class LandmarkTracker:
             return self._lost()
         if self.head_model is None:
             self.head_model = head_model_from_landmarks(lm, self._K)
-            centre = np.array([0.0, 0.0, HEAD_CENTRE_DEPTH_M])
-            n = self.head_model - centre
+            # Facing: the direction from the head's vertical axis (a cylinder; the chin's point, under
+            # the face, is seen as its outline whatever its slope).
+            n = self.head_model - np.array([0.0, 0.0, HEAD_CENTRE_DEPTH_M])
+            n[:, 1] = 0.0
             n /= np.linalg.norm(n, axis=1, keepdims=True)
             self._fdp_model = np.array([self.head_model[i].mean(axis=0) for i in self._index])
             self._fdp_normals = np.array([n[i].mean(axis=0) for i in self._index])
+            self._skin = SkinFollower(self.names, self._fdp_model, self._K) if self.follow_skin else None
         points = np.array([lm[i, :2].mean(axis=0) for i in self._index])
         R, t, err = self._pose(lm)
         if R is None:
@@ -177,6 +188,9 @@ class LandmarkTracker:
         else:
             visible = self._facing(R, t)
             quat, trans, error = quat_from_matrix(R), t, err
+            if self._skin is not None:
+                points = self._skin(cv2.cvtColor(image, cv2.COLOR_BGR2GRAY), R, t,
+                                    np.where(visible[:, None], points, np.nan))
         points = np.where(visible[:, None], points, np.nan)
         return LandmarkResult(points, visible, quat, trans, error, lm[list(IRIS_CENTRES), :2].copy(),
                               _openness(lm), _iris_offsets(lm))
