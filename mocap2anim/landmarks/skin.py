@@ -64,8 +64,6 @@ MAX_VIEW_DEG = 60.0
 SAMPLES_PER_PX = 1.0
 #: ... but no finer than this on the face, metres (a close face costs what one at about 0.45 m does).
 MIN_STEP_M = 0.0005
-#: The head's centre behind the head model's origin, metres (the points' directions from it).
-_CENTRE = np.array([0.0, 0.0, 0.08])
 
 
 class SkinFollower:
@@ -80,15 +78,20 @@ class SkinFollower:
         The points on the head model (metres, the model's frame: x right, y down, z away from the
         camera that saw it first).
     camera_matrix : (3, 3) float array
+    head_centre_depth_m : float
+        How far the head's centre lies behind the model's origin (each patch's plane faces halfway
+        between the head's forward axis and the point's direction from there).
     """
 
-    def __init__(self, names, model_points: np.ndarray, camera_matrix: np.ndarray):
+    def __init__(self, names, model_points: np.ndarray, camera_matrix: np.ndarray,
+                 head_centre_depth_m: float = 0.08):
         self._K = np.asarray(camera_matrix, dtype=np.float64)
         self._rows = [i for i, n in enumerate(names) if n in SKIN_PATCHES]
         self._patch = [SKIN_PATCHES[names[i]] for i in self._rows]
         P = np.asarray(model_points, dtype=np.float64)[self._rows]
         self._P = P
-        radial = (P - _CENTRE) / np.linalg.norm(P - _CENTRE, axis=1, keepdims=True)
+        radial = P - np.array([0.0, 0.0, head_centre_depth_m])
+        radial /= np.linalg.norm(radial, axis=1, keepdims=True)
         n = radial + np.array([0.0, 0.0, -1.0])
         self._n = n / np.linalg.norm(n, axis=1, keepdims=True)
         e1 = np.array([1.0, 0.0, 0.0]) - self._n[:, :1] * self._n

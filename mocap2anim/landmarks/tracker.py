@@ -179,7 +179,8 @@ class LandmarkTracker:
             n /= np.linalg.norm(n, axis=1, keepdims=True)
             self._fdp_model = np.array([self.head_model[i].mean(axis=0) for i in self._index])
             self._fdp_normals = np.array([n[i].mean(axis=0) for i in self._index])
-            self._skin = SkinFollower(self.names, self._fdp_model, self._K) if self.follow_skin else None
+            self._skin = (SkinFollower(self.names, self._fdp_model, self._K, HEAD_CENTRE_DEPTH_M)
+                          if self.follow_skin else None)
         points = np.array([lm[i, :2].mean(axis=0) for i in self._index])
         R, t, err = self._pose(lm)
         if R is None:
