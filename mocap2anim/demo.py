@@ -78,6 +78,11 @@ def _accuracy(take, anim, truth: dict) -> dict:
         d = np.linalg.norm(m.xy_px[:, cols] - np.array(truth["markers_px"]), axis=2)
         acc["markers_visible"] = float(m.visible[:, cols].mean())
         acc["markers_median_px"], acc["markers_max_px"] = float(np.nanmedian(d)), float(np.nanmax(d))
+        # The motion from the first frame: a landmark model's point is its own idea of where a feature
+        # point lies (millimetres from where the render marks it), and what is animated is how it moves.
+        xy, tr = m.xy_px[:, cols], np.array(truth["markers_px"])
+        moved = np.linalg.norm((xy - xy[:1]) - (tr - tr[:1]), axis=2)
+        acc["markers_motion_median_px"] = float(np.nanmedian(moved))
     p = take.pupils
     if p is not None:
         blink = np.array(truth["blink"])
@@ -220,7 +225,8 @@ def run_demo(out_dir: str | Path, force: bool = False, progress: bool | None = N
     if "markers_median_px" in a:
         what = "feature points (landmarks)" if take.options["track"].get("landmarks") else "facial markers"
         lines.append(f"  {what}: visible {a['markers_visible']:.1%}, error median "
-                     f"{a['markers_median_px']:.2f} px, max {a['markers_max_px']:.2f} px")
+                     f"{a['markers_median_px']:.2f} px, max {a['markers_max_px']:.2f} px; their motion from "
+                     f"the first frame {a['markers_motion_median_px']:.2f} px off (median)")
     if "pupils_median_px" in a:
         lines.append(f"  pupils: e <= 0.05 on {a['pupils_within_005']:.0%} of open-eye frames, error median "
                      f"{a['pupils_median_px']:.2f} px; blinks recall {a['blink_recall']:.0%}, precision "

@@ -310,6 +310,9 @@ def test_markerless_demo_reports_its_accuracy(tmp_path):
     # The feature points lie where the model puts them, a few pixels from where the render's FDPs were
     # marked (the chin's bottom, a brow's end): measured 8 px median.
     assert a["markers_median_px"] < 10 and a["pupils_median_px"] < 3.5 and a["blink_recall"] > 0
+    # How they move is what is animated: measured 1.67 px off (median over the 11 points and frames;
+    # the render's marked points lie 3 mm out from the skin, so a turn moves them a little more).
+    assert a["markers_motion_median_px"] < 2.0
     summary = (tmp_path / "out" / "summary.txt").read_text()
     assert "head rotation (landmarks from the first frame)" in summary
     assert "feature points (landmarks)" in summary and "FAPs against" in summary
