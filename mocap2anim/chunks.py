@@ -43,25 +43,41 @@ def _on_overlap(values: np.ndarray, previous: np.ndarray, ranges: list[tuple[int
     return values[rows - track_from], previous[rows - ranges[k - 1][0]]
 
 
+def _overlap_shifts(series: list[np.ndarray], ranges: list[tuple[int, int, int]]) -> list[np.ndarray]:
+    """What moves each chunk's values (per tracked frame, (T_k, ...)) onto the first chunk's: the frames
+    a chunk tracks before its start (the overlap) were also tracked by the chunk before, and the median
+    difference there, per value, is the shift (0 where the overlap never saw it)."""
+    shifts = [np.zeros(np.shape(series[0])[1:])]
+    for k in range(1, len(series)):
+        ours, theirs = _on_overlap(np.asarray(series[k]), np.asarray(series[k - 1]), ranges, k)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)       # an overlap with the value lost
+            shift = np.nanmedian(ours - (theirs - shifts[-1]), axis=0) if len(ours) else shifts[0]
+        shifts.append(np.nan_to_num(shift))
+    return shifts
+
+
 def _gaze_shifts(parts: list[Take], ranges: list[tuple[int, int, int]], side: str) -> list[np.ndarray]:
     """What moves each chunk's gaze (degrees, (2,)) onto the first chunk's neutral.
 
     The pupil tracker measures gaze against a neutral it takes from its first frames; a chunk learns it
     from the take's first frames too (``track``), but a take whose first frames show no open eyes, or
-    chunks tracked apart from their take, have one each. The frames a chunk tracks before its start
-    (the overlap) were also tracked by the chunk before, and the median difference there is what moves
-    it onto the same neutral (none when the neutral is shared).
+    chunks tracked apart from their take, have one each: :func:`_overlap_shifts` moves them onto the
+    same neutral (none when the neutral is shared).
     """
-    shifts = [np.zeros(2)]
-    for k in range(1, len(parts)):
-        g = np.asarray(getattr(_part(parts[k].pupils), f"gaze_{side}_deg"))
-        before = np.asarray(getattr(_part(parts[k - 1].pupils), f"gaze_{side}_deg"))
-        ours, theirs = _on_overlap(g, before, ranges, k)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)       # an overlap with the eyes lost
-            shift = np.nanmedian(ours - (theirs - shifts[-1]), axis=0) if len(ours) else np.zeros(2)
-        shifts.append(np.nan_to_num(shift))
-    return shifts
+    return _overlap_shifts([getattr(_part(t.pupils), f"gaze_{side}_deg") for t in parts], ranges)
+
+
+def _point_shifts(parts: list[Take], ranges: list[tuple[int, int, int]]) -> list[np.ndarray] | None:
+    """What moves each chunk's feature points ((N, 2) pixels) onto the first chunk's, for a markerless
+    take (None for a marker take, whose markers are found where they are in every chunk).
+
+    The landmark tracker follows each point's skin from the first frame it sees a face
+    (:mod:`mocap2anim.landmarks.skin`), starting where the landmark model put it then: every chunk
+    starts from its own first frame, a few pixels apart (:func:`_overlap_shifts`)."""
+    if not parts[0].options.get("track", {}).get("landmarks"):
+        return None
+    return _overlap_shifts([_part(t.markers).xy_px for t in parts], ranges)
 
 
 def _head_frames(parts: list[Take], ranges: list[tuple[int, int, int]]) -> list[np.ndarray | None]:
@@ -162,7 +178,9 @@ def stitch_takes(parts: list[Take], ranges: list[tuple[int, int, int]]) -> Take:
                          cat_optional("error_px"), first.head.camera_matrix, first.head.tag_board,
                          cat_optional("rotation_precision"))
     if first.markers is not None:
-        xy = join(lambda t: _part(t.markers).xy_px)
+        shifts = _point_shifts(parts, ranges)
+        xy = join(lambda t: _part(t.markers).xy_px,
+                  None if shifts is None else (lambda k, rows: rows - shifts[k]))
         vis = join(lambda t: _part(t.markers).visible)
         face = None
         if first.markers.xy_face_px is not None:

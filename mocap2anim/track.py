@@ -274,6 +274,8 @@ def track(uri: str, options: TrackOptions | None = None, progress: bool | None =
         if frames is not None and frames[0] > 0:
             if pupils is not None:
                 _calibrate_on_the_first_frames(uri, options, pupils.tracker)
+            if marks is not None:
+                _reference_face_from_the_first_frames(uri, options, marks.tracker)
             source.skip_to(frames[0])           # a chunk: seek there when the source can
         with Progress("track", source.frame_count_hint, enabled=progress) as bar, one_blas_thread():
             for frame in prefetched(source):      # decoded on a thread of its own, a few frames ahead
@@ -413,6 +415,25 @@ def _calibrate_on_the_first_frames(uri: str, options: TrackOptions, tracker) -> 
             if tracker.calibrated or k + 1 >= PUPIL_CALIBRATION_FRAMES:
                 break
     tracker.forget_face()
+
+
+#: A chunk's landmark tracker takes its head model and its feature points' skin from the take's first
+#: face (looked for in at most this many frames), as a run over the whole take does: a chunk that
+#: started in an expression took the open jaw's chin as the chin's skin (25 px off once the jaw closed,
+#: on the markerless example), and each chunk had a head frame of its own.
+LANDMARK_REFERENCE_FRAMES = 90
+
+
+def _reference_face_from_the_first_frames(uri: str, options: TrackOptions, tracker) -> None:
+    shape = None
+    with _open_source(uri, options) as source:
+        for k, frame in enumerate(source):
+            shape = frame.image.shape
+            tracker(frame.image)
+            if tracker.head_model is not None or k + 1 >= LANDMARK_REFERENCE_FRAMES:
+                break
+    if shape is not None:
+        tracker.forget_face(shape)
 
 
 class _FaceRecorder:

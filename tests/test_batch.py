@@ -225,3 +225,38 @@ def test_stitched_landmark_head_has_one_frame_across_chunks():
     take = stitch_takes(parts, ranges)
     err = np.degrees(quat_angle_between(take.head.quat_wxyz, truth))
     assert np.nanmax(err) < 1.5, np.nanmax(err)                  # was up to 18 deg past a border
+
+
+def test_stitched_markerless_points_have_one_origin_across_chunks():
+    """A markerless chunk follows its feature points' skin from where the landmark model put them in
+    its first frame: a few pixels from where the chunk before has them. The overlap puts every chunk's
+    points onto the first one's; a marker take's chunks are joined as they are."""
+    from fractions import Fraction
+
+    from mocap2anim.chunks import stitch_takes
+    from mocap2anim.take import MarkerTracks, SourceInfo, Take
+
+    T, ranges = 300, [(0, 0, 100), (80, 100, 200), (180, 200, 300)]
+    t = np.arange(T) / 30.0
+    names = ("4.1", "8.3", "2.1")
+    truth = np.stack([np.stack([200 + 30 * np.sin(t + i), 150 + 10 * np.cos(0.5 * t + i)], axis=1)
+                      for i in range(3)], axis=1)                                  # (T, 3, 2)
+    rng = np.random.default_rng(5)
+
+    def parts(landmarks: bool):
+        out = []
+        for k, (a, _, b) in enumerate(ranges):
+            xy = truth[a:b] + rng.normal(0, 2.0, (1, 3, 2)) * (k > 0) + rng.normal(0, 0.05, (b - a, 3, 2))
+            vis = np.ones((b - a, 3), bool)
+            vis[5, 1] = False                                                          # a lost point
+            xy[~vis] = np.nan
+            src = SourceInfo("x.mp4", "video", 640, 480, b - a, Fraction(30))
+            out.append(Take(src, t[a:b], markers=MarkerTracks(names, xy, vis, camera="static"),
+                            options={"track": {"landmarks": landmarks}}))
+        return out
+
+    err = np.linalg.norm(stitch_takes(parts(True), ranges).markers.xy_px - truth, axis=2)
+    assert np.nanmax(err) < 0.3, np.nanmax(err)                    # 2 px offsets past each border before
+    marker_take = parts(False)
+    joined = stitch_takes(marker_take, ranges).markers.xy_px
+    assert np.array_equal(joined[100:200], marker_take[1].markers.xy_px[20:], equal_nan=True)

@@ -337,3 +337,25 @@ def test_a_video_without_a_face_is_lost_data_and_says_so():
                      TrackOptions(landmarks=True), progress=False)
     assert not take.markers.visible.any() and not take.head.valid.any() and not take.pupils.blink.any()
     assert np.isnan(take.pupils.left_px).all()
+
+
+@needs_model
+def test_a_chunked_markerless_take_follows_the_same_skin(bare_take):
+    """Each chunk's tracker takes its head model and its points' skin from the take's first face, as
+    the whole run does (a chunk that started with the jaw open took that chin as the chin's skin: 25 px
+    off once the jaw closed), and stitching keeps one origin for the points."""
+    from mocap2anim.chunks import chunk_ranges, stitch_takes
+    from mocap2anim.track import track
+
+    whole, truth = bare_take
+    options = TrackOptions(landmarks=True, camera=str(MARKERLESS / "camera.json"))
+    ranges = chunk_ranges(len(whole.time_s), 30, 15)
+    clip = str(MARKERLESS / "clip.mp4")
+    parts = [track(clip, options, progress=False, frames=(a, b)) for a, _, b in ranges]
+    take = stitch_takes(parts, ranges)
+    d = np.linalg.norm(take.markers.xy_px - whole.markers.xy_px, axis=2)
+    # Measured 0.06 px median, 8 px at worst (an outer eye corner in a blink, where the model, which
+    # follows the face from frame to frame, put its point elsewhere after the chunk's start).
+    assert np.nanmedian(d) < 0.2 and np.nanpercentile(d, 99) < 3.0, (np.nanmedian(d), np.nanmax(d))
+    a, b = fap_correlations(whole, truth), fap_correlations(take, truth)
+    assert all(abs(a[n] - b[n]) < 0.1 for n in a), (a, b)

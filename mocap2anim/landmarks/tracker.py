@@ -196,6 +196,13 @@ class LandmarkTracker:
         return LandmarkResult(points, visible, quat, trans, error, lm[list(IRIS_CENTRES), :2].copy(),
                               _openness(lm), _iris_offsets(lm))
 
+    def forget_face(self, shape: tuple[int, ...]) -> None:
+        """Start over on a frame that does not follow the last one (a chunk of a take after its first
+        frames), keeping the head model and the skin's reference patches: the model, following the face
+        from frame to frame, is shown a blank picture of the frames' ``shape`` and looks for the face
+        afresh on the next."""
+        self.model(np.zeros(shape, np.uint8))
+
     def _pose(self, lm: np.ndarray) -> tuple[np.ndarray | None, np.ndarray, float]:
         """Rotation, translation and rms reprojection error of the head model seen as ``lm``.
 
