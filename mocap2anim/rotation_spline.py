@@ -20,7 +20,10 @@ and of fourth order inside a take. At an end of a take (or of a run between gaps
 follows the frames near the end with a straight line, not a polynomial extrapolated from one side:
 that is where a local polynomial fit is noisiest, and an animator measures every key from a take's
 first one. At an end measured well the change of angular acceleration is penalised instead, so that
-a take cut off mid-swing keeps its last keys (:func:`_penalty_rows`).
+a take cut off mid-swing keeps its last keys (:func:`_penalty_rows`). What the fit takes off a curve
+its penalty will not follow is given back by fitting its residuals again over a longer reach
+(:func:`_fit_twice`, Tukey's twicing): a noise-free sway's first key, carried by frames on one side of
+it, 0.21 -> 0.12 deg.
 """
 
 from __future__ import annotations
@@ -47,6 +50,11 @@ END_BEND_PRECISION = 0.5
 #: the end of a take, a turn's curvature biases it (a noise-free sway's first key by 0.41 deg without
 #: the floor, 0.21 with it; on rendered sways the keys are as good either way).
 PRECISION_FLOOR = 0.25
+#: The second pass of :func:`_fit_twice` reaches this many times as far (0: one pass). On seven rendered
+#: sways through frontal (``bench/sway_export.py --clips 7``) the keys measured from the first key were
+#: 0.32 deg off (median over the clips; 2 of 7 within 0.3) with one pass, 0.28-0.29 (5 of 7) with a
+#: second over 1.5-3 times the bandwidth, 0.30 (4 of 7) over 4.
+RESIDUAL_BANDWIDTH = 2.5
 
 
 def spline_quats(q: np.ndarray, precision: np.ndarray | None, bandwidth_frames: float,
@@ -91,8 +99,21 @@ def spline_quats(q: np.ndarray, precision: np.ndarray | None, bandwidth_frames: 
     for start, stop in _runs(finite):
         if stop - start < 3 or weighted[start:stop].sum() < 2:
             continue
-        out[start:stop] = _fit(q[start:stop], P[start:stop], float(bandwidth_frames))
+        out[start:stop] = _fit_twice(q[start:stop], P[start:stop], float(bandwidth_frames))
     return quat_make_continuous(out)
+
+
+def _fit_twice(q: np.ndarray, P: np.ndarray, bandwidth_frames: float) -> np.ndarray:
+    """:func:`_fit`, then its residuals fitted again (Tukey's twicing) over :data:`RESIDUAL_BANDWIDTH`
+    times the bandwidth and put back: what the first fit took off a curve that its penalty would not
+    follow (a turn's curvature near an end of the take, where the spline is carried by frames on one
+    side) comes back, the noise mostly does not."""
+    x = _fit(q, P, bandwidth_frames)
+    if RESIDUAL_BANDWIDTH <= 0:
+        return x
+    z = quat_multiply(quat_conjugate(x), q)                   # each frame's residual, in its own axes
+    z = z * np.where(z[:, :1] < 0, -1.0, 1.0)
+    return quat_multiply(x, _fit(z, P, RESIDUAL_BANDWIDTH * bandwidth_frames))
 
 
 def normalised_precision(precision: np.ndarray | None, finite: np.ndarray, T: int) -> np.ndarray:

@@ -460,8 +460,8 @@ def swaying(request):
 
 @pytest.mark.xfail(strict=True, reason="the first frame faces the camera exactly, where the tag's tilt is "
                                        "least determined (0.8 deg off), and its neighbours are near frontal "
-                   "too: keys measured from the first one are 0.32 deg off (median, max 0.52) where the "
-                   "aim is 0.3 (max 1.5 is met); on seven renders of the sway 0.15-0.46, met on two "
+                   "too: keys measured from the first one are 0.35 deg off (median, max 0.53) where the "
+                   "aim is 0.3 (max 1.5 is met); on seven renders of the sway 0.20-0.40, met on five "
                    "(README, where it breaks). A head band of three tags meets it (the band test below)")
 def test_fiducial_export_of_a_vfr_sway_follows_the_head(swaying):
     """A tag swaying +-35 deg in yaw through frontal, filmed at a variable rate, exported at 24 fps: every
@@ -471,9 +471,10 @@ def test_fiducial_export_of_a_vfr_sway_follows_the_head(swaying):
     np.testing.assert_allclose(take.time_s, clip.truth["time_s"], atol=1e-4)        # the source's clock
     err = _sway_export_errors(clip, take)
     print(f"sway export: {len(err)} keys, error median {np.median(err):.2f} deg, max {err.max():.2f} deg")
-    # The aim (#20): 0.3 deg median, 1.5 deg at worst. Measured now: 0.32 / 0.52 with the precision-weighted
-    # spline (0.71 / 0.95 with the local quadratic before it; the per-frame tracking error is 0.17 deg
-    # median, 0.77 at worst, and the first frame's error is in every key).
+    # The aim (#20): 0.3 deg median, 1.5 deg at worst. Measured now: 0.35 / 0.53 with the precision-weighted
+    # spline and its second pass (0.32 / 0.52 with its first pass alone; 0.71 / 0.95 with the local
+    # quadratic before it; the per-frame tracking error is 0.17 deg median, 0.77 at worst, and the first
+    # frame's error is in every key).
     assert np.median(err) <= 0.3 and err.max() <= 1.5, (np.median(err), err.max())
 
 
@@ -507,8 +508,9 @@ def swaying_band(request):
 
 def test_a_head_band_of_tags_keeps_a_sway_through_frontal_steady_per_frame_and_exported(swaying_band):
     """#20's targets on the band: per frame median <= 0.25 deg and p95 <= 2, every frame found; exported
-    at 24 fps and measured from the first key, median <= 0.3 deg and max <= 1.5 (one tag: 0.32 / 0.52,
-    the strict xfail above). Measured: per frame 0.07 / 0.21 deg, exported 0.10 / 0.23."""
+    at 24 fps and measured from the first key, median <= 0.3 deg and max <= 1.5 (one tag: 0.35 / 0.53,
+    the strict xfail above). Measured: per frame 0.07 / 0.21 deg, exported 0.07 / 0.15 (0.10 / 0.23 with
+    the spline's first pass alone)."""
     clip, take = swaying_band
     h = take.head
     assert h.valid.all()

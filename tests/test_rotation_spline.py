@@ -114,7 +114,7 @@ def test_a_sway_through_frontal_is_smoothed_where_it_was_measured_badly():
         stats[name] = (np.median([np.median(e) for e in errs]), np.median([e.max() for e in errs]))
     print({k: tuple(round(float(x), 3) for x in v) for k, v in stats.items()})
     # Measured (median over the sways of the median / worst key): raw 0.28 / 1.36 deg, local quadratic
-    # 0.17 / 0.98, spline 0.14 / 0.73, wrong precisions 0.17 / 1.04.
+    # 0.17 / 0.98, spline 0.13 / 0.67 (0.13 / 0.73 with its first pass alone), wrong precisions 0.17 / 1.04.
     assert stats["spline"][0] < 0.6 * stats["raw"][0] and stats["spline"][1] < 0.7 * stats["raw"][1]
     assert stats["spline"][1] < 0.85 * stats["local quadratic"][1]
     assert stats["spline"][0] < 0.9 * stats["wrong precisions"][0]
@@ -129,12 +129,12 @@ SWAP = np.array([[0.0, 0, 1], [0, 1, 0], [-1, 0, 0]])
 def test_a_sway_is_followed_without_lag_or_flattening():
     """Noise-free, the spline leaves the sway where it is: its peaks and its crossing of frontal within
     hundredths of a degree, its first key (facing the camera, the least well measured frame, at the
-    end of the take) within 0.3 (measured 0.27 deg, 0.21 without the robust refit and 0.41 without
-    ``PRECISION_FLOOR``: the price of reaching past the end's badly measured frames)."""
+    end of the take) within 0.17 (measured 0.12 deg; 0.21 with the spline's first pass alone and 0.41
+    without ``PRECISION_FLOOR`` too: the price of reaching past the end's badly measured frames)."""
     truth, _, precision = _sway(0, noise_px=0.0)
     weights = robust_weights(truth, 1.2, precision=precision)
     err = _errors_deg(spline_quats(truth, precision, 1.2, weights=weights), truth)
-    assert err.max() < 0.25 and np.median(err) < 0.02, (err.max(), np.median(err))
+    assert err.max() < 0.17 and np.median(err) < 0.02, (err.max(), np.median(err))
     assert weights.min() > 0.9, weights.min()
 
 
@@ -216,5 +216,7 @@ def test_a_well_measured_take_cut_off_mid_swing_keeps_its_last_key(monkeypatch):
     bent = _errors_deg(spline_quats(truth, None, 1.2), truth)
     monkeypatch.setattr(rotation_spline, "END_BEND_PRECISION", np.inf)
     straight = _errors_deg(spline_quats(truth, None, 1.2), truth)
+    # Measured: bent 0.07 deg at worst, straight 0.26 at the last key (0.09 and 0.31 without the
+    # spline's second pass).
     assert bent.max() < 0.12, bent[-3:]
-    assert straight[-1] > 0.25, straight[-3:]
+    assert straight[-1] > 0.2 and straight[-1] > 3 * bent.max(), straight[-3:]
