@@ -75,12 +75,12 @@ def _accuracy(take, anim, truth: dict) -> dict:
     if m is not None:
         # The truth's feature points, as the take names them (a landmark take tracks more).
         cols = [m.names.index(n) for n in truth["marker_fdps"]]
-        d = np.linalg.norm(m.xy_px[:, cols] - np.array(truth["markers_px"]), axis=2)
+        xy, tr = m.xy_px[:, cols], np.array(truth["markers_px"])
+        d = np.linalg.norm(xy - tr, axis=2)
         acc["markers_visible"] = float(m.visible[:, cols].mean())
         acc["markers_median_px"], acc["markers_max_px"] = float(np.nanmedian(d)), float(np.nanmax(d))
         # The motion from the first frame: a landmark model's point is its own idea of where a feature
         # point lies (millimetres from where the render marks it), and what is animated is how it moves.
-        xy, tr = m.xy_px[:, cols], np.array(truth["markers_px"])
         moved = np.linalg.norm((xy - xy[:1]) - (tr - tr[:1]), axis=2)
         acc["markers_motion_median_px"] = float(np.nanmedian(moved))
     p = take.pupils

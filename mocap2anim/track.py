@@ -272,10 +272,9 @@ def track(uri: str, options: TrackOptions | None = None, progress: bool | None =
         to_grey = (_grey_converter() if head is not None and head.method == "fiducial" and pupils is not None
                    else None)
         if frames is not None and frames[0] > 0:
-            if pupils is not None:
-                _calibrate_on_the_first_frames(uri, options, pupils.tracker)
-            if marks is not None:
-                _reference_face_from_the_first_frames(uri, options, marks.tracker)
+            learners = [r.tracker for r in (pupils, marks) if r is not None]
+            if learners:
+                _calibrate_on_the_first_frames(uri, options, learners)
             source.skip_to(frames[0])           # a chunk: seek there when the source can
         with Progress("track", source.frame_count_hint, enabled=progress) as bar, one_blas_thread():
             for frame in prefetched(source):      # decoded on a thread of its own, a few frames ahead
@@ -402,38 +401,27 @@ class _PupilRecorder:
                            gaze_right_deg=r.column("gaze_right", (2,)), blink=r.column("blink", (), bool))
 
 
-#: A chunk's pupil tracker learns the neutral gaze and the performer's open eyes from the take's first
-#: frames (at most this many), as a run over the whole take does, before it looks for the face in the
-#: chunk: a chunk that starts on a turned head in a blink would learn them from that.
-PUPIL_CALIBRATION_FRAMES = 90
+#: A chunk's trackers that learn from a take's first frames learn from them (at most this many), as a
+#: run over the whole take does, before they look for the face in the chunk: the pupil tracker the
+#: neutral gaze and the performer's open eyes (a chunk that starts on a turned head in a blink would
+#: learn them from that), the landmark tracker its head model and its feature points' skin (a chunk
+#: that started with the jaw open took that chin as the chin's skin, 25 px off once the jaw closed, on
+#: the markerless example; and each chunk had a head frame of its own).
+CALIBRATION_FRAMES = 90
 
 
-def _calibrate_on_the_first_frames(uri: str, options: TrackOptions, tracker) -> None:
+def _calibrate_on_the_first_frames(uri: str, options: TrackOptions, trackers: list) -> None:
+    """Show the take's first frames, decoded once, to each tracker until it is ``calibrated`` (or
+    :data:`CALIBRATION_FRAMES` have passed), then make each ``forget_face`` for the chunk's start."""
     with _open_source(uri, options) as source:
         for k, frame in enumerate(source):
-            tracker(frame.image)
-            if tracker.calibrated or k + 1 >= PUPIL_CALIBRATION_FRAMES:
+            learning = [t for t in trackers if not t.calibrated]
+            for tracker in learning:
+                tracker(frame.image)
+            if all(t.calibrated for t in learning) or k + 1 >= CALIBRATION_FRAMES:
                 break
-    tracker.forget_face()
-
-
-#: A chunk's landmark tracker takes its head model and its feature points' skin from the take's first
-#: face (looked for in at most this many frames), as a run over the whole take does: a chunk that
-#: started in an expression took the open jaw's chin as the chin's skin (25 px off once the jaw closed,
-#: on the markerless example), and each chunk had a head frame of its own.
-LANDMARK_REFERENCE_FRAMES = 90
-
-
-def _reference_face_from_the_first_frames(uri: str, options: TrackOptions, tracker) -> None:
-    shape = None
-    with _open_source(uri, options) as source:
-        for k, frame in enumerate(source):
-            shape = frame.image.shape
-            tracker(frame.image)
-            if tracker.head_model is not None or k + 1 >= LANDMARK_REFERENCE_FRAMES:
-                break
-    if shape is not None:
-        tracker.forget_face(shape)
+    for tracker in trackers:
+        tracker.forget_face()
 
 
 class _FaceRecorder:

@@ -164,9 +164,11 @@ class LandmarkTracker:
         self._K = camera.matrix
         self._index = [np.array(v) for v in FDP_FROM_MESH.values()]
         self._skin: SkinFollower | None = None
+        self._shape: tuple[int, ...] | None = None       # the last frame's, for forget_face
 
     def __call__(self, image: np.ndarray) -> LandmarkResult:
         """Track one BGR frame, (H, W, 3) uint8."""
+        self._shape = image.shape
         lm = self.model(cv2.cvtColor(image, cv2.COLOR_BGR2RGB))
         if lm is None:
             return self._lost()
@@ -196,12 +198,19 @@ class LandmarkTracker:
         return LandmarkResult(points, visible, quat, trans, error, lm[list(IRIS_CENTRES), :2].copy(),
                               _openness(lm), _iris_offsets(lm))
 
-    def forget_face(self, shape: tuple[int, ...]) -> None:
+    @property
+    def calibrated(self) -> bool:
+        """Whether the head model (and with it the skin's reference) is known: from the first frame with
+        a face on."""
+        return self.head_model is not None
+
+    def forget_face(self) -> None:
         """Start over on a frame that does not follow the last one (a chunk of a take after its first
         frames), keeping the head model and the skin's reference patches: the model, following the face
-        from frame to frame, is shown a blank picture of the frames' ``shape`` and looks for the face
+        from frame to frame, is shown a blank picture of the last frame's size and looks for the face
         afresh on the next."""
-        self.model(np.zeros(shape, np.uint8))
+        if self._shape is not None:
+            self.model(np.zeros(self._shape, np.uint8))
 
     def _pose(self, lm: np.ndarray) -> tuple[np.ndarray | None, np.ndarray, float]:
         """Rotation, translation and rms reprojection error of the head model seen as ``lm``.
