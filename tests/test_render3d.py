@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import warnings
 
+import cv2
 import numpy as np
 import pytest
 
@@ -303,6 +304,78 @@ def test_a_dark_face_is_found_by_its_eyes_and_kept(dark_face):
     assert np.mean(e <= 0.05) >= 0.9 and np.sum(e > 0.1) <= 1, (np.mean(e <= 0.05), np.sum(e > 0.1))
     shut, open_ = np.array(clip.truth["blink"]), np.array(clip.truth["eyes_open"])
     assert take.pupils.blink[shut].all() and not take.pupils.blink[open_].any()
+
+
+def test_a_take_that_starts_on_a_turned_head_is_not_taken_for_a_face_in_the_background(request):
+    """A fresh tracker on the head turned 34 deg and rolled 15 deg (a take that starts there): Haar's frontal
+    cascade misses the head and finds only a "face" in the background's wood, 60 px wide, with eyes where
+    eyes belong, whose "pupils" were reported 4 eye distances off. OpenCV's profile cascade (on the picture
+    and on its mirror) finds the turned head; a box is put about the eyes in it, and is the largest of
+    the faces with as much evidence (``pupils.faces_in_profile``). Over the turned starts of
+    ``bench/pupils_rendered.py`` (a fresh tracker every third frame turned 12 deg or more, 12 frames each):
+    the head motion x2.6 39 -> 55 % within e <= 0.05 (frames more than 0.1 off 46 -> 30, starts ending on a
+    background face 7 -> 4), the glasses' turn to 25 deg 45 -> 80 % (27 frames lost -> 7; 3 wrong, after a
+    blink the fresh tracker has not learnt to see)."""
+    from mocap2anim.eyes import pupils
+
+    clip = render3d.cached_clip(request.config.cache.mkdir("render3d"), "turned-poses",
+                                make=render3d.turned_poses, markers=False, tag=False)
+    with open_frames(clip.video) as src:
+        frame = [f.image for f in src][5]
+    assert render3d.TURNED_POSES[5] == (34, 3, 15)
+    left, right = _truth(clip, "pupils_left_px")[5], _truth(clip, "pupils_right_px")[5]
+    grey = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
+    frontal = pupils.detect_faces(grey)
+    assert len(frontal) and all(f[2] < 100 for f in frontal)          # the case this test is about
+    tracker = pupils.PupilTracker()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        r = tracker(frame)
+    assert tracker.haar_profile >= 1 and r.face[2] > 150, r.face
+    es = np.linalg.norm(left - right)
+    e = max(np.linalg.norm(r.left_px - left), np.linalg.norm(r.right_px - right)) / es
+    assert e <= 0.05, e
+
+
+def glasses_turning_back() -> render3d.Performance:
+    """12 frames of :func:`render3d.turn` to 25 deg (the performer to wear the round glasses): from just
+    after the blink there, the head turning back through frontal."""
+    p = render3d.turn(yaw_deg=25.0)
+    k = slice(26, 38)
+    return render3d.Performance(p.time_s[k] - p.time_s[k.start], p.head_rot_deg[k], p.head_pos_m[k],
+                                {name: v[k] for name, v in p.shapes.items()}, p.gaze_deg[k], p.closure[k])
+
+
+def test_takes_that_start_on_a_head_turned_in_glasses_find_the_head_and_settle_its_eyes(request):
+    """Fresh trackers from each of the first five frames of a head in glasses turning back from 25 deg:
+    Haar's frontal cascade finds only the background's "face" (60 px, with eyes where eyes belong), whose
+    "pupils" were followed 3.5-4.5 eye distances off in every frame. The profile cascade finds the head
+    and a box is put about the two eyes the eye cascade finds in it; but the halves of that box's eye
+    band, searched for irises, put one eye on the glasses' rim (0.19 off), and the eye was followed
+    there for the rest of the clip (0.19-0.30, then 0.64). The eyes found afresh in a box put around
+    eyes (not a face's box) are now looked for once more in the same frame as followed eyes are, in a
+    window around each (``PupilTracker._settled``): every frame reported within 0.02."""
+    clip = render3d.cached_clip(request.config.cache.mkdir("render3d"), "glasses-turning-back",
+                                make=glasses_turning_back, markers=False, tag=False, glasses=True)
+    with open_frames(clip.video) as src:
+        frames = [f.image for f in src]
+    left, right = _truth(clip, "pupils_left_px"), _truth(clip, "pupils_right_px")
+    open_ = np.array(clip.truth["eyes_open"])
+    from mocap2anim.eyes.pupils import PupilTracker
+
+    errors = []
+    for start in range(5):
+        tracker = PupilTracker()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            for i in range(start, len(frames)):
+                r = tracker(frames[i])
+                if open_[i]:
+                    worse = max(np.linalg.norm(r.left_px - left[i]), np.linalg.norm(r.right_px - right[i]))
+                    errors.append(worse / np.linalg.norm(left[i] - right[i]))
+    e = np.array(errors)
+    reported = e[np.isfinite(e)]
+    assert len(reported) >= 0.8 * len(e) and np.all(reported <= 0.05), e
 
 
 @pytest.fixture(scope="session")

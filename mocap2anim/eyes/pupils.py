@@ -185,6 +185,42 @@ def detect_faces(grey: np.ndarray, min_size: int = HAAR_MIN_FACE_PX,
     return np.array(sorted(faces, key=lambda f: -f[2] * f[3]))
 
 
+#: A head turned 20-45 deg is often missed by the frontal cascade, which then finds only a "face" in the
+#: background. OpenCV's profile cascade (trained on faces turned to the image's left; run on the mirrored
+#: picture for the other side) finds it, at PROFILE_SCALE of the picture's size, from PROFILE_MIN_OF_HEIGHT
+#: of the picture's height (a performer's turned head fills much of the frame; at 640x480 both sides take
+#: 100 ms from 80 px, 440 ms from 40 at full size, and cost a faceless frame little from 150). Its box
+#: holds the whole side of the head: the eyes' midpoint lies PROFILE_EYES_AT (x, y) of its width in from
+#: its front side and down from its top, and a frontal box about the eyes is PROFILE_FRONTAL_WIDTH of its
+#: width (measured on the rendered performer turned 19-41 deg: x 0.30-0.37, y 0.34-0.43; frontal boxes
+#: of the same head 0.72-0.78 of the profile box).
+PROFILE_SCALE, PROFILE_MIN_OF_HEIGHT = 0.5, 0.3
+PROFILE_EYES_AT, PROFILE_FRONTAL_WIDTH = (0.35, 0.38), 0.75
+#: The :func:`_face_evidence` a profile's box needs.
+PROFILE_MIN_EVIDENCE = 1.8
+
+
+def faces_in_profile(grey: np.ndarray) -> np.ndarray:
+    """Frontal-like face boxes (K, 4) float (x, y, w, h), largest first, about the eyes of the faces
+    OpenCV's profile cascade finds turned to either side (:data:`PROFILE_EYES_AT`), each placed where the
+    frontal cascade's box of that face would be: the eyes' midpoint in the middle of its eye band."""
+    small = cv2.resize(grey, None, fx=PROFILE_SCALE, fy=PROFILE_SCALE, interpolation=cv2.INTER_AREA)
+    size = max(20, int(round(PROFILE_MIN_OF_HEIGHT * grey.shape[0] * PROFILE_SCALE)))
+    cascade = _cascade("haarcascade_profileface.xml")
+    boxes = []
+    for mirrored in (False, True):
+        found = cascade.detectMultiScale(cv2.flip(small, 1) if mirrored else small,
+                                         scaleFactor=HAAR_SCALE_FACTOR, minNeighbors=4, minSize=(size, size))
+        for x, y, w, h in np.asarray(found, float).reshape(-1, 4) / PROFILE_SCALE:
+            ex = x + PROFILE_EYES_AT[0] * w
+            if mirrored:
+                ex = grey.shape[1] - ex
+            ey = y + PROFILE_EYES_AT[1] * w
+            fw = PROFILE_FRONTAL_WIDTH * w
+            boxes.append((ex - fw / 2, ey - 0.4 * fw, fw, fw))
+    return np.array(sorted(boxes, key=lambda b: -b[2])).reshape(-1, 4)
+
+
 def eye_regions(face: np.ndarray) -> tuple[tuple[int, int, int, int], tuple[int, int, int, int]]:
     """Step 2: the eye band of a face box (x, y, w, h) by 1:8:1 across and 3:2:5 down (figure 3.9),
     split in halves. Returns (image-left half, image-right half) as (x, y, w, h)."""
@@ -574,18 +610,29 @@ def faces_from_eye_pairs(grey: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]
     e = np.asarray(seen, float) / EYE_PAIR_SCALE
     eyes = sorted((x + w / 2, y + h / 2, w) for x, y, w, h in e)
     boxes = []
-    for i, (ax, ay, aw) in enumerate(eyes):
-        for bx, by, bw in eyes[i + 1:]:
-            size, apart = 0.5 * (aw + bw), bx - ax
-            face_w = apart / PAIR_SEPARATION
-            if (max(aw, bw) <= EYE_PAIR_SIZES * min(aw, bw)
-                    and EYE_PAIR_APART[0] * size <= apart <= EYE_PAIR_APART[1] * size
-                    and abs(by - ay) <= PAIR_LEVEL_SIGMA * face_w):
-                # The eye band's middle (eye_regions: 0.26-0.54 of the height) on the pair.
-                middle = ((ax + bx) / 2, (ay + by) / 2)
-                boxes.append((np.array([middle[0] - face_w / 2, middle[1] - 0.4 * face_w, face_w, face_w]),
-                              np.array([[ax, ay, aw], [bx, by, bw]])))
+    for i, a in enumerate(eyes):
+        for b in eyes[i + 1:]:
+            box = _box_about_eyes(a, b)
+            if box is not None:
+                boxes.append((box, np.array([a, b])))
     return sorted(boxes, key=lambda f: -float(f[0][2]))
+
+
+def _box_about_eyes(a: tuple[float, float, float], b: tuple[float, float, float]) -> np.ndarray | None:
+    """The face box (4,) float (x, y, w, h) a Haar box would be around two eyes (x, y, width each; ``a``
+    on the image's left), its pupils :data:`PAIR_SEPARATION` of its width apart in the middle of its eye
+    band (:func:`eye_regions`: 0.26-0.54 of its height); None when the two are not a pair (sizes within
+    :data:`EYE_PAIR_SIZES`, :data:`EYE_PAIR_APART` of their size apart, level within
+    :data:`PAIR_LEVEL_SIGMA` of the box)."""
+    (ax, ay, aw), (bx, by, bw) = a, b
+    size, apart = 0.5 * (aw + bw), bx - ax
+    face_w = apart / PAIR_SEPARATION
+    if not (max(aw, bw) <= EYE_PAIR_SIZES * min(aw, bw)
+            and EYE_PAIR_APART[0] * size <= apart <= EYE_PAIR_APART[1] * size
+            and abs(by - ay) <= PAIR_LEVEL_SIGMA * face_w):
+        return None
+    middle = ((ax + bx) / 2, (ay + by) / 2)
+    return np.array([middle[0] - face_w / 2, middle[1] - 0.4 * face_w, face_w, face_w])
 
 
 def locate_pupil_seed(eye: np.ndarray, threshold: float) -> tuple[float, float]:
@@ -821,8 +868,9 @@ class PupilTracker:
         self.neutral_frames = neutral_frames
         self.seed_method = seed_method
         self._frame = -1
-        self.haar_full = 0
-        self.haar_local = 0
+        self.haar_full = 0            # searches of the whole frame with the frontal cascade
+        self.haar_local = 0           # ... near the last face
+        self.haar_profile = 0         # ... of the whole frame with the profile cascade
         self._roll = 0.0              # the frame is turned by this (degrees) for the face followed
         self._faceless = 0            # frames in a row without a face
         self._width_hint: float | None = None
@@ -862,6 +910,7 @@ class PupilTracker:
         self._acquiring = True                           # this frame's eye boxes come from find_eye_pair
         self._box_eyes: np.ndarray | None = None         # the eyes' mean when the face box was last moved
         self._box_by_eyes = False                        # the box was put around a pair of eyes
+        self._profile_now = False                        # this frame's search may take a profile
         self._blinked = 0                                # frames in a row called a blink
         self._last_look: tuple[int, np.ndarray | None] | None = None   # frame, eyes (2, 2): last near look
         self._misses = 0
@@ -991,18 +1040,7 @@ class PupilTracker:
                 return self._box
         if self._box is None and self._skips_whole_search(self._faceless):
             return None         # long without a face: the whole frame is searched every few frames
-        self.haar_full += 1
-        detected = self._whole_frame_faces(grey)
-        paired: list[np.ndarray] = []
-        if self._box is None and not self.seed_method and not any(
-                self._evidence(grey, f) >= SURE_FACE_EVIDENCE for f in detected):
-            for box, eyes in faces_from_eye_pairs(grey):
-                # The pair is the eye cascade's eyes in that box: the eye search and the evidence use it.
-                self._eyes_in_boxes[tuple(box)] = eyes
-                if self._evidence(grey, box) >= SURE_FACE_EVIDENCE:
-                    paired.append(box)
-            if paired:
-                detected = np.array(list(detected) + paired)
+        detected, paired = self._whole_frame_candidates(grey)
         self._box_by_eyes = False
         if not len(detected):
             self._box = None
@@ -1030,8 +1068,11 @@ class PupilTracker:
             # Else the largest of those whose eye bands look about as much like two eyes as the best
             # one's: a patterned background holds eye-like pairs as well as a face does, rarely as large
             # as the performer's.
+            # A large face sure to have eyes (as a search of the whole frame takes one alone) is among them.
             evidence = [self._evidence(grey, f) for f in faces]
-            close = [f for f, e in zip(faces, evidence) if e >= max(evidence) - FACE_EVIDENCE_TIE]
+            large = LARGE_FACE_OF_HEIGHT * grey.shape[0]
+            close = [f for f, e in zip(faces, evidence) if e >= max(evidence) - FACE_EVIDENCE_TIE
+                     or (f[2] >= large and e >= SURE_FACE_EVIDENCE)]
             faces = [max(close, key=lambda f: float(f[2] * f[3]))]
         self._box = faces[0].astype(np.float64)
         self._box_by_eyes = any(np.array_equal(faces[0], f) for f in paired)
@@ -1052,6 +1093,59 @@ class PupilTracker:
         if key not in self._eyes_in_boxes:
             self._eyes_in_boxes[key] = eyes_by_cascade(grey, face)
         return self._eyes_in_boxes[key]
+
+    def _whole_frame_candidates(self, grey: np.ndarray) -> tuple[np.ndarray, list[np.ndarray]]:
+        """The face boxes (K, 4) a search of the whole frame finds, and those of them not found by the
+        frontal cascade (put around a pair of eyes, or a profile's), which move with the eyes."""
+        paired: list[np.ndarray] = []
+        if self._profile_now:           # this frame's frontal and eye-pair searches found nothing
+            detected = np.zeros((0, 4))
+        else:
+            self.haar_full += 1
+            detected = self._whole_frame_faces(grey)
+            if self._box is None and not self.seed_method and not self._large_sure_face(grey, detected):
+                for box, eyes in faces_from_eye_pairs(grey):
+                    # The pair is the eye cascade's eyes in that box: the eye search and the evidence use it.
+                    self._eyes_in_boxes[tuple(box)] = eyes
+                    if self._evidence(grey, box) >= SURE_FACE_EVIDENCE:
+                        paired.append(box)
+                if paired:
+                    detected = np.array(list(detected) + paired)
+        if (self._box is None and not self.seed_method and (len(detected) or self._profile_now)
+                and not self._large_sure_face(grey, detected)):
+            # No large face with eyes: the performer's head may be turned and a small "face" in the
+            # background found instead (where none is found at all, the frame is first searched for a
+            # rolled face: :meth:`__call__`). Not where the frontal cascade found the face (a box of about
+            # its size): its box is the better one there.
+            self.haar_profile += 1
+            turned = [self._about_cascade_pair(grey, b) for b in faces_in_profile(grey)
+                      if not any(_overlaps(b, f) and f[2] >= FACE_SIZE_CHANGE[0] * b[2] for f in detected)]
+            turned = [b for b in turned if self._evidence(grey, b) >= PROFILE_MIN_EVIDENCE]
+            paired += turned
+            if turned:
+                detected = np.array(list(detected) + turned)
+        return detected, paired
+
+    def _large_sure_face(self, grey: np.ndarray, faces: np.ndarray) -> bool:
+        """Whether any of the boxes (K, 4) is a large face (:data:`LARGE_FACE_OF_HEIGHT`) with
+        :data:`SURE_FACE_EVIDENCE`: a small one may be a "face" in the background."""
+        large = LARGE_FACE_OF_HEIGHT * grey.shape[0]
+        return any(f[2] >= large and self._evidence(grey, f) >= SURE_FACE_EVIDENCE for f in faces)
+
+    def _about_cascade_pair(self, grey: np.ndarray, face: np.ndarray) -> np.ndarray:
+        """A face box (4,) placed about the pair of eyes the eye cascade finds in ``face`` (its two
+        groups of detections: :func:`_box_about_eyes`), else ``face``: a box only approximately placed
+        (a profile's) is sized by the eyes, whose pair the eye search then takes."""
+        seen = self._cascade_eyes(grey, face)
+        groups = sorted(_cascade_eye_groups(seen), key=lambda g: float(np.mean([e[0] for e in g])))
+        if len(groups) != 2:
+            return face
+        a, b = (tuple(float(v) for v in np.mean(g, axis=0)) for g in groups)
+        box = _box_about_eyes(a, b)    # type: ignore[arg-type]
+        if box is None:
+            return face
+        self._eyes_in_boxes[tuple(box)] = seen
+        return box
 
     def _evidence(self, grey: np.ndarray, face: np.ndarray) -> float:
         """:func:`_face_evidence` of a box of this frame (its cascade eyes: :meth:`_cascade_eyes`)."""
@@ -1199,9 +1293,10 @@ class PupilTracker:
         # 16-20 deg in the picture's plane: every ROLLED_SEARCH_EVERY such frames the frame is also
         # searched turned by the other angles, and a face found so is followed in that turned frame.
         self._faceless += 1
-        if (self.seed_method or (self._faceless - 1) % ROLLED_SEARCH_EVERY
-                or self._skips_whole_search(self._faceless - 1)):
+        if self.seed_method or self._skips_whole_search(self._faceless - 1):
             return result
+        if (self._faceless - 1) % ROLLED_SEARCH_EVERY:
+            return self._in_profile(grey, colour, result)
         best, most = None, ROLLED_MIN_NEIGHBOURS - 1
         for angle in (0.0, *ROLLED_SEARCH_DEG):
             if angle == self._roll:
@@ -1215,10 +1310,26 @@ class PupilTracker:
             if len(neighbours) and int(np.max(neighbours)) > most:
                 best, most = angle, int(np.max(neighbours))
         if best is None:
-            return result
+            return self._in_profile(grey, colour, result)
         self._roll, self._faceless = best, 0
         self._frame -= 1                          # this frame, again, in the turned picture
         return self._turned_back(self._track(*self._turned(grey, colour)), grey.shape)
+
+    def _in_profile(self, grey: np.ndarray, colour: np.ndarray | None, result: PupilResult) -> PupilResult:
+        """A frame without a face (``result``), upright or rolled, searched again allowing for a head
+        turned to one side (the profile cascade: :func:`faces_in_profile`); ``result`` when none is
+        found there either."""
+        if self._box is not None or self._roll != 0.0:
+            return result
+        self._profile_now, self._frame = True, self._frame - 1
+        try:
+            again = self._track(grey, colour)
+        finally:
+            self._profile_now = False
+        if not np.isfinite(again.face).all():
+            return result
+        self._faceless = 0
+        return again
 
     def _turned(self, grey: np.ndarray, colour: np.ndarray | None,
                 angle: float | None = None) -> tuple[np.ndarray, np.ndarray | None]:
@@ -1265,6 +1376,10 @@ class PupilTracker:
         cref = self._conf_ref or [1.0, 1.0]
         follow_floor = [min(FOLLOW_MIN_CONFIDENCE, 0.5 * r) for r in cref]
         lost_floor = [min(LOST_CONFIDENCE, 0.35 * r) for r in cref]
+        if self._acquiring and self._box_by_eyes and all(np.isfinite(f).all() for f in found):
+            # A box put around eyes (a pair, a profile) is only approximately a face's: settle the eyes.
+            boxes, found, closed, conf, openness = self._settled(grey, face, boxes, found, closed, conf,
+                                                                 openness, follow_floor)
         if quick and self._expected is not None:
             reach = QUICK_REACH * self._eye_width(face)
             if not all(np.isfinite(f).all() and np.hypot(*(f - e)) <= reach and c >= floor and not shut
@@ -1346,6 +1461,23 @@ class PupilTracker:
         gaze_l, gaze_r = self._gaze(anchor, face, left_px, right_px, openness, conf)
         return PupilResult(left_px, right_px, gaze_l, gaze_r, blink, np.array([conf[1], conf[0]]),
                            face.copy())
+
+    def _settled(self, grey: np.ndarray, face: np.ndarray, boxes: list[tuple[int, int, int, int]],
+                 found: list[np.ndarray], closed: list[bool], conf: list[float], openness: list[float],
+                 floor: list[float]):
+        """The eyes just found afresh (``boxes``, ``found``, ``closed``, ``conf``, ``openness`` as
+        :meth:`_locate` gives them) looked for once more in this frame as followed eyes are, in a window
+        around each: the search of the band's halves chose them, a window places the iris better (on a
+        turned head it had put the far eye on its inner corner, 14 px off, which the next frame's
+        window put right). Kept when both are found there, confident (``floor``) and still a pair."""
+        self._acquiring = False
+        again = self._searched_boxes(grey, face, np.array(found), True)
+        if not self._acquiring:
+            f2, c2, conf2, o2 = self._locate(grey, again, centred=True)
+            if all(np.isfinite(f).all() for f in f2) and all(c >= fl for c, fl in zip(conf2, floor)):
+                boxes, found, closed, conf, openness = again, f2, c2, conf2, o2
+        self._acquiring = True
+        return boxes, found, closed, conf, openness
 
     def _too_far_apart(self, found: list[np.ndarray]) -> int | None:
         """Which of two found pupils (image-left first) is not one, when they are more than
@@ -1513,6 +1645,12 @@ def _within(points: np.ndarray, face: np.ndarray, margin: float) -> bool:
     pad = margin * w
     return bool(np.all((points[:, 0] >= x - pad) & (points[:, 0] <= x + w + pad)
                        & (points[:, 1] >= y - pad) & (points[:, 1] <= y + h + pad)))
+
+
+def _overlaps(a: np.ndarray, b: np.ndarray) -> bool:
+    """Whether either box (x, y, w, h) holds the other's centre."""
+    ca, cb = a[:2] + a[2:] / 2, b[:2] + b[2:] / 2
+    return bool(np.all(np.abs(ca - cb) < b[2:] / 2) or np.all(np.abs(ca - cb) < a[2:] / 2))
 
 
 def _a_pair(boxes: list[tuple[int, int, int, int]], face_w: float) -> bool:
