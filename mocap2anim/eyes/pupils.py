@@ -60,6 +60,10 @@ BLINK_CONFIDENCE = 0.6
 #: lost (on the rendered turning performer every eye under it was more than 0.1 eye distances off, and
 #: none above 0.2 and below 0.3 was).
 LOST_CONFIDENCE = 0.2
+#: Until the performer's open eyes' whites are known (the median of the first ``neutral_frames`` open
+#: frames), the median of those seen so far stands for them once there are PROVISIONAL_WHITES: a take
+#: that starts two frames before a blink had its lids followed onto a glasses rim.
+PROVISIONAL_WHITES = 2
 #: Both eyes together show less than this share of their open whites: a blink (when the open eyes
 #: show at least SCLERA_MIN of their boxes as white).
 BLINK_SCLERA = 0.35
@@ -1404,7 +1408,10 @@ class PupilTracker:
         # so its darkest blob still stands for the pupil. A shaded face has dark blobs everywhere; but
         # only open eyes show their whites.
         blink = bool(closed[0] and closed[1])
-        white_ref = self._white_ref if np.isfinite(white) and (self._white_ref or 0.0) >= SCLERA_MIN else None
+        ref = self._white_ref
+        if ref is None and len(self._whites) >= PROVISIONAL_WHITES:
+            ref = float(np.median(self._whites))
+        white_ref = ref if np.isfinite(white) and (ref or 0.0) >= SCLERA_MIN else None
         if white_ref is not None:
             blink = self._blink_by_whites(white, white_ref, blink)
         if self._white_ref is None and np.isfinite(white) and not blink:
