@@ -1474,9 +1474,10 @@ class PupilTracker:
                  floor: list[float]):
         """The eyes just found afresh (``boxes``, ``found``, ``closed``, ``conf``, ``openness`` as
         :meth:`_locate` gives them) looked for once more in this frame as followed eyes are, in a window
-        around each: the search of the band's halves chose them, a window places the iris better (on a
-        turned head it had put the far eye on its inner corner, 14 px off, which the next frame's
-        window put right). Kept when both are found there, confident (``floor``) and still a pair."""
+        around each: the search of the band's halves chose them, a window places the iris better (in a
+        box put around eyes, not a face's, the halves had put an eye on a glasses rim, 0.19 of the eye
+        distance off, or a dark face's eye on its corner, 0.18-0.24 off, and it was followed there).
+        Kept when both are found there, confident (``floor``) and still a pair."""
         self._acquiring = False
         again = self._searched_boxes(grey, face, np.array(found), True)
         if not self._acquiring:
