@@ -915,6 +915,7 @@ class PupilTracker:
         self._box_eyes: np.ndarray | None = None         # the eyes' mean when the face box was last moved
         self._box_by_eyes = False                        # the box was put around a pair of eyes
         self._profile_now = False                        # this frame's search may take a profile
+        self._seen_before: tuple[int, np.ndarray, np.ndarray] | None = None   # frame, box, cascade eyes
         self._blinked = 0                                # frames in a row called a blink
         self._last_look: tuple[int, np.ndarray | None] | None = None   # frame, eyes (2, 2): last near look
         self._misses = 0
@@ -1088,7 +1089,14 @@ class PupilTracker:
     def _eye_pair(self, grey: np.ndarray, face: np.ndarray, eye_w: float) -> list[tuple[int, int, int, int]]:
         """:func:`find_eye_pair` in a box of this frame, with the eyes the eye cascade found in it if it
         was looked at already (:meth:`_evidence`)."""
-        return find_eye_pair(grey, face, eye_w, seen=self._eyes_in_boxes.get(tuple(face)))
+        seen = self._eyes_in_boxes.get(tuple(face))
+        if seen is None and self._seen_before is not None and self._seen_before[0] == self._frame - 1:
+            # The eyes the cascade found in the frame before, where they were seen after a blink (35 ms a
+            # look at 640x480), moved with the box: they only choose the pair among this frame's irises.
+            _, before, eyes = self._seen_before
+            seen = eyes + np.r_[face[:2] - before[:2], 0.0]
+            self._eyes_in_boxes[tuple(face)] = seen
+        return find_eye_pair(grey, face, eye_w, seen=seen)
 
     def _cascade_eyes(self, grey: np.ndarray, face: np.ndarray) -> np.ndarray:
         """:func:`eyes_by_cascade` in a box of this frame, looked for once a frame (the eye cascade is
@@ -1461,9 +1469,11 @@ class PupilTracker:
         elif self._blinked >= REFIND_AFTER_BLINK and not self.seed_method:
             # The first open frame after a blink: the band that carried the eyes through it lags a
             # turning head. Where the eye cascade sees both eyes in the face box, they are found again
-            # as a pair there in the next frame.
-            if len(_cascade_eye_groups(self._cascade_eyes(grey, face))) == 2:
+            # as a pair there in the next frame (:meth:`_eye_pair`, with these eyes).
+            seen = self._cascade_eyes(grey, face)
+            if len(_cascade_eye_groups(seen)) == 2:
                 self._eyes_age = REACQUIRE_EYES_AFTER + 1
+                self._seen_before = (self._frame, face.copy(), seen)
         self._blinked = self._blinked + 1 if blink else 0
         gaze_l, gaze_r = self._gaze(anchor, face, left_px, right_px, openness, conf)
         return PupilResult(left_px, right_px, gaze_l, gaze_r, blink, np.array([conf[1], conf[0]]),
