@@ -491,7 +491,7 @@ def _pair_at_cascade_eyes(groups: list[list[tuple[float, float, float]]],
     two of dlib's group-photo faces the near eye was paired with a glasses hinge, or the far eye lost)."""
     if len(groups) != 2:
         return None
-    groups = sorted(groups, key=lambda g: float(np.mean([e[0] for e in g])))
+    groups = _left_to_right(groups)
     (ax, ay), (bx, by) = (np.mean([e[:2] for e in g], axis=0) for g in groups)
     lo, hi = CASCADE_PAIR_SEPARATION
     if not lo * face_w <= bx - ax <= hi * face_w or abs(by - ay) > PAIR_LEVEL_SIGMA * face_w:
@@ -531,6 +531,11 @@ def _iris_candidates(grey: np.ndarray, window: tuple[float, float, float, float]
         prior[seen_here] *= 1 + EYE_CASCADE_BONUS
     peaks = eye_centre_by_gradients(roi, GRADIENT_WIDTH, prior, candidates=count, surround=True)
     return [(xa + px, ya + py, score) for px, py, score in peaks]
+
+
+def _left_to_right(groups: list[list[tuple[float, float, float]]]) -> list[list[tuple[float, float, float]]]:
+    """Groups of the eye cascade's detections (:func:`_cascade_eye_groups`) by their mean x."""
+    return sorted(groups, key=lambda g: float(np.mean([e[0] for e in g])))
 
 
 def _cascade_eye_groups(seen: np.ndarray) -> list[list[tuple[float, float, float]]]:
@@ -914,7 +919,6 @@ class PupilTracker:
         self._acquiring = True                           # this frame's eye boxes come from find_eye_pair
         self._box_eyes: np.ndarray | None = None         # the eyes' mean when the face box was last moved
         self._box_by_eyes = False                        # the box was put around a pair of eyes
-        self._profile_now = False                        # this frame's search may take a profile
         self._seen_before: tuple[int, np.ndarray, np.ndarray] | None = None   # frame, box, cascade eyes
         self._blinked = 0                                # frames in a row called a blink
         self._last_look: tuple[int, np.ndarray | None] | None = None   # frame, eyes (2, 2): last near look
@@ -1000,7 +1004,7 @@ class PupilTracker:
                 return f
         return None
 
-    def _face(self, grey: np.ndarray) -> np.ndarray | None:
+    def _face(self, grey: np.ndarray, profile_only: bool = False) -> np.ndarray | None:
         self._frame += 1
         self._eyes_in_boxes = {}
         if self._box is not None and self._frame % LARGER_FACE_EVERY == 0:
@@ -1045,7 +1049,7 @@ class PupilTracker:
                 return self._box
         if self._box is None and self._skips_whole_search(self._faceless):
             return None         # long without a face: the whole frame is searched every few frames
-        detected, paired = self._whole_frame_candidates(grey)
+        detected, paired = self._whole_frame_candidates(grey, profile_only)
         self._box_by_eyes = False
         if not len(detected):
             self._box = None
@@ -1106,11 +1110,13 @@ class PupilTracker:
             self._eyes_in_boxes[key] = eyes_by_cascade(grey, face)
         return self._eyes_in_boxes[key]
 
-    def _whole_frame_candidates(self, grey: np.ndarray) -> tuple[np.ndarray, list[np.ndarray]]:
+    def _whole_frame_candidates(self, grey: np.ndarray, profile_only: bool = False
+                                ) -> tuple[np.ndarray, list[np.ndarray]]:
         """The face boxes (K, 4) a search of the whole frame finds, and those of them not found by the
-        frontal cascade (put around a pair of eyes, or a profile's), which move with the eyes."""
+        frontal cascade (put around a pair of eyes, or a profile's), which move with the eyes;
+        ``profile_only``: only the profile's (this frame's frontal and eye-pair searches found nothing)."""
         paired: list[np.ndarray] = []
-        if self._profile_now:           # this frame's frontal and eye-pair searches found nothing
+        if profile_only:
             detected = np.zeros((0, 4))
         else:
             self.haar_full += 1
@@ -1123,7 +1129,7 @@ class PupilTracker:
                         paired.append(box)
                 if paired:
                     detected = np.array(list(detected) + paired)
-        if (self._box is None and not self.seed_method and (len(detected) or self._profile_now)
+        if (self._box is None and not self.seed_method and (len(detected) or profile_only)
                 and not self._large_sure_face(grey, detected)):
             # No large face with eyes: the performer's head may be turned and a small "face" in the
             # background found instead (where none is found at all, the frame is first searched for a
@@ -1149,7 +1155,7 @@ class PupilTracker:
         groups of detections: :func:`_box_about_eyes`), else ``face``: a box only approximately placed
         (a profile's) is sized by the eyes, whose pair the eye search then takes."""
         seen = self._cascade_eyes(grey, face)
-        groups = sorted(_cascade_eye_groups(seen), key=lambda g: float(np.mean([e[0] for e in g])))
+        groups = _left_to_right(_cascade_eye_groups(seen))
         if len(groups) != 2:
             return face
         a, b = (tuple(float(v) for v in np.mean(g, axis=0)) for g in groups)
@@ -1333,11 +1339,8 @@ class PupilTracker:
         found there either."""
         if self._box is not None or self._roll != 0.0:
             return result
-        self._profile_now, self._frame = True, self._frame - 1
-        try:
-            again = self._track(grey, colour)
-        finally:
-            self._profile_now = False
+        self._frame -= 1                          # this frame, again
+        again = self._track(grey, colour, profile_only=True)
         if not np.isfinite(again.face).all():
             return result
         self._faceless = 0
@@ -1374,10 +1377,11 @@ class PupilTracker:
         return PupilResult(move(result.left_px), move(result.right_px), result.gaze_left_deg,
                            result.gaze_right_deg, result.blink, result.confidence, face)
 
-    def _track(self, grey: np.ndarray, colour: np.ndarray | None) -> PupilResult:
-        """:meth:`__call__` in the frame as turned for the face (grey (H, W), colour (H, W, 3) or None)."""
+    def _track(self, grey: np.ndarray, colour: np.ndarray | None, profile_only: bool = False) -> PupilResult:
+        """:meth:`__call__` in the frame as turned for the face (grey (H, W), colour (H, W, 3) or None;
+        ``profile_only``: a search of the whole frame looks only for a profile, :meth:`_in_profile`)."""
         nan2 = np.full(2, np.nan)
-        face = self._face(grey)
+        face = self._face(grey, profile_only)
         if face is None:
             return PupilResult(nan2, nan2, nan2, nan2, False, np.zeros(2), np.full(4, np.nan))
         anchor = self._anchor(grey, face)
@@ -1667,8 +1671,7 @@ def _within(points: np.ndarray, face: np.ndarray, margin: float) -> bool:
 
 def _overlaps(a: np.ndarray, b: np.ndarray) -> bool:
     """Whether either box (x, y, w, h) holds the other's centre."""
-    ca, cb = a[:2] + a[2:] / 2, b[:2] + b[2:] / 2
-    return bool(np.all(np.abs(ca - cb) < b[2:] / 2) or np.all(np.abs(ca - cb) < a[2:] / 2))
+    return _within((a[:2] + a[2:] / 2)[None], b, 0.0) or _within((b[:2] + b[2:] / 2)[None], a, 0.0)
 
 
 def _a_pair(boxes: list[tuple[int, int, int, int]], face_w: float) -> bool:
