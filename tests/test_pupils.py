@@ -113,7 +113,7 @@ def test_small_faces_in_real_group_photos_against_pupils_marked_by_hand():
     agree with the marks within e <= 0.05 on 20 of them), and the two faces with both eyes shut.
     The landmarks' eye-contour centres, the test above, mark the lids: they agree with the hand marks
     within 0.05 on 5 of the 24. Measured: 62 % within e <= 0.05, 71 % within 0.1; 3 not reported whole
-    (one not found, two with an eye under the confidence floor, each a miss); both shut faces blinks."""
+    (each with an eye under the confidence floor, a miss); both shut faces blinks."""
     errors, blinks = [], 0
     for crop, left, right, _ in group_photos.marked_faces():
         with warnings.catch_warnings():
@@ -140,6 +140,27 @@ def test_a_turned_head_whose_face_box_holds_both_eyes_in_one_half_keeps_both():
     eye cascade finds, level and an eye pair apart, now choose the pair."""
     (crop, left, right, _), = group_photos.marked_faces(face=("2007_007763.jpg", 294))
     assert normalised_error(PupilTracker()(crop), left, right) <= 0.05
+
+
+@pytest.mark.skipif(not group_photos.available(), reason="dlib's group photographs are not here "
+                    "(../shared/data/real_faces; or set MOCAP2ANIM_REAL_FACES)")
+def test_a_face_the_frontal_cascade_misses_in_a_small_picture_is_found_by_its_eyes():
+    """A grey-haired man with a moustache (dlib's 2008_001322, the face at x = 344), cut out to 240 px:
+    Haar's frontal cascade finds no face at any number of neighbours. The eye cascade finds his eyes
+    (23 px wide) in the picture at its own size, not at half size (12 px, the cascade's smallest), where
+    the whole-frame search for eye pairs used to look in every picture: it now scales a picture to 240
+    rows, never up. The face box holds both hand-marked pupils."""
+    (crop, left, right, _), = group_photos.marked_faces(face=("2008_001322.jpg", 344))
+    result = PupilTracker()(crop)
+    x, y, w, h = result.face
+    for p in (left, right):
+        assert x <= p[0] <= x + w and y + 0.2 * h <= p[1] <= y + 0.6 * h, (result.face, p)
+    # Each pupil reported lies on its mark (his left eye, narrowed by a smile, is under the confidence
+    # floor: lost, not guessed).
+    separation = np.linalg.norm(left - right)
+    reported = [(p, mark) for p, mark in ((result.left_px, left), (result.right_px, right))
+                if np.isfinite(p).all()]
+    assert reported and all(np.linalg.norm(p - mark) <= 0.05 * separation for p, mark in reported), result
 
 
 def test_eyes_followed_on_one_face_are_not_reported_in_another_the_box_moved_to(faces):

@@ -168,13 +168,14 @@ HAAR_SCALE_FACTOR, HAAR_MIN_FACE_PX = 1.1, 40
 #: small faces are most of a search's cost (at 640x480, 99 ms for faces from 40 px, 37 from 80 px).
 LARGE_FACE_OF_HEIGHT, SURE_FACE_EVIDENCE = 1 / 6, 1.5
 #: When a search of the whole frame finds no face with SURE_FACE_EVIDENCE, the eye cascade looks for
-#: pairs of eyes in the frame at EYE_PAIR_SCALE of its size (35 ms at 640x480; the whole frame 110), and a
+#: pairs of eyes in the frame scaled to EYE_PAIR_HEIGHT pixels high (never enlarged; 35 ms at 640x480,
+#: where the whole frame takes 110: eyes from 5 % of the picture's height, 24 px there), and a
 #: face box is put around each pair of about equal eyes (sizes within EYE_PAIR_SIZES), 1.4-4 of their
 #: sizes apart (EYE_PAIR_APART) and level within PAIR_LEVEL_SIGMA of the box: Haar's frontal cascade
 #: keys on eyes darker than the cheeks, which a dark skin and bright whites turn round (the rendered face
 #: at 0.65 of its portrait's colours was found 5-13 times over and lost, at 0.45 never found; the eye
 #: cascade finds its eyes 30-200 times over).
-EYE_PAIR_SCALE, EYE_PAIR_SIZES, EYE_PAIR_APART = 0.5, 1.5, (1.4, 4.0)
+EYE_PAIR_HEIGHT, EYE_PAIR_SIZES, EYE_PAIR_APART = 240, 1.5, (1.4, 4.0)
 
 
 def detect_faces(grey: np.ndarray, min_size: int = HAAR_MIN_FACE_PX,
@@ -608,15 +609,16 @@ def eyes_by_cascade(grey: np.ndarray, face: np.ndarray) -> np.ndarray:
 
 def faces_from_eye_pairs(grey: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
     """Face boxes (x, y, w, h), float (4,) each, around the pairs of eyes the eye cascade finds in the
-    whole picture at :data:`EYE_PAIR_SCALE` of its size (see there), with the pair (2, 3) (each eye's
+    whole picture at :data:`EYE_PAIR_HEIGHT` (see there), with the pair (2, 3) (each eye's
     centre x, y and width, as :func:`eyes_by_cascade` gives them): each box is the face a Haar box would
     be, its pupils :data:`PAIR_SEPARATION` of its width apart in the middle of its eye band
     (:func:`eye_regions`), biggest pair first."""
-    small = cv2.resize(grey, None, fx=EYE_PAIR_SCALE, fy=EYE_PAIR_SCALE, interpolation=cv2.INTER_AREA)
+    scale = min(1.0, EYE_PAIR_HEIGHT / grey.shape[0])
+    small = grey if scale == 1.0 else cv2.resize(grey, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
     seen = _cascade("haarcascade_eye.xml").detectMultiScale(small, 1.1, 3, minSize=(12, 12))
     if len(seen) < 2:
         return []
-    e = np.asarray(seen, float) / EYE_PAIR_SCALE
+    e = np.asarray(seen, float) / scale
     eyes = sorted((x + w / 2, y + h / 2, w) for x, y, w, h in e)
     boxes = []
     for i, a in enumerate(eyes):
