@@ -112,8 +112,9 @@ def test_small_faces_in_real_group_photos_against_pupils_marked_by_hand():
     (``tests/data/group_photo_pupils.json``; MediaPipe's irises, a model that owes the tracker nothing,
     agree with the marks within e <= 0.05 on 20 of them), and the two faces with both eyes shut.
     The landmarks' eye-contour centres, the test above, mark the lids: they agree with the hand marks
-    within 0.05 on 5 of the 24. Measured: 62 % within e <= 0.05, 71 % within 0.1; 3 not reported whole
-    (each with an eye under the confidence floor, a miss); both shut faces blinks."""
+    within 0.05 on 5 of the 24. Measured: 75 % within e <= 0.05, 83 % within 0.1, all reported whole
+    (62 % and 71 % while three eyes under the blob's confidence floor were lost where the eye cascade
+    saw them, each within e 0.02 of its mark); both shut faces blinks."""
     errors, blinks = [], 0
     for crop, left, right, _ in group_photos.marked_faces():
         with warnings.catch_warnings():
@@ -126,7 +127,8 @@ def test_small_faces_in_real_group_photos_against_pupils_marked_by_hand():
     print(f"\ngroup photos, hand-marked pupils: {len(errors)} faces, "
           f"e <= 0.05 on {np.mean(errors <= 0.05):.0%}, e <= 0.1 on {np.mean(errors <= 0.1):.0%}")
     assert len(errors) == 24
-    assert np.mean(errors <= 0.05) >= 0.58 and np.mean(errors <= 0.1) >= 0.66, np.round(errors, 3)
+    assert np.isfinite(errors).all(), np.round(errors, 3)
+    assert np.mean(errors <= 0.05) >= 0.7 and np.mean(errors <= 0.1) >= 0.79, np.round(errors, 3)
     shut = [PupilTracker()(crop) for crop, *_ in group_photos.marked_faces(eyes=("closed",))]
     assert len(shut) == 2 and all(r.blink and np.isnan(r.left_px).all() for r in shut)
 
@@ -149,18 +151,15 @@ def test_a_face_the_frontal_cascade_misses_in_a_small_picture_is_found_by_its_ey
     Haar's frontal cascade finds no face at any number of neighbours. The eye cascade finds his eyes
     (23 px wide) in the picture at its own size, not at half size (12 px, the cascade's smallest), where
     the whole-frame search for eye pairs used to look in every picture: it now scales a picture to 240
-    rows, never up. The face box holds both hand-marked pupils."""
+    rows, never up. The face box holds both hand-marked pupils, and the pupils are on them."""
     (crop, left, right, _), = group_photos.marked_faces(face=("2008_001322.jpg", 344))
     result = PupilTracker()(crop)
     x, y, w, h = result.face
     for p in (left, right):
         assert x <= p[0] <= x + w and y + 0.2 * h <= p[1] <= y + 0.6 * h, (result.face, p)
-    # Each pupil reported lies on its mark (his left eye, narrowed by a smile, is under the confidence
-    # floor: lost, not guessed).
-    separation = np.linalg.norm(left - right)
-    reported = [(p, mark) for p, mark in ((result.left_px, left), (result.right_px, right))
-                if np.isfinite(p).all()]
-    assert reported and all(np.linalg.norm(p - mark) <= 0.05 * separation for p, mark in reported), result
+    # Both pupils lie on their marks (his left eye, narrowed by a smile, at the blob's confidence 0.16, is
+    # believed where the eye cascade sees an eye).
+    assert normalised_error(result, left, right) <= 0.05, result
 
 
 def test_eyes_followed_on_one_face_are_not_reported_in_another_the_box_moved_to(faces):

@@ -60,6 +60,11 @@ BLINK_CONFIDENCE = 0.6
 #: lost (on the rendered turning performer every eye under it was more than 0.1 eye distances off, and
 #: none above 0.2 and below 0.3 was).
 LOST_CONFIDENCE = 0.2
+#: ...or this, while the eyes are being found, where the eye cascade also sees an eye at the pupil: the
+#: 24 hand-marked group-photo faces (eyes 5-15 px wide in the photograph) had three eyes at 0.16-0.20,
+#: each within e 0.02 of its mark; on the rendered turned starts, the eyes 0.6-0.9 off at the cheek that
+#: a floor of 0.15 for every eye let through are not where the cascade sees one.
+CONFIRMED_LOST_CONFIDENCE = 0.15
 #: Until the performer's open eyes' whites are known (the median of the first ``neutral_frames`` open
 #: frames), the median of those seen so far stands for them once there are PROVISIONAL_WHITES: a take
 #: that starts two frames before a blink had its lids followed onto a glasses rim.
@@ -1112,6 +1117,14 @@ class PupilTracker:
             self._eyes_in_boxes[key] = eyes_by_cascade(grey, face)
         return self._eyes_in_boxes[key]
 
+    def _cascade_sees(self, face: np.ndarray, point: np.ndarray) -> bool:
+        """Whether the eye cascade, if it was looked at in this box of this frame (never looked at for
+        this), found an eye within :data:`CASCADE_PAIR_REACH` of its width of ``point`` (2,)."""
+        seen = self._eyes_in_boxes.get(tuple(face))
+        return (seen is not None and bool(np.isfinite(point).all())
+                and any(np.hypot(point[0] - ex, point[1] - ey) <= CASCADE_PAIR_REACH * ew
+                        for ex, ey, ew in seen))
+
     def _whole_frame_candidates(self, grey: np.ndarray, profile_only: bool = False
                                 ) -> tuple[np.ndarray, list[np.ndarray]]:
         """The face boxes (K, 4) a search of the whole frame finds, and those of them not found by the
@@ -1468,6 +1481,11 @@ class PupilTracker:
             self._eyes_age += 1
             self._carried = self._expected if self._band_found else None
         # An eye whose dark blob is barely an iris is lost for this frame, not guessed.
+        if self._acquiring:
+            # Where the eye cascade, looked at for this box already, sees an eye at a found pupil, that
+            # pupil needs less of the blob's own confidence (a small, soft or narrowed eye's blob).
+            lost_floor = [min(floor, CONFIRMED_LOST_CONFIDENCE) if self._cascade_sees(face, f) else floor
+                          for f, floor in zip(found, lost_floor)]
         image_left, image_right = (f if c >= floor else nan2 for f, c, floor in zip(found, conf, lost_floor))
         right_px, left_px = image_left, image_right            # the subject's own left and right
         if blink:
