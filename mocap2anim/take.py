@@ -10,9 +10,11 @@ y down. A lost value is NaN (``null`` in JSON) with its validity flag false, nev
 
 from __future__ import annotations
 
+import gc
 import json
 import math
 import os
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from fractions import Fraction
 from pathlib import Path
@@ -737,7 +739,7 @@ def save_take(take: Take, path: str | os.PathLike, force: bool = False) -> Path:
             with open(tmp, "wb") as f:
                 _write_npz(f, {_HEADER: np.frombuffer(header, np.uint8), **arrays})
         return Path(path)
-    with atomic_output(path, force) as tmp:
+    with atomic_output(path, force) as tmp, _collector_paused():
         with open(tmp, "w", encoding="utf-8") as f:
             for piece in _json_pieces(take):
                 f.write(piece)
@@ -896,12 +898,28 @@ def load_take(path: str | os.PathLike, mapped: bool = False) -> Take:
         raise InputError(f"cannot read take file {str(path)!r}: {exc.strerror}") from None
     if not text.strip():
         raise InputError(f"take file {str(path)!r} is empty, expected a mocap2anim take (JSON)")
+    with _collector_paused():
+        try:
+            doc = json.loads(text, parse_constant=_reject_constant)
+        except json.JSONDecodeError as exc:
+            raise InputError(f"take file {str(path)!r} is not valid JSON (truncated?): {exc.msg} at line "
+                             f"{exc.lineno}, column {exc.colno}") from None
+        return take_from_dict(doc)
+
+
+@contextmanager
+def _collector_paused() -> Iterator[None]:
+    """Python's cyclic garbage collector paused (and restored as it was): a long take's JSON is millions
+    of new lists and floats, none of them in a cycle, and the collector ran hundreds of times while they
+    were built or encoded (10,000 frames x 11 points, alternated in one process: a load 0.43 -> 0.32 s,
+    a save 0.45 -> 0.34 s, median of 8-10)."""
+    was_on = gc.isenabled()
+    gc.disable()
     try:
-        doc = json.loads(text, parse_constant=_reject_constant)
-    except json.JSONDecodeError as exc:
-        raise InputError(f"take file {str(path)!r} is not valid JSON (truncated?): {exc.msg} at line "
-                         f"{exc.lineno}, column {exc.colno}") from None
-    return take_from_dict(doc)
+        yield
+    finally:
+        if was_on:
+            gc.enable()
 
 
 def recorded_options(path: str | os.PathLike) -> dict | None:

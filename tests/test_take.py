@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import gc
 import json
 from fractions import Fraction
 
 import numpy as np
 import pytest
 
-from mocap2anim.errors import OutputError, TakeFormatError
+from mocap2anim.errors import InputError, OutputError, TakeFormatError
 from mocap2anim.take import (HeadTrack, MarkerTracks, PupilTracks, SourceInfo, Take, describe_take,
                              load_take, parse_fps, save_take, take_from_dict, take_to_dict)
 from mocap2anim.timestamps import Gap, TimingFindings
@@ -73,6 +74,25 @@ def test_take_round_trips_through_json_unchanged(tmp_path, rng):
     # and once more: the file itself is stable
     save_take(again, tmp_path / "again.json")
     assert (tmp_path / "again.json").read_text() == path.read_text()
+
+
+@pytest.mark.parametrize("collecting", [True, False])
+def test_reading_and_writing_json_leave_the_garbage_collector_as_they_found_it(tmp_path, rng, collecting):
+    """The JSON reader and writer pause Python's cyclic collector while they build or encode a long
+    take's lists; afterwards it is on or off as it was, after a good file, a broken one and a write."""
+    (tmp_path / "broken.json").write_text('{"format": "mocap2anim.take", "version": 1, "time_s": [0.0,')
+    was = gc.isenabled()
+    try:
+        gc.enable() if collecting else gc.disable()
+        path = save_take(make_take(rng), tmp_path / "take.json")
+        assert gc.isenabled() == collecting
+        load_take(path)
+        assert gc.isenabled() == collecting
+        with pytest.raises(InputError, match="not valid JSON"):
+            load_take(tmp_path / "broken.json")
+        assert gc.isenabled() == collecting
+    finally:
+        gc.enable() if was else gc.disable()
 
 
 def test_json_uses_the_documented_names(tmp_path, rng):
