@@ -7,7 +7,9 @@ Each of the 43 faces (11-43 px between the eyes, varied pose and light) is cut o
 box widths and scaled to 240 px wide (``tests/group_photos.py``), so the face finder sees one face.
 First the 24 faces whose pupils can be seen, against pupils marked by hand
 (``tests/data/group_photo_pupils.json``), and the 2 with both eyes shut (reported as blinks or not);
-then all 43 against the eye centres from the landmarks (the mean of each eye's six contour points:
+then the same 24 as short clips of a face held in view and moving a little (``moving_faces``: a slow
+shift, zoom and roll, JPEG-compressed), tracked frame after frame as a video is; then all 43 against the
+eye centres from the landmarks (the mean of each eye's six contour points:
 model-made, and they mark the lids, not the iris: within e <= 0.05 of the hand marks on 5 of the 24).
 Prints how many faces are found and the share within e <= 0.05 / 0.1 / 0.25 (BioID's e: the worse eye's
 error over the eye separation).
@@ -30,7 +32,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
-from group_photos import ROOT, available, face_crops, marked_faces  # noqa: E402
+from group_photos import ROOT, available, face_crops, marked_faces, moving_faces  # noqa: E402
 
 from mocap2anim.errors import NotAvailableError  # noqa: E402
 from mocap2anim.eyes.pupils import PupilTracker  # noqa: E402
@@ -85,6 +87,28 @@ def _against_hand_marks(root: Path, irises) -> None:
         print(f"MediaPipe's irises against the same marks: {_shares(np.array(mesh))}")
 
 
+def _moving(root: Path) -> None:
+    """The hand-marked faces as short clips of a face held in view and moving a little
+    (``group_photos.moving_faces``): every frame of each, one tracker a clip."""
+    errors, kinds, firsts = [], [], []
+    for clip, lefts, rights, kind in moving_faces(root):
+        tracker = PupilTracker()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            for k, (frame, left, right) in enumerate(zip(clip, lefts, rights)):
+                r = tracker(frame)
+                errors.append(_error(left, right, r.left_px, r.right_px))
+                kinds.append(kind)
+                if k == 0:
+                    firsts.append(errors[-1])
+    e = np.nan_to_num(np.array(errors), nan=np.inf)
+    print(f"the same faces moving a little, {len(firsts)} clips of {len(e) // len(firsts)} frames: "
+          f"{_shares(e)}; an eye lost in {np.mean(~np.isfinite(e)):.0%} of the frames; first frames alone: "
+          f"{_shares(np.nan_to_num(np.array(firsts), nan=np.inf))}")
+    for kind in dict.fromkeys(kinds):
+        print(f"  eyes {kind}: {_shares(e[np.array(kinds) == kind])}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", default=str(ROOT))
@@ -94,6 +118,7 @@ def main() -> None:
         raise SystemExit(f"error: {root / 'faces.json'} not found (use --data)")
     irises = _irises()
     _against_hand_marks(root, irises)
+    _moving(root)
     errors, against_mesh, mesh_vs_contours, found_face = [], [], [], 0
     for crop, left, right in face_crops(root):
         es = np.linalg.norm(left - right)

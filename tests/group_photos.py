@@ -78,3 +78,32 @@ def face_crops(root: Path = ROOT, width: int = 240) -> Iterator[tuple[np.ndarray
         scaled, origin, s = _crop(cv2.imread(str(root / f["file"])), f["box_xywh"], width)
         left, right = (_to_crop(f[k], origin, s) for k in ("left_eye_centre_px", "right_eye_centre_px"))
         yield scaled, left, right
+
+
+def moving_faces(root: Path = ROOT, frames: int = 30, quality: int = 85):
+    """Each hand-marked face with open eyes (:func:`marked_faces`) as a short clip of a face that moves
+    as a performer's does while held in view: over ``frames`` frames, one slow cycle of a shift of
+    up to 4 px across and 3 down, a 4 % change of size and a roll of up to 3 deg (an affine warp of the
+    crop, its edges reflected), each frame JPEG-compressed at ``quality``. A tracker then follows the
+    eyes from frame to frame, where a single photograph only ever shows it a first frame.
+
+    Yields
+    ------
+    clip : list of (h, w, 3) uint8 BGR
+    left, right : (frames, 2) float
+        The hand-marked pupils carried through each frame's warp.
+    kind : str
+    """
+    for crop, left, right, kind in marked_faces(root):
+        h, w = crop.shape[:2]
+        clip, lefts, rights = [], [], []
+        for i in range(frames):
+            a = 2 * np.pi * i / frames
+            m = cv2.getRotationMatrix2D((w / 2, h / 2), 3 * np.sin(a + 0.5), 1 + 0.04 * np.sin(a + 2))
+            m[:, 2] += [4 * np.sin(a), 3 * np.sin(2 * a + 1)]
+            image = cv2.warpAffine(crop, m, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+            clip.append(cv2.imdecode(cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, quality])[1],
+                                     cv2.IMREAD_COLOR))
+            lefts.append(m[:, :2] @ left + m[:, 2])
+            rights.append(m[:, :2] @ right + m[:, 2])
+        yield clip, np.array(lefts), np.array(rights), kind

@@ -135,6 +135,32 @@ def test_small_faces_in_real_group_photos_against_pupils_marked_by_hand():
 
 @pytest.mark.skipif(not group_photos.available(), reason="dlib's group photographs are not here "
                     "(../shared/data/real_faces; or set MOCAP2ANIM_REAL_FACES)")
+def test_small_real_faces_moving_a_little_keep_their_eyes_from_frame_to_frame():
+    """The 24 hand-marked faces as 30-frame clips of a face held in view (a slow shift, zoom and roll,
+    JPEG; ``group_photos.moving_faces``), one tracker a clip. Before, an eye found with little of its
+    blob's confidence but where the eye cascade saw one was believed only in a frame whose whole picture
+    had been searched: in the frames after, while the eyes were found again in the face box, the cascade's
+    eyes were looked for there but not kept, and the eye was lost in 15 % of the frames (44 % within
+    e <= 0.05; 42 % and 17 % at the start of that round). Measured: 55 %, no eye lost."""
+    errors = []
+    for clip, lefts, rights, _ in group_photos.moving_faces():
+        tracker = PupilTracker()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            for frame, left, right in zip(clip, lefts, rights):
+                r = tracker(frame)
+                e = np.maximum(np.linalg.norm(r.left_px - left), np.linalg.norm(r.right_px - right))
+                errors.append(e / np.linalg.norm(left - right))
+    errors = np.array(errors)
+    print(f"\nmoving group-photo faces: e <= 0.05 on {np.mean(errors <= 0.05):.0%}, "
+          f"an eye lost in {np.mean(np.isnan(errors)):.0%}")
+    assert len(errors) == 24 * 30
+    assert np.mean(np.isnan(errors)) <= 0.03
+    assert np.mean(errors <= 0.05) >= 0.5
+
+
+@pytest.mark.skipif(not group_photos.available(), reason="dlib's group photographs are not here "
+                    "(../shared/data/real_faces; or set MOCAP2ANIM_REAL_FACES)")
 def test_a_turned_head_whose_face_box_holds_both_eyes_in_one_half_keeps_both():
     """An old man turned to his left, in glasses (dlib's 2007_007763, the face at x = 294): Haar's box
     reaches past his temple, so both eyes lie in its left half and the right half holds the glasses'

@@ -1098,8 +1098,9 @@ class PupilTracker:
         return self._box
 
     def _eye_pair(self, grey: np.ndarray, face: np.ndarray, eye_w: float) -> list[tuple[int, int, int, int]]:
-        """:func:`find_eye_pair` in a box of this frame, with the eyes the eye cascade found in it if it
-        was looked at already (:meth:`_evidence`)."""
+        """:func:`find_eye_pair` in a box of this frame, with the eyes the eye cascade finds in it (looked
+        for once a frame and kept, :meth:`_cascade_eyes`: they also vouch for a weak pupil in
+        :meth:`_track`)."""
         seen = self._eyes_in_boxes.get(tuple(face))
         if seen is None and self._seen_before is not None and self._seen_before[0] == self._frame - 1:
             # The eyes the cascade found in the frame before, where they were seen after a blink (35 ms a
@@ -1107,6 +1108,8 @@ class PupilTracker:
             _, before, eyes = self._seen_before
             seen = eyes + np.r_[face[:2] - before[:2], 0.0]
             self._eyes_in_boxes[tuple(face)] = seen
+        if seen is None:
+            seen = self._cascade_eyes(grey, face)
         return find_eye_pair(grey, face, eye_w, seen=seen)
 
     def _cascade_eyes(self, grey: np.ndarray, face: np.ndarray) -> np.ndarray:
@@ -1118,8 +1121,8 @@ class PupilTracker:
         return self._eyes_in_boxes[key]
 
     def _cascade_sees(self, face: np.ndarray, point: np.ndarray) -> bool:
-        """Whether the eye cascade, if it was looked at in this box of this frame (never looked at for
-        this), found an eye within :data:`CASCADE_PAIR_REACH` of its width of ``point`` (2,)."""
+        """Whether the eye cascade, where it was looked for in this box in this frame already (it is not
+        looked for here), found an eye within :data:`CASCADE_PAIR_REACH` of its width of ``point`` (2,)."""
         seen = self._eyes_in_boxes.get(tuple(face))
         return (seen is not None and bool(np.isfinite(point).all())
                 and any(np.hypot(point[0] - ex, point[1] - ey) <= CASCADE_PAIR_REACH * ew
