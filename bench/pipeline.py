@@ -1,7 +1,7 @@
 """Speed of the whole pipeline: each tracker alone and all together, at three frame sizes, against
 decode-only, then the export.
 
-    python bench/pipeline.py [--sizes 320x240,640x480,1280x960]
+    python bench/pipeline.py [--sizes 320x240,640x480,1280x960] [--long 5]
 
 The shipped demo (a performer rendered in 3D: head-band AprilTag, 11 coloured facial markers, pupils)
 is re-encoded at each size (H.264, crf 18; 4:3 like the demo, so 1280x960 stands for the 720p class),
@@ -9,6 +9,11 @@ with the camera and the layout's largest marker area scaled to it. Every trackin
 decoding (``track`` decodes as it goes) and excludes the one-off start-up: the modules are imported
 and the colours calibrated before the clock starts (both are printed first). Each figure is the best
 of ``--repeat`` runs (this machine's timings vary by a quarter from run to run).
+
+The demo is 4 s long, so its one-off costs in the take (the pupil tracker's first search of the whole
+frame, the fiducial's first detection) weigh on its rates as they would not on a real take's. All
+together is therefore also timed on a long take: the demo's frames played forward and back ``--long``
+times over (the performance goes on without a cut, at 30 fps), decoding included.
 """
 
 from __future__ import annotations
@@ -65,6 +70,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", default="320x240,640x480,1280x960")
     parser.add_argument("--repeat", type=int, default=3, help="best of this many runs (default 3)")
+    parser.add_argument("--long", type=int, default=5,
+                        help="the long take is the demo played forward and back this many times (0: none)")
     args = parser.parse_args()
     warnings.simplefilter("ignore")
     example, rigs = find_repo_dir("examples/demo"), find_repo_dir("rigs")
@@ -105,6 +112,16 @@ def main() -> None:
                     take = track(video, options, progress=False)
                     best = max(best, take.frame_count / (time.perf_counter() - start))
                 print(f"  {name:18s} {best:7.1f} fps with decode, {best / decode:.2f} of decode-only")
+            if args.long > 0:
+                images = [cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA) for img, _ in source]
+                played = [img for k in range(args.long) for img in (images if k % 2 == 0 else images[::-1])]
+                long_video = write_video(tmp / f"long_{w}x{h}.mp4", played,
+                                         [i / 30 for i in range(len(played))], fps=30, crf=18)
+                start = time.perf_counter()
+                long_take = track(long_video, runs["all together"], progress=False)
+                rate = long_take.frame_count / (time.perf_counter() - start)
+                print(f"  {'all, a long take':18s} {rate:7.1f} fps with decode ({long_take.frame_count} "
+                      f"frames: the demo forward and back {args.long} times, one run)")
         start = time.perf_counter()
         anim = animation_from_take(take, 24, "fap")
         write_usd(anim, tmp / "demo.usda", rigs / "head_rig.usda")
