@@ -148,14 +148,12 @@ def test_small_real_faces_moving_a_little_keep_their_eyes_from_frame_to_frame():
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             for frame, left, right in zip(clip, lefts, rights):
-                r = tracker(frame)
-                e = np.maximum(np.linalg.norm(r.left_px - left), np.linalg.norm(r.right_px - right))
-                errors.append(e / np.linalg.norm(left - right))
-    errors = np.array(errors)
+                errors.append(normalised_error(tracker(frame), left, right))
+    errors = np.array(errors)                               # inf where an eye is lost
     print(f"\nmoving group-photo faces: e <= 0.05 on {np.mean(errors <= 0.05):.0%}, "
-          f"an eye lost in {np.mean(np.isnan(errors)):.0%}")
+          f"an eye lost in {np.mean(np.isinf(errors)):.0%}")
     assert len(errors) == 24 * 30
-    assert np.mean(np.isnan(errors)) <= 0.03
+    assert np.mean(np.isinf(errors)) <= 0.03
     assert np.mean(errors <= 0.05) >= 0.5
 
 

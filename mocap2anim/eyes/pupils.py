@@ -502,8 +502,7 @@ def _pair_at_cascade_eyes(groups: list[list[tuple[float, float, float]]],
     lo, hi = CASCADE_PAIR_SEPARATION
     if not lo * face_w <= bx - ax <= hi * face_w or abs(by - ay) > PAIR_LEVEL_SIGMA * face_w:
         return None
-    near = [[(x, y, s) for x, y, s in candidates
-             if any(np.hypot(x - cx, y - cy) <= CASCADE_PAIR_REACH * cw for cx, cy, cw in g)] for g in groups]
+    near = [[(x, y, s) for x, y, s in candidates if _near_cascade_eye(x, y, g)] for g in groups]
     best, pair = -1.0, None
     for lx, ly, ls in near[0]:
         for rx, ry, rs in near[1]:
@@ -537,6 +536,12 @@ def _iris_candidates(grey: np.ndarray, window: tuple[float, float, float, float]
         prior[seen_here] *= 1 + EYE_CASCADE_BONUS
     peaks = eye_centre_by_gradients(roi, GRADIENT_WIDTH, prior, candidates=count, surround=True)
     return [(xa + px, ya + py, score) for px, py, score in peaks]
+
+
+def _near_cascade_eye(x: float, y: float, eyes) -> bool:
+    """Whether (x, y) lies within :data:`CASCADE_PAIR_REACH` of its width of one of the eye cascade's
+    eyes (x, y, width each: an (K, 3) array or a group of :func:`_cascade_eye_groups`)."""
+    return any(np.hypot(x - ex, y - ey) <= CASCADE_PAIR_REACH * ew for ex, ey, ew in eyes)
 
 
 def _left_to_right(groups: list[list[tuple[float, float, float]]]) -> list[list[tuple[float, float, float]]]:
@@ -1122,11 +1127,10 @@ class PupilTracker:
 
     def _cascade_sees(self, face: np.ndarray, point: np.ndarray) -> bool:
         """Whether the eye cascade, where it was looked for in this box in this frame already (it is not
-        looked for here), found an eye within :data:`CASCADE_PAIR_REACH` of its width of ``point`` (2,)."""
+        looked for here), found an eye at ``point`` (2,) (:func:`_near_cascade_eye`)."""
         seen = self._eyes_in_boxes.get(tuple(face))
         return (seen is not None and bool(np.isfinite(point).all())
-                and any(np.hypot(point[0] - ex, point[1] - ey) <= CASCADE_PAIR_REACH * ew
-                        for ex, ey, ew in seen))
+                and _near_cascade_eye(float(point[0]), float(point[1]), seen))
 
     def _whole_frame_candidates(self, grey: np.ndarray, profile_only: bool = False
                                 ) -> tuple[np.ndarray, list[np.ndarray]]:
