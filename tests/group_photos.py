@@ -80,12 +80,13 @@ def face_crops(root: Path = ROOT, width: int = 240) -> Iterator[tuple[np.ndarray
         yield scaled, left, right
 
 
-def moving_faces(root: Path = ROOT, frames: int = 30, quality: int = 85):
+def moving_faces(root: Path = ROOT, frames: int = 30, quality: int = 85, face: tuple[str, int] | None = None):
     """Each hand-marked face with open eyes (:func:`marked_faces`) as a short clip of a face that moves
     as a performer's does while held in view: over ``frames`` frames, one slow cycle of a shift of
     up to 4 px across and 3 down, a 4 % change of size and a roll of up to 3 deg (an affine warp of the
     crop, its edges reflected), each frame JPEG-compressed at ``quality``. A tracker then follows the
-    eyes from frame to frame, where a single photograph only ever shows it a first frame.
+    eyes from frame to frame, where a single photograph only ever shows it a first frame. ``face``: only
+    that one (:func:`marked_faces`).
 
     Yields
     ------
@@ -94,7 +95,7 @@ def moving_faces(root: Path = ROOT, frames: int = 30, quality: int = 85):
         The hand-marked pupils carried through each frame's warp.
     kind : str
     """
-    for crop, left, right, kind in marked_faces(root):
+    for crop, left, right, kind in marked_faces(root, face=face):
         h, w = crop.shape[:2]
         clip, lefts, rights = [], [], []
         for i in range(frames):

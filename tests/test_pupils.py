@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from mocap2anim.cli import main
-from mocap2anim.eyes.pupils import PupilTracker, eye_regions, match_eye
+from mocap2anim.eyes.pupils import SECOND_OPINIONS, PupilTracker, eye_regions, match_eye
 from mocap2anim.take import load_take
 import group_photos
 from synth_eyes import real_faces, render_gaze_clip, warp_frames
@@ -141,7 +141,8 @@ def test_small_real_faces_moving_a_little_keep_their_eyes_from_frame_to_frame():
     blob's confidence but where the eye cascade saw one was believed only in a frame whose whole picture
     had been searched: in the frames after, while the eyes were found again in the face box, the cascade's
     eyes were looked for there but not kept, and the eye was lost in 15 % of the frames (44 % within
-    e <= 0.05; 42 % and 17 % at the start of that round). Measured: 55 %, no eye lost."""
+    e <= 0.05; 42 % and 17 % at the start of that round). Then 55 %, no eye lost; with second opinions on
+    the frames after a small face is found (the first frame decided most clips), 62 %."""
     errors = []
     for clip, lefts, rights, _ in group_photos.moving_faces():
         tracker = PupilTracker()
@@ -154,7 +155,28 @@ def test_small_real_faces_moving_a_little_keep_their_eyes_from_frame_to_frame():
           f"an eye lost in {np.mean(np.isinf(errors)):.0%}")
     assert len(errors) == 24 * 30
     assert np.mean(np.isinf(errors)) <= 0.03
-    assert np.mean(errors <= 0.05) >= 0.5
+    assert np.mean(errors <= 0.05) >= 0.58
+
+
+@pytest.mark.skipif(not group_photos.available(), reason="dlib's group photographs are not here "
+                    "(../shared/data/real_faces; or set MOCAP2ANIM_REAL_FACES)")
+@pytest.mark.parametrize("face", [("2007_007763.jpg", 194), ("2007_007763.jpg", 294)])
+def test_a_small_face_found_wrong_in_its_first_frame_is_put_right_by_second_opinions(face):
+    """Two faces of one group photograph as moving clips (``group_photos.moving_faces``) whose first frame
+    is found wrong: the pair shifted by one eye (the face at x = 194, e = 1.0) or the neighbour's face
+    (x = 294, e = 2.1). Followed from there, every frame of both clips was as wrong; a tracker started
+    afresh on each later frame is right on 87-90 % of them. Trackers started afresh on the frames after
+    (:data:`mocap2anim.eyes.pupils.SECOND_OPINIONS`) agree on other eyes, which are then followed."""
+    (clip, lefts, rights, _), = group_photos.moving_faces(face=face)
+    tracker = PupilTracker()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        errors = np.array([normalised_error(tracker(frame), left, right)
+                           for frame, left, right in zip(clip, lefts, rights)])
+    print(f"\n{face}: first frame e = {errors[0]:.2f}; from frame {SECOND_OPINIONS} on, e <= 0.05 on "
+          f"{np.mean(errors[SECOND_OPINIONS:] <= 0.05):.0%}")
+    assert errors[0] > 0.5
+    assert np.mean(errors[SECOND_OPINIONS:] <= 0.05) >= 0.9
 
 
 @pytest.mark.skipif(not group_photos.available(), reason="dlib's group photographs are not here "

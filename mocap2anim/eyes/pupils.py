@@ -27,6 +27,7 @@ calibration.
 
 from __future__ import annotations
 
+import copy
 import functools
 from collections import deque
 from dataclasses import dataclass
@@ -95,6 +96,18 @@ SUB_BOX = 0.5
 REACQUIRE_EYES_AFTER = 8
 #: After at least this many frames called a blink, the eyes may be found again as a pair.
 REFIND_AFTER_BLINK = 2
+#: Second opinions on a small face just found. Where the pupils are fewer than SECOND_OPINION_EYES_PX
+#: apart, which face and which dark spots are its eyes turns on a pixel's noise: the first frame of the
+#: 24 hand-marked group-photo faces moving a little decides its clip (12 of the 13 that start within
+#: e <= 0.05 stay there, 9 of the 11 that start off stay off), while the same tracker started afresh on
+#: each later frame is right on 66 % of them. So for SECOND_OPINIONS frames after such a face is found
+#: from the whole frame, a tracker started afresh also looks at each frame; when SECOND_OPINION_AGREE of
+#: them put the eyes elsewhere than the followed ones, all within SECOND_OPINION_REACH of the eye
+#: distance of one another (another face, or the pair shifted by one eye), the latest of them is followed
+#: from then on. Each costs a search of the whole frame (30-40 ms on a 240 px picture, mostly the eye
+#: cascade), once, when the face is found.
+SECOND_OPINIONS, SECOND_OPINION_AGREE, SECOND_OPINION_REACH = 6, 4, 0.1
+SECOND_OPINION_EYES_PX = 50.0
 #: The farthest an eye's box may move between two frames (eye widths) before it is held where it was.
 MAX_JUMP = 0.25
 #: ... and in a frame the whites call a blink, eyes found farther than this (eye widths) from where they
@@ -897,6 +910,10 @@ class PupilTracker:
         self._width_hint: float | None = None
         # The eyes the eye cascade found in this frame's face boxes, by box (see _evidence).
         self._eyes_in_boxes: dict[tuple, np.ndarray] = {}
+        self._seeks_opinions = not seed_method       # a tracker giving a second opinion asks for none
+        # While a small face just found is checked (SECOND_OPINIONS): the frames left, and where each
+        # opinion that disagreed put the eyes against the followed ones ((4,) in eye distances).
+        self._opinions: tuple[int, list[np.ndarray]] | None = None
         self._start_over()
 
     @property
@@ -1324,6 +1341,55 @@ class PupilTracker:
         converted to grey, (H, W) uint8, when another tracker needed it too)."""
         if grey is None:
             grey = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+        found_afresh = self._box is None
+        result = self._in_frame(image, grey)
+        if not self._seeks_opinions:
+            return result
+        if self._opinions is not None:
+            return self._second_opinion(image, grey, result)
+        separation = float(np.hypot(*(result.left_px - result.right_px)))
+        if found_afresh and self._box is not None and separation < SECOND_OPINION_EYES_PX:
+            self._opinions = (SECOND_OPINIONS, [])
+        return result
+
+    def _second_opinion(self, image: np.ndarray, grey: np.ndarray, result: PupilResult) -> PupilResult:
+        """``result``, this frame's, checked against a tracker started afresh on the frame while a small
+        face just found is checked (:data:`SECOND_OPINIONS`); that tracker's result, which it then goes on
+        following, where enough of them agree on other eyes."""
+        assert self._opinions is not None, "called while a face is checked"
+        left, away = self._opinions
+        self._opinions = (left - 1, away) if left > 1 else None
+        if not (np.isfinite(result.left_px).all() and np.isfinite(result.right_px).all()):
+            return result
+        other = copy.deepcopy(self)
+        other._seeks_opinions, other._opinions = False, None
+        if self.calibrated:
+            other._forget_following()     # the neutral gaze and the open eyes were learnt before
+        else:
+            other._start_over()
+        counts = (other.haar_full, other.haar_local, other.haar_profile)
+        theirs = other._in_frame(image, grey)
+        self.haar_full += other.haar_full - counts[0]
+        self.haar_local += other.haar_local - counts[1]
+        self.haar_profile += other.haar_profile - counts[2]
+        if not (np.isfinite(theirs.left_px).all() and np.isfinite(theirs.right_px).all()):
+            return result
+        apart = float(np.hypot(*(result.left_px - result.right_px)))
+        offset = np.r_[theirs.left_px - result.left_px, theirs.right_px - result.right_px] / apart
+        reach = lambda d: max(float(np.hypot(*d[:2])), float(np.hypot(*d[2:])))  # noqa: E731
+        if reach(offset) <= SECOND_OPINION_REACH:
+            return result
+        away.append(offset)
+        if sum(reach(d - offset) <= SECOND_OPINION_REACH for d in away) < SECOND_OPINION_AGREE:
+            return result
+        counts = (self.haar_full, self.haar_local, self.haar_profile)
+        self.__dict__.update(other.__dict__)
+        self._seeks_opinions = True
+        self.haar_full, self.haar_local, self.haar_profile = counts
+        return theirs
+
+    def _in_frame(self, image: np.ndarray, grey: np.ndarray) -> PupilResult:
+        """:meth:`__call__` without the second opinions."""
         colour = image if image.ndim == 3 else None
         result = self._track(*self._turned(grey, colour))
         if np.isfinite(result.face).all():
