@@ -276,11 +276,13 @@ def test_pupils_and_blinks_of_blue_eyes(blue_eyed):
     within e <= 0.05, 31 more than 0.1 off, the second blink found on 3 of its 6 shut frames and 8 open
     ones called blinks). Now a followed eye's blob far from the gradients' iris is looked for again in
     the box's middle, a frame called a blink moves no eye far from where it was, and two pupils much
-    farther apart than the face's own lose the one farther from where it was expected. Measured: 87 %,
-    1 frame more than 0.1 off, every blink found and none on open eyes."""
+    farther apart than the face's own lose the one farther from where it was expected: 87 %, 1 frame more
+    than 0.1 off, 9 lost. Then "farther apart" was measured against the face's size from its box as well
+    as from its pupils (which had grown with the shadow's pair; ``pupils.FOLLOWED_WIDER``): 99 %, none
+    more than 0.1 off, 1 lost; every blink found and none on open eyes."""
     clip, take = blue_eyed
     e = _pupil_errors(clip, take)
-    assert np.mean(e <= 0.05) >= 0.82 and np.sum(e > 0.1) <= 3, (np.mean(e <= 0.05), np.sum(e > 0.1))
+    assert np.mean(e <= 0.05) >= 0.95 and np.sum(e > 0.1) <= 1, (np.mean(e <= 0.05), np.sum(e > 0.1))
     shut, open_ = np.array(clip.truth["blink"]), np.array(clip.truth["eyes_open"])
     assert take.pupils.blink[shut].all() and not take.pupils.blink[open_].any()
 
@@ -304,6 +306,21 @@ def test_a_dark_face_is_found_by_its_eyes_and_kept(dark_face):
     assert np.mean(e <= 0.05) >= 0.9 and np.sum(e > 0.1) <= 1, (np.mean(e <= 0.05), np.sum(e > 0.1))
     shut, open_ = np.array(clip.truth["blink"]), np.array(clip.truth["eyes_open"])
     assert take.pupils.blink[shut].all() and not take.pupils.blink[open_].any()
+
+
+def test_a_shadow_beside_a_darkest_face_s_eye_is_not_taken_for_its_pupil(request):
+    """The bare performer with the portrait's colours scaled by 0.45 (``render3d.SKINS``): beside the
+    white of the eye looking aside, the skin's shadow is darker than the brown iris and fills more of the
+    eye box; after the first blink it was taken for the pupil, the pair a fifth to a quarter wider than
+    the face's own, and the face's size measured from the pupils grew with it by 4 % a frame, so the
+    25 % allowed against it held nothing back: 66 % of the open-eye frames within e <= 0.05, 16 more than
+    0.1 off, the eye followed onto the shadow for 20 frames. Now the pair is held to 8 % over the face's
+    separation at the larger of its two sizes (pupils', box's): that eye is lost where the shadow is the
+    box's only dark blob. Measured: 89 %, none more than 0.1 off, 8 lost (and the second blink is not
+    found: 2 of the 6 shut frames called blinks)."""
+    clip, take = _bare_performer_pupils(request, "darkest-skin", skin="darkest")
+    e = _pupil_errors(clip, take)
+    assert np.mean(e <= 0.05) >= 0.85 and np.sum(e > 0.1) <= 1, (np.mean(e <= 0.05), np.sum(e > 0.1))
 
 
 def test_a_take_that_starts_on_a_turned_head_is_not_taken_for_a_face_in_the_background(request):

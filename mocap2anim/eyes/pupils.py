@@ -275,8 +275,15 @@ PAIR_WIDER_SIGMA, PAIR_MIDDLE_SIGMA = 0.05, 0.1
 #: again from the whole eye band (both had come together on one eye or the bridge of the nose, and
 #: stayed there).
 FOLLOWED_SEPARATION, FOLLOWED_LEVEL = 0.18, 0.3
-#: Followed pupils more than this many times the face's own separation apart are not both pupils.
-FOLLOWED_WIDER = 1.25
+#: Followed pupils more than this many times the face's own separation apart are not both pupils. The
+#: face's size is the larger of two measures: the pupils' own separation (:attr:`PupilTracker._scale`,
+#: which a turn shrinks and which lags a head turning back by up to 17 %) and the face box's width (which
+#: a turn leaves as it is, but which is held for frames while the face moves: up to 15 % small). The
+#: larger is never more than 3.3 % under the true separation on the rendered clips of
+#: bench/pupils_rendered.py (a head turning +-42 deg, glasses, a small face); a shadow beside a dark
+#: face's eye, taken for its pupil, puts the pair 20-25 % too wide, and the 25 % allowed against
+#: the pupils' own measure alone let it through, that measure growing with it by 4 % a frame.
+FOLLOWED_WIDER = 1.08
 #: ... and so are followed eyes outside the face box grown by this share of its width on each side: the
 #: box was found again on another face (a take started on a turned head followed a "face" in the
 #: background's wood, then found the performer's, and reported the wood's "eyes" outside it to the end).
@@ -1533,7 +1540,7 @@ class PupilTracker:
         # Two pupils much farther apart than the face's own (its neutral separation at its present size)
         # are not both pupils: one is a corner's shadow, a brow or a lash line. The one farther from where
         # it was expected is lost for the frame, and neither is followed.
-        wider = self._too_far_apart(found)
+        wider = self._too_far_apart(found, face)
         if wider is not None:
             found[wider], conf[wider] = nan2, 0.0
         if (wide_open and near and wider is None and all(np.isfinite(f).all() for f in found)
@@ -1594,15 +1601,16 @@ class PupilTracker:
         self._acquiring = True
         return boxes, found, closed, conf, openness
 
-    def _too_far_apart(self, found: list[np.ndarray]) -> int | None:
+    def _too_far_apart(self, found: list[np.ndarray], face: np.ndarray) -> int | None:
         """Which of two found pupils (image-left first) is not one, when they are more than
-        :data:`FOLLOWED_WIDER` times the face's neutral separation (at its present size, :attr:`_scale`)
-        apart: the one farther from where it was expected; None when they are not (or nothing is known
-        to tell)."""
+        :data:`FOLLOWED_WIDER` times the face's neutral separation at its present size apart (the larger
+        of :attr:`_scale` and the face box ``face``'s width over its neutral width): the one farther from
+        where it was expected; None when they are not (or nothing is known to tell)."""
         if (self._expected is None or not self._neutral_separation
                 or not all(np.isfinite(f).all() for f in found)):
             return None
-        if np.hypot(*(found[1] - found[0])) <= FOLLOWED_WIDER * self._neutral_separation * self._scale:
+        size = max(self._scale, float(face[2]) / self._neutral_width) if self._neutral_width else self._scale
+        if np.hypot(*(found[1] - found[0])) <= FOLLOWED_WIDER * self._neutral_separation * size:
             return None
         return int(np.argmax([np.hypot(*(f - e)) for f, e in zip(found, self._expected)]))
 
