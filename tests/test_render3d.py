@@ -323,6 +323,21 @@ def test_a_shadow_beside_a_darkest_face_s_eye_is_not_taken_for_its_pupil(request
     assert np.mean(e <= 0.05) >= 0.85 and np.sum(e > 0.1) <= 1, (np.mean(e <= 0.05), np.sum(e > 0.1))
 
 
+def test_grey_irises_behind_glasses_are_not_followed_onto_the_rim_as_the_lids_close(request):
+    """The bare performer with grey irises (``render3d.IRISES``) behind round glasses with reflections: in
+    the frame before the second blink, the lids half down and the whites not yet dim enough for a blink,
+    one eye's darkest blob was on the glasses' rim and the other's on its lashes; both were followed,
+    through the blink and to the end of the clip, 0.2-0.5 of the eye distance off (74 % of the open-eye
+    frames within e <= 0.05, 9 more than 0.1 off, 11 lost). The two had moved 0.27 eye widths apart
+    against where they were expected, with the head moving slowly: such eyes are no longer followed
+    (``pupils.APART_REACH``). Measured: 92 %, none more than 0.1 off, 6 lost; every blink found."""
+    clip, take = _bare_performer_pupils(request, "grey-irises-glasses", iris="grey", glasses=True)
+    e = _pupil_errors(clip, take)
+    assert np.mean(e <= 0.05) >= 0.88 and np.sum(e > 0.1) <= 1, (np.mean(e <= 0.05), np.sum(e > 0.1))
+    shut = np.array(clip.truth["blink"])
+    assert take.pupils.blink[shut].all()
+
+
 def test_a_take_that_starts_on_a_turned_head_is_not_taken_for_a_face_in_the_background(request):
     """A fresh tracker on the head turned 34 deg and rolled 15 deg (a take that starts there): Haar's frontal
     cascade misses the head and finds only a "face" in the background's wood, 60 px wide, with eyes where

@@ -108,6 +108,12 @@ REFIND_AFTER_BLINK = 2
 #: cascade), once, when the face is found.
 SECOND_OPINIONS, SECOND_OPINION_AGREE, SECOND_OPINION_REACH = 6, 4, 0.1
 SECOND_OPINION_EYES_PX = 50.0
+#: Followed eyes whose moves from where they were expected differ by more than this (eye widths) in a
+#: frame after one they were followed in, the head moving slowly (the quick boxes), are not followed.
+#: Grey irises behind glasses: a frame with the lids half down put the eyes on the rim and the lashes,
+#: 0.27 eye widths apart in their moves, followed to the clip's end; 0.05-0.2 give the same results
+#: on every clip of bench/pupils_rendered.py and bench/pupils_real.py, 0.3 lets that frame through.
+APART_REACH = 0.15
 #: The farthest an eye's box may move between two frames (eye widths) before it is held where it was.
 MAX_JUMP = 0.25
 #: ... and in a frame the whites call a blink, eyes found farther than this (eye widths) from where they
@@ -1537,6 +1543,15 @@ class PupilTracker:
         blink_reach = BLINK_FOLLOW_REACH * self._eye_width(face)
         near = not blink or self._expected is None or all(
             np.hypot(*(f - e)) <= blink_reach for f, e in zip(found, self._expected))
+        # The eyes move together: a look aside moves both the same way, and so does a head moving slowly
+        # (the band puts the eyes where it moved them). Two eyes that moved apart, against where they
+        # were expected one frame after they were followed (not after a blink, whose band lags a
+        # turning head, nor while it turns fast), are not two pupils: a lid closing leaves one on a
+        # glasses rim, the other on its lashes.
+        if (near and quick and self._eyes_age == 0 and not self._blinked and self._expected is not None
+                and all(np.isfinite(f).all() for f in found)):
+            moved = [f - e for f, e in zip(found, self._expected)]
+            near = float(np.hypot(*(moved[0] - moved[1]))) <= APART_REACH * self._eye_width(face)
         # Two pupils much farther apart than the face's own (its neutral separation at its present size)
         # are not both pupils: one is a corner's shadow, a brow or a lash line. The one farther from where
         # it was expected is lost for the frame, and neither is followed.
