@@ -1380,25 +1380,26 @@ class PupilTracker:
             other._forget_following()     # the neutral gaze and the open eyes were learnt before
         else:
             other._start_over()
-        counts = (other.haar_full, other.haar_local, other.haar_profile)
         theirs = other._in_frame(image, grey)
-        self.haar_full += other.haar_full - counts[0]
-        self.haar_local += other.haar_local - counts[1]
-        self.haar_profile += other.haar_profile - counts[2]
+        # The copy's Haar counts began as this tracker's: they are now these and the opinion's looks.
+        self.haar_full, self.haar_local = other.haar_full, other.haar_local
+        self.haar_profile = other.haar_profile
         if not (np.isfinite(theirs.left_px).all() and np.isfinite(theirs.right_px).all()):
             return result
         apart = float(np.hypot(*(result.left_px - result.right_px)))
         offset = np.r_[theirs.left_px - result.left_px, theirs.right_px - result.right_px] / apart
-        reach = lambda d: max(float(np.hypot(*d[:2])), float(np.hypot(*d[2:])))  # noqa: E731
+
+        def reach(d: np.ndarray) -> float:
+            """The farther of the two eyes' moves in ``d`` (4,): image-left x, y, image-right x, y."""
+            return max(float(np.hypot(*d[:2])), float(np.hypot(*d[2:])))
+
         if reach(offset) <= SECOND_OPINION_REACH:
             return result
         away.append(offset)
         if sum(reach(d - offset) <= SECOND_OPINION_REACH for d in away) < SECOND_OPINION_AGREE:
             return result
-        counts = (self.haar_full, self.haar_local, self.haar_profile)
         self.__dict__.update(other.__dict__)
         self._seeks_opinions = True
-        self.haar_full, self.haar_local, self.haar_profile = counts
         return theirs
 
     def _in_frame(self, image: np.ndarray, grey: np.ndarray) -> PupilResult:
