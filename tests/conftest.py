@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+import atexit
 import os
+import shutil
 import tempfile
 
 # Blender tests install the extension: keep Blender's user folders out of the real home directory.
-# (Set before anything imports bpy.)
-os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="mocap2anim-blender-user-"))
+# (Set before anything imports bpy; removed when the run ends, by the process that made it.)
+if "BLENDER_USER_RESOURCES" not in os.environ:
+    os.environ["BLENDER_USER_RESOURCES"] = tempfile.mkdtemp(prefix="mocap2anim-blender-user-")
+    atexit.register(shutil.rmtree, os.environ["BLENDER_USER_RESOURCES"], ignore_errors=True)
 
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
