@@ -316,11 +316,16 @@ def test_a_shadow_beside_a_darkest_face_s_eye_is_not_taken_for_its_pupil(request
     25 % allowed against it held nothing back: 66 % of the open-eye frames within e <= 0.05, 16 more than
     0.1 off, the eye followed onto the shadow for 20 frames. Now the pair is held to 8 % over the face's
     separation at the larger of its two sizes (pupils', box's): that eye is lost where the shadow is the
-    box's only dark blob. Measured: 89 %, none more than 0.1 off, 8 lost (and the second blink is not
-    found: 2 of the 6 shut frames called blinks)."""
+    box's only dark blob. Measured: 89 %, none more than 0.1 off, 8 lost. In the second blink one shut
+    eye's darkest blob read as open (its lashes and corner as dark as the open iris), so only 2 of the 6
+    shut frames were called blinks; that blob lies 0.3-0.5 eye widths from where the eye was expected,
+    and with the other eye closed it is a blink now (``pupils.BLINK_PARTNER_SHIFT``): 5 of 6, none on
+    open eyes."""
     clip, take = _bare_performer_pupils(request, "darkest-skin", skin="darkest")
     e = _pupil_errors(clip, take)
     assert np.mean(e <= 0.05) >= 0.85 and np.sum(e > 0.1) <= 1, (np.mean(e <= 0.05), np.sum(e > 0.1))
+    shut, open_ = np.array(clip.truth["blink"]), np.array(clip.truth["eyes_open"])
+    assert take.pupils.blink[shut].sum() >= 5 and not take.pupils.blink[open_].any(), take.pupils.blink[shut]
 
 
 def test_grey_irises_behind_glasses_are_not_followed_onto_the_rim_as_the_lids_close(request):

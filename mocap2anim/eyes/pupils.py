@@ -120,6 +120,13 @@ MAX_JUMP = 0.25
 #: were expected are not followed: a light iris's dark pupil is no darker than the lashes of a shut lid,
 #: taken for it 0.23 eye widths off (an eye reopening in the demo: 0.13).
 BLINK_FOLLOW_REACH = 0.18
+#: One eye that looks closed alone is a blink when the other eye's darkest blob lies farther than this
+#: (eye widths) from where that eye was expected: its lid is down too, and the blob is a shadow or the
+#: corner beside it (a small or a dark face's shut lid keeps dark lashes and corners; on the rendered
+#: 25 px face and the darkest one, 0.3-0.5 eye widths off in shut frames). 0.25-0.35 find the same
+#: blinks on bench/pupils_rendered.py; 0.15 calls three open frames of the small face blinks, 0.5
+#: misses the darkest face's.
+BLINK_PARTNER_SHIFT = 0.3
 #: While the band around the eyes is found again, each eye is first looked for in a box centred where
 #: the band puts it, without the gradient search (its time, twice a frame, was a third of the tracker's);
 #: the search runs when that box's pupil is less sure than the follow confidence, looks closed, or lies
@@ -1519,9 +1526,10 @@ class PupilTracker:
             closed = [cl or o < BLINK_OPENNESS * ref or c < BLINK_CONFIDENCE * cref
                       for cl, o, ref, c, cref in zip(closed, openness, self._open_ref, conf, self._conf_ref)]
         # A blink closes both eyes; one eye that looks closed alone is more likely a shadow or a squint,
-        # so its darkest blob still stands for the pupil. A shaded face has dark blobs everywhere; but
-        # only open eyes show their whites.
-        blink = bool(closed[0] and closed[1])
+        # so its darkest blob still stands for the pupil, unless the other eye's blob has left where that
+        # eye was expected (its lid is down, the blob a shadow beside it). A shaded face has dark blobs
+        # everywhere; but only open eyes show their whites.
+        blink = bool(closed[0] and closed[1]) or self._partner_shut(closed, found, face)
         ref = self._white_ref
         if ref is None and len(self._whites) >= PROVISIONAL_WHITES:
             ref = float(np.median(self._whites))
@@ -1616,6 +1624,16 @@ class PupilTracker:
                 boxes, found, closed, conf, openness = again, f2, c2, conf2, o2
         self._acquiring = True
         return boxes, found, closed, conf, openness
+
+    def _partner_shut(self, closed: list[bool], found: list[np.ndarray], face: np.ndarray) -> bool:
+        """Whether the eye not ``closed`` (one of the two is) is shut as well: its darkest blob
+        (``found``, image pixels) lies more than :data:`BLINK_PARTNER_SHIFT` eye widths from where that
+        eye was expected. A wink leaves the open eye where it was; a blink moves its blob to a shadow."""
+        if closed[0] == closed[1] or self._expected is None:
+            return False
+        other = 1 if closed[0] else 0
+        return bool(np.isfinite(found[other]).all() and np.hypot(*(found[other] - self._expected[other]))
+                    > BLINK_PARTNER_SHIFT * self._eye_width(face))
 
     def _too_far_apart(self, found: list[np.ndarray], face: np.ndarray) -> int | None:
         """Which of two found pupils (image-left first) is not one, when they are more than
