@@ -21,7 +21,7 @@ than 0.1 off (wrong) and not reported (lost); blinks found on shut frames (recal
 - darker, dark, darkest skin: the test performance with the portrait's colours scaled by 0.85, 0.65 and
   0.45 (warmer as they darken; ``render3d.SKINS``), hair and brows with it;
 - stylised rig: the sample rig (``rigs/head_rig.blend``, tests/render_rig.py) as a CG character, its eyes
-  looking about, the head turning and rolling, a blink.
+  looking about, the head turning and rolling, a blink; stylised, glasses: wearing the round glasses.
 
 Then, for the turned-head clips, a take (or a batch chunk) that begins with the head turned: a fresh
 tracker started at every third frame whose yaw is 12 deg or more, run for 12 frames. Printed per clip:
@@ -56,7 +56,8 @@ CLIPS = {
     "darker skin": dict(skin="darker"),
     "dark skin": dict(skin="dark"),
     "darkest skin": dict(skin="darkest"),
-    "stylised rig": None,
+    "stylised rig": dict(rig=True),
+    "stylised, glasses": dict(rig=True, glasses=True),
 }
 BANDS = ((0, 15), (15, 25), (25, 35), (35, 50))
 
@@ -75,8 +76,9 @@ def main() -> None:
     started = []
     for name, spec in CLIPS.items():
         with quiet_descriptor(1):                 # Blender reports every frame it saves
-            if spec is None:
-                video, truth = render_rig.cached_rig_clip(cache)
+            if spec.get("rig"):
+                glasses = spec.get("glasses", False)
+                video, truth = render_rig.cached_rig_clip(cache, "rig-glasses" if glasses else "rig", glasses)
             else:
                 kwargs = dict(spec)
                 if kwargs.get("make") == "turn":

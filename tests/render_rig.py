@@ -64,6 +64,26 @@ def _scene(bpy):
     return sc, cam
 
 
+def _glasses(bpy, arm) -> None:
+    """The performer's round glasses with their reflections (``render3d._build_glasses``), carried by the
+    rig's head bone: its head's eye centres (+-31 mm, 25 mm behind the frame) put on the rig's (+-32 mm)
+    by a uniform scale, so the frame stands 14 mm in front of the rig's eyeballs."""
+    rest = np.array([np.array(arm.matrix_world @ arm.data.bones[b].head_local) for b in ("eye_L", "eye_R")])
+    theirs = render3d.eye_centres()
+    scale = float(np.linalg.norm(rest[0] - rest[1]) / np.linalg.norm(theirs[0] - theirs[1]))
+    shift = rest.mean(axis=0) - scale * theirs.mean(axis=0)
+    mount = bpy.data.objects.new("GlassesMount", None)
+    bpy.context.scene.collection.objects.link(mount)
+    mount.parent, mount.parent_type, mount.parent_bone = arm, "BONE", "head"
+    bpy.context.view_layer.update()
+    from mathutils import Matrix
+
+    placed = np.diag([scale, scale, scale, 1.0])
+    placed[:3, 3] = shift
+    mount.matrix_world = Matrix(placed.tolist())
+    render3d._build_glasses(bpy, mount)
+
+
 def _pupil_px(bpy, sc, cam, eye) -> np.ndarray:
     """The centre of ``eye``'s pupil faces, as the camera sees it, in OpenCV pixels (centres at integers)."""
     from bpy_extras.object_utils import world_to_camera_view
@@ -78,9 +98,11 @@ def _pupil_px(bpy, sc, cam, eye) -> np.ndarray:
     return np.array([uvw.x * W - 0.5, (1 - uvw.y) * H - 0.5])
 
 
-def render_rig_clip(folder: str | os.PathLike, n: int = 40, noise: float = 2.0, seed: int = 3):
-    """Render the rig's performance into ``folder/clip.mp4`` and ``folder/truth.json``; returns the
-    folder. Truth: pupils_left_px / pupils_right_px (the subject's own), eyes_open, blink, head_deg."""
+def render_rig_clip(folder: str | os.PathLike, n: int = 40, noise: float = 2.0, seed: int = 3,
+                    glasses: bool = False):
+    """Render the rig's performance into ``folder/clip.mp4`` and ``folder/truth.json``, the character
+    wearing the performer's round glasses if ``glasses``; returns the folder. Truth: pupils_left_px /
+    pupils_right_px (the subject's own), eyes_open, blink, head_deg."""
     import bpy
     from mathutils import Euler
 
@@ -91,6 +113,8 @@ def render_rig_clip(folder: str | os.PathLike, n: int = 40, noise: float = 2.0, 
     perf = performance(n)
     sc, cam = _scene(bpy)
     arm = bpy.data.objects["FaceRig"]
+    if glasses:
+        _glasses(bpy, arm)
     keys = bpy.data.objects["Head"].data.shape_keys.key_blocks
     still = folder / "frame.png"
     sc.render.filepath = str(still)
@@ -120,11 +144,16 @@ def render_rig_clip(folder: str | os.PathLike, n: int = 40, noise: float = 2.0, 
     return folder
 
 
-def cached_rig_clip(cache_root: str | os.PathLike, name: str = "rig") -> tuple[Path, dict]:
-    """(video, truth) of :func:`render_rig_clip`, rendered once per version of this file and the rig."""
-    key = hashlib.sha1(Path(__file__).read_bytes() + RIG.read_bytes()).hexdigest()[:12]
+def cached_rig_clip(cache_root: str | os.PathLike, name: str = "rig", glasses: bool = False
+                    ) -> tuple[Path, dict]:
+    """(video, truth) of :func:`render_rig_clip`, rendered once per version of this file, the rig and
+    the performer's glasses (``render3d``) when worn."""
+    source = Path(__file__).read_bytes() + RIG.read_bytes()
+    if glasses:
+        source += Path(render3d.__file__).read_bytes() + b"glasses"
+    key = hashlib.sha1(source).hexdigest()[:12]
     folder = Path(cache_root) / f"{name}-{key}"
     with render3d.cache_lock(folder):
         if not ((folder / "truth.json").exists() and (folder / "clip.mp4").exists()):
-            render_rig_clip(folder)
+            render_rig_clip(folder, glasses=glasses)
     return folder / "clip.mp4", json.loads((folder / "truth.json").read_text())

@@ -476,14 +476,22 @@ def test_a_take_that_starts_on_a_turned_head_pairs_the_near_eye_with_its_partner
     assert all(near) and any(both), (near, both)
 
 
-def test_pupils_on_a_stylised_cg_character(request):
+@pytest.mark.parametrize("glasses", [False, True], ids=["bare", "glasses"])
+def test_pupils_on_a_stylised_cg_character(request, glasses):
     """The sample rig as a CG character (an egg-shaped head, painted brows, a pale blue iris on a white
     sclera, eyes small for its face), looking about, turning and rolling its head, blinking; truth from
     Blender's own projection of its pupil faces (tests/render_rig.py). The starting tracker: 73 % within
-    e <= 0.05 and 9 open-eye frames called blinks (its confidence floors are a human iris's)."""
+    e <= 0.05 and 9 open-eye frames called blinks (its confidence floors are a human iris's).
+
+    Wearing the performer's round glasses: after the blink the eyes were found again as a pair where the
+    eye cascade sees them, but the band's search had no iris candidate near the cascade's right eye (the
+    rim and the brow were its best) and the pair fell back to the band's: the right "pupil" on the rim,
+    0.24 of the eye distance off, then lost for the rest of the clip (76 %, 7 lost, 5 open frames called
+    blinks). An eye the cascade sees with no candidate near it is now looked for about that eye."""
     import render_rig
 
-    video, truth = render_rig.cached_rig_clip(request.config.cache.mkdir("render3d"))
+    video, truth = render_rig.cached_rig_clip(request.config.cache.mkdir("render3d"),
+                                              "rig-glasses" if glasses else "rig", glasses)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         take = track(str(video), TrackOptions(pupils=True), progress=False)

@@ -481,10 +481,11 @@ def _eye_prior(roi: np.ndarray, pattern: np.ndarray) -> np.ndarray:
 def find_eye_pair(grey: np.ndarray, face: np.ndarray, eye_w: float, candidates: int = 4,
                   seen: np.ndarray | None = None) -> list[tuple[int, int, int, int]]:
     """Both eye boxes at once (image-left first): the best few iris candidates in each half of the eye
-    band (those the eye cascade also sees as eyes weighed up), then the pair that is most like two eyes
-    of one face (level, about 0.38 of the box apart and seldom wider, about centred) times their own
-    evidence. One eye alone can lose to a brow or a shadow; the two together rarely do. ``seen``: the
-    eyes :func:`eyes_by_cascade` finds in ``face``, (K, 3), when already looked for."""
+    band (those the eye cascade also sees as eyes weighed up; where the cascade's eye has none of them
+    near it, two more looked for about that eye), then the pair that is most like two eyes of one face
+    (level, about 0.38 of the box apart and seldom wider, about centred) times their own evidence. One
+    eye alone can lose to a brow or a shadow; the two together rarely do. ``seen``: the eyes
+    :func:`eyes_by_cascade` finds in ``face``, (K, 3), when already looked for."""
     pw, ph = max(8, int(round(eye_w))), max(4, int(round(eye_w / 2)))
     pattern = cv2.resize(EYE_PATTERN, (pw, ph), interpolation=cv2.INTER_AREA).astype(np.float32)
     found = []
@@ -496,6 +497,15 @@ def find_eye_pair(grey: np.ndarray, face: np.ndarray, eye_w: float, candidates: 
         found.append(half)
     fx, fw = float(face[0]), float(face[2])
     groups = _cascade_eye_groups(seen)
+    if len(groups) == 2:
+        # An eye the cascade found with no candidate of its half near it (the band's search took a
+        # glasses rim or a brow there): its iris is looked for about the cascade's eye itself.
+        for g in groups:
+            if not any(_near_cascade_eye(x, y, g) for x, y, _ in found[0] + found[1]):
+                cx, cy, cw = (float(v) for v in np.mean(g, axis=0))
+                window = (cx - (pw + cw) / 2, cy - ph / 2 - cw / 3, cx + (pw + cw) / 2, cy + ph / 2 + cw / 3)
+                side = 0 if cx < fx + fw / 2 else 1
+                found[side] = found[side] + (_iris_candidates(grey, window, pattern, 2, seen) or [])
     by_cascade = _pair_at_cascade_eyes(groups, found[0] + found[1], fw)
     if by_cascade is None and len(groups) == 1 and abs(groups[0][0][0] - fx - fw / 2) <= OFF_CENTRE_EYE * fw:
         by_cascade = _pair_around_one_eye(grey, groups[0][0], fw, pattern)
