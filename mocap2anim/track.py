@@ -321,6 +321,11 @@ def track(uri: str, options: TrackOptions | None = None, progress: bool | None =
     head_track = head.result() if head is not None else None
     marker_tracks = face.result() if face is not None else None
     pupil_tracks = pupils.result() if pupils is not None else None
+    if pupils is not None and pupils.cuts:
+        at = ", ".join(str(first + k) for k in pupils.cuts[:10]) + (", ..." if len(pupils.cuts) > 10 else "")
+        warnings.warn(f"pupils: {len(pupils.cuts)} cut(s) to another shot (frame {at}): the pupil tracker "
+                      "started over at each, the neutral gaze learnt again from the shot's first frames",
+                      TrackerInfo, stacklevel=2)
     if marks is not None:
         # The landmarks give the feature points, and the head and eyes where no other tracker does.
         marker_tracks = marks.markers()
@@ -387,9 +392,13 @@ class _PupilRecorder:
 
         self.tracker = PupilTracker()
         self.rows = Columns()
+        self.cuts: list[int] = []       # the rows that began a shot (the tracker started over there)
 
     def add(self, image: np.ndarray, grey: np.ndarray | None = None) -> None:
+        seen = len(self.tracker.cuts)
         r = self.tracker(image, grey)
+        if len(self.tracker.cuts) > seen:
+            self.cuts.append(len(self.rows))
         self.rows.add(left=np.asarray(r.left_px, np.float64), right=np.asarray(r.right_px, np.float64),
                       gaze_left=np.asarray(r.gaze_left_deg, np.float64),
                       gaze_right=np.asarray(r.gaze_right_deg, np.float64), blink=bool(r.blink))

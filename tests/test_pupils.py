@@ -247,6 +247,83 @@ def test_eyes_followed_on_one_face_are_not_reported_in_another_the_box_moved_to(
     assert normalised_error(r, *big) <= 0.05, (r.left_px, r.right_px, big)
 
 
+def _shot(image, left, right, scale, at, background, n):
+    """``n`` frames of a shot (640x480): the portrait at ``scale`` with its top-left corner near ``at``,
+    moving a little, pasted on ``background``, JPEG-compressed; and its pupils (left, right) per frame."""
+    frames, truth = [], []
+    for k in range(n):
+        s = scale * (1 + 0.02 * np.sin(k / 3))
+        M = np.array([[s, 0, at[0] + 3 * np.sin(k / 4)], [0, s, at[1] + 2 * np.cos(k / 5)]])
+        f = cv2.warpAffine(image, M, (640, 480), dst=background.copy(), borderMode=cv2.BORDER_TRANSPARENT)
+        jpeg = cv2.imencode(".jpg", f, [cv2.IMWRITE_JPEG_QUALITY, 85])[1]
+        frames.append(cv2.imdecode(jpeg, cv2.IMREAD_COLOR))
+        truth.append((M[:, :2] @ left + M[:, 2], M[:, :2] @ right + M[:, 2]))
+    return frames, truth
+
+
+def test_a_video_that_cuts_between_shots_is_tracked_as_its_shots_are(faces, tmp_path):
+    """Four shots of 20 frames, cut together (a stage recording, an edited video): the two portraits at
+    other sizes and places, on three photographs. Carried across the cuts, the tracker looked for the
+    last shot's face where it had been and at its size: 100, 0, 70 and 5 % of the shots' frames within
+    e <= 0.05. A cut (the frame's thumbnail unlike the last one's) starts it over, as a tracker started
+    on each shot: 100, 100, 95 and 100 %. Through ``track`` the cuts are reported."""
+    import skimage.data
+
+    from mocap2anim.frames import write_video
+    from mocap2anim.track import TrackerInfo, TrackOptions, track
+
+    if len(faces) < 2:
+        pytest.skip("needs both portraits (scikit-image and matplotlib)")
+    photo = {n: cv2.resize(cv2.cvtColor(getattr(skimage.data, n)(), cv2.COLOR_RGB2BGR), (640, 480))
+             for n in ("coffee", "rocket", "chelsea")}
+    (a, al, ar), (b, bl, br) = faces[0], faces[1]
+    shots = [_shot(a, al, ar, 0.5, (60, 40), photo["coffee"], 20),
+             _shot(b, bl, br, 0.45, (330, 120), photo["rocket"], 20),
+             _shot(a, al, ar, 0.6, (330, 160), photo["chelsea"], 20),
+             _shot(b, bl, br, 0.7, (40, 10), photo["rocket"], 20)]
+    tracker = PupilTracker()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        shares = [np.mean([normalised_error(tracker(f), *t) <= 0.05 for f, t in zip(*shot)])
+                  for shot in shots]
+    assert min(shares) >= 0.9, shares
+    assert tracker.cuts == [20, 40, 60]
+    video = write_video(tmp_path / "cuts.mp4", [f for frames, _ in shots for f in frames], fps=30, crf=18)
+    with pytest.warns(TrackerInfo, match=r"3 cut\(s\) to another shot \(frame 20, 40, 60\)"):
+        take = track(str(video), TrackOptions(pupils=True), progress=False)
+    truth = [t for _, shot_truth in shots for t in shot_truth]
+    errors = [max(np.linalg.norm(take.pupils.left_px[k] - l), np.linalg.norm(take.pupils.right_px[k] - r))
+              / np.linalg.norm(l - r) for k, (l, r) in enumerate(truth)]
+    assert np.mean(np.nan_to_num(errors, nan=1.0) <= 0.05) >= 0.9
+
+
+@pytest.mark.skipif(not group_photos.available(), reason="dlib's group photographs are not here "
+                    "(../shared/data/real_faces; or set MOCAP2ANIM_REAL_FACES)")
+def test_the_group_photo_clips_cut_together_are_tracked_as_each_clip_alone():
+    """The 24 moving group-photo clips (``group_photos.moving_faces``, each put on a 240 x 240 frame)
+    played one after another, one tracker for all: before the cuts were found it lost 59 % of the
+    frames (25 % within e <= 0.05), where a tracker started on each clip loses 1 % (63 %)."""
+    def framed(image):
+        out = np.zeros((240, 240, 3), np.uint8)
+        out[:min(image.shape[0], 240), :min(image.shape[1], 240)] = image[:240, :240]
+        return out
+
+    clips = list(group_photos.moving_faces())
+    tracker, together, alone = PupilTracker(), [], []
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for clip, lefts, rights, _ in clips:
+            fresh = PupilTracker()
+            for frame, left, right in zip(clip, lefts, rights):
+                together.append(normalised_error(tracker(framed(frame)), left, right))
+                alone.append(normalised_error(fresh(framed(frame)), left, right))
+    together, alone = np.array(together), np.array(alone)
+    assert np.mean(np.isinf(together)) <= np.mean(np.isinf(alone)) + 0.01
+    assert np.mean(together <= 0.05) >= np.mean(alone <= 0.05) - 0.01, (np.mean(together <= 0.05),
+                                                                          np.mean(alone <= 0.05))
+    assert len(tracker.cuts) == len(clips) - 1
+
+
 def test_the_first_search_stops_at_a_large_face_with_eyes_and_looks_further_without_one(monkeypatch):
     """A take's first frame: Haar looks first for faces a sixth of the frame's height or more (its small
     windows are most of a search: 99 ms from 40 px at 640x480, 37 from 80) and, finding the demo's

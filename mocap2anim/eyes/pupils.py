@@ -174,6 +174,11 @@ ROLLED_SEARCH_DEG, ROLLED_SEARCH_EVERY, ROLLED_MIN_NEIGHBOURS = (25.0, -25.0), 5
 #: for a while had the tracker at a quarter of its speed); a face that comes back is found within as
 #: many frames.
 FACELESS_FRAMES, FACELESS_SEARCH_EVERY = 15, 3
+#: A cut to another shot (an edited video, a stage recording): the frame's thumbnail
+#: (:func:`shot_thumbnail`) correlates with the last frame's by less than this. Within a shot, from frame
+#: to frame: at least 0.87 on every rendered clip, the examples and the group-photo clips (a head
+#: turning 4.5 deg a frame: 0.93); across the 23 cuts between the group-photo clips at most 0.51.
+SHOT_CHANGE_CORRELATION = 0.6
 #: Every this many frames Haar also looks around the box for a face this many times larger that holds
 #: it: the first face found may be part of the real one (a brow and an eye of a turned head, during a
 #: blink); the looks near the box only find faces of about its own size.
@@ -255,6 +260,16 @@ def faces_in_profile(grey: np.ndarray) -> np.ndarray:
             fw = PROFILE_FRONTAL_WIDTH * w
             boxes.append((ex - fw / 2, ey - 0.4 * fw, fw, fw))
     return np.array(sorted(boxes, key=lambda b: -b[2])).reshape(-1, 4)
+
+
+def shot_thumbnail(grey: np.ndarray) -> np.ndarray:
+    """The frame (grey (H, W) uint8) as a 32 x 24 thumbnail of zero mean and unit rms, (24, 32) float32:
+    the mean of two thumbnails' product is their correlation (:data:`SHOT_CHANGE_CORRELATION`). Sampled
+    every H / 48th pixel first (0.03 ms at 640x480, where an area resize of the whole frame is 0.14)."""
+    step = max(1, grey.shape[0] // 48)
+    t = cv2.resize(grey[::step, ::step], (32, 24), interpolation=cv2.INTER_AREA).astype(np.float32)
+    t -= t.mean()
+    return t / (float(np.sqrt((t * t).mean())) + 1e-6)
 
 
 def eye_regions(face: np.ndarray) -> tuple[tuple[int, int, int, int], tuple[int, int, int, int]]:
@@ -944,6 +959,9 @@ class PupilTracker:
         # While a small face just found is checked (SECOND_OPINIONS): the frames left, and where each
         # opinion that disagreed put the eyes against the followed ones ((4,) in eye distances).
         self._opinions: tuple[int, list[np.ndarray]] | None = None
+        self._shot: np.ndarray | None = None    # the last frame's shot_thumbnail
+        self._calls = 0
+        self.cuts: list[int] = []     # the frames (counted from the first this tracker saw) that began a shot
         self._start_over()
 
     @property
@@ -962,6 +980,7 @@ class PupilTracker:
         self._width_hint = self._neutral_width
         self._hint_frames = 0
         self._scale_measured = False        # the face's size is measured afresh, not followed
+        self._shot = None                   # the next frame is no cut from the frames before
 
     def _forget_following(self) -> None:
         self._box: np.ndarray | None = None            # smoothed face box (x, y, w, h)
@@ -1371,6 +1390,19 @@ class PupilTracker:
         converted to grey, (H, W) uint8, when another tracker needed it too)."""
         if grey is None:
             grey = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+        shot = shot_thumbnail(grey)
+        if self._shot is not None and float((shot * self._shot).mean()) < SHOT_CHANGE_CORRELATION:
+            # A cut: another shot, the face elsewhere and of another size, the light another. The tracker
+            # starts over as on a new take (carried on, it lost 59 % of the frames of 24 group-photo
+            # clips cut together, where a tracker started on each loses 1 %). Without a face before it,
+            # the frames without one go on being counted (their whole-frame searches grow sparse).
+            if self._box is not None:
+                self._roll, self._faceless = 0.0, 0
+            self._start_over()
+            self._opinions = None
+            self.cuts.append(self._calls)
+        self._shot = shot
+        self._calls += 1
         found_afresh = self._box is None
         result = self._in_frame(image, grey)
         if not self._seeks_opinions:
