@@ -12,6 +12,7 @@ than 0.1 off (wrong) and not reported (lost); blinks found on shut frames (recal
 - turn 40: ``render3d.turn`` (tests/test_render3d.py's turned-head clip): to 40 deg in 9 frames, a
   blink there, then to 36 deg the other way;
 - glasses: the test performance (head +-16 deg) wearing round glasses with two reflections a lens;
+  thick glasses: wearing thick rectangular ones (``render3d.THICK_LENS``);
 - glasses, turn 25: ``render3d.turn`` to 25 deg, wearing them;
 - small face: the test performance's first 2 s, 2.25 m from the camera (25 px between the pupils, the
   face 60 px wide), in front of the photograph, which holds a "face" Haar's cascade finds in the wood;
@@ -47,6 +48,7 @@ CLIPS = {
     "turn": dict(perf_kwargs={"head_deg": 2.6}),
     "turn 40": dict(make="turn"),
     "glasses": dict(glasses=True),
+    "thick glasses": dict(glasses="thick"),
     "glasses, turn 25": dict(make="turn", glasses=True, perf_kwargs={"yaw_deg": 25.0}),
     "small face": dict(background_m=3.0, perf_kwargs={"n": 60, "distance_m": 2.25}),
     "blue irises": dict(iris="blue"),

@@ -611,6 +611,13 @@ def open_frames(uri: str | os.PathLike, images_fps: Fraction | int | None = None
     return VideoSource(p, autorotate=autorotate, deinterlace=deinterlace, field_rate=field_rate)
 
 
+#: x264's threads when writing a video: its output depends on how many it uses (by default as many as
+#: the cores the process may run on), so the same frames gave another file on a machine of another size
+#: or pinned to one core (the rendered dark face's clip, 0.6-0.8 grey levels apart a pixel, was tracked
+#: at 95 % and 0 % within e <= 0.05). Fixed, a written video is the same on any machine.
+X264_THREADS = 2
+
+
 def write_video(path: str | os.PathLike, images: Iterable[np.ndarray], time_s: Sequence[float] | None = None,
                 fps: Fraction | int = 30, codec: str | None = None, crf: int = 18,
                 force: bool = False) -> Path:
@@ -657,7 +664,7 @@ def write_video(path: str | os.PathLike, images: Iterable[np.ndarray], time_s: S
                     stream.pix_fmt = "yuv420p"
                     stream.codec_context.time_base = time_base
                     if codec == "libx264":
-                        stream.options = {"crf": str(crf)}
+                        stream.options = {"crf": str(crf), "threads": str(X264_THREADS)}
                     elif codec == "mpeg4":
                         stream.codec_context.bit_rate = 4_000_000
                 t = index / fps if time_s is None else Fraction(float(time_s[index]))

@@ -654,28 +654,39 @@ def _tube(path: np.ndarray, radius: float, closed: bool, sides: int = 8):
 #: and the frame's (tube) radius, metres.
 LENS = (0.025, 0.0175)
 GLASSES_FRONT_M, FRAME_RADIUS_M = 0.013, 0.0016
+#: The other style, ``glasses="thick"``: rectangular lenses with rounded corners (a superellipse of this
+#: power) in a thick dark frame, its top bar just under the brows.
+THICK_LENS, THICK_FRAME_RADIUS_M, THICK_POWER = (0.026, 0.016), 0.0035, 5.0
 
 
-def _build_glasses(bpy, parent):
+def _build_glasses(bpy, parent, style: str = "round"):
     """A dark frame (two rims, a bridge, temples going back to the ears) and, on each lens, two small
-    bright reflections of a window; the lenses themselves are clear (not modelled)."""
+    bright reflections of a window; the lenses themselves are clear (not modelled). ``style``: "round"
+    (thin round rims) or "thick" (:data:`THICK_LENS`)."""
     centres = eye_centres()
     y0 = float(surface_y(centres[0][0], centres[0][2])) - GLASSES_FRONT_M
     theta = np.linspace(0, 2 * np.pi, 72, endpoint=False)
+    thick = style == "thick"
+    lens, radius = (THICK_LENS, THICK_FRAME_RADIUS_M) if thick else (LENS, FRAME_RADIUS_M)
     parts = []
     for e in centres:
         cx, cz = e[0] + np.sign(e[0]) * 0.003, e[2] - 0.002
-        rim = np.column_stack([cx + LENS[0] * np.cos(theta), np.full(72, y0),
-                               cz + LENS[1] * np.sin(theta) * (1 - 0.15 * (np.sin(theta) < 0))])
-        parts.append(_tube(rim, FRAME_RADIUS_M, closed=True))
-        outer = cx + np.sign(e[0]) * LENS[0]
+        if thick:
+            c, s = np.cos(theta), np.sin(theta)
+            shape = np.sign(c) * np.abs(c) ** (2 / THICK_POWER), np.sign(s) * np.abs(s) ** (2 / THICK_POWER)
+            rim = np.column_stack([cx + lens[0] * shape[0], np.full(72, y0), cz + 0.002 + lens[1] * shape[1]])
+        else:
+            rim = np.column_stack([cx + LENS[0] * np.cos(theta), np.full(72, y0),
+                                   cz + LENS[1] * np.sin(theta) * (1 - 0.15 * (np.sin(theta) < 0))])
+        parts.append(_tube(rim, radius, closed=True))
+        outer = cx + np.sign(e[0]) * lens[0]
         temple = np.array([[outer, y0, cz + 0.006], [np.sign(e[0]) * 0.074, y0 + 0.02, cz + 0.006],
                            [np.sign(e[0]) * 0.079, 0.0, cz + 0.004]])
-        parts.append(_tube(temple, FRAME_RADIUS_M, closed=False))
-    inner = centres[0][0] + 0.003 - LENS[0]
+        parts.append(_tube(temple, radius, closed=False))
+    inner = centres[0][0] + 0.003 - lens[0]
     bridge = np.array([[inner, y0, centres[0][2] + 0.004], [0.0, y0 - 0.003, centres[0][2] + 0.007],
                        [-inner, y0, centres[0][2] + 0.004]])
-    parts.append(_tube(bridge, FRAME_RADIUS_M, closed=False))
+    parts.append(_tube(bridge, radius, closed=False))
     verts, faces, base = [], [], 0
     for v, f in parts:
         verts.append(v)
@@ -783,7 +794,7 @@ def workbench(sc):
     return sc
 
 
-def build_scene(bpy, markers: bool = True, tag: bool | str = True, glasses: bool = False,
+def build_scene(bpy, markers: bool = True, tag: bool | str = True, glasses: bool | str = False,
                 background_m: float = 1.6, iris: str = "brown", skin: str = "portrait"):
     """The whole scene; returns the objects the animation drives."""
     bpy.ops.wm.read_factory_settings(use_empty=True)
@@ -819,7 +830,7 @@ def build_scene(bpy, markers: bool = True, tag: bool | str = True, glasses: bool
     elif tag:
         objs["tag"] = _build_tag(bpy, head)
     if glasses:
-        _build_glasses(bpy, head)
+        _build_glasses(bpy, head, glasses if isinstance(glasses, str) else "round")
     if markers:
         unit, faces = _grid_sphere(10, 14)
         for fdp, colour in MARKER_COLOURS.items():
@@ -868,7 +879,7 @@ class Clip:
 
 def render_clip(folder: str | os.PathLike, perf: Performance | None = None, markers: bool = True,
                 tag: bool | str = True, noise: float = 2.0, seed: int = 5, progress: bool = False,
-                glasses: bool = False, background_m: float = 1.6, iris: str = "brown",
+                glasses: bool | str = False, background_m: float = 1.6, iris: str = "brown",
                 skin: str = "portrait") -> Clip:
     """Render ``perf`` into ``folder/clip.mp4`` with ``folder/truth.json``; returns the clip."""
     import bpy

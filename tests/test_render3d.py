@@ -328,6 +328,20 @@ def test_a_shadow_beside_a_darkest_face_s_eye_is_not_taken_for_its_pupil(request
     assert take.pupils.blink[shut].sum() >= 5 and not take.pupils.blink[open_].any(), take.pupils.blink[shut]
 
 
+def test_a_face_in_thick_glasses_is_found_by_its_eyes_not_a_face_in_the_background(request):
+    """The bare performer in thick rectangular glasses (``render3d.THICK_LENS``: a 3.5 mm frame, its top
+    bar under the brows): Haar's frontal cascade finds the face in 1 of 9 frames, and the eye cascade,
+    on the picture halved as the search for eye pairs looks, finds only one of its eyes; a 56 px "face" in the
+    background photograph was taken and its "pupils" reported in every frame (0 % within e <= 0.05). Where
+    the halved picture holds no pair, the eyes are looked for at the picture's own size: 96 %, one frame
+    more than 0.1 off, 5 of the 6 shut frames called blinks."""
+    clip, take = _bare_performer_pupils(request, "thick-glasses", glasses="thick")
+    e = _pupil_errors(clip, take)
+    assert np.mean(e <= 0.05) >= 0.9 and np.sum(e > 0.1) <= 2, (np.mean(e <= 0.05), np.sum(e > 0.1))
+    shut, open_ = np.array(clip.truth["blink"]), np.array(clip.truth["eyes_open"])
+    assert take.pupils.blink[shut].sum() >= 4 and not take.pupils.blink[open_].any()
+
+
 def test_grey_irises_behind_glasses_are_not_followed_onto_the_rim_as_the_lids_close(request):
     """The bare performer with grey irises (``render3d.IRISES``) behind round glasses with reflections: in
     the frame before the second blink, the lids half down and the whites not yet dim enough for a blink,

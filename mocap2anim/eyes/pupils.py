@@ -212,6 +212,13 @@ LARGE_FACE_OF_HEIGHT, SURE_FACE_EVIDENCE = 1 / 6, 1.5
 #: at 0.65 of its portrait's colours was found 5-13 times over and lost, at 0.45 never found; the eye
 #: cascade finds its eyes 30-200 times over).
 EYE_PAIR_HEIGHT, EYE_PAIR_SIZES, EYE_PAIR_APART = 240, 1.5, (1.4, 4.0)
+#: ... and where no pair is found there, the picture at its own size, for eyes of this many pixels or more
+#: (:func:`faces_from_eye_pairs`; 24, the halved search's 12: from 32 px the rendered face in thick
+#: glasses is found again wrong after its second blink, 96 -> 79 % within e <= 0.05).
+EYE_PAIR_FULL_MIN_PX = 24
+#: ... in the first search of the whole frame without a face and every this many after it (at 640x480 it
+#: adds 65-90 % to a search of the whole frame: 103-326 -> 181-537 ms on photographs without a face).
+FULL_SIZE_PAIRS_EVERY = 4
 
 
 def detect_faces(grey: np.ndarray, min_size: int = HAAR_MIN_FACE_PX,
@@ -675,15 +682,29 @@ def eyes_by_cascade(grey: np.ndarray, face: np.ndarray) -> np.ndarray:
     return np.column_stack([e[:, 0] + e[:, 2] / 2 + x0, e[:, 1] + e[:, 3] / 2 + y0, e[:, 2]])
 
 
-def faces_from_eye_pairs(grey: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+def faces_from_eye_pairs(grey: np.ndarray, full_size: bool = True) -> list[tuple[np.ndarray, np.ndarray]]:
     """Face boxes (x, y, w, h), float (4,) each, around the pairs of eyes the eye cascade finds in the
-    whole picture at :data:`EYE_PAIR_HEIGHT` (see there), with the pair (2, 3) (each eye's
-    centre x, y and width, as :func:`eyes_by_cascade` gives them): each box is the face a Haar box would
-    be, its pupils :data:`PAIR_SEPARATION` of its width apart in the middle of its eye band
-    (:func:`eye_regions`), biggest pair first."""
+    whole picture at :data:`EYE_PAIR_HEIGHT` (see there), or (``full_size``) at its own size where no
+    pair is found there, with the pair (2, 3) (each eye's centre x, y and width, as
+    :func:`eyes_by_cascade` gives them): each box is the face a Haar box would be, its pupils
+    :data:`PAIR_SEPARATION` of its width apart in the middle of its eye band (:func:`eye_regions`),
+    biggest pair first.
+
+    Halved, a thick glasses frame's eye is often lost in its rim (the rendered face in thick
+    rectangular glasses: one eye of two at 240 rows, both at 480)."""
     scale = min(1.0, EYE_PAIR_HEIGHT / grey.shape[0])
     small = grey if scale == 1.0 else cv2.resize(grey, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
-    seen = _cascade("haarcascade_eye.xml").detectMultiScale(small, 1.1, 3, minSize=(12, 12))
+    boxes = _pairs_of_eyes(_cascade("haarcascade_eye.xml").detectMultiScale(small, 1.1, 3, minSize=(12, 12)),
+                           scale)
+    if not boxes and scale < 1.0 and full_size:
+        boxes = _pairs_of_eyes(_cascade("haarcascade_eye.xml").detectMultiScale(
+            grey, 1.1, 3, minSize=(EYE_PAIR_FULL_MIN_PX, EYE_PAIR_FULL_MIN_PX)), 1.0)
+    return boxes
+
+
+def _pairs_of_eyes(seen: np.ndarray, scale: float) -> list[tuple[np.ndarray, np.ndarray]]:
+    """:func:`faces_from_eye_pairs` of the eye cascade's detections ``seen`` (K, 4), found in the picture
+    scaled by ``scale``."""
     if len(seen) < 2:
         return []
     e = np.asarray(seen, float) / scale
@@ -1210,7 +1231,8 @@ class PupilTracker:
             self.haar_full += 1
             detected = self._whole_frame_faces(grey)
             if self._box is None and not self.seed_method and not self._large_sure_face(grey, detected):
-                for box, eyes in faces_from_eye_pairs(grey):
+                full_size = self._faceless % FULL_SIZE_PAIRS_EVERY == 0
+                for box, eyes in faces_from_eye_pairs(grey, full_size):
                     # The pair is the eye cascade's eyes in that box: the eye search and the evidence use it.
                     self._eyes_in_boxes[tuple(box)] = eyes
                     if self._evidence(grey, box) >= SURE_FACE_EVIDENCE:
