@@ -79,8 +79,7 @@ def main() -> None:
     for name, spec in CLIPS.items():
         with quiet_descriptor(1):                 # Blender reports every frame it saves
             if spec.get("rig"):
-                glasses = spec.get("glasses", False)
-                video, truth = render_rig.cached_rig_clip(cache, "rig-glasses" if glasses else "rig", glasses)
+                video, truth = render_rig.cached_rig_clip(cache, spec.get("glasses", False))
             else:
                 kwargs = dict(spec)
                 if kwargs.get("make") == "turn":

@@ -144,15 +144,14 @@ def render_rig_clip(folder: str | os.PathLike, n: int = 40, noise: float = 2.0, 
     return folder
 
 
-def cached_rig_clip(cache_root: str | os.PathLike, name: str = "rig", glasses: bool = False
-                    ) -> tuple[Path, dict]:
+def cached_rig_clip(cache_root: str | os.PathLike, glasses: bool = False) -> tuple[Path, dict]:
     """(video, truth) of :func:`render_rig_clip`, rendered once per version of this file, the rig and
-    the performer's glasses (``render3d``) when worn."""
+    the performer's glasses (``render3d``) when worn, in ``cache_root/rig-<hash>`` (``rig-glasses-``)."""
     source = Path(__file__).read_bytes() + RIG.read_bytes()
     if glasses:
         source += Path(render3d.__file__).read_bytes() + b"glasses"
     key = hashlib.sha1(source).hexdigest()[:12]
-    folder = Path(cache_root) / f"{name}-{key}"
+    folder = Path(cache_root) / f"{'rig-glasses' if glasses else 'rig'}-{key}"
     with render3d.cache_lock(folder):
         if not ((folder / "truth.json").exists() and (folder / "clip.mp4").exists()):
             render_rig_clip(folder, glasses=glasses)

@@ -504,8 +504,7 @@ def test_pupils_on_a_stylised_cg_character(request, glasses):
     blinks). An eye the cascade sees with no candidate near it is now looked for about that eye."""
     import render_rig
 
-    video, truth = render_rig.cached_rig_clip(request.config.cache.mkdir("render3d"),
-                                              "rig-glasses" if glasses else "rig", glasses)
+    video, truth = render_rig.cached_rig_clip(request.config.cache.mkdir("render3d"), glasses)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         take = track(str(video), TrackOptions(pupils=True), progress=False)
